@@ -1,0 +1,260 @@
+"""Every physical constant of the model, in SI units, with its unit and its source.
+
+`EnvParams` is an immutable pytree. Shape-defining fields (numbers of agents and
+antennas, episode length, layout choices) are static: changing them recompiles.
+Everything else is a traced leaf, so a sweep over, e.g., `omega` or `r_rad_min` is a
+different params object under the same compiled step.
+
+Values given in dB or dBm are stored as such (that is how the paper states them) and
+converted to linear SI exactly once, in the properties below.
+
+Sources: "paper" = Table II / Sec. IV text; "Zeng2019" = Y. Zeng et al., "Energy
+minimization for wireless communication with rotary-wing UAV", IEEE TWC 2019;
+"ours" = chosen by this project (see docs/model.md for the reason).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from flax import struct
+
+
+def _f(default: Any, unit: str, source: str, *, static: bool = False, doc: str = "") -> Any:
+    return struct.field(
+        pytree_node=not static,
+        default=default,
+        metadata={"unit": unit, "source": source, "doc": doc},
+    )
+
+
+@struct.dataclass
+class EnvParams:
+    """Parameters of the multi-UAV ISCC network (Sec. II, Tables II-III)."""
+
+    # ---- sizes (static: they fix array shapes) ----
+    num_uavs: int = _f(5, "-", "paper", static=True, doc="M, number of UAVs")
+    num_mus: int = _f(25, "-", "paper", static=True, doc="K, number of mobile users")
+    uav_antennas: int = _f(4, "-", "paper", static=True, doc="W_R, UAV ULA size")
+    mu_antennas: int = _f(4, "-", "paper", static=True, doc="W_T, MU ULA size")
+    episode_length: int = _f(200, "slots", "paper", static=True, doc="T_ts = T / delta_t")
+    mu_layout: str = _f(
+        "uniform", "-", "ours", static=True, doc="'uniform' or 'clustered' MU start positions"
+    )
+    num_clusters: int = _f(3, "-", "ours", static=True, doc="MU clusters when clustered")
+    uav_start: str = _f(
+        "random", "-", "paper", static=True, doc="'random' or 'fixed' (lower-left corner), Fig. 11"
+    )
+    radar_full_power: bool = _f(
+        False, "-", "ours", static=True, doc="radar at P_rad_max instead of least feasible power"
+    )
+    radar_energy: bool = _f(True, "-", "ours", static=True, doc="count P_rad*dt in e_m")
+    power_iterations: int = _f(
+        4, "-", "ours", static=True, doc="iterations for the dominant singular vector"
+    )
+    radar_power_iterations: int = _f(
+        3, "-", "ours", static=True, doc="fixed-point iterations of radar power control"
+    )
+    max_mus_per_uav: int = _f(0, "-", "ours", static=True, doc="per-UAV cap, 0 = no cap")
+
+    # ---- geometry and time ----
+    area_side_m: float = _f(1000.0, "m", "paper", doc="side X = D of the square area")
+    altitude_m: float = _f(200.0, "m", "paper", doc="UAV flying height H")
+    slot_s: float = _f(1.0, "s", "paper", doc="slot length delta_t")
+    d_min_m: float = _f(3.0, "m", "paper", doc="UAV safe distance")
+    v_max_mps: float = _f(20.0, "m/s", "paper", doc="UAV max speed")
+    a_max_mps2: float = _f(5.0, "m/s^2", "paper", doc="UAV max acceleration")
+    cluster_std_m: float = _f(60.0, "m", "ours", doc="std of an MU cluster")
+    fixed_start_spacing_m: float = _f(20.0, "m", "ours", doc="grid spacing of 'fixed' starts")
+
+    # ---- Gauss-Markov mobility, eqs. (4)-(5) ----
+    gm_mu_speed: float = _f(0.5, "-", "AB-MAPPO", doc="speed memory mu_1")
+    gm_mu_dir: float = _f(0.5, "-", "AB-MAPPO", doc="direction memory mu_2")
+    gm_mean_speed_mps: float = _f(2.0, "m/s", "AB-MAPPO", doc="mean speed v_bar")
+    gm_speed_std_mps: float = _f(1.0, "m/s", "AB-MAPPO", doc="std of Phi_k")
+    gm_dir_std_rad: float = _f(0.5, "rad", "AB-MAPPO", doc="std of Psi_k")
+
+    # ---- channel and communication ----
+    channel_gain_db: float = _f(-30.0, "dB", "paper", doc="rho, gain at 1 m")
+    rician_k: float = _f(10.0, "-", "paper", doc="Rician factor epsilon (linear)")
+    bandwidth_hz: float = _f(10e6, "Hz", "paper", doc="B, shared by all MUs")
+    noise_dbm: float = _f(-65.0, "dBm", "paper", doc="sigma^2")
+    mu_power_w: float = _f(0.5, "W", "paper", doc="P_k = P_max")
+
+    # ---- radar ----
+    radar_duty: float = _f(0.01, "-", "paper", doc="duty factor (Table II symbol swapped)")
+    radar_pulse_s: float = _f(2e-5, "s", "paper", doc="pulse duration")
+    r_rad_min_bps: float = _f(220.0, "bit/s", "ours", doc="R_min; paper 2.2e4 is infeasible")
+    radar_power_max_w: float = _f(10.0, "W", "ours", doc="P_m^max of the radar")
+    target_gain_db: float = _f(21.0, "dB", "ours", doc="|phi_m|^2, target reflection gain")
+
+    # ---- computation (task tuple Phi_k, redrawn every slot) ----
+    task_bits_min: float = _f(0.5e6, "bit", "paper", doc="D_k lower bound")
+    task_bits_max: float = _f(1.5e6, "bit", "paper", doc="D_max")
+    cycles_per_bit_min: float = _f(500.0, "cycles/bit", "paper", doc="C_k lower")
+    cycles_per_bit_max: float = _f(1500.0, "cycles/bit", "paper", doc="C_k upper")
+    compress_cycles_min: float = _f(100.0, "cycles/bit", "paper", doc="J_k lower")
+    compress_cycles_max: float = _f(300.0, "cycles/bit", "paper", doc="J_k upper")
+    decompress_cycles_min: float = _f(50.0, "cycles/bit", "ours", doc="J_m lower")
+    decompress_cycles_max: float = _f(150.0, "cycles/bit", "ours", doc="J_m upper")
+    compress_ratio_min: float = _f(0.2, "-", "ours", doc="beta_k lower")
+    compress_ratio_max: float = _f(0.5, "-", "ours", doc="beta_k upper")
+    deadline_min_s: float = _f(0.7, "s", "paper", doc="T_k^max lower")
+    deadline_max_s: float = _f(1.0, "s", "paper", doc="T_k^max upper")
+    mu_cpu_max_hz: float = _f(1e9, "Hz", "paper", doc="f_k^max")
+    uav_cpu_max_hz: float = _f(10e9, "Hz", "paper", doc="f_m^max")
+    kappa_mu: float = _f(1e-27, "J/(cycle Hz^2)", "paper", doc="kappa_1")
+    kappa_uav: float = _f(1e-27, "J/(cycle Hz^2)", "paper", doc="kappa_2")
+
+    # ---- rotary-wing propulsion, eq. (34) ----
+    blade_power_w: float = _f(59.03, "W", "paper", doc="P_1")
+    induced_power_w: float = _f(79.07, "W", "paper", doc="P_2")
+    tip_speed_mps: float = _f(120.0, "m/s", "paper", doc="U_tip")
+    rotor_induced_speed_mps: float = _f(3.6, "m/s", "paper", doc="v_0")
+    rotor_area_m2: float = _f(0.503, "m^2", "paper", doc="A")
+    fuselage_drag_ratio: float = _f(0.6, "-", "Zeng2019", doc="d_0")
+    rotor_solidity: float = _f(0.05, "-", "Zeng2019", doc="s")
+    air_density_kgpm3: float = _f(1.225, "kg/m^3", "Zeng2019", doc="rho_0")
+
+    # ---- objective and rewards, eqs. (32)-(40) ----
+    omega: float = _f(0.001, "-", "paper", doc="weight of UAV energy in the objective")
+    varpi: float = _f(0.001, "-", "ours", doc="weight of e_m in the UAV reward (= omega)")
+    k1: float = _f(0.3, "-", "paper", doc="UAV reward energy factor")
+    k2: float = _f(0.7, "-", "paper", doc="UAV reward distance factor")
+    d_th_m: float = _f(350.0, "m", "paper", doc="UAV-MU distance threshold")
+
+    def __post_init__(self) -> None:
+        # Only validate concrete Python values: inside jit the leaves are tracers and
+        # flax rebuilds the dataclass on every unflatten.
+        if all(isinstance(getattr(self, n), int | float | str | bool) for n in _CHECKED):
+            validate(self)
+
+    # ---- unit conversions, done once ----
+    @property
+    def channel_gain(self) -> Any:
+        """rho, linear power gain at the 1 m reference distance."""
+        return 10.0 ** (self.channel_gain_db / 10.0)
+
+    @property
+    def noise_w(self) -> Any:
+        """sigma^2 in W."""
+        return 10.0 ** ((self.noise_dbm - 30.0) / 10.0)
+
+    @property
+    def target_gain(self) -> Any:
+        """|phi_m|^2, linear."""
+        return 10.0 ** (self.target_gain_db / 10.0)
+
+    @property
+    def radar_snr_threshold(self) -> Any:
+        """Least radar SINR meeting R_min: inverse of eq. (19)."""
+        expo = self.r_rad_min_bps * 2.0 * self.radar_pulse_s / self.radar_duty
+        return (2.0**expo - 1.0) / (2.0 * self.bandwidth_hz * self.radar_pulse_s)
+
+    def replace(self, **changes: Any) -> EnvParams:
+        """A copy with `changes` applied (validated)."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise ValueError(f"unknown EnvParams field(s): {sorted(unknown)}")
+        return dataclasses.replace(self, **changes)
+
+
+_POSITIVE = (
+    "area_side_m altitude_m slot_s v_max_mps a_max_mps2 bandwidth_hz mu_power_w radar_duty "
+    "radar_pulse_s r_rad_min_bps radar_power_max_w task_bits_min mu_cpu_max_hz uav_cpu_max_hz "
+    "kappa_mu kappa_uav blade_power_w induced_power_w tip_speed_mps rotor_induced_speed_mps "
+    "rotor_area_m2 air_density_kgpm3 d_th_m cycles_per_bit_min compress_cycles_min "
+    "decompress_cycles_min deadline_min_s rician_k cluster_std_m fixed_start_spacing_m"
+).split()
+_NONNEG = "d_min_m fuselage_drag_ratio rotor_solidity omega varpi k1 k2 gm_mean_speed_mps gm_speed_std_mps gm_dir_std_rad".split()  # noqa: E501
+_UNIT = "gm_mu_speed gm_mu_dir compress_ratio_min compress_ratio_max radar_duty".split()
+_RANGES = (
+    ("task_bits_min", "task_bits_max"),
+    ("cycles_per_bit_min", "cycles_per_bit_max"),
+    ("compress_cycles_min", "compress_cycles_max"),
+    ("decompress_cycles_min", "decompress_cycles_max"),
+    ("compress_ratio_min", "compress_ratio_max"),
+    ("deadline_min_s", "deadline_max_s"),
+)
+_CHECKED = tuple(_POSITIVE + _NONNEG + _UNIT) + ("num_uavs", "num_mus")
+
+
+def _bad(name: str, value: Any, allowed: str) -> ValueError:
+    return ValueError(f"EnvParams.{name} = {value!r} is invalid; allowed: {allowed}")
+
+
+def validate(p: EnvParams) -> None:
+    """Raise ValueError naming the field, its value and the allowed range."""
+    for name in ("num_uavs", "num_mus", "uav_antennas", "mu_antennas", "episode_length"):
+        v = getattr(p, name)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise _bad(name, v, "an integer >= 1")
+    for name in ("power_iterations", "radar_power_iterations", "max_mus_per_uav"):
+        v = getattr(p, name)
+        if not isinstance(v, int) or v < 0:
+            raise _bad(name, v, "an integer >= 0")
+    if p.num_clusters < 1:
+        raise _bad("num_clusters", p.num_clusters, "an integer >= 1")
+    if p.mu_layout not in ("uniform", "clustered"):
+        raise _bad("mu_layout", p.mu_layout, "'uniform' or 'clustered'")
+    if p.uav_start not in ("random", "fixed"):
+        raise _bad("uav_start", p.uav_start, "'random' or 'fixed'")
+    for name in _POSITIVE:
+        v = getattr(p, name)
+        if not (math.isfinite(v) and v > 0):
+            raise _bad(name, v, "a finite value > 0")
+    for name in _NONNEG:
+        v = getattr(p, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise _bad(name, v, "a finite value >= 0")
+    for name in _UNIT:
+        v = getattr(p, name)
+        if not 0 <= v <= 1:
+            raise _bad(name, v, "a value in [0, 1]")
+    for lo, hi in _RANGES:
+        if getattr(p, hi) < getattr(p, lo):
+            raise _bad(hi, getattr(p, hi), f">= {lo} = {getattr(p, lo)!r}")
+    if p.deadline_max_s > p.slot_s:
+        raise _bad("deadline_max_s", p.deadline_max_s, f"<= slot_s = {p.slot_s} (T_max <= dt)")
+    if not -200 <= p.channel_gain_db <= 0:
+        raise _bad("channel_gain_db", p.channel_gain_db, "[-200, 0] dB")
+    if not -200 <= p.noise_dbm <= 30:
+        raise _bad("noise_dbm", p.noise_dbm, "[-200, 30] dBm")
+    if not -100 <= p.target_gain_db <= 100:
+        raise _bad("target_gain_db", p.target_gain_db, "[-100, 100] dB")
+    # The random start draws distinct cells of a G x G grid (G = start_grid_cells) and
+    # jitters inside each cell by at most (cell - d_min), so cells must be >= 2 d_min.
+    g = start_grid_cells(p.num_uavs)
+    if p.area_side_m / g < 2 * p.d_min_m:
+        raise _bad(
+            "area_side_m",
+            p.area_side_m,
+            f">= {2 * p.d_min_m * g} m to hold {p.num_uavs} UAVs at d_min = {p.d_min_m} m",
+        )
+    if p.uav_start == "fixed":
+        if p.fixed_start_spacing_m < p.d_min_m:
+            raise _bad("fixed_start_spacing_m", p.fixed_start_spacing_m, f">= d_min_m = {p.d_min_m}")
+        side = math.ceil(math.sqrt(p.num_uavs)) * p.fixed_start_spacing_m
+        if side > p.area_side_m:
+            raise _bad(
+                "fixed_start_spacing_m",
+                p.fixed_start_spacing_m,
+                f"<= {p.area_side_m / math.ceil(math.sqrt(p.num_uavs))} m for {p.num_uavs} UAVs",
+            )
+    if p.max_mus_per_uav > p.num_mus:
+        raise _bad("max_mus_per_uav", p.max_mus_per_uav, f"0 (off) or 1..num_mus={p.num_mus}")
+
+
+def start_grid_cells(num_uavs: int) -> int:
+    """Cells per side of the grid used for random UAV starts (static in M)."""
+    return 2 * math.ceil(math.sqrt(num_uavs))
+
+
+def describe(p: EnvParams) -> list[dict[str, Any]]:
+    """One row per field: name, value, unit, source and meaning."""
+    return [
+        {"name": f.name, "value": getattr(p, f.name), **f.metadata}
+        for f in dataclasses.fields(p)
+    ]

@@ -1,0 +1,1 @@
+"""The models of Sec. II, one module each. Equation numbers are the compiled paper's."""
