@@ -224,7 +224,7 @@ def uav_observation(state: EnvState, mu: MUAction, params: EnvParams) -> Array:
     paired with m. Added to the paper's list: the UAV's velocity (it chooses an
     acceleration) and its sensing target's position (it must meet R_min).
     """
-    M, K, X = params.num_uavs, params.num_mus, params.area_side_m
+    M, X = params.num_uavs, params.area_side_m
     serving, offloads = association(mu, params)
     alpha = membership(serving, offloads, params)  # [M, K]
     per_mu = jnp.concatenate(
@@ -236,9 +236,9 @@ def uav_observation(state: EnvState, mu: MUAction, params: EnvParams) -> Array:
         ],
         axis=-1,
     )  # [K, 9]
-    slots = jnp.concatenate(
-        [alpha[..., None], alpha[..., None] * per_mu[None]], axis=-1
-    ).reshape(M, -1)
+    slots = jnp.concatenate([alpha[..., None], alpha[..., None] * per_mu[None]], axis=-1).reshape(
+        M, -1
+    )
     others = jnp.array([[j for j in range(M) if j != m] for m in range(M)], dtype=jnp.int32)
     other_pos = state.uav_pos[others].reshape(M, -1) / X if M > 1 else jnp.zeros((M, 0))
     own = jnp.concatenate(
@@ -275,7 +275,6 @@ def penalty(x: Array, zeta: Array | float, eta: Array | float) -> Array:
 
 def slot_metrics(key: Array, state: EnvState, actions: Actions, params: EnvParams) -> dict:
     """Play one slot's physics: every rate, latency, energy and violation, as a flat dict."""
-    K, M = params.num_mus, params.num_uavs
     task = state.task
     serving, offloads = association(actions.mu, params)
     alpha = membership(serving, offloads, params)  # [M, K]

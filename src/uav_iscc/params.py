@@ -161,15 +161,51 @@ class EnvParams:
         return dataclasses.replace(self, **changes)
 
 
-_POSITIVE = (
-    "area_side_m altitude_m slot_s v_max_mps a_max_mps2 bandwidth_hz mu_power_w radar_duty "
-    "radar_pulse_s r_rad_min_bps radar_power_max_w task_bits_min mu_cpu_max_hz uav_cpu_max_hz "
-    "kappa_mu kappa_uav blade_power_w induced_power_w tip_speed_mps rotor_induced_speed_mps "
-    "rotor_area_m2 air_density_kgpm3 d_th_m cycles_per_bit_min compress_cycles_min "
-    "decompress_cycles_min deadline_min_s rician_k cluster_std_m fixed_start_spacing_m"
-).split()
-_NONNEG = "d_min_m fuselage_drag_ratio rotor_solidity omega varpi k1 k2 gm_mean_speed_mps gm_speed_std_mps gm_dir_std_rad".split()  # noqa: E501
-_UNIT = "gm_mu_speed gm_mu_dir compress_ratio_min compress_ratio_max radar_duty".split()
+_POSITIVE = [
+    "area_side_m",
+    "altitude_m",
+    "slot_s",
+    "v_max_mps",
+    "a_max_mps2",
+    "bandwidth_hz",
+    "mu_power_w",
+    "radar_duty",
+    "radar_pulse_s",
+    "r_rad_min_bps",
+    "radar_power_max_w",
+    "task_bits_min",
+    "mu_cpu_max_hz",
+    "uav_cpu_max_hz",
+    "kappa_mu",
+    "kappa_uav",
+    "blade_power_w",
+    "induced_power_w",
+    "tip_speed_mps",
+    "rotor_induced_speed_mps",
+    "rotor_area_m2",
+    "air_density_kgpm3",
+    "d_th_m",
+    "cycles_per_bit_min",
+    "compress_cycles_min",
+    "decompress_cycles_min",
+    "deadline_min_s",
+    "rician_k",
+    "cluster_std_m",
+    "fixed_start_spacing_m",
+]
+_NONNEG = [
+    "d_min_m",
+    "fuselage_drag_ratio",
+    "rotor_solidity",
+    "omega",
+    "varpi",
+    "k1",
+    "k2",
+    "gm_mean_speed_mps",
+    "gm_speed_std_mps",
+    "gm_dir_std_rad",
+]
+_UNIT = ["gm_mu_speed", "gm_mu_dir", "compress_ratio_min", "compress_ratio_max", "radar_duty"]
 _RANGES = (
     ("task_bits_min", "task_bits_max"),
     ("cycles_per_bit_min", "cycles_per_bit_max"),
@@ -178,7 +214,7 @@ _RANGES = (
     ("compress_ratio_min", "compress_ratio_max"),
     ("deadline_min_s", "deadline_max_s"),
 )
-_CHECKED = tuple(_POSITIVE + _NONNEG + _UNIT) + ("num_uavs", "num_mus")
+_CHECKED = (*_POSITIVE, *_NONNEG, *_UNIT, "num_uavs", "num_mus")
 
 
 def _bad(name: str, value: Any, allowed: str) -> ValueError:
@@ -235,7 +271,9 @@ def validate(p: EnvParams) -> None:
         )
     if p.uav_start == "fixed":
         if p.fixed_start_spacing_m < p.d_min_m:
-            raise _bad("fixed_start_spacing_m", p.fixed_start_spacing_m, f">= d_min_m = {p.d_min_m}")
+            raise _bad(
+                "fixed_start_spacing_m", p.fixed_start_spacing_m, f">= d_min_m = {p.d_min_m}"
+            )
         side = math.ceil(math.sqrt(p.num_uavs)) * p.fixed_start_spacing_m
         if side > p.area_side_m:
             raise _bad(
@@ -255,6 +293,5 @@ def start_grid_cells(num_uavs: int) -> int:
 def describe(p: EnvParams) -> list[dict[str, Any]]:
     """One row per field: name, value, unit, source and meaning."""
     return [
-        {"name": f.name, "value": getattr(p, f.name), **f.metadata}
-        for f in dataclasses.fields(p)
+        {"name": f.name, "value": getattr(p, f.name), **f.metadata} for f in dataclasses.fields(p)
     ]

@@ -10,15 +10,33 @@ _PRESETS: dict[str, dict[str, Any]] = {
     # Sec. IV: M = 5 UAVs, K = 25 MUs spread over the area.
     "default": {"num_uavs": 5, "num_mus": 25},
     # Fig. 11(a): random UAV starts, MUs densely clustered.
-    "s1-random": {"num_uavs": 3, "num_mus": 15, "uav_start": "random", "mu_layout": "clustered",
-                  "num_clusters": 1, "cluster_std_m": 80.0},
+    "s1-random": {
+        "num_uavs": 3,
+        "num_mus": 15,
+        "uav_start": "random",
+        "mu_layout": "clustered",
+        "num_clusters": 1,
+        "cluster_std_m": 80.0,
+    },
     # Fig. 11(b): UAVs start in the lower-left corner, MUs spread out.
     "s2-fixed": {"num_uavs": 3, "num_mus": 15, "uav_start": "fixed", "mu_layout": "uniform"},
     # Fig. 11(c)-(d): large scale; MUs in regions of higher concentration.
-    "s3-random": {"num_uavs": 10, "num_mus": 60, "uav_start": "random", "mu_layout": "clustered",
-                  "num_clusters": 4, "cluster_std_m": 100.0},
-    "s4-fixed": {"num_uavs": 10, "num_mus": 60, "uav_start": "fixed", "mu_layout": "clustered",
-                 "num_clusters": 4, "cluster_std_m": 100.0},
+    "s3-random": {
+        "num_uavs": 10,
+        "num_mus": 60,
+        "uav_start": "random",
+        "mu_layout": "clustered",
+        "num_clusters": 4,
+        "cluster_std_m": 100.0,
+    },
+    "s4-fixed": {
+        "num_uavs": 10,
+        "num_mus": 60,
+        "uav_start": "fixed",
+        "mu_layout": "clustered",
+        "num_clusters": 4,
+        "cluster_std_m": 100.0,
+    },
     # Tiny network for tests and smoke runs.
     "tiny": {"num_uavs": 2, "num_mus": 4, "episode_length": 20},
 }

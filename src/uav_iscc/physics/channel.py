@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from jax import Array
+from jax import Array, lax
 
 from uav_iscc.params import EnvParams
 
@@ -21,7 +21,8 @@ def steering_vector(u: Array, n: int) -> Array:
 
     u: [...] direction cosine -> [..., n] complex.
     """
-    return jnp.exp(1j * jnp.pi * u[..., None] * jnp.arange(n))
+    phase = jnp.pi * u[..., None] * jnp.arange(n)
+    return lax.complex(jnp.cos(phase), jnp.sin(phase))
 
 
 def path_gain(dist2: Array, params: EnvParams) -> Array:
@@ -44,8 +45,8 @@ def mu_uav_geometry(mu_pos: Array, uav_pos: Array, params: EnvParams) -> tuple[A
 
 def complex_normal(key: Array, shape: tuple[int, ...]) -> Array:
     """i.i.d. CN(0, 1) samples."""
-    re_im = jax.random.normal(key, (2, *shape))
-    return (re_im[0] + 1j * re_im[1]) * jnp.sqrt(0.5)
+    re_im = jax.random.normal(key, (2, *shape)) * jnp.sqrt(0.5)
+    return lax.complex(re_im[0], re_im[1])
 
 
 def los_component(u_rx: Array, u_tx: Array, n_rx: int, n_tx: int) -> Array:

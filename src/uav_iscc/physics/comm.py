@@ -15,7 +15,7 @@ from jax import Array
 
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import channel
-from uav_iscc.physics.linalg import inverse_quadratic_form
+from uav_iscc.physics.linalg import abs2, inverse_quadratic_form, norm, outer, scale
 
 
 def dominant_right_singular_vector(H: Array, v0: Array, iterations: int) -> Array:
@@ -25,21 +25,17 @@ def dominant_right_singular_vector(H: Array, v0: Array, iterations: int) -> Arra
     """
     # Broadcast-and-sum rather than einsum: tiny batched matmuls are slow on XLA CPU.
     gram = jnp.sum(jnp.conj(H)[..., :, :, None] * H[..., :, None, :], axis=-3)
-    v = v0 / _norm(v0)
+    v = scale(v0, 1.0 / jnp.maximum(norm(v0), 1e-30))
     for _ in range(iterations):
         v = jnp.sum(gram * v[..., None, :], axis=-1)
-        v = v / jnp.maximum(_norm(v), 1e-30)
+        v = scale(v, 1.0 / jnp.maximum(norm(v), 1e-30))
     return v
-
-
-def _norm(v: Array) -> Array:
-    return jnp.sqrt(jnp.sum(jnp.abs(v) ** 2, axis=-1, keepdims=True))
 
 
 def effective_channels(
     key: Array, mu_pos: Array, uav_pos: Array, serving: Array, params: EnvParams
 ) -> Array:
-    """g_{i,j} = H_{i,j} v_i for every MU i and UAV j: [K, M, W_R] complex.
+    """g_{i,j} = H_{i,j} v_i for every MU i and UAV j, eq. (7) through the precoder: [K, M, W_R].
 
     serving: [K] int, the UAV whose channel fixes MU i's precoder (any valid index for a
     silent MU). Only the serving pair needs its full W_R x W_T fading; for j != serving
@@ -57,52 +53,59 @@ def effective_channels(
     k_serv, k_other = jax.random.split(key)
     idx = jnp.arange(K)
     # Full channel to the serving UAV, eq. (7).
-    h_bar_s = a_r[idx, serving][:, :, None] * jnp.conj(a_t[idx, serving])[:, None, :]
-    h_s = amp[idx, serving][:, None, None] * (
-        c_los * h_bar_s + c_nlos * channel.complex_normal(k_serv, (K, WR, WT))
+    a_rs, a_ts = a_r[idx, serving], a_t[idx, serving]
+    h_s = scale(
+        scale(outer(a_rs, a_ts), c_los)
+        + scale(channel.complex_normal(k_serv, (K, WR, WT)), c_nlos),
+        amp[idx, serving][:, None, None],
     )
-    v = dominant_right_singular_vector(h_s, a_t[idx, serving], params.power_iterations)
-    # Every pair through v_i: LOS part is rank one, a_R (a_T^H v).
+    v = dominant_right_singular_vector(h_s, a_ts, params.power_iterations)
+    g_serv = jnp.sum(h_s * v[:, None, :], axis=-1)  # [K, WR]
+    if M == 1:
+        return g_serv[:, None, :]
+    # Other pairs through v_i: the LOS part is rank one, a_R (a_T^H v); the NLOS part is
+    # a fresh CN(0, I) vector, drawn only for the M - 1 non-serving UAVs.
     los = a_r * jnp.sum(jnp.conj(a_t) * v[:, None, :], axis=-1)[..., None]
-    g = amp[..., None] * (c_los * los + c_nlos * channel.complex_normal(k_other, (K, M, WR)))
-    g_serv = jnp.sum(h_s * v[:, None, :], axis=-1)
-    is_serving = (jnp.arange(M)[None, :] == serving[:, None])[..., None]
+    fresh = channel.complex_normal(k_other, (K, M - 1, WR))
+    j = jnp.arange(M)[None, :]
+    slot = jnp.clip(j - (j > serving[:, None]), 0, M - 2)  # pair (i, j) -> column of `fresh`
+    nlos = jnp.take_along_axis(fresh, slot[..., None], axis=1)
+    g = scale(scale(los, c_los) + scale(nlos, c_nlos), amp[..., None])
+    is_serving = (j == serving[:, None])[..., None]
     return jnp.where(is_serving, g_serv[:, None, :], g)
 
 
-def sic_sinr(
-    g: Array, serving: Array, active: Array, params: EnvParams, extra_cov: Array
-) -> Array:
+def sic_sinr(g: Array, serving: Array, active: Array, params: EnvParams, extra_cov: Array) -> Array:
     """Eqs. (12)-(13) with MMSE-SIC: post-combining SINR of every MU's stream.
 
     g: [K, M, W_R] effective channels; serving: [K] int; active: [K] bool (transmits);
     extra_cov: [M, W_R, W_R] radar interference covariance at each UAV.
     The MMSE combiner w = N^{-1} g gives SINR = P g^H N^{-1} g, with N the covariance of
-    noise, radar echoes, undecoded same-UAV streams and all other-UAV streams.
-    Returns [K]; 0 for inactive MUs.
+    noise, radar, the other UAVs' streams and the same-UAV streams decoded later
+    (weaker channel; ties broken by index). Returns [K]; 0 for inactive MUs.
     """
-    K = params.num_mus
+    M = params.num_uavs
     P = params.mu_power_w
-    idx = jnp.arange(K)
-    g_own = g[idx, serving]  # [K, W]
-    strength = jnp.sum(jnp.abs(g_own) ** 2, axis=-1)
-    same = serving[:, None] == serving[None, :]
-    # i is decoded after k (so interferes with k) when it is weaker; ties by index.
-    later = (strength[None, :] < strength[:, None]) | (
-        (strength[None, :] == strength[:, None]) & (idx[None, :] > idx[:, None])
-    )
-    interferes = active[None, :] & (idx[None, :] != idx[:, None]) & (~same | later)  # [k, i]
-    g_at = jnp.swapaxes(g[:, serving], 0, 1)  # [k, i, W]: MU i's signal at k's UAV
-    weights = P * interferes.astype(g.real.dtype)
-    N = jnp.sum(
-        weights[:, :, None, None] * g_at[..., :, None] * jnp.conj(g_at[..., None, :]), axis=1
-    )
-    N = N + extra_cov[serving] + params.noise_w * jnp.eye(g.shape[-1])
-    sinr = P * inverse_quadratic_form(N, g_own)
-    return jnp.where(active, sinr, 0.0)
+    power = P * active.astype(g.real.dtype)  # [K]
+    g_own = jnp.take_along_axis(g, serving[:, None, None], axis=1)[:, 0]  # [K, W]
+    strength = jnp.sum(abs2(g_own), axis=-1)
+    # Streams of MUs served elsewhere, as received at each UAV m: [M, W, W].
+    foreign = power[:, None] * (serving[:, None] != jnp.arange(M)[None, :])  # [K, M]
+    Q = jnp.sum(foreign[:, :, None, None] * outer(g, g), axis=0)
+    # Same-UAV streams decoded after k: a suffix sum in decoding order (by UAV, then
+    # strongest first), which is O(K W^2) instead of O(K^2 W^2).
+    order = jnp.lexsort((-strength, serving))
+    own_cov = power[:, None, None] * outer(g_own, g_own)
+    sorted_cov = own_cov[order]
+    from_here = jnp.cumsum(sorted_cov[::-1], axis=0)[::-1]  # sum over sorted j >= i
+    s_sorted = serving[order]
+    group_end = jnp.sum(s_sorted[None, :] <= s_sorted[:, None], axis=1)  # first index past group
+    beyond = jnp.concatenate([from_here, jnp.zeros_like(from_here[:1])])[group_end]
+    later = jnp.zeros_like(sorted_cov).at[order].set(from_here - sorted_cov - beyond)
+    N = Q[serving] + later + extra_cov[serving] + params.noise_w * jnp.eye(g.shape[-1])
+    return power * inverse_quadratic_form(N, g_own)
 
 
 def shannon_rate(sinr: Array, params: EnvParams) -> Array:
     """Eq. (14) for a single stream: R = B log2(1 + SINR) in bit/s."""
     return params.bandwidth_hz * jnp.log2(1.0 + sinr)
-

@@ -39,7 +39,8 @@ def decompression_energy(
 def flight_power(speed: Array, params: EnvParams) -> Array:
     """Eq. (34), Zeng 2019's rotary-wing model (the paper's 4 v0^2 read as 4 v0^4).
 
-    P(v) = P1 (1 + 3 v^2/U^2) + 1/2 d0 rho0 s A v^3 + P2 (sqrt(1 + v^4/(4 v0^4)) - v^2/(2 v0^2))^(1/2).
+    P(v) = P1 (1 + 3 v^2/U^2) + 1/2 d0 rho0 s A v^3
+           + P2 (sqrt(1 + v^4/(4 v0^4)) - v^2/(2 v0^2))^(1/2).
     Hover (v = 0) gives P1 + P2.
     """
     v2 = speed**2

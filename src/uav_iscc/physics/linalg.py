@@ -1,13 +1,29 @@
-"""Small Hermitian solves, unrolled over the (static) antenna count.
+"""Small complex helpers and Hermitian solves, unrolled over the (static) antenna count.
 
-Batched LAPACK calls on 4x4 matrices are dominated by per-call overhead on CPU; an
-unrolled Cholesky is plain elementwise arithmetic that XLA fuses and vectorises.
+Batched LAPACK calls on 4x4 matrices are dominated by per-call overhead on CPU, and
+XLA's complex `abs` and division are slow generic paths. Everything here is plain
+real arithmetic on the real and imaginary parts, which XLA fuses and vectorises.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
-from jax import Array
+from jax import Array, lax
+
+
+def abs2(z: Array) -> Array:
+    """|z|^2 without the overflow-guarded hypot of `jnp.abs`."""
+    return z.real**2 + z.imag**2
+
+
+def scale(z: Array, r: Array) -> Array:
+    """Complex z times real r, as two real products."""
+    return lax.complex(z.real * r, z.imag * r)
+
+
+def norm(v: Array) -> Array:
+    """Euclidean norm over the last axis of a complex vector, keepdims."""
+    return jnp.sqrt(jnp.sum(abs2(v), axis=-1, keepdims=True))
 
 
 def inverse_quadratic_form(N: Array, g: Array) -> Array:
@@ -17,27 +33,28 @@ def inverse_quadratic_form(N: Array, g: Array) -> Array:
     Cholesky N = L L^H, then y = L^{-1} g and g^H N^{-1} g = ||y||^2.
     """
     n = N.shape[-1]
-    L: list[list[Array | None]] = [[None] * n for _ in range(n)]
+    L: list[list[Array]] = [[jnp.zeros(())] * n for _ in range(n)]
+    inv_diag: list[Array] = []
     for j in range(n):
         d = N[..., j, j].real
         for k in range(j):
-            d = d - jnp.abs(L[j][k]) ** 2  # type: ignore[arg-type]
-        ljj = jnp.sqrt(jnp.maximum(d, 1e-30))
-        L[j][j] = ljj
+            d = d - abs2(L[j][k])
+        inv = lax.rsqrt(jnp.maximum(d, 1e-30))
+        inv_diag.append(inv)
         for i in range(j + 1, n):
             s = N[..., i, j]
             for k in range(j):
-                s = s - L[i][k] * jnp.conj(L[j][k])  # type: ignore[operator]
-            L[i][j] = s / ljj
+                s = s - L[i][k] * jnp.conj(L[j][k])
+            L[i][j] = scale(s, inv)
     quad = jnp.zeros(g.shape[:-1], dtype=g.real.dtype)
     ys: list[Array] = []
     for i in range(n):
         s = g[..., i]
         for k in range(i):
-            s = s - L[i][k] * ys[k]  # type: ignore[operator]
-        y = s / L[i][i]
+            s = s - L[i][k] * ys[k]
+        y = scale(s, inv_diag[i])
         ys.append(y)
-        quad = quad + jnp.abs(y) ** 2
+        quad = quad + abs2(y)
     return quad
 
 

@@ -15,7 +15,7 @@ from jax import Array
 
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import channel
-from uav_iscc.physics.linalg import inverse_quadratic_form, outer
+from uav_iscc.physics.linalg import inverse_quadratic_form, outer, scale
 
 
 def target_direction(uav_pos: Array, target_pos: Array, params: EnvParams) -> tuple[Array, Array]:
@@ -33,13 +33,15 @@ def echo_signature(uav_pos: Array, target_pos: Array, params: EnvParams) -> Arra
     W = params.uav_antennas
     d2, u = target_direction(uav_pos, target_pos, params)
     amp = jnp.sqrt(params.target_gain) * channel.path_gain(d2, params) * jnp.sqrt(W)
-    return amp[:, None] * channel.steering_vector(u, W)
+    return scale(channel.steering_vector(u, W), amp[:, None])
 
 
 def beam_direction(uav_pos: Array, target_pos: Array, params: EnvParams) -> Array:
     """Unit radar beam a(u_m)/sqrt(W_R) towards each target: [M, W_R]."""
     _, u = target_direction(uav_pos, target_pos, params)
-    return channel.steering_vector(u, params.uav_antennas) / jnp.sqrt(params.uav_antennas)
+    return scale(
+        channel.steering_vector(u, params.uav_antennas), 1.0 / jnp.sqrt(params.uav_antennas)
+    )
 
 
 def clutter_signatures(uav_pos: Array, beams: Array, params: EnvParams) -> Array:
@@ -56,7 +58,7 @@ def clutter_signatures(uav_pos: Array, beams: Array, params: EnvParams) -> Array
     a_tx = channel.steering_vector(-u_m, W)  # direction of m seen at i
     gain_tx = jnp.sum(jnp.conj(a_tx) * beams[None, :, :], axis=-1)  # a_T^H w_i
     amp = jnp.sqrt(channel.path_gain(d2, params)) * (1.0 - jnp.eye(M))
-    return (amp * gain_tx)[..., None] * a_rx
+    return (amp * gain_tx)[..., None] * a_rx  # complex gain times steering
 
 
 def sensing_sinr(power: Array, echo: Array, clutter: Array, params: EnvParams) -> Array:
@@ -70,7 +72,7 @@ def sensing_sinr(power: Array, echo: Array, clutter: Array, params: EnvParams) -
 
 def _clutter_plus_noise(power: Array, clutter: Array, params: EnvParams) -> Array:
     """Eq. (17): R_m = sum_i P_i c_mi c_mi^H + sigma^2 I -> [M, W, W]."""
-    R = jnp.sum(power[None, :, None, None] * outer(clutter, clutter), axis=1)
+    R = jnp.sum(scale(outer(clutter, clutter), power[None, :, None, None]), axis=1)
     return R + params.noise_w * jnp.eye(params.uav_antennas)
 
 
@@ -103,8 +105,8 @@ def received_radar_signals(power: Array, echo: Array, clutter: Array) -> Array:
 
     Source 0 is the UAV's own target echo, sources 1..M the other UAVs' direct signals.
     """
-    own = jnp.sqrt(power)[:, None, None] * echo[:, None, :]
-    others = jnp.sqrt(power)[None, :, None] * clutter
+    own = scale(echo[:, None, :], jnp.sqrt(power)[:, None, None])
+    others = scale(clutter, jnp.sqrt(power)[None, :, None])
     return jnp.concatenate([own, others], axis=1)
 
 

@@ -1,0 +1,1 @@
+"""Policies and trainers: heuristics, MAPPO variants, MADDPG."""

@@ -1,0 +1,59 @@
+"""Roll out a policy for whole episodes and summarise the paper's metrics."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from uav_iscc import env
+from uav_iscc.algos.heuristics import Policy
+from uav_iscc.params import EnvParams
+
+
+def run_episode(key: Array, params: EnvParams, policy: Policy) -> tuple[dict, dict]:
+    """One episode under `policy` (two phases per slot). Returns (per-slot info, trajectory).
+
+    Every info entry gets a leading time axis T; the trajectory holds positions [T+1, ...].
+    """
+    k_reset, k_run = jax.random.split(key)
+    _, state = env.reset(k_reset, params)
+
+    def slot(state: env.EnvState, k: Array) -> tuple[env.EnvState, tuple[dict, dict]]:
+        k_mu, k_uav, k_env = jax.random.split(k, 3)
+        mu = policy.mu(k_mu, state, params)
+        uav = policy.uav(k_uav, state, mu, params)
+        _, nxt, _, _, info = env.step_env(k_env, state, env.Actions(mu, uav), params)
+        return nxt, (info, {"uav_pos": nxt.uav_pos, "mu_pos": nxt.mu_pos})
+
+    _, (infos, traj) = jax.lax.scan(slot, state, jax.random.split(k_run, params.episode_length))
+    start = {"uav_pos": state.uav_pos[None], "mu_pos": state.mu_pos[None]}
+    traj = {k: jnp.concatenate([start[k], v]) for k, v in traj.items()}
+    traj["target_pos"] = state.target_pos
+    return infos, traj
+
+
+def summarize(infos: dict[str, Any], params: EnvParams) -> dict[str, float]:
+    """Per-slot averages of the objective and its parts, and violation rates (in %)."""
+    i = {k: np.asarray(v) for k, v in infos.items()}
+    return {
+        "weighted_energy_per_slot": float(i["objective"].mean()),
+        "mu_energy_per_slot_J": float(i["e_mu"].sum(-1).mean()),
+        "uav_energy_per_slot_J": float(i["e_uav"].sum(-1).mean()),
+        "uav_flight_energy_per_slot_J": float(i["e_fly"].sum(-1).mean()),
+        "uav_compute_energy_per_slot_J": float((i["e_con"] + i["e_dd"]).sum(-1).mean()),
+        "uav_radar_energy_per_slot_J": float(i["e_rad"].sum(-1).mean()),
+        "mean_latency_s": float(i["latency"].mean()),
+        "latency_violation_pct": 100.0 * float(i["latency_violation"].mean()),
+        "radar_violation_pct": 100.0 * float(i["radar_violation"].mean()),
+        "collisions": int(i["collision"].any(-1).sum()),
+        "boundary_exits": int(i["boundary_violation"].sum()),
+        "total_radar_rate_bps": float(i["r_rad"].sum(-1).mean()),
+        "mean_uplink_rate_Mbps": float((i["rate"].sum() / max(i["offloads"].sum(), 1)) / 1e6),
+        "offload_share_pct": 100.0 * float(i["offloads"].mean()),
+        "mu_reward_per_slot": float(i["reward_mu"].mean()),
+        "uav_reward_per_slot": float(i["reward_uav"].mean()),
+    }

@@ -1,0 +1,41 @@
+"""Figures: UAV trajectories in the style of Fig. 11."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from uav_iscc.params import EnvParams
+
+
+def trajectory_plot(traj: dict[str, Any], params: EnvParams, path: Path, title: str = "") -> Path:
+    """UAV paths (start o, end *), MU start and end positions, and sensing targets."""
+    uav = np.asarray(traj["uav_pos"])  # [T+1, M, 2]
+    mu = np.asarray(traj["mu_pos"])  # [T+1, K, 2]
+    tgt = np.asarray(traj["target_pos"])  # [M, 2]
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    ax.scatter(mu[0, :, 0], mu[0, :, 1], s=12, c="0.6", label="MU start")
+    ax.scatter(mu[-1, :, 0], mu[-1, :, 1], s=12, c="k", marker="x", label="MU end")
+    colors = plt.cm.tab10(np.arange(uav.shape[1]) % 10)
+    for m in range(uav.shape[1]):
+        ax.plot(uav[:, m, 0], uav[:, m, 1], c=colors[m], lw=1.5)
+        ax.scatter(*uav[0, m], c=[colors[m]], marker="o", s=40, edgecolor="k")
+        ax.scatter(*uav[-1, m], c=[colors[m]], marker="*", s=120, edgecolor="k")
+        ax.scatter(*tgt[m], c=[colors[m]], marker="^", s=60, edgecolor="k")
+    ax.plot([], [], "k-", label="UAV path (o start, * end)")
+    ax.scatter([], [], marker="^", c="w", edgecolor="k", label="sensing target")
+    side = float(params.area_side_m)
+    ax.set(xlim=(0, side), ylim=(0, side), xlabel="x (m)", ylabel="y (m)", aspect="equal")
+    ax.set_title(title or f"M={params.num_uavs}, K={params.num_mus}")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
