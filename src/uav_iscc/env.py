@@ -292,7 +292,8 @@ def slot_metrics(key: Array, state: EnvState, actions: Actions, params: EnvParam
     # Uplink with MMSE-SIC, eqs. (7), (11)-(14); radar signals interfere.
     radar_cov = radar.covariance(radar.received_radar_signals(p_rad, echo, clutter))
     g = comm.effective_channels(key, state.mu_pos, state.uav_pos, serving, params)
-    sinr = comm.sic_sinr(g, serving, offloads, params, radar_cov)
+    transmits = offloads & (rho > 0)  # an MU that sends nothing neither interferes nor decodes
+    sinr = comm.sic_sinr(g, serving, transmits, params, radar_cov)
     rate = comm.shannon_rate(sinr, params)
 
     # Edge CPU: requested shares, scaled so each UAV gives at most f_m^max (item 14).
@@ -355,7 +356,7 @@ def slot_metrics(key: Array, state: EnvState, actions: Actions, params: EnvParam
         "overshoot": flight.overshoot,
         "min_uav_distance": jnp.min(dist, axis=1),
         "latency_violation": latency > task.deadline * (1 + 1e-6),
-        "radar_violation": r_rad < params.r_rad_min_bps * (1 - 1e-4),
+        "radar_violation": r_rad < params.r_rad_min_bps * (1 - 1e-3),
         "collision": jnp.min(dist, axis=1) < params.d_min_m,
         "boundary_violation": flight.overshoot > 0,
         "objective": params.omega * jnp.sum(e_uav) + jnp.sum(e_mu),

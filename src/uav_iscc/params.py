@@ -10,7 +10,8 @@ converted to linear SI exactly once, in the properties below.
 
 Sources: "paper" = Table II / Sec. IV text; "Zeng2019" = Y. Zeng et al., "Energy
 minimization for wireless communication with rotary-wing UAV", IEEE TWC 2019;
-"ours" = chosen by this project (see docs/model.md for the reason).
+"AB-MAPPO" = the predecessor paper's mobility settings; "ours" = chosen by this project
+(see docs/model.md for the reason).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ class EnvParams:
         4, "-", "ours", static=True, doc="iterations for the dominant singular vector"
     )
     radar_power_iterations: int = _f(
-        3, "-", "ours", static=True, doc="fixed-point iterations of radar power control"
+        12, "-", "ours", static=True, doc="fixed-point iterations of radar power control"
     )
     max_mus_per_uav: int = _f(0, "-", "ours", static=True, doc="per-UAV cap, 0 = no cap")
 
@@ -69,7 +70,7 @@ class EnvParams:
     cluster_std_m: float = _f(60.0, "m", "ours", doc="std of an MU cluster")
     fixed_start_spacing_m: float = _f(20.0, "m", "ours", doc="grid spacing of 'fixed' starts")
 
-    # ---- Gauss-Markov mobility, eqs. (4)-(5) ----
+    # ---- Gauss-Markov mobility, eqs. (3)-(4) ----
     gm_mu_speed: float = _f(0.5, "-", "AB-MAPPO", doc="speed memory mu_1")
     gm_mu_dir: float = _f(0.5, "-", "AB-MAPPO", doc="direction memory mu_2")
     gm_mean_speed_mps: float = _f(2.0, "m/s", "AB-MAPPO", doc="mean speed v_bar")
@@ -118,9 +119,9 @@ class EnvParams:
     rotor_solidity: float = _f(0.05, "-", "Zeng2019", doc="s")
     air_density_kgpm3: float = _f(1.225, "kg/m^3", "Zeng2019", doc="rho_0")
 
-    # ---- objective and rewards, eqs. (32)-(40) ----
+    # ---- objective (37) and rewards, eqs. (40)-(48) ----
     omega: float = _f(0.001, "-", "paper", doc="weight of UAV energy in the objective")
-    varpi: float = _f(0.001, "-", "ours", doc="weight of e_m in the UAV reward (= omega)")
+    varpi: float = _f(0.001, "-", "paper", doc="weight of e_m in the UAV reward (Table II)")
     k1: float = _f(0.3, "-", "paper", doc="UAV reward energy factor")
     k2: float = _f(0.7, "-", "paper", doc="UAV reward distance factor")
     d_th_m: float = _f(350.0, "m", "paper", doc="UAV-MU distance threshold")
@@ -149,7 +150,7 @@ class EnvParams:
 
     @property
     def radar_snr_threshold(self) -> Any:
-        """Least radar SINR meeting R_min: inverse of eq. (19)."""
+        """Least radar SINR meeting R_min: inverse of eq. (18)."""
         expo = self.r_rad_min_bps * 2.0 * self.radar_pulse_s / self.radar_duty
         return (2.0**expo - 1.0) / (2.0 * self.bandwidth_hz * self.radar_pulse_s)
 

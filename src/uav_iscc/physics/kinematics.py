@@ -21,7 +21,7 @@ class Flight(NamedTuple):
 
     pos: Array  # [M, 2] next position, inside the area
     vel: Array  # [M, 2] next velocity
-    mean_speed: Array  # [M] |average velocity| over the slot, for eq. (34)
+    mean_speed: Array  # [M] distance flown / dt (|average velocity|), for eq. (34)
     overshoot: Array  # [M] distance by which the commanded position left the area
 
 
@@ -41,7 +41,8 @@ def fly(pos: Array, vel: Array, accel: Array, params: EnvParams) -> Flight:
     inside = jnp.clip(wanted, 0.0, params.area_side_m)
     overshoot = jnp.linalg.norm(wanted - inside, axis=-1)
     v_next = jnp.where(wanted != inside, 0.0, v_next)
-    return Flight(inside, v_next, jnp.linalg.norm(v_avg, axis=-1), overshoot)
+    flown = jnp.linalg.norm(inside - pos, axis=-1) / dt  # stopped at an edge: only what is flown
+    return Flight(inside, v_next, flown, overshoot)
 
 
 def pairwise_distance(pos: Array) -> Array:

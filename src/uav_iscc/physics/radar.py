@@ -17,6 +17,8 @@ from uav_iscc.params import EnvParams
 from uav_iscc.physics import channel
 from uav_iscc.physics.linalg import inverse_quadratic_form, outer, scale
 
+RADAR_SINR_MARGIN = 1.02  # power control aims at 1.02 x the SINR threshold
+
 
 def target_direction(uav_pos: Array, target_pos: Array, params: EnvParams) -> tuple[Array, Array]:
     """Squared UAV-target distance [M] and direction cosine at the UAV array [M]."""
@@ -92,7 +94,9 @@ def radar_power(echo: Array, clutter: Array, params: EnvParams) -> Array:
     p_max = params.radar_power_max_w * jnp.ones(params.num_uavs)
     if params.radar_full_power:
         return p_max
-    target = params.radar_snr_threshold
+    # Aim 2% above the threshold: the iteration climbs from below, and under strong clutter
+    # coupling a dozen steps can stop a fraction of a percent short of it.
+    target = params.radar_snr_threshold * RADAR_SINR_MARGIN
     power = jnp.zeros(params.num_uavs)
     for _ in range(params.radar_power_iterations + 1):
         per_watt = inverse_quadratic_form(_clutter_plus_noise(power, clutter, params), echo)

@@ -1,0 +1,1 @@
+"""Action distributions and neural networks shared by the trainers."""

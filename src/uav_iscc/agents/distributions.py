@@ -1,0 +1,101 @@
+"""Action distributions over boxes [low, high], as pure functions of network outputs.
+
+Beta (ATB-/Beta-MAPPO, Chou et al. 2017): alpha, beta = softplus(.) + 1 so the density is
+unimodal; samples live in [0, 1] and map affinely to each action's bounds. Samples and
+log-probs use one shared clamp EPS, so the log-prob stays finite at the bounds.
+Gaussian (Pure-MAPPO): mean from the network, state-independent log-std; the env action
+is the sample clipped to the bounds, the log-prob is that of the unclipped sample.
+Categorical: the association head.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+from jax.scipy.special import betaln, digamma
+
+EPS = 1e-6  # shared clamp of Beta samples in (0, 1)
+
+
+class Beta(NamedTuple):
+    alpha: Array
+    beta: Array
+
+    @staticmethod
+    def from_raw(raw_alpha: Array, raw_beta: Array) -> Beta:
+        """alpha, beta = softplus(.) + 1 (Sec. III-C: only the concave, unimodal case)."""
+        return Beta(jax.nn.softplus(raw_alpha) + 1.0, jax.nn.softplus(raw_beta) + 1.0)
+
+    def sample(self, key: Array) -> Array:
+        """x in [EPS, 1 - EPS]."""
+        return jnp.clip(jax.random.beta(key, self.alpha, self.beta), EPS, 1.0 - EPS)
+
+    def log_prob(self, x: Array) -> Array:
+        """log f(x; alpha, beta) of eq. (60), elementwise, x clamped like the samples."""
+        x = jnp.clip(x, EPS, 1.0 - EPS)
+        return (
+            (self.alpha - 1.0) * jnp.log(x)
+            + (self.beta - 1.0) * jnp.log1p(-x)
+            - betaln(self.alpha, self.beta)
+        )
+
+    def entropy(self) -> Array:
+        a, b = self.alpha, self.beta
+        return (
+            betaln(a, b)
+            - (a - 1.0) * digamma(a)
+            - (b - 1.0) * digamma(b)
+            + (a + b - 2.0) * digamma(a + b)
+        )
+
+    def mean(self) -> Array:
+        return self.alpha / (self.alpha + self.beta)
+
+
+class Gaussian(NamedTuple):
+    mean_: Array
+    log_std: Array
+
+    def sample(self, key: Array) -> Array:
+        return self.mean_ + jnp.exp(self.log_std) * jax.random.normal(key, self.mean_.shape)
+
+    def log_prob(self, x: Array) -> Array:
+        z = (x - self.mean_) * jnp.exp(-self.log_std)
+        return -0.5 * z**2 - self.log_std - 0.5 * jnp.log(2.0 * jnp.pi)
+
+    def entropy(self) -> Array:
+        return jnp.broadcast_to(0.5 + 0.5 * jnp.log(2.0 * jnp.pi) + self.log_std, self.mean_.shape)
+
+    def mean(self) -> Array:
+        return self.mean_
+
+
+class Categorical(NamedTuple):
+    logits: Array
+
+    def sample(self, key: Array) -> Array:
+        return jax.random.categorical(key, self.logits)
+
+    def log_prob(self, x: Array) -> Array:
+        logp = jax.nn.log_softmax(self.logits)
+        return jnp.take_along_axis(logp, x[..., None].astype(jnp.int32), axis=-1)[..., 0]
+
+    def entropy(self) -> Array:
+        logp = jax.nn.log_softmax(self.logits)
+        return -jnp.sum(jnp.exp(logp) * logp, axis=-1)
+
+    def mode(self) -> Array:
+        return jnp.argmax(self.logits, axis=-1)
+
+
+def to_box(x: Array, low: Array, high: Array) -> Array:
+    """Affine map of a [0, 1] Beta sample to [low, high]."""
+    return low + (high - low) * x
+
+
+def from_box(a: Array, low: Array, high: Array) -> Array:
+    """Inverse of `to_box`."""
+    return (a - low) / (high - low)
