@@ -1,19 +1,74 @@
-"""The `uav-iscc` command line."""
+"""The `uav-iscc` command line: demo, train, evaluate."""
 
 from __future__ import annotations
 
 import argparse
+import csv
+import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from uav_iscc import scenarios
 
+EVAL_COLUMNS = [
+    "weighted_energy_per_slot",
+    "mu_energy_per_slot_J",
+    "uav_energy_per_slot_J",
+    "latency_violation_pct",
+    "radar_violation_pct",
+    "collisions",
+    "boundary_exits",
+    "total_radar_rate_bps",
+]
+
+
+def parse_overrides(extra: list[str]) -> tuple[dict[str, str], dict[str, str]]:
+    """`--env.num_mus 30 --train.total_steps 1e5` -> ({'num_mus': '30'}, {'total_steps': ...})."""
+    env_o: dict[str, str] = {}
+    train_o: dict[str, str] = {}
+    it = iter(extra)
+    for tok in it:
+        name, _, value = tok.partition("=")
+        if not value:
+            value = next(it, None)
+            if value is None:
+                raise SystemExit(f"override {tok} needs a value")
+        if name.startswith("--env."):
+            env_o[name[6:]] = value
+        elif name.startswith("--train."):
+            train_o[name[8:]] = value
+        else:
+            raise SystemExit(
+                f"unknown argument {tok!r}; overrides look like --env.X V or --train.X V"
+            )
+    return env_o, train_o
+
+
+def _cast(cls: Any, overrides: dict[str, str]) -> dict[str, Any]:
+    """Cast override strings to the dataclass fields' types."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    out: dict[str, Any] = {}
+    for k, v in overrides.items():
+        if k not in fields:
+            raise SystemExit(f"unknown field {k!r} of {cls.__name__}; allowed: {', '.join(fields)}")
+        default = fields[k].default
+        if isinstance(default, bool):
+            out[k] = v.lower() in ("1", "true", "yes")
+        elif isinstance(default, int):
+            out[k] = int(float(v))
+        elif isinstance(default, float):
+            out[k] = float(v)
+        elif isinstance(default, tuple):
+            out[k] = tuple(int(x) for x in v.split(","))
+        else:
+            out[k] = v
+    return out
+
 
 def _demo(args: argparse.Namespace) -> int:
-    import jax
-
     from uav_iscc import evaluation, plots
     from uav_iscc.algos import heuristics
 
@@ -21,17 +76,15 @@ def _demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    run = jax.jit(evaluation.run_episode, static_argnums=2)
-    infos, traj = run(jax.random.key(args.seed), params, heuristics.get(args.policy))
-    summary = evaluation.summarize(infos, params)
-    elapsed = time.perf_counter() - t0
+    summary, traj = evaluation.evaluate(heuristics.get(args.policy), params, 1, args.seed)
     print(
-        f"scenario {args.scenario} (M={params.num_uavs}, K={params.num_mus}), "
-        f"policy {args.policy}, seed {args.seed}, {params.episode_length} slots, {elapsed:.1f} s"
+        f"scenario {args.scenario} (M={params.num_uavs}, K={params.num_mus}), policy "
+        f"{args.policy}, seed {args.seed}, {params.episode_length} slots, "
+        f"{time.perf_counter() - t0:.1f} s"
     )
     width = max(map(len, summary))
     for k, v in summary.items():
-        print(f"  {k:<{width}}  {v:.4g}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
+        print(f"  {k:<{width}}  {v:.4g}")
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     png = plots.trajectory_plot(
         traj,
@@ -43,7 +96,88 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace, extra: list[str]) -> int:
+    from uav_iscc import training
+    from uav_iscc.algos import mappo
+
+    if args.resume:
+        cfg, params, seed, scenario = training.read_config(Path(args.resume))
+        run_dir = Path(args.resume)
+    else:
+        env_o, train_o = parse_overrides(extra)
+        params = scenarios.get(args.scenario, **_cast(type(scenarios.get(args.scenario)), env_o))
+        cfg = mappo.MAPPOConfig(algo=args.algo, **_cast(mappo.MAPPOConfig, train_o))
+        seed, scenario = args.seed, args.scenario
+        run_dir = Path(
+            args.out or f"runs/{args.algo}-{scenario}-s{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+        )
+    print(
+        f"training {cfg.algo} on {scenario} (M={params.num_uavs}, K={params.num_mus}), seed "
+        f"{seed}: {cfg.num_updates} updates x {cfg.num_envs * cfg.rollout_steps} env steps "
+        f"-> {run_dir}"
+    )
+    t0 = time.perf_counter()
+    try:
+        training.train_run(
+            cfg,
+            params,
+            run_dir,
+            seed,
+            scenario,
+            resume=bool(args.resume),
+            checkpoint_every=args.checkpoint_every,
+            progress=not args.quiet,
+        )
+    except KeyboardInterrupt:
+        return 130
+    print(f"done in {time.perf_counter() - t0:.1f} s: {run_dir}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from uav_iscc import evaluation, plots, training
+    from uav_iscc.algos import heuristics, mappo
+
+    rows: dict[str, dict[str, float]] = {}
+    run_dir = Path(args.run_dir) if args.run_dir else None
+    if run_dir is not None:
+        cfg, params, _, scenario = training.read_config(run_dir)
+        trainer = mappo.make_trainer(cfg, params)
+        import jax
+
+        runner = training.load_checkpoint(run_dir, jax.jit(trainer.init)(jax.random.PRNGKey(0)))
+        policy = mappo.greedy_policy(cfg, params, runner.params)
+        rows[cfg.algo], traj = evaluation.evaluate(policy, params, args.episodes, args.seed)
+        plots.trajectory_plot(
+            traj,
+            params,
+            run_dir / "eval_trajectory.png",
+            f"{scenario}: {cfg.algo} (deterministic), seed {args.seed}",
+        )
+        out = run_dir
+    else:
+        params = scenarios.get(args.scenario)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+    names = args.policy or (["greedy", "random"] if run_dir else ["greedy"])
+    for name in names:
+        rows[name], _ = evaluation.evaluate(heuristics.get(name), params, args.episodes, args.seed)
+    print(f"{args.episodes} episodes, seed {args.seed}, M={params.num_uavs}, K={params.num_mus}")
+    print(evaluation.format_table(rows, EVAL_COLUMNS))
+    with open(out / "evaluation.csv", "w", newline="") as fh:
+        cols = list(next(iter(rows.values())))
+        w = csv.writer(fh)
+        w.writerow(["policy", *cols])
+        for name, r in rows.items():
+            w.writerow([name, *[r[c] for c in cols]])
+    (out / "evaluation.json").write_text(json.dumps(rows, indent=2))
+    print(f"wrote {out / 'evaluation.csv'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from uav_iscc.algos.mappo import ALGOS
+
     p = argparse.ArgumentParser(prog="uav-iscc", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
     d = sub.add_parser("demo", help="one episode under a heuristic policy: summary and plot")
@@ -51,13 +185,31 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--policy", default="greedy")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="runs/demo")
-    d.set_defaults(func=_demo)
+    t = sub.add_parser("train", help="train a MAPPO variant (overrides: --env.X V, --train.X V)")
+    t.add_argument("--algo", default="atb-mappo", choices=ALGOS)
+    t.add_argument("--scenario", default="default", choices=scenarios.names())
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default="")
+    t.add_argument("--resume", default="", metavar="RUN_DIR")
+    t.add_argument("--checkpoint-every", type=int, default=10)
+    t.add_argument("--quiet", action="store_true")
+    e = sub.add_parser("evaluate", help="evaluate a trained run and/or heuristic policies")
+    e.add_argument("run_dir", nargs="?", default="")
+    e.add_argument("--policy", nargs="*", default=None)
+    e.add_argument("--scenario", default="default", choices=scenarios.names())
+    e.add_argument("--episodes", type=int, default=5)
+    e.add_argument("--seed", type=int, default=1000)
+    e.add_argument("--out", default="runs/evaluation")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    args, extra = build_parser().parse_known_args(argv)
+    if args.cmd == "train":
+        return _train(args, extra)
+    if extra:
+        raise SystemExit(f"unrecognized arguments: {' '.join(extra)}")
+    return {"demo": _demo, "evaluate": _evaluate}[args.cmd](args)
 
 
 if __name__ == "__main__":

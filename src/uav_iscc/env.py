@@ -146,7 +146,7 @@ def reset(key: Array, params: EnvParams) -> tuple[Observations, EnvState]:
         uav_vel=jnp.zeros((M, 2)),
         target_pos=(0.1 + 0.8 * jax.random.uniform(k_tgt, (M, 2))) * params.area_side_m,
         mu_pos=initial_mu_positions(k_mu, params),
-        mu_speed=jnp.full((K,), params.gm_mean_speed_mps),
+        mu_speed=jnp.full((K,), params.gm_mean_speed_mps, dtype=jnp.float32),
         mu_dir=direction,
         mu_mean_dir=direction,
         task=task,

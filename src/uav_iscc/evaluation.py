@@ -57,3 +57,33 @@ def summarize(infos: dict[str, Any], params: EnvParams) -> dict[str, float]:
         "mu_reward_per_slot": float(i["reward_mu"].mean()),
         "uav_reward_per_slot": float(i["reward_uav"].mean()),
     }
+
+
+def evaluate(policy: Policy, params: EnvParams, episodes: int, seed: int) -> tuple[dict, dict]:
+    """`episodes` seeded episodes at once (vmapped). Returns (summary, first trajectory).
+
+    The same seed gives every policy the same initial states, targets and task draws
+    up to the policies' own influence on the environment.
+    """
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    run = jax.jit(jax.vmap(run_episode, in_axes=(0, None, None)), static_argnums=2)
+    infos, traj = run(keys, params, policy)
+    first = jax.tree_util.tree_map(lambda x: x[0], traj)
+    return summarize(infos, params), first
+
+
+def format_table(rows: dict[str, dict[str, float]], columns: list[str] | None = None) -> str:
+    """A fixed-width text table: one row per policy, one column per metric."""
+    columns = columns or list(next(iter(rows.values())))
+    w0 = max(len("policy"), *map(len, rows))
+    widths = [max(len(c), 10) for c in columns]
+    head = (
+        "policy".ljust(w0)
+        + "  "
+        + "  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))
+    )
+    lines = [head, "-" * len(head)]
+    for name, r in rows.items():
+        cells = [f"{r[c]:.4g}".rjust(w) for c, w in zip(columns, widths, strict=True)]
+        lines.append(name.ljust(w0) + "  " + "  ".join(cells))
+    return "\n".join(lines)

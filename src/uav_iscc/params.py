@@ -56,7 +56,7 @@ class EnvParams:
         4, "-", "ours", static=True, doc="iterations for the dominant singular vector"
     )
     radar_power_iterations: int = _f(
-        12, "-", "ours", static=True, doc="fixed-point iterations of radar power control"
+        16, "-", "ours", static=True, doc="fixed-point iterations of radar power control"
     )
     max_mus_per_uav: int = _f(0, "-", "ours", static=True, doc="per-UAV cap, 0 = no cap")
 
@@ -153,13 +153,6 @@ class EnvParams:
         """Least radar SINR meeting R_min: inverse of eq. (18)."""
         expo = self.r_rad_min_bps * 2.0 * self.radar_pulse_s / self.radar_duty
         return (2.0**expo - 1.0) / (2.0 * self.bandwidth_hz * self.radar_pulse_s)
-
-    def replace(self, **changes: Any) -> EnvParams:
-        """A copy with `changes` applied (validated)."""
-        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
-        if unknown:
-            raise ValueError(f"unknown EnvParams field(s): {sorted(unknown)}")
-        return dataclasses.replace(self, **changes)
 
 
 _POSITIVE = [
@@ -284,6 +277,19 @@ def validate(p: EnvParams) -> None:
             )
     if p.max_mus_per_uav > p.num_mus:
         raise _bad("max_mus_per_uav", p.max_mus_per_uav, f"0 (off) or 1..num_mus={p.num_mus}")
+
+
+def _replace(self: EnvParams, **changes: Any) -> EnvParams:
+    """A copy with `changes` applied and validated; unknown fields raise ValueError."""
+    unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+    if unknown:
+        allowed = ", ".join(f.name for f in dataclasses.fields(self))
+        raise ValueError(f"unknown EnvParams field(s) {sorted(unknown)}; allowed: {allowed}")
+    return dataclasses.replace(self, **changes)
+
+
+# flax.struct.dataclass installs its own `replace`; ours adds the unknown-field check.
+EnvParams.replace = _replace  # type: ignore[method-assign]
 
 
 def start_grid_cells(num_uavs: int) -> int:

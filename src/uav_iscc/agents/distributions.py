@@ -18,6 +18,28 @@ from jax import Array
 from jax.scipy.special import betaln, digamma
 
 EPS = 1e-6  # shared clamp of Beta samples in (0, 1)
+GAMMA_ROUNDS = 4  # Marsaglia-Tsang proposals per gamma sample
+
+
+def gamma_ge1(key: Array, alpha: Array, rounds: int = GAMMA_ROUNDS) -> Array:
+    """Gamma(alpha, 1) samples for alpha >= 1 by Marsaglia-Tsang with a fixed number of rounds.
+
+    Each round accepts with probability >= 0.95 at alpha = 1 (more for larger alpha), so
+    all `rounds` reject with probability <= 0.05^rounds (6e-6 for 4 rounds); the last
+    proposal is then used. `jax.random.gamma` is exact but its per-element while loop costs
+    seconds of compile time per call site on CPU; this is plain elementwise arithmetic.
+    """
+    d = alpha - 1.0 / 3.0
+    c = 1.0 / jnp.sqrt(9.0 * d)
+    k_x, k_u = jax.random.split(key)
+    x = jax.random.normal(k_x, (rounds, *alpha.shape))
+    u = jax.random.uniform(k_u, (rounds, *alpha.shape), minval=1e-12)
+    v = (1.0 + c * x) ** 3
+    safe_v = jnp.maximum(v, 1e-12)
+    ok = (v > 0) & (jnp.log(u) < 0.5 * x**2 + d - d * safe_v + d * jnp.log(safe_v))
+    first = jnp.argmax(jnp.concatenate([ok[:-1], jnp.ones_like(ok[:1])], axis=0), axis=0)
+    v_pick = jnp.take_along_axis(safe_v, first[None], axis=0)[0]
+    return d * v_pick
 
 
 class Beta(NamedTuple):
@@ -31,7 +53,13 @@ class Beta(NamedTuple):
 
     def sample(self, key: Array) -> Array:
         """x in [EPS, 1 - EPS]."""
-        return jnp.clip(jax.random.beta(key, self.alpha, self.beta), EPS, 1.0 - EPS)
+        k_a, k_b = jax.random.split(key)
+        g_a = gamma_ge1(
+            k_a,
+            jnp.broadcast_to(self.alpha, jnp.broadcast_shapes(self.alpha.shape, self.beta.shape)),
+        )
+        g_b = gamma_ge1(k_b, jnp.broadcast_to(self.beta, g_a.shape))
+        return jnp.clip(g_a / (g_a + g_b), EPS, 1.0 - EPS)
 
     def log_prob(self, x: Array) -> Array:
         """log f(x; alpha, beta) of eq. (60), elementwise, x clamped like the samples."""

@@ -103,7 +103,10 @@ def sic_sinr(g: Array, serving: Array, active: Array, params: EnvParams, extra_c
     beyond = jnp.concatenate([from_here, jnp.zeros_like(from_here[:1])])[group_end]
     later = jnp.zeros_like(sorted_cov).at[order].set(from_here - sorted_cov - beyond)
     N = Q[serving] + later + extra_cov[serving] + params.noise_w * jnp.eye(g.shape[-1])
-    return power * inverse_quadratic_form(N, g_own)
+    # Interference cannot raise the SINR above the noise-only value; the clamp keeps that
+    # invariant where float32 Cholesky loses the noise floor (interference > ~60 dB).
+    bound = strength / params.noise_w
+    return power * jnp.minimum(inverse_quadratic_form(N, g_own), bound)
 
 
 def shannon_rate(sinr: Array, params: EnvParams) -> Array:

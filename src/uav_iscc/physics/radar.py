@@ -15,9 +15,7 @@ from jax import Array
 
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import channel
-from uav_iscc.physics.linalg import inverse_quadratic_form, outer, scale
-
-RADAR_SINR_MARGIN = 1.02  # power control aims at 1.02 x the SINR threshold
+from uav_iscc.physics.linalg import abs2, inverse_quadratic_form, outer, scale
 
 
 def target_direction(uav_pos: Array, target_pos: Array, params: EnvParams) -> tuple[Array, Array]:
@@ -69,7 +67,14 @@ def sensing_sinr(power: Array, echo: Array, clutter: Array, params: EnvParams) -
     power: [M] W, echo: [M, W], clutter: [M, M, W] per unit power -> [M].
     R_m = sum_i P_i c_mi c_mi^H + sigma^2 I (communication removed by SIC first).
     """
-    return power * inverse_quadratic_form(_clutter_plus_noise(power, clutter, params), echo)
+    return power * _per_watt_sinr(power, echo, clutter, params)
+
+
+def _per_watt_sinr(power: Array, echo: Array, clutter: Array, params: EnvParams) -> Array:
+    """e^H R^{-1} e under the others' clutter, clamped to the clutter-free e^H e / sigma^2
+    (float32 Cholesky loses the noise floor when clutter is > ~60 dB above it)."""
+    quad = inverse_quadratic_form(_clutter_plus_noise(power, clutter, params), echo)
+    return jnp.minimum(quad, jnp.sum(abs2(echo), axis=-1) / params.noise_w)
 
 
 def _clutter_plus_noise(power: Array, clutter: Array, params: EnvParams) -> Array:
@@ -94,12 +99,10 @@ def radar_power(echo: Array, clutter: Array, params: EnvParams) -> Array:
     p_max = params.radar_power_max_w * jnp.ones(params.num_uavs)
     if params.radar_full_power:
         return p_max
-    # Aim 2% above the threshold: the iteration climbs from below, and under strong clutter
-    # coupling a dozen steps can stop a fraction of a percent short of it.
-    target = params.radar_snr_threshold * RADAR_SINR_MARGIN
+    target = params.radar_snr_threshold
     power = jnp.zeros(params.num_uavs)
     for _ in range(params.radar_power_iterations + 1):
-        per_watt = inverse_quadratic_form(_clutter_plus_noise(power, clutter, params), echo)
+        per_watt = _per_watt_sinr(power, echo, clutter, params)
         power = jnp.minimum(p_max, target / jnp.maximum(per_watt, 1e-30))
     return power
 

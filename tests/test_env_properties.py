@@ -1,0 +1,312 @@
+"""Property tests of one environment slot and of rollouts (hypothesis).
+
+Random valid actions with their bounds included (rho, eta in {0, 1} or uniform; assoc in
+0..M; accelerations beyond a_max; CPU shares in [0, 1], all zeros included) and random
+positions, including the degenerate ones: a UAV exactly above an MU or above its target,
+UAVs on the corners and edges of the area, two UAVs at the same point. Invariants: every
+output finite, energies, latencies and rates >= 0, ||v|| <= v_max, everything inside
+[0, X]^2, rewards <= 0 with the bounds the penalty structure implies.
+
+One jitted `step` for one fixed tiny shape (M = 2, K = 3, 2x2 antennas); hypothesis feeds
+it numpy arrays of fixed dtype, so it compiles once.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from uav_iscc import env
+from uav_iscc.params import EnvParams
+from uav_iscc.physics.compute import Task
+
+P = EnvParams(num_uavs=2, num_mus=3, uav_antennas=2, mu_antennas=2, episode_length=20)
+M, K = P.num_uavs, P.num_mus
+X, V_MAX = P.area_side_m, P.v_max_mps
+
+_STEP = jax.jit(env.step)
+_RESET = jax.jit(env.reset)
+
+ENERGIES = ("e_loc", "e_dc", "e_off", "e_mu", "e_fly", "e_con", "e_dd", "e_rad", "e_uav")
+LATENCIES = ("t_loc", "t_dc", "t_off", "t_dd", "t_com", "latency")
+
+
+def strong(tree):
+    """Same values with the non-weak dtypes `step` returns (avoids a second compile)."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(np.asarray(x)), tree)
+
+
+def f32(x):
+    return jnp.asarray(np.asarray(x, np.float32))
+
+
+# --------------------------------------------------------------------------- strategies
+
+unit = st.one_of(st.sampled_from([0.0, 1.0]), st.floats(0.0, 1.0))
+coord = st.one_of(st.sampled_from([0.0, X]), st.floats(0.0, X))
+point = st.tuples(coord, coord)
+
+
+def in_range(lo: float, hi: float):
+    return st.one_of(st.sampled_from([lo, hi]), st.floats(lo, hi))
+
+
+@st.composite
+def velocities(draw):
+    speed = draw(st.one_of(st.sampled_from([0.0, V_MAX]), st.floats(0.0, V_MAX)))
+    angle = draw(st.floats(-math.pi, math.pi))
+    v = speed * np.array([math.cos(angle), math.sin(angle)])
+    # cos/sin rounding may lift ||v|| a hair above v_max: keep the state itself valid.
+    return v * min(1.0, V_MAX / max(np.linalg.norm(v), 1e-12))
+
+
+@st.composite
+def states(draw) -> env.EnvState:
+    mu_pos = np.array([draw(point) for _ in range(K)])
+    target = np.array([draw(point) for _ in range(M)])
+    uav = np.zeros((M, 2))
+    for m in range(M):
+        mode = draw(st.sampled_from(["free", "above_mu", "above_target", "corner", "same"]))
+        if mode == "above_mu":
+            uav[m] = mu_pos[draw(st.integers(0, K - 1))]
+        elif mode == "above_target":
+            uav[m] = target[m]
+        elif mode == "corner":
+            uav[m] = draw(st.sampled_from([(0.0, 0.0), (X, 0.0), (0.0, X), (X, X)]))
+        elif mode == "same" and m > 0:
+            uav[m] = uav[m - 1]
+        else:
+            uav[m] = draw(point)
+    task = Task(
+        f32([draw(in_range(P.task_bits_min, P.task_bits_max)) for _ in range(K)]),
+        f32([draw(in_range(P.cycles_per_bit_min, P.cycles_per_bit_max)) for _ in range(K)]),
+        f32([draw(in_range(P.compress_cycles_min, P.compress_cycles_max)) for _ in range(K)]),
+        f32([draw(in_range(P.compress_ratio_min, P.compress_ratio_max)) for _ in range(K)]),
+        f32([draw(in_range(P.deadline_min_s, P.deadline_max_s)) for _ in range(K)]),
+    )
+    last = env.MUAction(
+        jnp.asarray(np.array([draw(st.integers(0, M)) for _ in range(K)], np.int32)),
+        f32([draw(unit) for _ in range(K)]),
+        f32([draw(unit) for _ in range(K)]),
+    )
+    return env.EnvState(
+        t=jnp.asarray(draw(st.integers(0, P.episode_length - 1)), jnp.int32),
+        uav_pos=f32(uav),
+        uav_vel=f32([draw(velocities()) for _ in range(M)]),
+        target_pos=f32(target),
+        mu_pos=f32(mu_pos),
+        mu_speed=f32([draw(st.floats(0.0, 6.0)) for _ in range(K)]),
+        mu_dir=f32([draw(st.floats(-math.pi, math.pi)) for _ in range(K)]),
+        mu_mean_dir=f32([draw(st.floats(-math.pi, math.pi)) for _ in range(K)]),
+        task=task,
+        uav_decompress_cycles=f32(
+            [draw(in_range(P.decompress_cycles_min, P.decompress_cycles_max)) for _ in range(M)]
+        ),
+        last_mu_action=last,
+    )
+
+
+@st.composite
+def actions(draw) -> env.Actions:
+    accel = st.one_of(st.sampled_from([0.0, P.a_max_mps2, -P.a_max_mps2]), st.floats(-60, 60))
+    if draw(st.booleans()):
+        cpu = np.zeros((M, K))  # no CPU granted at all
+    else:
+        cpu = np.array([[draw(unit) for _ in range(K)] for _ in range(M)])
+    return env.Actions(
+        env.MUAction(
+            jnp.asarray(np.array([draw(st.integers(0, M)) for _ in range(K)], np.int32)),
+            f32([draw(unit) for _ in range(K)]),
+            f32([draw(unit) for _ in range(K)]),
+        ),
+        env.UAVAction(f32([[draw(accel), draw(accel)] for _ in range(M)]), f32(cpu)),
+    )
+
+
+def random_actions(rng: np.random.Generator) -> env.Actions:
+    """numpy-drawn actions for rollouts, bounds hit with positive probability."""
+
+    def share(shape):
+        u = rng.uniform(size=shape)
+        return np.where(rng.uniform(size=shape) < 0.2, np.round(u), u)
+
+    return env.Actions(
+        env.MUAction(
+            jnp.asarray(rng.integers(0, M + 1, K).astype(np.int32)), f32(share(K)), f32(share(K))
+        ),
+        env.UAVAction(
+            f32(rng.normal(0.0, 8.0, (M, 2))),
+            f32(np.zeros((M, K)) if rng.uniform() < 0.2 else share((M, K))),
+        ),
+    )
+
+
+# --------------------------------------------------------------------------- invariants
+
+
+def check_slot(state, acts, out):
+    """Invariants of one slot; `state`, `acts` are the inputs, `out` step's outputs."""
+    obs, nxt, rew, done, info = jax.tree_util.tree_map(np.asarray, out)
+    for name, v in info.items():
+        assert np.all(np.isfinite(v)), name
+    for leaf in (*obs, *rew):
+        assert np.all(np.isfinite(leaf))
+    for leaf in jax.tree_util.tree_leaves(nxt):
+        assert np.all(np.isfinite(leaf))
+    for name in (*ENERGIES, *LATENCIES, "rate", "r_rad", "p_rad", "f_mu", "f_edge"):
+        assert np.all(info[name] >= 0), (name, info[name])
+    assert np.all(info["p_rad"] <= P.radar_power_max_w * (1 + 1e-6))
+    assert np.all(info["f_mu"] <= P.mu_cpu_max_hz * (1 + 1e-6))
+    # Each UAV grants at most f_m^max over its MUs (eq. (37g)).
+    assert np.all(info["alpha"] @ info["f_edge"] <= P.uav_cpu_max_hz * (1 + 1e-5))
+    # Kinematics: ||v|| <= v_max, positions inside the area (UAVs and MUs).
+    assert np.all(np.linalg.norm(nxt.uav_vel, axis=-1) <= V_MAX + 1e-4)
+    assert np.all(info["uav_speed"] <= V_MAX + 1e-4)
+    assert np.all((nxt.uav_pos >= 0) & (nxt.uav_pos <= X))
+    assert np.all((nxt.mu_pos >= 0) & (nxt.mu_pos <= X))
+    assert np.all(nxt.mu_speed >= 0)
+    # Unassociated MUs compute locally: nothing offloaded, nothing sent.
+    assoc = np.asarray(acts.mu.assoc)
+    local = assoc == 0
+    assert np.all(info["rho"][local] == 0) and np.all(info["e_off"][local] == 0)
+    assert np.all(info["alpha"][:, local] == 0)
+    assert np.all(info["alpha"].sum(axis=0) <= 1)  # at most one UAV per MU
+    limit = np.asarray(state.task.deadline, np.float64) * (1 + 1e-6)
+    clear = np.abs(info["latency"] - limit) > 1e-5 * limit  # away from the float tie
+    assert np.all(info["latency_violation"][clear] == (info["latency"] > limit)[clear])
+    # Rewards <= 0. MU, eq. (40): the latency penalty lies in [1, 2), so
+    # -2 base < r_k <= -base with base = omega sum_m alpha e_m + e_k >= 0.
+    base = P.omega * (info["alpha"].T @ info["e_uav"]) + info["e_mu"]
+    assert np.all(rew.mu <= -base * (1 - 1e-5) + 1e-9)
+    assert np.all(rew.mu >= -2 * base * (1 + 1e-5) - 1e-9)
+    # UAV, eq. (44): every penalty factor is >= 1 and P_dist >= 1, so r_m <= -k2.
+    assert np.all(rew.uav <= -P.k2 * (1 - 1e-5))
+    assert np.all(rew.mu <= 0) and np.all(rew.uav <= 0)
+    # Auto-reset bookkeeping.
+    t = int(state.t)
+    assert bool(done) == (t == P.episode_length - 1)
+    assert int(nxt.t) == (t + 1) % P.episode_length
+
+
+# --------------------------------------------------------------------------- properties
+
+
+def _fixed_state(uav, mu, target, vel, t=0) -> env.EnvState:
+    return env.EnvState(
+        t=jnp.asarray(t, jnp.int32),
+        uav_pos=f32(uav),
+        uav_vel=f32(vel),
+        target_pos=f32(target),
+        mu_pos=f32(mu),
+        mu_speed=f32([0.0, 6.0, 2.0]),
+        mu_dir=f32([0.0, math.pi / 4, -math.pi]),
+        mu_mean_dir=f32([0.0, math.pi / 4, -math.pi]),
+        task=Task(
+            f32([P.task_bits_max] * K),
+            f32([P.cycles_per_bit_max] * K),
+            f32([P.compress_cycles_max] * K),
+            f32([P.compress_ratio_min] * K),
+            f32([P.deadline_min_s] * K),
+        ),
+        uav_decompress_cycles=f32([P.decompress_cycles_max] * M),
+        last_mu_action=env.MUAction(jnp.zeros(K, jnp.int32), f32([0.0] * K), f32([0.0] * K)),
+    )
+
+
+def _fixed_actions(assoc, rho, eta, accel, cpu) -> env.Actions:
+    return env.Actions(
+        env.MUAction(jnp.asarray(np.array(assoc, np.int32)), f32(rho), f32(eta)),
+        env.UAVAction(f32(accel), f32(cpu)),
+    )
+
+
+_C = V_MAX / math.sqrt(2)
+DEGENERATE = {
+    # Both UAVs at the same point, right above MU 0 and above both targets; all offload
+    # everything to UAV 0, which grants no CPU at all.
+    "same_point_above_mu_and_target": (
+        _fixed_state([(300, 300)] * 2, [(300, 300), (300, 300), (0, 0)], [(300, 300)] * 2,
+                     [(0, 0), (0, 0)]),
+        _fixed_actions([1, 1, 1], [1, 1, 1], [1, 1, 0], [(0, 0), (0, 0)], np.zeros((M, K))),
+    ),
+    # Corners, at full speed outwards, accelerating far beyond a_max outwards.
+    "corners_flying_out": (
+        _fixed_state([(0, 0), (X, X)], [(0, 0), (X, X), (0, X)], [(0, 0), (X, X)],
+                     [(-_C, -_C), (_C, _C)]),
+        _fixed_actions([1, 2, 0], [0.5, 1, 1], [0, 1, 1], [(-60, -60), (60, 60)],
+                       np.ones((M, K))),
+    ),
+    # On an edge, last slot of the episode (auto-reset), everyone local, MU at a corner.
+    "edge_last_slot_all_local": (
+        _fixed_state([(X, 500), (0, 500)], [(X, 0), (X, 500), (0, 500)], [(X, 500), (0, 0)],
+                     [(V_MAX, 0), (0, -V_MAX)], t=P.episode_length - 1),
+        _fixed_actions([0, 0, 0], [1, 0, 1], [1, 1, 0], [(5, 0), (0, -5)], np.ones((M, K))),
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(DEGENERATE))
+def test_degenerate_slots(case):
+    state, acts = DEGENERATE[case]
+    for seed in (0, 1):
+        check_slot(state, acts, _STEP(jax.random.PRNGKey(seed), state, acts, P))
+
+
+@settings(max_examples=60, deadline=None)
+@given(state=states(), acts=actions(), seed=st.integers(0, 2**31 - 1))
+def test_one_slot_invariants(state, acts, seed):
+    out = _STEP(jax.random.PRNGKey(seed), state, acts, P)
+    check_slot(state, acts, out)
+
+
+@settings(max_examples=60, deadline=None)
+@given(state=states(), acts=actions(), seed=st.integers(0, 2**31 - 1))
+def test_one_slot_geometry_is_what_was_drawn(state, acts, seed):
+    """Collision and boundary flags agree with the geometry after the move."""
+    _, _, _, _, info = _STEP(jax.random.PRNGKey(seed), state, acts, P)
+    info = jax.tree_util.tree_map(np.asarray, info)
+    pos = np.asarray(state.uav_pos, np.float64)
+    vel = np.asarray(state.uav_vel, np.float64)
+    # Flown position before the edge clip (independent recomputation of eq. (31)).
+    a = np.asarray(acts.uav.accel, np.float64)
+    a = a * np.minimum(1.0, P.a_max_mps2 / np.maximum(np.linalg.norm(a, axis=-1), 1e-12))[:, None]
+    v1 = vel + a * P.slot_s
+    v1 = v1 * np.minimum(1.0, V_MAX / np.maximum(np.linalg.norm(v1, axis=-1), 1e-12))[:, None]
+    wanted = pos + 0.5 * (vel + v1) * P.slot_s
+    over = np.linalg.norm(wanted - np.clip(wanted, 0, X), axis=-1)
+    np.testing.assert_allclose(info["overshoot"], over, atol=2e-3)
+    inside = np.clip(wanted, 0, X)
+    gap = np.linalg.norm(inside[0] - inside[1])
+    if abs(gap - P.d_min_m) > 1e-2:
+        np.testing.assert_array_equal(info["collision"], [gap < P.d_min_m] * 2)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_rollout_keeps_invariants(seed):
+    """30 slots of random actions from a random reset, through one auto-reset (20 slots)."""
+    key = jax.random.PRNGKey(seed)
+    rng = np.random.default_rng(seed)
+    key, k0 = jax.random.split(key)
+    _, state = _RESET(k0, P)
+    state = strong(state)
+    s = jax.tree_util.tree_map(np.asarray, state)
+    assert int(s.t) == 0
+    assert np.all((s.uav_pos >= 0) & (s.uav_pos <= X))
+    assert np.linalg.norm(s.uav_pos[0] - s.uav_pos[1]) >= P.d_min_m
+    assert np.all((s.target_pos >= 0.1 * X) & (s.target_pos <= 0.9 * X))
+    dones = 0
+    for _ in range(30):
+        key, k = jax.random.split(key)
+        acts = random_actions(rng)
+        out = _STEP(k, state, acts, P)
+        check_slot(state, acts, out)
+        dones += bool(out[3])
+        state = out[1]
+    assert dones == 1

@@ -1,0 +1,303 @@
+"""Latencies, eqs. (19)-(24), DVFS (model notes item 12), energies, eqs. (25)-(30), and the
+rotary-wing propulsion power / energy, eqs. (34)-(35) (model notes item 15)."""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uav_iscc.params import EnvParams
+from uav_iscc.physics import compute, energy
+from uav_iscc.physics.compute import MAX_LATENCY_S, Task
+
+BASE = EnvParams()
+
+
+def _task(**cols: list[float]) -> Task:
+    return Task(*(jnp.asarray(cols[f], jnp.float32) for f in Task._fields))
+
+
+# Three MUs, worked by hand below.
+#   MU0: D = 1e6, C = 1000, J = 200, beta = 0.4, T = 0.8, rho = 0.5, eta = 0.5,
+#        R = 1e7 bit/s, J_m = 100, f_e = 2e9 Hz
+#   MU1: D = 1e6, C = 800, rho = 0 (all local), T = 1.0, R = 0, f_e = 0
+#   MU2: D = 1.5e6, C = 1500, rho = 0, T = 0.7 -> DVFS capped at f_max = 1e9
+TASK = _task(
+    bits=[1e6, 1e6, 1.5e6],
+    cycles_per_bit=[1000.0, 800.0, 1500.0],
+    compress_cycles=[200.0, 150.0, 100.0],
+    ratio=[0.4, 0.3, 0.2],
+    deadline=[0.8, 1.0, 0.7],
+)
+RHO = jnp.array([0.5, 0.0, 0.0])
+ETA = jnp.array([0.5, 0.7, 0.0])
+RATE = jnp.array([1e7, 0.0, 0.0])
+J_UAV = jnp.array([100.0, 100.0, 100.0])
+F_EDGE = jnp.array([2e9, 0.0, 0.0])
+
+
+def _all() -> dict[str, np.ndarray]:
+    f = compute.mu_frequency(TASK, RHO, ETA, BASE)
+    t_loc = compute.local_latency(TASK, RHO, f)
+    t_dc = compute.compression_latency(TASK, RHO, ETA, f)
+    t_off = compute.offload_latency(TASK, RHO, ETA, RATE)
+    t_dd = compute.decompression_latency(TASK, RHO, ETA, J_UAV, F_EDGE)
+    t_com = compute.edge_latency(TASK, RHO, F_EDGE)
+    out = {
+        "f": f,
+        "t_loc": t_loc,
+        "t_dc": t_dc,
+        "t_off": t_off,
+        "t_dd": t_dd,
+        "t_com": t_com,
+        "total": compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com),
+        "tau": compute.transmitted_fraction(RHO, ETA, TASK.ratio),
+        "e_dc": energy.compression_energy(TASK, RHO, ETA, f, BASE),
+        "e_loc": energy.local_energy(TASK, RHO, f, BASE),
+        "e_off": energy.transmit_energy(t_off, BASE),
+        "e_con": energy.edge_compute_energy(TASK, RHO, F_EDGE, BASE),
+        "e_dd": energy.decompression_energy(TASK, RHO, ETA, J_UAV, F_EDGE, BASE),
+    }
+    return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+
+
+@pytest.fixture(scope="module")
+def r() -> dict[str, np.ndarray]:
+    return _all()
+
+
+# --------------------------------------------------------------------------- DVFS
+
+
+def test_dvfs_frequency(r: dict[str, np.ndarray]) -> None:
+    """Model notes item 12: f = min(f_max, D (rho eta J + (1 - rho) C) / T_max).
+    MU0: 1e6 (0.25*200 + 0.5*1000)/0.8 = 1e6 * 550/0.8 = 6.875e8 Hz.
+    MU1: 1e6 * 800 / 1.0 = 8e8 Hz (eta is irrelevant when rho = 0).
+    MU2: 1.5e6 * 1500 / 0.7 = 3.214e9 > 1e9 -> f_max = 1e9 Hz."""
+    np.testing.assert_allclose(r["f"], [6.875e8, 8e8, 1e9], rtol=1e-6)
+
+
+def test_dvfs_meets_deadline_exactly_when_uncapped(r: dict[str, np.ndarray]) -> None:
+    """The least f meeting t_dc + t_loc <= T_max makes it tight: MU0 0.8 s, MU1 1.0 s."""
+    np.testing.assert_allclose((r["t_dc"] + r["t_loc"])[:2], [0.8, 1.0], rtol=1e-6)
+
+
+# --------------------------------------------------------------------------- latencies
+
+
+def test_transmitted_fraction(r: dict[str, np.ndarray]) -> None:
+    """tau = rho (eta beta + 1 - eta): MU0 0.5 (0.5*0.4 + 0.5) = 0.35; rho = 0 -> 0."""
+    np.testing.assert_allclose(r["tau"], [0.35, 0.0, 0.0], atol=1e-7)
+
+
+def test_local_latency_eq19(r: dict[str, np.ndarray]) -> None:
+    """Eq. (19) t_loc = (1 - rho) D C / f: MU0 0.5e9/6.875e8 = 0.727273 s;
+    MU1 (rho = 0 -> D C / f) 8e8/8e8 = 1 s; MU2 2.25e9/1e9 = 2.25 s."""
+    np.testing.assert_allclose(r["t_loc"], [0.5e9 / 6.875e8, 1.0, 2.25], rtol=1e-6)
+
+
+def test_compression_latency_eq20(r: dict[str, np.ndarray]) -> None:
+    """Eq. (20) t_dc = rho eta D J / f: MU0 0.25*1e6*200/6.875e8 = 0.0727273 s; rho = 0 -> 0."""
+    np.testing.assert_allclose(r["t_dc"], [5e7 / 6.875e8, 0.0, 0.0], rtol=1e-6)
+
+
+def test_offload_latency_eq21(r: dict[str, np.ndarray]) -> None:
+    """Eq. (21) t_off = tau D / R: MU0 0.35e6/1e7 = 0.035 s; rho = 0 sends nothing -> 0 s even
+    at R = 0."""
+    np.testing.assert_allclose(r["t_off"], [0.035, 0.0, 0.0], rtol=1e-6)
+
+
+def test_decompression_latency_eq22(r: dict[str, np.ndarray]) -> None:
+    """Eq. (22) t_dd = rho eta D J_m / f_e: MU0 0.25*1e6*100/2e9 = 0.0125 s."""
+    np.testing.assert_allclose(r["t_dd"], [0.0125, 0.0, 0.0], rtol=1e-6)
+
+
+def test_edge_latency_eq23(r: dict[str, np.ndarray]) -> None:
+    """Eq. (23) t_com = rho D C / f_e: MU0 0.5*1e6*1000/2e9 = 0.25 s."""
+    np.testing.assert_allclose(r["t_com"], [0.25, 0.0, 0.0], rtol=1e-6)
+
+
+def test_total_latency_eq24(r: dict[str, np.ndarray]) -> None:
+    """Eq. (24): t = t_dc + max(t_loc, t_off + t_dd + t_com).
+    MU0: 0.0727273 + max(0.727273, 0.035 + 0.0125 + 0.25 = 0.2975) = 0.8 s; MU1 1 s; MU2 2.25 s."""
+    np.testing.assert_allclose(r["total"], [0.8, 1.0, 2.25], rtol=1e-6)
+
+
+def test_total_latency_edge_branch_dominates() -> None:
+    """Eq. (24) other branch: t_dc = 0.1, t_loc = 0.2, t_off + t_dd + t_com = 0.3 + 0.1 + 0.4
+    -> 0.1 + 0.8 = 0.9 s."""
+    t = compute.total_latency(*map(jnp.array, (0.1, 0.2, 0.3, 0.1, 0.4)))
+    assert float(t) == pytest.approx(0.9, rel=1e-6)
+
+
+# --------------------------------------------------------------------------- energies
+
+
+def test_compression_energy_eq25(r: dict[str, np.ndarray]) -> None:
+    """Eq. (25) e_dc = kappa_1 rho eta D J f^2: MU0 1e-27 * 0.25*1e6*200 * (6.875e8)^2
+    = 5e-20 * 4.7265625e17 = 0.0236328 J."""
+    np.testing.assert_allclose(r["e_dc"], [0.0236328125, 0.0, 0.0], rtol=1e-5)
+
+
+def test_local_energy_eq26(r: dict[str, np.ndarray]) -> None:
+    """Eq. (26) e_loc = kappa_1 (1 - rho) D C f^2: MU0 1e-27 * 5e8 * 4.7265625e17 = 0.236328 J;
+    MU1 1e-27 * 8e8 * (8e8)^2 = 0.512 J; MU2 1e-27 * 2.25e9 * (1e9)^2 = 2.25 J."""
+    np.testing.assert_allclose(r["e_loc"], [0.236328125, 0.512, 2.25], rtol=1e-5)
+
+
+def test_transmit_energy_eq27(r: dict[str, np.ndarray]) -> None:
+    """Eq. (27) e_off = t_off P_k: MU0 0.035 * 0.5 = 0.0175 J; no transmission -> 0."""
+    np.testing.assert_allclose(r["e_off"], [0.0175, 0.0, 0.0], rtol=1e-6)
+
+
+def test_edge_compute_energy_eq29(r: dict[str, np.ndarray]) -> None:
+    """Eq. (29), one MU's term: kappa_2 f_e^2 rho D C = 1e-27 * 4e18 * 5e8 = 2.0 J (MU0)."""
+    np.testing.assert_allclose(r["e_con"], [2.0, 0.0, 0.0], rtol=1e-5)
+
+
+def test_decompression_energy_eq30(r: dict[str, np.ndarray]) -> None:
+    """Eq. (30), one MU's term: kappa_2 f_e^2 rho eta D J_m = 1e-27 * 4e18 * 2.5e7 = 0.1 J (MU0)."""
+    np.testing.assert_allclose(r["e_dd"], [0.1, 0.0, 0.0], rtol=1e-5)
+
+
+def test_mu_energy_eq28(r: dict[str, np.ndarray]) -> None:
+    """Eq. (28) e_k = e_loc + e_dc + e_off: MU0 0.236328 + 0.0236328 + 0.0175 = 0.277461 J."""
+    total = r["e_loc"] + r["e_dc"] + r["e_off"]
+    assert total[0] == pytest.approx(0.2774609375, rel=1e-5)
+
+
+def test_rho_zero_is_all_local() -> None:
+    """rho = 0 (any eta, any rate or edge CPU): t_loc = D C / f, no compression, no transmission,
+    no edge or decompression energy."""
+    task = _task(
+        bits=[1.2e6, 0.6e6],
+        cycles_per_bit=[700.0, 1200.0],
+        compress_cycles=[250.0, 120.0],
+        ratio=[0.3, 0.45],
+        deadline=[0.9, 0.75],
+    )
+    rho, eta = jnp.zeros(2), jnp.array([1.0, 0.4])
+    rate, f_e, j_m = jnp.array([0.0, 5e6]), jnp.array([0.0, 3e9]), jnp.array([80.0, 120.0])
+    f = compute.mu_frequency(task, rho, eta, BASE)
+    # f = D C / T: 8.4e8/0.9 = 9.3333e8 Hz, 7.2e8/0.75 = 9.6e8 Hz (both below 1e9)
+    np.testing.assert_allclose(np.asarray(f), [8.4e8 / 0.9, 9.6e8], rtol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(compute.local_latency(task, rho, f)), [0.9, 0.75], rtol=1e-6
+    )
+    zero = [
+        compute.compression_latency(task, rho, eta, f),
+        compute.offload_latency(task, rho, eta, rate),
+        compute.decompression_latency(task, rho, eta, j_m, f_e),
+        compute.edge_latency(task, rho, f_e),
+        energy.compression_energy(task, rho, eta, f, BASE),
+        energy.edge_compute_energy(task, rho, f_e, BASE),
+        energy.decompression_energy(task, rho, eta, j_m, f_e, BASE),
+    ]
+    for z in zero:
+        np.testing.assert_array_equal(np.asarray(z), 0.0)
+
+
+def test_eta_zero_means_no_compression() -> None:
+    """eta = 0, rho = 1: all data sent uncompressed (tau = 1, t_off = 1e6/2e6 = 0.5 s), no
+    compression or decompression time or energy; zero MU work -> f = 0, t_loc = t_dc = 0."""
+    task = _task(
+        bits=[1e6], cycles_per_bit=[1000.0], compress_cycles=[200.0], ratio=[0.3], deadline=[1.0]
+    )
+    rho, eta = jnp.ones(1), jnp.zeros(1)
+    f = compute.mu_frequency(task, rho, eta, BASE)
+    assert float(f[0]) == 0.0
+    assert float(compute.transmitted_fraction(rho, eta, task.ratio)[0]) == pytest.approx(1.0)
+    assert float(compute.local_latency(task, rho, f)[0]) == 0.0
+    assert float(compute.compression_latency(task, rho, eta, f)[0]) == 0.0
+    assert float(compute.offload_latency(task, rho, eta, jnp.array([2e6]))[0]) == pytest.approx(0.5)
+    f_e, j_m = jnp.array([2e9]), jnp.array([100.0])
+    assert float(energy.decompression_energy(task, rho, eta, j_m, f_e, BASE)[0]) == 0.0
+    assert float(compute.decompression_latency(task, rho, eta, j_m, f_e)[0]) == 0.0
+
+
+# --------------------------------------------------------------------------- safe division
+
+
+def test_safe_div() -> None:
+    """Zero work -> 0 s (even at zero rate); positive work at zero rate -> MAX_LATENCY_S;
+    huge ratios saturate at MAX_LATENCY_S; never inf or NaN. 6/3 = 2."""
+    work = jnp.array([0.0, 0.0, 5.0, 6.0, 1e30])
+    rate = jnp.array([0.0, 4.0, 0.0, 3.0, 1e-10])
+    t = np.asarray(compute.safe_div(work, rate))
+    np.testing.assert_array_equal(t, [0.0, 0.0, MAX_LATENCY_S, 2.0, MAX_LATENCY_S])
+    assert np.all(np.isfinite(t))
+
+
+def test_zero_resources_saturate_latency() -> None:
+    """Offloading with zero rate and zero edge CPU: t_off, t_dd, t_com = MAX_LATENCY_S, finite."""
+    task = _task(
+        bits=[1e6], cycles_per_bit=[1000.0], compress_cycles=[200.0], ratio=[0.3], deadline=[1.0]
+    )
+    rho, eta = jnp.array([0.6]), jnp.array([0.5])
+    z = jnp.zeros(1)
+    for t in (
+        compute.offload_latency(task, rho, eta, z),
+        compute.decompression_latency(task, rho, eta, jnp.array([100.0]), z),
+        compute.edge_latency(task, rho, z),
+    ):
+        assert float(t[0]) == MAX_LATENCY_S
+    total = compute.total_latency(z, z, *(jnp.full(1, MAX_LATENCY_S),) * 3)
+    assert np.isfinite(np.asarray(total)).all()
+
+
+# --------------------------------------------------------------------------- propulsion, eq. (34)
+
+
+def _zeng(v: float) -> float:
+    """Zeng 2019 / eq. (34) written out with the paper's and Zeng's constants."""
+    P1, P2, U, v0, A = 59.03, 79.07, 120.0, 3.6, 0.503
+    d0, rho0, s = 0.6, 1.225, 0.05
+    blade = P1 * (1 + 3 * v**2 / U**2)
+    parasite = 0.5 * d0 * rho0 * s * A * v**3
+    induced = P2 * math.sqrt(math.sqrt(1 + v**4 / (4 * v0**4)) - v**2 / (2 * v0**2))
+    return blade + parasite + induced
+
+
+def test_hover_power_eq34() -> None:
+    """v = 0: P1 + P2 = 59.03 + 79.07 = 138.1 W."""
+    assert float(energy.flight_power(jnp.array(0.0), BASE)) == pytest.approx(138.1, rel=1e-6)
+
+
+def test_flight_power_eq34_at_10_mps() -> None:
+    """v = 10 m/s: blade 59.03 (1 + 300/14400) = 60.2597; parasite 0.5*0.6*1.225*0.05*0.503*1000
+    = 9.24263; induced: v^4/(4 v0^4) = 1e4/671.846 = 14.8844, sqrt(15.8844) = 3.98552,
+    v^2/(2 v0^2) = 3.85802, 79.07 sqrt(0.12750) = 28.234. Total 97.736 W."""
+    got = float(energy.flight_power(jnp.array(10.0), BASE))
+    assert _zeng(10.0) == pytest.approx(97.736, abs=2e-3)
+    assert got == pytest.approx(_zeng(10.0), rel=1e-5)
+
+
+@pytest.mark.parametrize("v", [1.0, 3.6, 5.0, 14.0, 20.0, 28.0])
+def test_flight_power_eq34_vs_formula(v: float) -> None:
+    """Eq. (34) over speeds up to beyond v_max (float64 reference; the induced term cancels
+    badly at high v if written naively in float32)."""
+    got = float(energy.flight_power(jnp.array(v), BASE))
+    assert got == pytest.approx(_zeng(v), rel=1e-5)
+
+
+def test_flight_power_has_interior_minimum() -> None:
+    """Eq. (34) shape (Zeng 2019): the power dips below hover at moderate speed and rises again,
+    P(10) ~ 97.7 W < P(0) = 138.1 W and P(20) > P(10)."""
+    p = np.asarray(energy.flight_power(jnp.array([0.0, 10.0, 20.0]), BASE))
+    assert p[1] < p[0] and p[2] > p[1]
+
+
+def test_flight_energy_eq35() -> None:
+    """Eq. (35) e_fly = p_fly delta_t: delta_t = 2 s at hover -> 276.2 J."""
+    p = BASE.replace(slot_s=2.0)
+    assert float(energy.flight_energy(jnp.array(0.0), p)) == pytest.approx(276.2, rel=1e-6)
+
+
+def test_radar_energy_switch() -> None:
+    """Model notes item 10: P_rad delta_t, switchable. 3 W * 2 s = 6 J; off -> 0."""
+    p = BASE.replace(slot_s=2.0)
+    assert float(energy.radar_energy(jnp.array(3.0), p)) == pytest.approx(6.0)
+    assert float(energy.radar_energy(jnp.array(3.0), p.replace(radar_energy=False))) == 0.0
