@@ -69,31 +69,35 @@ def _cast(cls: Any, overrides: dict[str, str]) -> dict[str, Any]:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from uav_iscc import evaluation, plots
-    from uav_iscc.algos import heuristics
+    """The main job: a short ATB-MAPPO training run, its curves, and an evaluation."""
+    from uav_iscc import plots, training
+    from uav_iscc.algos import mappo
 
     params = scenarios.get(args.scenario)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    summary, traj = evaluation.evaluate(heuristics.get(args.policy), params, 1, args.seed)
+    cfg = mappo.MAPPOConfig(algo=args.algo, total_steps=args.steps)
+    run_dir = Path(args.out)
     print(
-        f"scenario {args.scenario} (M={params.num_uavs}, K={params.num_mus}), policy "
-        f"{args.policy}, seed {args.seed}, {params.episode_length} slots, "
-        f"{time.perf_counter() - t0:.1f} s"
+        f"demo: {cfg.algo} on {args.scenario} (M={params.num_uavs}, K={params.num_mus}) for "
+        f"{cfg.num_updates} updates x {cfg.num_envs * cfg.rollout_steps} env steps -> {run_dir}"
     )
-    width = max(map(len, summary))
-    for k, v in summary.items():
-        print(f"  {k:<{width}}  {v:.4g}")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    png = plots.trajectory_plot(
-        traj,
-        params,
-        out / "trajectory.png",
-        f"{args.scenario}: {args.policy} policy, seed {args.seed}",
+    t0 = time.perf_counter()
+    training.train_run(cfg, params, run_dir, args.seed, args.scenario, progress=not args.quiet)
+    print(f"trained in {time.perf_counter() - t0:.1f} s (compile included)")
+    png = plots.learning_curves(
+        run_dir / "metrics.csv",
+        run_dir / "learning_curves.png",
+        f"{cfg.algo} on {args.scenario}, seed {args.seed}",
     )
-    print(f"wrote {out / 'summary.json'} and {png}")
-    return 0
+    print(f"wrote {png}")
+    eval_args = argparse.Namespace(
+        run_dir=str(run_dir),
+        policy=["greedy", "random"],
+        scenario=args.scenario,
+        episodes=args.episodes,
+        seed=1000,
+        out=str(run_dir),
+    )
+    return _evaluate(eval_args)
 
 
 def _train(args: argparse.Namespace, extra: list[str]) -> int:
@@ -180,11 +184,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(prog="uav-iscc", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
-    d = sub.add_parser("demo", help="one episode under a heuristic policy: summary and plot")
+    d = sub.add_parser("demo", help="the main job: short training run, curves, evaluation")
+    d.add_argument("--algo", default="atb-mappo", choices=ALGOS)
     d.add_argument("--scenario", default="default", choices=scenarios.names())
-    d.add_argument("--policy", default="greedy")
+    d.add_argument("--steps", type=int, default=30_000, help="env steps of training")
+    d.add_argument("--episodes", type=int, default=4, help="evaluation episodes")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="runs/demo")
+    d.add_argument("--quiet", action="store_true")
     t = sub.add_parser("train", help="train a MAPPO variant (overrides: --env.X V, --train.X V)")
     t.add_argument("--algo", default="atb-mappo", choices=ALGOS)
     t.add_argument("--scenario", default="default", choices=scenarios.names())

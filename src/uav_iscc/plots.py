@@ -39,3 +39,28 @@ def trajectory_plot(traj: dict[str, Any], params: EnvParams, path: Path, title: 
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def learning_curves(csv_path: Path, path: Path, title: str = "") -> Path:
+    """MU and UAV reward per slot against env steps, from a run's metrics.csv."""
+    import csv
+
+    with open(csv_path) as fh:
+        rows = list(csv.DictReader(fh))
+    x = np.array([float(r["env_steps"]) for r in rows])
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    panels = [
+        ("charts/reward_mu", "MU reward / slot"),
+        ("charts/reward_uav", "UAV reward / slot"),
+        ("env/objective", "weighted energy / slot"),
+    ]
+    for ax, (key, label) in zip(axes, panels, strict=True):
+        ax.plot(x, [float(r[key]) for r in rows], lw=1.5)
+        ax.set(xlabel="env steps", ylabel=label)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -51,16 +51,23 @@ class Actor(nn.Module):
 
 
 class MLPCritic(nn.Module):
-    """V_i = MLP([global state, own observation]) for each agent i of one type."""
+    """V_i = MLP([global state, own observation]) for each agent i of one type.
+
+    The first layer is split as W_g s + W_o o_i, the same map as a dense layer on the
+    concatenation, so the large global-state product is computed once per sample rather
+    than once per agent.
+    """
 
     hidden: Sequence[int]
 
     @nn.compact
     def __call__(self, global_state: Array, own_obs: Array) -> Array:
-        g = jnp.broadcast_to(
-            global_state[..., None, :], (*own_obs.shape[:-1], global_state.shape[-1])
-        )
-        return MLP(self.hidden, 1)(jnp.concatenate([g, own_obs], axis=-1))[..., 0]
+        init = nn.initializers.orthogonal(jnp.sqrt(2.0))
+        h = nn.Dense(self.hidden[0], kernel_init=init, name="global")(global_state)
+        h = h[..., None, :] + nn.Dense(
+            self.hidden[0], use_bias=False, kernel_init=init, name="own"
+        )(own_obs)
+        return MLP(tuple(self.hidden[1:]), 1)(nn.relu(h))[..., 0]
 
 
 class AttentionCritic(nn.Module):

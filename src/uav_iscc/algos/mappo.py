@@ -40,7 +40,7 @@ class MAPPOConfig:
     num_envs: int = 10
     rollout_steps: int = 200  # one episode per environment per update (Algorithm 1)
     total_steps: int = 60_000  # Table III: 300 episodes x 200 slots
-    epochs: int = 10  # PPO epochs (MAPPO's usual range 5-15)
+    epochs: int = 5  # PPO epochs (MAPPO usual range 5-15; 5 for CPU time)
     num_minibatches: int = 2
     gamma: float = 0.98  # Table III
     gae_lambda: float = 0.95

@@ -1,0 +1,160 @@
+"""Training benchmarks: throughput, wall time of the paper's budget, and learning quality.
+
+    python benchmarks/train_benchmark.py speed   [--scenarios default s4-fixed]
+    python benchmarks/train_benchmark.py budget  [--algo atb-mappo]
+    python benchmarks/train_benchmark.py quality [--seeds 3] [--algos ...] [--out DIR]
+
+speed:   env steps/s with PPO updates included (median over updates after the first).
+budget:  wall time of Table III's budget (300 episodes x 200 slots) on `default`,
+         compile included, through the jitted `make_train` (one call).
+quality: each algorithm trained on `default` for --total-steps over S seeds (vmapped in one
+         call); reports the final training objective and violation rates, then evaluates
+         the deterministic policy of each seed on the same seeded episodes beside the
+         greedy and random heuristics. Curves go to OUT/curves.csv.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from uav_iscc import evaluation, scenarios
+from uav_iscc.algos import heuristics, mappo
+
+
+def speed(args: argparse.Namespace) -> None:
+    for sc in args.scenarios:
+        p = scenarios.get(sc)
+        cfg = mappo.MAPPOConfig(algo=args.algo, num_envs=args.num_envs, total_steps=10**9)
+        tr = mappo.make_trainer(cfg, p)
+        runner = jax.jit(tr.init)(jax.random.PRNGKey(0))
+        upd = jax.jit(tr.update)
+        t0 = time.perf_counter()
+        runner, m = upd(runner)
+        jax.block_until_ready(m)
+        first = time.perf_counter() - t0
+        ts = []
+        for _ in range(args.updates):
+            t0 = time.perf_counter()
+            runner, m = upd(runner)
+            jax.block_until_ready(m)
+            ts.append(time.perf_counter() - t0)
+        steps = cfg.num_envs * cfg.rollout_steps
+        print(
+            json.dumps(
+                {
+                    "scenario": sc,
+                    "algo": args.algo,
+                    "num_envs": cfg.num_envs,
+                    "steps_per_update": steps,
+                    "compile_plus_first_s": first,
+                    "median_update_s": float(np.median(ts)),
+                    "train_steps_per_s": steps / float(np.median(ts)),
+                }
+            ),
+            flush=True,
+        )
+
+
+def budget(args: argparse.Namespace) -> None:
+    p = scenarios.get("default")
+    cfg = mappo.MAPPOConfig(algo=args.algo, num_envs=args.num_envs)
+    t0 = time.perf_counter()
+    train = jax.jit(mappo.make_train(cfg, p))
+    _, metrics = train(jax.random.PRNGKey(0))
+    jax.block_until_ready(metrics)
+    wall = time.perf_counter() - t0
+    print(
+        json.dumps(
+            {
+                "algo": args.algo,
+                "num_envs": cfg.num_envs,
+                "updates": cfg.num_updates,
+                "env_steps": cfg.num_updates * cfg.num_envs * cfg.rollout_steps,
+                "wall_s_including_compile": wall,
+                "final_reward_mu": float(metrics["charts/reward_mu"][-1]),
+                "final_reward_uav": float(metrics["charts/reward_uav"][-1]),
+            }
+        ),
+        flush=True,
+    )
+
+
+def quality(args: argparse.Namespace) -> None:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    p = scenarios.get("default")
+    rows, curves = {}, []
+    for algo in args.algos:
+        cfg = mappo.MAPPOConfig(algo=algo, num_envs=args.num_envs, total_steps=args.total_steps)
+        t0 = time.perf_counter()
+        train = jax.jit(jax.vmap(mappo.make_train(cfg, p)))
+        runners, metrics = train(jax.random.split(jax.random.PRNGKey(args.seed), args.seeds))
+        jax.block_until_ready(metrics)
+        wall = time.perf_counter() - t0
+        m = {k: np.asarray(v) for k, v in metrics.items()}  # [S, U]
+        for s in range(args.seeds):
+            for u in range(cfg.num_updates):
+                curves.append(
+                    {
+                        "algo": algo,
+                        "seed": s,
+                        "update": u + 1,
+                        "env_steps": (u + 1) * cfg.num_envs * cfg.rollout_steps,
+                        **{k: float(v[s, u]) for k, v in m.items()},
+                    }
+                )
+        evals = []
+        for s in range(args.seeds):
+            prm = jax.tree_util.tree_map(lambda x, s=s: x[s], runners.params)
+            pol = mappo.greedy_policy(cfg, p, prm)
+            evals.append(evaluation.evaluate(pol, p, args.eval_episodes, 10_000)[0])
+        keys = evals[0].keys()
+        rows[algo] = {
+            "train_wall_s": wall,
+            **{f"{k}_mean": float(np.mean([e[k] for e in evals])) for k in keys},
+            **{f"{k}_std": float(np.std([e[k] for e in evals])) for k in keys},
+            "train_final_objective_mean": float(m["env/objective"][:, -1].mean()),
+            "train_final_reward_mu_mean": float(m["charts/reward_mu"][:, -1].mean()),
+            "train_final_reward_uav_mean": float(m["charts/reward_uav"][:, -1].mean()),
+        }
+        print(algo, json.dumps(rows[algo]), flush=True)
+    for name in ("greedy", "random"):
+        e = evaluation.evaluate(heuristics.get(name), p, args.eval_episodes, 10_000)[0]
+        rows[name] = {f"{k}_mean": v for k, v in e.items()}
+        print(name, json.dumps(rows[name]), flush=True)
+    (out / "quality.json").write_text(json.dumps(rows, indent=2))
+    import csv
+
+    with open(out / "curves.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(curves[0]))
+        w.writeheader()
+        w.writerows(curves)
+    print(f"wrote {out}/quality.json and curves.csv; cores={os.cpu_count()}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("mode", choices=["speed", "budget", "quality"])
+    ap.add_argument("--algo", default="atb-mappo")
+    ap.add_argument("--algos", nargs="+", default=list(mappo.ALGOS))
+    ap.add_argument("--scenarios", nargs="+", default=["default", "s4-fixed"])
+    ap.add_argument("--num-envs", type=int, default=10)
+    ap.add_argument("--updates", type=int, default=5)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--total-steps", type=int, default=60_000)
+    ap.add_argument("--eval-episodes", type=int, default=4)
+    ap.add_argument("--out", default="runs/bench_quality")
+    args = ap.parse_args()
+    {"speed": speed, "budget": budget, "quality": quality}[args.mode](args)
+
+
+if __name__ == "__main__":
+    main()

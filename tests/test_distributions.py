@@ -1,0 +1,174 @@
+"""Action distributions (agents/distributions.py) against scipy and numpy references."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import stats
+
+from uav_iscc.agents.distributions import EPS, Beta, Categorical, Gaussian, from_box, to_box
+
+# A grid of shape parameters in the unimodal regime alpha, beta >= 1 (Sec. III-C).
+SHAPES = np.array([1.0, 1.3, 2.0, 5.0, 20.0])
+XS = np.array([1e-4, 0.01, 0.2, 0.5, 0.77, 0.99, 1 - 1e-4])
+
+
+def _grid():
+    a, b, x = np.meshgrid(SHAPES, SHAPES, XS, indexing="ij")
+    return a.ravel(), b.ravel(), x.ravel()
+
+
+# ----------------------------------------------------------------------------- Beta
+
+
+def test_beta_log_prob_matches_scipy():
+    a, b, x = _grid()
+    got = np.asarray(Beta(jnp.asarray(a), jnp.asarray(b)).log_prob(jnp.asarray(x)))
+    want = stats.beta.logpdf(x, a, b)
+    # float32: absolute error of a few 1e-5 on values up to ~|30|
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=5e-4)
+
+
+def test_beta_entropy_matches_scipy():
+    a, b = np.meshgrid(SHAPES, SHAPES, indexing="ij")
+    a, b = a.ravel(), b.ravel()
+    got = np.asarray(Beta(jnp.asarray(a), jnp.asarray(b)).entropy())
+    np.testing.assert_allclose(got, stats.beta.entropy(a, b), rtol=1e-4, atol=1e-4)
+    # Beta(1, 1) is uniform: the largest entropy on [0, 1], exactly 0.
+    assert abs(float(Beta(jnp.array(1.0), jnp.array(1.0)).entropy())) < 1e-6
+
+
+def test_beta_log_prob_finite_at_bounds_equals_clamped_value():
+    d = Beta(jnp.array([3.0, 1.0, 7.5]), jnp.array([2.0, 4.0, 1.0]))
+    for x in (0.0, 1.0):
+        lp = d.log_prob(jnp.full(3, x))
+        assert np.all(np.isfinite(lp))
+        # The bound is evaluated at the clamp, like the samples.
+        clamp = EPS if x == 0.0 else 1.0 - EPS
+        np.testing.assert_allclose(lp, d.log_prob(jnp.full(3, clamp)), rtol=1e-6)
+    # Outside the support the clamp still applies (no NaN from log of a negative number).
+    assert np.all(np.isfinite(d.log_prob(jnp.array([-0.5, 1.5, 2.0]))))
+
+
+@pytest.mark.parametrize("raw", [-1e4, -50.0, 0.0, 50.0, 1e4])
+def test_beta_extreme_raw_parameters_finite(raw):
+    r = jnp.full(4, raw, jnp.float32)
+    for ra, rb in ((r, r), (r, -r), (-r, r)):
+        d = Beta.from_raw(ra, rb)
+        assert np.all(np.asarray(d.alpha) >= 1.0) and np.all(np.asarray(d.beta) >= 1.0)
+        x = jnp.array([0.0, 1e-6, 0.5, 1.0])
+        assert np.all(np.isfinite(d.log_prob(x))), (raw, d)
+        assert np.all(np.isfinite(d.entropy())), (raw, d)
+        s = d.sample(jax.random.PRNGKey(0))
+        assert np.all(np.isfinite(s))
+        # Gradients of the log-prob w.r.t. the raw outputs stay finite too.
+        g = jax.grad(lambda u, v, x=x: jnp.sum(Beta.from_raw(u, v).log_prob(x)), (0, 1))(ra, rb)
+        assert all(np.all(np.isfinite(gi)) for gi in g)
+
+
+def test_beta_from_raw_above_one_and_softplus():
+    raw = jnp.linspace(-30.0, 30.0, 61)
+    d = Beta.from_raw(raw, -raw)
+    assert np.all(np.asarray(d.alpha) >= 1.0) and np.all(np.asarray(d.beta) >= 1.0)
+    # Strictly above 1 where float32 can tell (softplus(-15) ~ 3e-7 > 0).
+    mid = np.abs(np.asarray(raw)) <= 15
+    assert np.all(np.asarray(d.alpha)[mid] > 1.0) and np.all(np.asarray(d.beta)[mid] > 1.0)
+    np.testing.assert_allclose(d.alpha, np.log1p(np.exp(np.asarray(raw, np.float64))) + 1, 1e-5)
+
+
+def test_beta_samples_in_clamped_support_and_mean():
+    a = jnp.array([1.0, 1.0, 2.0, 5.0, 30.0, 1.2])
+    b = jnp.array([1.0, 8.0, 2.0, 1.0, 30.0, 60.0])
+    n = 40_000
+    s = _samples(Beta(a, b), n)  # [n, 6]
+    assert s.min() >= EPS and s.max() <= 1.0 - EPS
+    mean = np.asarray(a / (a + b))
+    var = np.asarray(a * b / ((a + b) ** 2 * (a + b + 1)))
+    # 5 standard errors: a false alarm has probability ~1e-6 per component.
+    np.testing.assert_array_less(np.abs(s.mean(0) - mean), 5 * np.sqrt(var / n))
+    np.testing.assert_allclose(Beta(a, b).mean(), mean, rtol=1e-6)
+    # Kolmogorov-Smirnov against scipy for one component.
+    assert stats.kstest(s[:, 2], stats.beta(2.0, 2.0).cdf).pvalue > 1e-4
+
+
+def _samples(d: Beta, n: int) -> np.ndarray:
+    keys = jax.random.split(jax.random.PRNGKey(7), n)
+    return np.asarray(jax.vmap(d.sample)(keys))
+
+
+def test_beta_sample_clamp_hits_bounds():
+    # alpha = 1, beta huge: most of the mass is below EPS, so the clamp is active.
+    d = Beta(jnp.array(1.0), jnp.array(1e7))
+    s = _samples(d, 1000)
+    assert s.min() == pytest.approx(EPS, rel=1e-6)
+    assert np.all(np.isfinite(d.log_prob(jnp.asarray(s))))
+
+
+# ----------------------------------------------------------------------------- Gaussian
+
+
+def test_gaussian_log_prob_and_entropy_match_scipy():
+    mean = np.array([-2.0, 0.0, 0.5, 3.0])
+    log_std = np.array([-3.0, -1.0, 0.0, 1.5])
+    x = np.array([-2.1, 0.7, 0.5, -4.0])
+    g = Gaussian(jnp.asarray(mean), jnp.asarray(log_std))
+    sd = np.exp(log_std)
+    np.testing.assert_allclose(
+        g.log_prob(jnp.asarray(x)), stats.norm.logpdf(x, mean, sd), 1e-5, 1e-5
+    )
+    np.testing.assert_allclose(g.entropy(), stats.norm.entropy(mean, sd), rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(g.mean(), mean.astype(np.float32))
+    # Entropy broadcasts a shared log-std to the mean's shape.
+    g2 = Gaussian(jnp.zeros((3, 2)), jnp.array([0.1, -0.2]))
+    assert g2.entropy().shape == (3, 2)
+
+
+def test_gaussian_samples_moments():
+    g = Gaussian(jnp.array([0.3, -1.0]), jnp.array([-1.0, 0.5]))
+    n = 40_000
+    s = np.asarray(jax.vmap(g.sample)(jax.random.split(jax.random.PRNGKey(3), n)))
+    sd = np.exp([-1.0, 0.5])
+    np.testing.assert_array_less(np.abs(s.mean(0) - [0.3, -1.0]), 5 * sd / np.sqrt(n))
+    np.testing.assert_allclose(s.std(0), sd, rtol=0.03)
+
+
+# ----------------------------------------------------------------------------- Categorical
+
+
+def test_categorical_log_prob_entropy_mode_match_numpy():
+    rng = np.random.default_rng(0)
+    logits = rng.normal(size=(5, 4)) * 3
+    x = rng.integers(0, 4, size=5)
+    c = Categorical(jnp.asarray(logits))
+    z = logits - logits.max(-1, keepdims=True)
+    logp = z - np.log(np.exp(z).sum(-1, keepdims=True))
+    np.testing.assert_allclose(c.log_prob(jnp.asarray(x)), logp[np.arange(5), x], rtol=1e-5)
+    ent = -(np.exp(logp) * logp).sum(-1)
+    np.testing.assert_allclose(c.entropy(), ent, rtol=1e-5)
+    np.testing.assert_array_equal(c.mode(), logits.argmax(-1))
+    # Float-typed actions (as stored in rollouts) are accepted.
+    np.testing.assert_allclose(c.log_prob(jnp.asarray(x, jnp.float32)), logp[np.arange(5), x], 1e-5)
+
+
+def test_categorical_sample_frequencies():
+    logits = jnp.log(jnp.array([0.1, 0.2, 0.7]))
+    n = 20_000
+    s = np.asarray(jax.vmap(Categorical(logits).sample)(jax.random.split(jax.random.PRNGKey(1), n)))
+    freq = np.bincount(s, minlength=3) / n
+    np.testing.assert_array_less(np.abs(freq - [0.1, 0.2, 0.7]), 5 * np.sqrt(0.25 / n))
+
+
+# ----------------------------------------------------------------------------- boxes
+
+
+def test_to_box_from_box_inverse():
+    rng = np.random.default_rng(1)
+    low = rng.uniform(-10, 0, size=(7, 3))
+    high = low + rng.uniform(0.1, 20, size=(7, 3))
+    x = rng.uniform(0, 1, size=(7, 3))
+    a = np.asarray(to_box(jnp.asarray(x), jnp.asarray(low), jnp.asarray(high)))
+    assert np.all(a >= low - 1e-5) and np.all(a <= high + 1e-5)
+    np.testing.assert_allclose(from_box(jnp.asarray(a), low, high), x, atol=1e-5)
+    np.testing.assert_allclose(to_box(from_box(jnp.asarray(a), low, high), low, high), a, 1e-5)
+    np.testing.assert_allclose(to_box(0.0, -5.0, 5.0), -5.0)
+    np.testing.assert_allclose(to_box(1.0, -5.0, 5.0), 5.0)

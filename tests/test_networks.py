@@ -1,0 +1,188 @@
+"""Actor and critic networks (agents/networks.py): shapes, symmetries, the self-exclusion mask."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uav_iscc.agents.networks import Actor, AttentionCritic, MLPCritic
+
+K, M = 4, 3  # MUs, UAVs
+D_MU, D_UAV = 6, 9  # observation sizes
+HIDDEN, FEATURES, HEADS = (16, 16), 8, 2
+ATOL = 1e-5
+
+
+def _obs(seed: int, *batch: int):
+    k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
+    return (
+        jax.random.normal(k1, (*batch, K, D_MU)),
+        jax.random.normal(k2, (*batch, M, D_UAV)),
+    )
+
+
+@pytest.fixture(scope="module", params=["mu", "uav"])
+def critic(request):
+    own = request.param
+    net = AttentionCritic(HIDDEN, FEATURES, HEADS, own)
+    mu, uav = _obs(0)
+    p = net.init(jax.random.PRNGKey(1), mu, uav)
+    # Random (not orthogonal-init-only) biases so nothing is accidentally symmetric.
+    p = jax.tree_util.tree_map(
+        lambda x: x + 0.1 * jax.random.normal(jax.random.PRNGKey(x.size), x.shape), p
+    )
+    return own, net, p, jax.jit(net.apply)
+
+
+# ----------------------------------------------------------------------------- attention critic
+
+
+def test_attention_critic_shapes_and_batching(critic):
+    own, _, p, apply = critic
+    n_own = K if own == "mu" else M
+    mu, uav = _obs(2, 3, 5)  # leading [T, N] like a rollout
+    v = apply(p, mu, uav)
+    assert v.shape == (3, 5, n_own)
+    # Batched evaluation equals per-sample evaluation (the mask broadcasts over batch axes).
+    v00 = apply(p, mu[1, 2], uav[1, 2])
+    assert v00.shape == (n_own,)
+    np.testing.assert_allclose(v[1, 2], v00, atol=ATOL)
+
+
+def test_attention_critic_permutation_equivariance(critic):
+    own, _, p, apply = critic
+    mu, uav = _obs(3)
+    v = apply(p, mu, uav)
+    perm_mu = jnp.array([2, 0, 3, 1])
+    perm_uav = jnp.array([1, 2, 0])
+    v_pmu = apply(p, mu[perm_mu], uav)
+    v_puav = apply(p, mu, uav[perm_uav])
+    if own == "mu":
+        # Values are per MU: permuting MU rows permutes them the same way ...
+        np.testing.assert_allclose(v_pmu, v[perm_mu], atol=ATOL)
+        # ... and permuting the UAVs (keys/values only) leaves every MU value unchanged.
+        np.testing.assert_allclose(v_puav, v, atol=ATOL)
+    else:
+        np.testing.assert_allclose(v_puav, v[perm_uav], atol=ATOL)
+        np.testing.assert_allclose(v_pmu, v, atol=ATOL)
+    # Sanity: the test is not vacuous, the values differ between agents.
+    assert np.ptp(np.asarray(v)) > 1e-3
+
+
+def test_attention_critic_own_observation_changes_own_value(critic):
+    own, _, p, apply = critic
+    mu, uav = _obs(4)
+    v = apply(p, mu, uav)
+    i = 1
+    v2 = apply(p, mu.at[i].add(1.0), uav) if own == "mu" else apply(p, mu, uav.at[i].add(1.0))
+    d = np.abs(np.asarray(v2 - v))
+    assert d[i] > 1e-4
+    # The other agents of the type see agent i through attention, so they change too.
+    assert np.all(np.delete(d, i) > 1e-7)
+    # The other type's observations enter every value (through keys/values).
+    v3 = apply(p, mu, uav.at[0].add(1.0)) if own == "mu" else apply(p, mu.at[0].add(1.0), uav)
+    assert np.all(np.abs(np.asarray(v3 - v)) > 1e-7)
+
+
+def _attention_parts(net, p, mu, uav):
+    _, st = net.apply(p, mu, uav, capture_intermediates=True, mutable=["intermediates"])
+    it = st["intermediates"]["MultiHeadDotProductAttention_0"]
+    return (
+        it["query"]["__call__"][0],  # [n_own, H, d]
+        it["key"]["__call__"][0],  # [K+M, H, d]
+        it["value"]["__call__"][0],  # [K+M, H, d]
+        it["__call__"][0],  # [n_own, F]: E_i after the output projection
+    )
+
+
+def test_attention_self_excluded_reference(critic):
+    """E_i = sum_{w != i} softmax_w(q_i . k_w / sqrt(d)) v_w (eqs. 61-62), recomputed from the
+    captured projections: the module's output matches the self-excluded reference and not
+    the one that lets agent i attend to itself."""
+    own, net, p, _ = critic
+    mu, uav = _obs(5)
+    q, k, v, out = _attention_parts(net, p, mu, uav)
+    n_own, n = q.shape[0], k.shape[0]
+    first = 0 if own == "mu" else K
+    logits = jnp.einsum("qhd,khd->hqk", q, k) / jnp.sqrt(q.shape[-1])
+    w_o = p["params"]["MultiHeadDotProductAttention_0"]["out"]
+
+    def project(mask):
+        w = jax.nn.softmax(jnp.where(mask[None], logits, -jnp.inf), axis=-1)
+        e = jnp.einsum("hqk,khd->qhd", w, v)
+        return jnp.einsum("qhd,hdf->qf", e, w_o["kernel"]) + w_o["bias"]
+
+    self_mask = (first + jnp.arange(n_own))[:, None] == jnp.arange(n)[None, :]
+    np.testing.assert_allclose(out, project(~self_mask), atol=ATOL)
+    assert np.max(np.abs(np.asarray(out - project(jnp.ones_like(self_mask))))) > 1e-4
+
+
+def test_attention_single_other_agent_ignores_own_keys():
+    """K = 1 MU and M = 1 UAV: the MU's only key is the UAV, so its attention output E is
+    the UAV's projected value whatever the MU observes (its own obs enters only as the
+    query, whose softmax over one key is 1). With self included E would depend on it."""
+    for own, change in (("mu", 0), ("uav", 1)):
+        net = AttentionCritic(HIDDEN, FEATURES, HEADS, own)
+        mu = jax.random.normal(jax.random.PRNGKey(0), (1, D_MU))
+        uav = jax.random.normal(jax.random.PRNGKey(1), (1, D_UAV))
+        p = net.init(jax.random.PRNGKey(2), mu, uav)
+        if change == 0:
+            mu2, uav2 = mu + 3.0, uav
+        else:
+            mu2, uav2 = mu, uav + 3.0
+        e1 = _attention_parts(net, p, mu, uav)[3]
+        e2 = _attention_parts(net, p, mu2, uav2)[3]
+        np.testing.assert_allclose(e1, e2, atol=ATOL)
+        # ... while V does change (through z_own), so the check is not vacuous.
+        assert abs(float(net.apply(p, mu, uav)[0] - net.apply(p, mu2, uav2)[0])) > 1e-5
+
+
+# ----------------------------------------------------------------------------- MLP critic
+
+
+def test_mlp_critic_shape_and_inputs():
+    net = MLPCritic(HIDDEN)
+    g = jax.random.normal(jax.random.PRNGKey(0), (3, 20))
+    own = jax.random.normal(jax.random.PRNGKey(1), (3, K, D_MU))
+    p = net.init(jax.random.PRNGKey(2), g[0], own[0])
+    v = net.apply(p, g, own)
+    assert v.shape == (3, K)
+    np.testing.assert_allclose(v[2], net.apply(p, g[2], own[2]), atol=ATOL)
+    # Depends on the global state (every agent) and on the own observation (that agent).
+    dv_g = np.abs(np.asarray(net.apply(p, g.at[0, 5].add(2.0), own) - v))[0]
+    assert np.all(dv_g > 1e-6)
+    dv_o = np.abs(np.asarray(net.apply(p, g, own.at[0, 2].add(2.0)) - v))[0]
+    assert dv_o[2] > 1e-6 and np.all(np.delete(dv_o, 2) == 0)
+    # Agents with identical observations get identical values; rows permute with the obs.
+    same = own.at[:, 1].set(own[:, 3])
+    vs = net.apply(p, g, same)
+    np.testing.assert_array_equal(vs[:, 1], vs[:, 3])
+    perm = jnp.array([3, 1, 0, 2])
+    np.testing.assert_allclose(net.apply(p, g, own[:, perm]), v[:, perm], atol=ATOL)
+
+
+# ----------------------------------------------------------------------------- actor
+
+
+@pytest.mark.parametrize("dist", ["beta", "gaussian"])
+def test_actor_heads(dist):
+    net = Actor(HIDDEN, 3, 2, dist)
+    obs = jax.random.normal(jax.random.PRNGKey(0), (5, K, D_MU))
+    p = net.init(jax.random.PRNGKey(1), obs[0])
+    out = net.apply(p, obs)
+    assert out["logits"].shape == (5, K, 3)
+    if dist == "beta":
+        assert set(out) == {"logits", "raw_alpha", "raw_beta"}
+        assert out["raw_alpha"].shape == out["raw_beta"].shape == (5, K, 2)
+    else:
+        assert set(out) == {"logits", "mean", "log_std"}
+        assert out["mean"].shape == out["log_std"].shape == (5, K, 2)
+        # State-independent log-std: one parameter vector shared by all inputs.
+        assert p["params"]["log_std"].shape == (2,)
+        np.testing.assert_array_equal(out["log_std"][0, 0], out["log_std"][4, 3])
+    # Small output init (out_scale 0.01): near-uniform association, near-symmetric Beta.
+    assert float(jnp.max(jnp.abs(out["logits"]))) < 0.5
+    # A continuous-only actor (the UAV's) has an empty logits head.
+    u = Actor(HIDDEN, 0, 4, dist)
+    pu = u.init(jax.random.PRNGKey(2), obs[0])
+    assert u.apply(pu, obs)["logits"].shape == (5, K, 0)
