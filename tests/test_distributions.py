@@ -50,20 +50,29 @@ def test_beta_log_prob_finite_at_bounds_equals_clamped_value():
     assert np.all(np.isfinite(d.log_prob(jnp.array([-0.5, 1.5, 2.0]))))
 
 
-@pytest.mark.parametrize("raw", [-1e4, -50.0, 0.0, 50.0, 1e4])
-def test_beta_extreme_raw_parameters_finite(raw):
-    r = jnp.full(4, raw, jnp.float32)
-    for ra, rb in ((r, r), (r, -r), (-r, r)):
+def test_beta_extreme_raw_parameters_finite():
+    r = np.array([-1e4, -50.0, 0.0, 50.0, 1e4], np.float32)
+    # Every sign combination of extreme raw outputs, evaluated at the bounds and inside.
+    ra = jnp.asarray(np.concatenate([r, r, -r]))[:, None]
+    rb = jnp.asarray(np.concatenate([r, -r, r]))[:, None]
+    x = jnp.array([0.0, 1e-6, 0.5, 1.0])
+
+    @jax.jit
+    def check(ra, rb):
         d = Beta.from_raw(ra, rb)
-        assert np.all(np.asarray(d.alpha) >= 1.0) and np.all(np.asarray(d.beta) >= 1.0)
-        x = jnp.array([0.0, 1e-6, 0.5, 1.0])
-        assert np.all(np.isfinite(d.log_prob(x))), (raw, d)
-        assert np.all(np.isfinite(d.entropy())), (raw, d)
-        s = d.sample(jax.random.PRNGKey(0))
-        assert np.all(np.isfinite(s))
-        # Gradients of the log-prob w.r.t. the raw outputs stay finite too.
-        g = jax.grad(lambda u, v, x=x: jnp.sum(Beta.from_raw(u, v).log_prob(x)), (0, 1))(ra, rb)
-        assert all(np.all(np.isfinite(gi)) for gi in g)
+        lp = lambda u, v: jnp.sum(Beta.from_raw(u, v).log_prob(x))  # noqa: E731
+        return (
+            d,
+            d.log_prob(x),
+            d.entropy(),
+            d.sample(jax.random.PRNGKey(0)),
+            jax.grad(lp, (0, 1))(ra, rb),
+        )
+
+    d, lp, ent, smp, grads = check(ra, rb)
+    assert np.all(np.asarray(d.alpha) >= 1.0) and np.all(np.asarray(d.beta) >= 1.0)
+    for name, v in (("log_prob", lp), ("entropy", ent), ("sample", smp), ("grad", grads)):
+        assert np.all(np.isfinite(v)), (name, v)
 
 
 def test_beta_from_raw_above_one_and_softplus():
@@ -92,8 +101,10 @@ def test_beta_samples_in_clamped_support_and_mean():
 
 
 def _samples(d: Beta, n: int) -> np.ndarray:
-    keys = jax.random.split(jax.random.PRNGKey(7), n)
-    return np.asarray(jax.vmap(d.sample)(keys))
+    """n independent draws of every component: [n, *shape]."""
+    shape = (n, *jnp.shape(d.alpha))
+    big = Beta(jnp.broadcast_to(d.alpha, shape), jnp.broadcast_to(d.beta, shape))
+    return np.asarray(big.sample(jax.random.PRNGKey(7)))
 
 
 def test_beta_sample_clamp_hits_bounds():
@@ -126,7 +137,8 @@ def test_gaussian_log_prob_and_entropy_match_scipy():
 def test_gaussian_samples_moments():
     g = Gaussian(jnp.array([0.3, -1.0]), jnp.array([-1.0, 0.5]))
     n = 40_000
-    s = np.asarray(jax.vmap(g.sample)(jax.random.split(jax.random.PRNGKey(3), n)))
+    big = Gaussian(jnp.broadcast_to(g.mean_, (n, 2)), jnp.broadcast_to(g.log_std, (n, 2)))
+    s = np.asarray(big.sample(jax.random.PRNGKey(3)))
     sd = np.exp([-1.0, 0.5])
     np.testing.assert_array_less(np.abs(s.mean(0) - [0.3, -1.0]), 5 * sd / np.sqrt(n))
     np.testing.assert_allclose(s.std(0), sd, rtol=0.03)
@@ -153,7 +165,7 @@ def test_categorical_log_prob_entropy_mode_match_numpy():
 def test_categorical_sample_frequencies():
     logits = jnp.log(jnp.array([0.1, 0.2, 0.7]))
     n = 20_000
-    s = np.asarray(jax.vmap(Categorical(logits).sample)(jax.random.split(jax.random.PRNGKey(1), n)))
+    s = np.asarray(Categorical(jnp.broadcast_to(logits, (n, 3))).sample(jax.random.PRNGKey(1)))
     freq = np.bincount(s, minlength=3) / n
     np.testing.assert_array_less(np.abs(freq - [0.1, 0.2, 0.7]), 5 * np.sqrt(0.25 / n))
 

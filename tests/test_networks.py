@@ -26,12 +26,17 @@ def critic(request):
     own = request.param
     net = AttentionCritic(HIDDEN, FEATURES, HEADS, own)
     mu, uav = _obs(0)
-    p = net.init(jax.random.PRNGKey(1), mu, uav)
-    # Random (not orthogonal-init-only) biases so nothing is accidentally symmetric.
-    p = jax.tree_util.tree_map(
-        lambda x: x + 0.1 * jax.random.normal(jax.random.PRNGKey(x.size), x.shape), p
-    )
-    return own, net, p, jax.jit(net.apply)
+
+    @jax.jit
+    def init(key):
+        p = net.init(key, mu, uav)
+        # Random (not zero) biases too, so nothing is accidentally symmetric.
+        leaves, tree = jax.tree_util.tree_flatten(p)
+        keys = jax.random.split(key, len(leaves))
+        noisy = [x + 0.1 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys, strict=True)]
+        return jax.tree_util.tree_unflatten(tree, noisy)
+
+    return own, net, init(jax.random.PRNGKey(1)), jax.jit(net.apply)
 
 
 # ----------------------------------------------------------------------------- attention critic
@@ -85,8 +90,14 @@ def test_attention_critic_own_observation_changes_own_value(critic):
 
 
 def _attention_parts(net, p, mu, uav):
-    _, st = net.apply(p, mu, uav, capture_intermediates=True, mutable=["intermediates"])
-    it = st["intermediates"]["MultiHeadDotProductAttention_0"]
+    """The attention layer's query/key/value projections and output, via flax's
+    capture_intermediates (every submodule's __call__ output)."""
+    capture = jax.jit(
+        lambda p, mu, uav: net.apply(
+            p, mu, uav, capture_intermediates=True, mutable=["intermediates"]
+        )[1]
+    )
+    it = capture(p, mu, uav)["intermediates"]["MultiHeadDotProductAttention_0"]
     return (
         it["query"]["__call__"][0],  # [n_own, H, d]
         it["key"]["__call__"][0],  # [K+M, H, d]
@@ -120,21 +131,21 @@ def test_attention_self_excluded_reference(critic):
 def test_attention_single_other_agent_ignores_own_keys():
     """K = 1 MU and M = 1 UAV: the MU's only key is the UAV, so its attention output E is
     the UAV's projected value whatever the MU observes (its own obs enters only as the
-    query, whose softmax over one key is 1). With self included E would depend on it."""
-    for own, change in (("mu", 0), ("uav", 1)):
+    query, whose softmax over one key is 1). With self included E would depend on it.
+    Likewise for the UAV critic with the UAV's observation changed."""
+    for own in ("mu", "uav"):
         net = AttentionCritic(HIDDEN, FEATURES, HEADS, own)
         mu = jax.random.normal(jax.random.PRNGKey(0), (1, D_MU))
         uav = jax.random.normal(jax.random.PRNGKey(1), (1, D_UAV))
         p = net.init(jax.random.PRNGKey(2), mu, uav)
-        if change == 0:
-            mu2, uav2 = mu + 3.0, uav
-        else:
-            mu2, uav2 = mu, uav + 3.0
-        e1 = _attention_parts(net, p, mu, uav)[3]
-        e2 = _attention_parts(net, p, mu2, uav2)[3]
-        np.testing.assert_allclose(e1, e2, atol=ATOL)
+        # A batch of two: the original and one with the own agent's observation shifted.
+        mus = jnp.stack([mu, mu + 3.0 * (own == "mu")])
+        uavs = jnp.stack([uav, uav + 3.0 * (own == "uav")])
+        e = _attention_parts(net, p, mus, uavs)[3]  # [2, 1, F]
+        np.testing.assert_allclose(e[0], e[1], atol=ATOL)
         # ... while V does change (through z_own), so the check is not vacuous.
-        assert abs(float(net.apply(p, mu, uav)[0] - net.apply(p, mu2, uav2)[0])) > 1e-5
+        v = net.apply(p, mus, uavs)
+        assert abs(float(v[0, 0] - v[1, 0])) > 1e-5
 
 
 # ----------------------------------------------------------------------------- MLP critic
@@ -145,20 +156,21 @@ def test_mlp_critic_shape_and_inputs():
     g = jax.random.normal(jax.random.PRNGKey(0), (3, 20))
     own = jax.random.normal(jax.random.PRNGKey(1), (3, K, D_MU))
     p = net.init(jax.random.PRNGKey(2), g[0], own[0])
-    v = net.apply(p, g, own)
+    apply = jax.jit(net.apply)
+    v = apply(p, g, own)
     assert v.shape == (3, K)
-    np.testing.assert_allclose(v[2], net.apply(p, g[2], own[2]), atol=ATOL)
+    np.testing.assert_allclose(v[2], apply(p, g[2], own[2]), atol=ATOL)
     # Depends on the global state (every agent) and on the own observation (that agent).
-    dv_g = np.abs(np.asarray(net.apply(p, g.at[0, 5].add(2.0), own) - v))[0]
+    dv_g = np.abs(np.asarray(apply(p, g.at[0, 5].add(2.0), own) - v))[0]
     assert np.all(dv_g > 1e-6)
-    dv_o = np.abs(np.asarray(net.apply(p, g, own.at[0, 2].add(2.0)) - v))[0]
+    dv_o = np.abs(np.asarray(apply(p, g, own.at[0, 2].add(2.0)) - v))[0]
     assert dv_o[2] > 1e-6 and np.all(np.delete(dv_o, 2) == 0)
     # Agents with identical observations get identical values; rows permute with the obs.
     same = own.at[:, 1].set(own[:, 3])
-    vs = net.apply(p, g, same)
+    vs = apply(p, g, same)
     np.testing.assert_array_equal(vs[:, 1], vs[:, 3])
     perm = jnp.array([3, 1, 0, 2])
-    np.testing.assert_allclose(net.apply(p, g, own[:, perm]), v[:, perm], atol=ATOL)
+    np.testing.assert_allclose(apply(p, g, own[:, perm]), v[:, perm], atol=ATOL)
 
 
 # ----------------------------------------------------------------------------- actor

@@ -210,8 +210,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def enable_compile_cache() -> None:
+    """Persist XLA compilations across runs (UAV_ISCC_JAX_CACHE, default ~/.cache/uav-iscc/jax)."""
+    import os
+
+    import jax
+
+    path = os.environ.get("UAV_ISCC_JAX_CACHE", str(Path.home() / ".cache" / "uav-iscc" / "jax"))
+    if path and jax.config.jax_compilation_cache_dir is None:
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def main(argv: list[str] | None = None) -> int:
     args, extra = build_parser().parse_known_args(argv)
+    enable_compile_cache()
     if args.cmd == "train":
         return _train(args, extra)
     if extra:

@@ -36,6 +36,10 @@ def run_episode(key: Array, params: EnvParams, policy: Policy) -> tuple[dict, di
     return infos, traj
 
 
+# One jitted runner for the module: compiled once per (policy, shapes), reused across calls.
+_run_episodes = jax.jit(jax.vmap(run_episode, in_axes=(0, None, None)), static_argnums=2)
+
+
 def summarize(infos: dict[str, Any], params: EnvParams) -> dict[str, float]:
     """Per-slot averages of the objective and its parts, and violation rates (in %)."""
     i = {k: np.asarray(v) for k, v in infos.items()}
@@ -66,8 +70,7 @@ def evaluate(policy: Policy, params: EnvParams, episodes: int, seed: int) -> tup
     up to the policies' own influence on the environment.
     """
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    run = jax.jit(jax.vmap(run_episode, in_axes=(0, None, None)), static_argnums=2)
-    infos, traj = run(keys, params, policy)
+    infos, traj = _run_episodes(keys, params, policy)
     first = jax.tree_util.tree_map(lambda x: x[0], traj)
     return summarize(infos, params), first
 

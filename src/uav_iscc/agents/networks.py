@@ -32,6 +32,7 @@ class Actor(nn.Module):
     n_discrete: int
     n_continuous: int
     dist: str  # "beta" or "gaussian"
+    log_std_init: float = -0.5  # Gaussian only
 
     @nn.compact
     def __call__(self, obs: Array) -> dict[str, Array]:
@@ -45,7 +46,7 @@ class Actor(nn.Module):
         else:
             out["mean"] = c
             out["log_std"] = jnp.broadcast_to(
-                self.param("log_std", nn.initializers.constant(-0.5), (n_c,)), c.shape
+                self.param("log_std", nn.initializers.constant(self.log_std_init), (n_c,)), c.shape
             )
         return out
 

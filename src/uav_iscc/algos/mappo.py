@@ -98,8 +98,8 @@ class Nets(NamedTuple):
 def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
     """MU actor: association (M+1 choices) + (rho, eta); UAV actor: 2-D acceleration + K shares."""
     M, K = params.num_uavs, params.num_mus
-    a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist)
-    a_uav = Actor(cfg.hidden, 0, 2 + K, cfg.dist)
+    a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std)
+    a_uav = Actor(cfg.hidden, 0, 2 + K, cfg.dist, cfg.gaussian_log_std)
     if cfg.algo == "atb-mappo":
         c_mu = AttentionCritic(cfg.hidden, cfg.features, cfg.heads, "mu")
         c_uav = AttentionCritic(cfg.hidden, cfg.features, cfg.heads, "uav")

@@ -1,0 +1,234 @@
+"""Run directories, checkpoints, exact resume and the CLI (training.py, cli.py).
+
+All runs here use one trainer shape (beta-mappo on "tiny", 2 envs x 20 slots, 2 epochs), so
+the update compiles once and later runs hit the persistent compilation cache.
+"""
+
+import csv
+import dataclasses
+import json
+import os
+import shutil
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from flax import serialization
+
+from uav_iscc import cli, scenarios, training
+from uav_iscc.algos import mappo
+
+PARAMS = scenarios.get("tiny")
+SEED = 3
+N_FULL = 4  # updates of the reference run; the interrupted one stops at N_FULL // 2
+CFG = mappo.MAPPOConfig(
+    algo="beta-mappo",
+    num_envs=2,
+    rollout_steps=20,
+    total_steps=2 * 20 * N_FULL,
+    epochs=2,
+    num_minibatches=1,
+)
+CFG_HALF = dataclasses.replace(CFG, total_steps=CFG.total_steps // 2)
+CLI_TRAIN = [
+    "train",
+    "--algo",
+    "beta-mappo",
+    "--scenario",
+    "tiny",
+    "--seed",
+    str(SEED),
+    "--quiet",
+    "--train.num_envs",
+    "2",
+    "--train.rollout_steps",
+    "20",
+    "--train.epochs",
+    "2",
+    "--train.num_minibatches=1",  # the --x=v form
+]
+
+
+def _rows(run_dir: Path) -> list[dict[str, str]]:
+    with open(run_dir / "metrics.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _leaves_equal(a, b) -> bool:
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    assert len(la) == len(lb)
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True))
+
+
+def _no_tmp_files(run_dir: Path) -> None:
+    left = [p.name for p in run_dir.rglob("*") if p.name.endswith(".tmp")]
+    assert not left, left
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted run of N_FULL updates."""
+    d = tmp_path_factory.mktemp("reference")
+    runner = training.train_run(CFG, PARAMS, d, SEED, "tiny", progress=False)
+    return d, runner
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    """`uav-iscc train` for N_FULL // 2 updates (the same trainer as the reference)."""
+    d = tmp_path_factory.mktemp("cli") / "run"
+    total = str(CFG_HALF.total_steps)
+    assert cli.main([*CLI_TRAIN, "--train.total_steps", total, "--out", str(d)]) == 0
+    return d
+
+
+# ----------------------------------------------------------------------------- run dirs
+
+
+def test_reference_run_dir(reference):
+    d, runner = reference
+    assert int(runner.update) == N_FULL
+    assert sorted(p.name for p in d.iterdir()) == [
+        "checkpoint.msgpack",
+        "config.json",
+        "metrics.csv",
+        "tb",
+    ]
+    _no_tmp_files(d)
+    assert any(p.name.startswith("events.out.tfevents") for p in (d / "tb").iterdir())
+    rows = _rows(d)
+    assert [int(r["update"]) for r in rows] == list(range(1, N_FULL + 1))
+    assert [int(r["env_steps"]) for r in rows] == [40 * u for u in range(1, N_FULL + 1)]
+    for key in ("losses/value_mu", "charts/reward_mu", "env/objective", "charts/SPS"):
+        assert all(np.isfinite(float(r[key])) for r in rows), key
+    # read_config round-trips the trainer and environment configuration.
+    cfg, params, seed, scenario = training.read_config(d)
+    assert (cfg, params, seed, scenario) == (CFG, PARAMS, SEED, "tiny")
+
+
+def test_checkpoint_is_msgpack_not_pickle(reference):
+    d, runner = reference
+    data = (d / training.CHECKPOINT).read_bytes()
+    assert not data.startswith(b"\x80")  # a pickle stream starts with PROTO (0x80)
+    state = serialization.msgpack_restore(data)  # plain msgpack decoding
+    assert isinstance(state, dict) and {"params", "opt_state", "key", "update"} <= set(state)
+    assert int(state["update"]) == N_FULL
+    # load_checkpoint restores the exact runner.
+    template = jax.tree_util.tree_map(np.zeros_like, jax.device_get(runner))
+    assert _leaves_equal(training.load_checkpoint(d, template), runner)
+
+
+def test_atomic_write_keeps_old_file_on_failure(tmp_path, monkeypatch):
+    target = tmp_path / "f.bin"
+    training.atomic_write(target, b"old")
+    assert target.read_bytes() == b"old"
+
+    def boom(fd):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "fsync", boom)
+    with pytest.raises(OSError, match="disk full"):
+        training.atomic_write(target, b"new content")
+    assert target.read_bytes() == b"old"
+    monkeypatch.undo()
+    training.atomic_write(target, b"new")
+    assert target.read_bytes() == b"new"
+    assert [p.name for p in tmp_path.iterdir()] == ["f.bin"]
+
+
+# ----------------------------------------------------------------------------- resume
+
+
+def test_resume_is_bit_exact(reference, tmp_path):
+    ref_dir, ref = reference
+    d = tmp_path / "run"
+    half = training.train_run(CFG_HALF, PARAMS, d, SEED, "tiny", progress=False)
+    assert int(half.update) == N_FULL // 2
+    # Simulate a crash after logging an update that never reached a checkpoint.
+    with open(d / "metrics.csv", "a", newline="") as fh:
+        n_cols = len(_rows(d)[0])
+        csv.writer(fh).writerow([N_FULL // 2 + 1, *["999"] * (n_cols - 1)])
+    resumed = training.train_run(CFG, PARAMS, d, SEED, "tiny", resume=True, progress=False)
+    assert int(resumed.update) == N_FULL
+    assert _leaves_equal(resumed.params, ref.params)
+    assert _leaves_equal(resumed, ref)  # optimiser, value norms, env state and key too
+    rows, ref_rows = _rows(d), _rows(ref_dir)
+    assert [int(r["update"]) for r in rows] == list(range(1, N_FULL + 1))  # one row each
+    for r, q in zip(rows, ref_rows, strict=True):
+        assert {k: v for k, v in r.items() if k != "charts/SPS"} == {
+            k: v for k, v in q.items() if k != "charts/SPS"
+        }
+    _no_tmp_files(d)
+
+
+def test_cli_resume_after_extending_total_steps(cli_run, reference, tmp_path):
+    """`uav-iscc train --resume RUN_DIR` continues from the checkpoint to the config's
+    total_steps: raise it in config.json and resume to match the uninterrupted run."""
+    _, ref = reference
+    d = tmp_path / "run"
+    shutil.copytree(cli_run, d)
+    doc = json.loads((d / "config.json").read_text())
+    doc["train"]["total_steps"] = CFG.total_steps
+    (d / "config.json").write_text(json.dumps(doc))
+    assert cli.main(["train", "--resume", str(d), "--quiet"]) == 0
+    assert [int(r["update"]) for r in _rows(d)] == list(range(1, N_FULL + 1))
+    restored = training.load_checkpoint(d, jax.tree_util.tree_map(np.zeros_like, ref))
+    assert _leaves_equal(restored.params, ref.params)
+    # Resuming a finished run is a no-op: no new rows, same checkpoint.
+    before = (d / training.CHECKPOINT).read_bytes()
+    assert cli.main(["train", "--resume", str(d), "--quiet"]) == 0
+    assert len(_rows(d)) == N_FULL
+    assert (d / training.CHECKPOINT).read_bytes() == before
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def test_cli_train_writes_run_dir(cli_run):
+    doc = json.loads((cli_run / "config.json").read_text())
+    assert doc["scenario"] == "tiny" and doc["seed"] == SEED
+    assert doc["train"]["algo"] == "beta-mappo" and doc["train"]["num_minibatches"] == 1
+    assert doc["train"]["total_steps"] == CFG_HALF.total_steps
+    assert {"uav_iscc", "jax", "flax", "optax", "numpy", "python"} <= set(doc["versions"])
+    assert isinstance(doc["git_sha"], str) and doc["git_sha"]
+    assert doc["env"] == training.env_params_dict(PARAMS)
+    assert len(_rows(cli_run)) == N_FULL // 2
+    _no_tmp_files(cli_run)
+
+
+def test_cli_evaluate_run(cli_run, tmp_path, capsys):
+    d = tmp_path / "run"
+    shutil.copytree(cli_run, d)
+    # 8 episodes like test_mappo's random baseline: that compiled rollout is reused.
+    assert cli.main(["evaluate", str(d), "--episodes", "8"]) == 0
+    with open(d / "evaluation.csv") as fh:
+        rows = {r["policy"]: r for r in csv.DictReader(fh)}
+    assert set(rows) == {"beta-mappo", "greedy", "random"}
+    for r in rows.values():
+        assert np.isfinite(float(r["weighted_energy_per_slot"]))
+    assert json.loads((d / "evaluation.json").read_text()).keys() == rows.keys()
+    png = (d / "eval_trajectory.png").read_bytes()
+    assert png.startswith(b"\x89PNG\r\n\x1a\n") and len(png) > 1000
+    assert "beta-mappo" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--train.nope", "1"], "nope"),
+        (["--env.nope", "1"], "nope"),
+        (["--train.epochs"], "needs a value"),
+        (["--bogus", "1"], "bogus"),
+    ],
+)
+def test_cli_invalid_override_names_the_field(extra, message, tmp_path):
+    with pytest.raises(SystemExit, match=message):
+        cli.main([*CLI_TRAIN, "--out", str(tmp_path / "x"), *extra])
+    assert not (tmp_path / "x").exists()  # rejected before anything is written
+
+
+def test_cli_invalid_value_names_the_field(tmp_path):
+    with pytest.raises(ValueError, match="num_minibatches"):
+        cli.main([*CLI_TRAIN, "--train.num_minibatches", "3", "--out", str(tmp_path / "x")])
+    assert not (tmp_path / "x").exists()
