@@ -165,7 +165,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     names = args.policy or (["greedy", "random"] if run_dir else ["greedy"])
     for name in names:
-        rows[name], _ = evaluation.evaluate(heuristics.get(name), params, args.episodes, args.seed)
+        # Accuracy maximisation runs its radar at full power (docs/baselines.md).
+        prm = heuristics.policy_params(name, params)
+        rows[name], _ = evaluation.evaluate(heuristics.get(name), prm, args.episodes, args.seed)
     print(f"{args.episodes} episodes, seed {args.seed}, M={params.num_uavs}, K={params.num_mus}")
     print(evaluation.format_table(rows, EVAL_COLUMNS))
     with open(out / "evaluation.csv", "w", newline="") as fh:

@@ -99,17 +99,28 @@ def _random_uav(
 
 # --------------------------------------------------------------------------- energy-min
 
-# Candidate grid of the energy-minimisation MU rule (local is a separate candidate).
+# Option grid of the energy-minimisation MU rule: local, or (rho, eta) on this grid.
 RHO_GRID: tuple[float, ...] = tuple(i / 20 for i in range(1, 21))  # 0.05, 0.10, ..., 1
 ETA_GRID: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
-# SINR margin of the rate proxy (see `UplinkModel`), calibrated on the default scenario.
-RATE_MARGIN_DB: float = 3.0
+# SINR margin of the rate proxy (`estimated_rates`). The proxy is median-unbiased on the
+# default scenario (actual/proxy SINR: median +0.3 dB, 10 % quantile -1.1 dB), so the
+# energies use it as is and the deadlines are guarded by time slack instead.
+RATE_MARGIN_DB: float = 0.0
+# Time the edge plan keeps in hand before each deadline, for errors of the rate proxy:
+# EDGE_SLACK_S plus OFFLOAD_SLACK times the estimated offloading time.
+EDGE_SLACK_S: float = 0.02
+OFFLOAD_SLACK: float = 1.0
+# Energy-min UAVs stay within this fraction of `sensing_radius` of their target (the
+# rest of the power budget is left for clutter from the other UAVs).
+SENSING_TETHER: float = 0.8
+# Least CPU share of an MU that cannot meet its deadline (keeps its latency finite).
+LATE_FLOOR: float = 0.01
 # Gauss-Seidel best-response sweeps over the MUs (each MU re-chooses given the others).
 SWEEPS: int = 2
-# Phase-2 grids: UAV edge finish time tau (s) and price on edge load lam (J/cycle).
-TAU_GRID: tuple[float, ...] = tuple(0.05 * i for i in range(1, 20))  # 0.05, ..., 0.95
-PRICE_GRID: tuple[float, ...] = (0.0, *(10.0 ** (-11 + 0.3 * i) for i in range(11)))
+# Phase-2 prices on a UAV's CPU frequency (J/Hz): 0, then 1e-13 ... 1e-8.
+PRICE_GRID: tuple[float, ...] = (0.0, *(10.0 ** (-13 + i / 3) for i in range(16)))
 _DEADLINE_TOL = 1e-6  # the env's latency tolerance (info["latency_violation"])
+_BIG = 1e4  # score per deadline violation in phase 2 (J)
 
 
 class UplinkModel(NamedTuple):
@@ -158,14 +169,16 @@ def estimated_rates(
     assoc: Array,
     transmits: Array,
     params: EnvParams,
-    margin_db: float = RATE_MARGIN_DB,
+    margin_db: float | None = None,
 ) -> Array:
     """Expected-SINR rate proxy of MU k at every UAV given the others' choices: [M] bit/s.
 
     SINR_{k,m} = s^H N^{-1} s (MMSE) with N the noise, the radar signals at UAV m, and the
     expected covariances of every other transmitting MU, except the MUs of UAV m that are
-    decoded before k (stronger path gain). R = B log2(1 + SINR / margin).
+    decoded before k (stronger path gain). R = B log2(1 + SINR / margin), with the margin
+    `RATE_MARGIN_DB` unless `margin_db` is given.
     """
+    margin_db = RATE_MARGIN_DB if margin_db is None else margin_db
     K, M = params.num_mus, params.num_uavs
     serving = jnp.clip(assoc - 1, 0, M - 1)
     c = model.cov[jnp.arange(K), serving]  # [K, M (receiver), W, W]
@@ -185,47 +198,50 @@ def _option_grid() -> tuple[Array, Array]:
     return rho, eta
 
 
-class _Options(NamedTuple):
-    """An MU's options (all [..., C]): its energy and the times that fix its latency."""
+class _Plan(NamedTuple):
+    """An MU's options (all [..., C]) under the edge-DVFS plan of `_plan`."""
 
     e_mu: Array  # e_loc + e_dc + e_off, eqs. (25)-(28)
     load: Array  # edge cycles rho D (C + eta J_m); 0 for local
-    t_dc: Array  # eq. (20)
-    t_loc: Array  # eq. (19)
-    t_off: Array  # eq. (21), at the rate proxy
+    freq: Array  # edge frequency that finishes the load within the budget (0 if not ok)
+    e_edge: Array  # the UAV energy it causes, kappa_2 f^2 load, eqs. (29)-(30)
+    ok: Array  # meets the deadline on its own (f <= f_max, MU time within T)
+    t_dc: Array
+    t_loc: Array
+    t_off: Array
 
-    def latency(self, t_edge: Array) -> Array:
-        """Eq. (24) when the UAV finishes this MU's edge work t_edge after the slot start."""
-        edge = jnp.where(self.load > 0, self.t_off + t_edge, 0.0)
-        return self.t_dc + jnp.maximum(self.t_loc, edge)
+    def latency(self, f_edge: Array) -> Array:
+        """Eq. (24) with the edge work run at f_edge (instead of the planned freq)."""
+        edge = self.t_off + compute.safe_div(self.load, f_edge)
+        return self.t_dc + jnp.maximum(self.t_loc, jnp.where(self.load > 0, edge, 0.0))
 
 
-def _options(task: Task, j_m: Array, rate: Array, params: EnvParams) -> _Options:
-    """Every option of the grid under the env's DVFS rule (`compute.mu_frequency`).
+def _plan(task: Task, rho: Array, eta: Array, j_m: Array, rate: Array, p: EnvParams) -> _Plan:
+    """Energies and times of offloading (rho, eta) at rate `rate` to a UAV with cost j_m.
 
-    task fields, j_m and rate broadcast against the option axis (last, length C).
+    MU side: the env's DVFS (`compute.mu_frequency`). Edge side (edge DVFS): the least
+    frequency that finishes the edge work within the budget, f = load / budget, with
+    budget = T - t_dc - (1 + OFFLOAD_SLACK) t_off - EDGE_SLACK_S. All arguments
+    broadcast together.
     """
-    rho, eta = _option_grid()
-    f_mu = compute.mu_frequency(task, rho, eta, params)
+    f_mu = compute.mu_frequency(task, rho, eta, p)
     t_loc = compute.local_latency(task, rho, f_mu)
     t_dc = compute.compression_latency(task, rho, eta, f_mu)
     t_off = compute.offload_latency(task, rho, eta, rate)
     e_mu = (
-        energy.local_energy(task, rho, f_mu, params)
-        + energy.compression_energy(task, rho, eta, f_mu, params)
-        + energy.transmit_energy(t_off, params)
+        energy.local_energy(task, rho, f_mu, p)
+        + energy.compression_energy(task, rho, eta, f_mu, p)
+        + energy.transmit_energy(t_off, p)
     )
     load = rho * task.bits * (task.cycles_per_bit + eta * j_m)
-    return _Options(*jnp.broadcast_arrays(e_mu, load, t_dc, t_loc, t_off))
-
-
-def _edge_energy(cubes_g: Array, total_g: Array, params: EnvParams) -> Array:
-    """A UAV's edge energy (29)-(30) under the proportional split: kappa_2 f_max^2 sum w^3/W^2.
-
-    Loads in gigacycles (sum of cubes, total), which keeps w^3 well inside float32.
-    """
-    k = params.kappa_uav * params.uav_cpu_max_hz**2 * 1e9
-    return jnp.where(total_g > 0, k * cubes_g / jnp.maximum(total_g, 1e-12) ** 2, 0.0)
+    budget = task.deadline - t_dc - t_off * (1.0 + OFFLOAD_SLACK) - EDGE_SLACK_S
+    offl = load > 0
+    freq = jnp.where(offl, load / jnp.where(budget > 0, budget, 1.0), 0.0)
+    mu_ok = t_dc + t_loc <= task.deadline * (1.0 + _DEADLINE_TOL)
+    ok = mu_ok & (~offl | ((budget > 0) & (freq <= p.uav_cpu_max_hz)))
+    freq = jnp.where(ok, freq, 0.0)
+    e_edge = p.kappa_uav * freq**2 * load
+    return _Plan(*jnp.broadcast_arrays(e_mu, load, freq, e_edge, ok, t_dc, t_loc, t_off))
 
 
 class _Choice(NamedTuple):
@@ -233,49 +249,39 @@ class _Choice(NamedTuple):
 
     assoc: Array  # 0 = local, m = UAV m - 1
     option: Array  # index into `_option_grid`
-    load: Array  # edge cycles it puts on its UAV
-    budget: Array  # edge-time budget T - t_dc - t_off (inf when nothing is offloaded)
+    freq: Array  # edge frequency it takes from its UAV (0 if local or infeasible)
 
 
 def _best_response(
     k: Array, state: env.EnvState, rates: Array, choice: _Choice, params: EnvParams
 ) -> _Choice:
-    """MU k's least-cost feasible (UAV m, option) given the others' choices (phase 1).
+    """Phase 1: MU k's least-cost feasible (UAV m, option) given the others' choices.
 
-    Edge model: the proportional split of `demand_shares`, under which UAV m with total
-    load W finishes every MU's edge work W / f_max after the slot start. Cost:
-    e_k + omega (change of UAV m's edge energy caused by k's load). Feasible: k's latency
-    <= T_k, and the other MUs of m keep theirs (W / f_max <= their budgets). If nothing
-    is feasible, the least latency.
+    Cost e_k + omega e_edge; feasible if k meets its deadline and its edge frequency
+    fits into what the other MUs of m leave of f_max. If nothing is feasible: the
+    least latency with the UAV's leftover frequency.
     """
     M, C = params.num_uavs, len(RHO_GRID) * len(ETA_GRID) + 1
+    f_max = params.uav_cpu_max_hz
     task_k = Task(*(x[k] for x in state.task))
-    deadline = task_k.deadline * (1.0 + _DEADLINE_TOL)
-    o = _options(task_k, state.uav_decompress_cycles[:, None], rates[:, None], params)  # [M, C]
+    rho, eta = _option_grid()
+    o = _plan(task_k, rho, eta, state.uav_decompress_cycles[:, None], rates[:, None], params)
 
     others = jnp.arange(params.num_mus) != k
     on_m = (choice.assoc[None, :] == jnp.arange(1, M + 1)[:, None]) & others[None, :]
-    lg = jnp.where(on_m, choice.load[None, :] / 1e9, 0.0)  # [M, K]
-    L, S = jnp.sum(lg, axis=1), jnp.sum(lg**3, axis=1)
-    B = jnp.min(jnp.where(on_m, choice.budget[None, :], jnp.inf), axis=1)
-
-    w = o.load / 1e9
-    W = L[:, None] + w
-    t_edge = W * 1e9 / params.uav_cpu_max_hz
-    latency = o.latency(t_edge)
-    caused = _edge_energy(S[:, None] + w**3, W, params) - _edge_energy(S, L, params)[:, None]
-    cost = o.e_mu + params.omega * jnp.where(w > 0, caused, 0.0)
-    ok = (latency <= deadline) & ((w == 0) | (t_edge <= B[:, None] * (1.0 + _DEADLINE_TOL)))
+    used = jnp.sum(jnp.where(on_m, choice.freq[None, :], 0.0), axis=1)[:, None]  # [M, 1]
+    ok = o.ok & (used + o.freq <= f_max * (1.0 + _DEADLINE_TOL))
+    cost = o.e_mu + params.omega * o.e_edge
+    latency = o.latency(jnp.maximum(f_max - used, 0.0))
     ok, cost, latency = ok.reshape(-1), cost.reshape(-1), latency.reshape(-1)
-    best = jnp.where(jnp.any(ok), jnp.argmin(jnp.where(ok, cost, jnp.inf)), jnp.argmin(latency))
+    feasible = jnp.any(ok)
+    best = jnp.where(feasible, jnp.argmin(jnp.where(ok, cost, jnp.inf)), jnp.argmin(latency))
     m, c = best // C, best % C
-    load = o.load[m, c]
-    budget = jnp.where(load > 0, task_k.deadline - o.t_dc[m, c] - o.t_off[m, c], jnp.inf)
+    offloads = o.load[m, c] > 0
     return _Choice(
-        choice.assoc.at[k].set(jnp.where(load > 0, m + 1, 0)),
+        choice.assoc.at[k].set(jnp.where(offloads, m + 1, 0)),
         choice.option.at[k].set(c),
-        choice.load.at[k].set(load),
-        choice.budget.at[k].set(budget),
+        choice.freq.at[k].set(jnp.where(feasible, o.freq[m, c], 0.0)),
     )
 
 
@@ -284,62 +290,45 @@ def _reallocate(
 ) -> Array:
     """Phase 2: per UAV, re-pick its MUs' options jointly; returns the option index [K].
 
-    For each edge finish time tau (`TAU_GRID`) and load price lam (`PRICE_GRID`), every MU
-    of UAV m takes its option of least e_k + omega kappa_2 w^3/tau^2 + lam w that meets
-    its deadline with the edge done at tau (else its least latency, a violation); the
-    pair is admissible if the UAV's load fits, sum w <= f_max tau. The UAV keeps the
-    admissible pair of fewest violations, then least estimated cost (MU energy plus
-    omega times its exact proportional-split edge energy), unless the phase-1 options
-    score better. MUs that chose local in phase 1 stay local.
+    For each price lam on CPU frequency (`PRICE_GRID`), every MU of UAV m takes its
+    feasible option of least e_k + omega e_edge + lam f (else its least latency: a
+    violation). A price is admissible if the MUs' frequencies fit into f_max. The UAV
+    keeps the admissible price of fewest violations, then least cost, unless its
+    phase-1 options score at least as well. MUs that chose local in phase 1 stay local.
     """
     K, M = params.num_mus, params.num_uavs
-    f_max, BIG = params.uav_cpu_max_hz, 1e4
+    f_max = params.uav_cpu_max_hz
     own = jnp.clip(assoc - 1, 0, M - 1)
     task = Task(*(x[:, None] for x in state.task))
-    deadline = task.deadline * (1.0 + _DEADLINE_TOL)  # [K, 1]
-    o = _options(task, state.uav_decompress_cycles[own][:, None], rates[:, None], params)
+    rho, eta = _option_grid()
+    j_m = state.uav_decompress_cycles[own][:, None]
+    o = _plan(task, rho, eta, j_m, rates[:, None], params)  # [K, C]
     A = (assoc[None, :] == jnp.arange(1, M + 1)[:, None]).astype(jnp.float32)  # [M, K]
+    cost = o.e_mu + params.omega * o.e_edge
+    fallback = jnp.argmin(o.latency(jnp.full((K, 1), f_max)), axis=-1)  # [K]
+    per_uav = lambda x: jnp.einsum("...k,mk->...m", x, A)  # noqa: E731
 
-    def uav_score(e: Array, w: Array, viol: Array) -> Array:  # [..., K] -> [..., M]
-        wg = w / 1e9
-        cubes, total = jnp.einsum("...k,mk->...m", wg**3, A), jnp.einsum("...k,mk->...m", wg, A)
-        cost = jnp.einsum("...k,mk->...m", e, A) + params.omega * _edge_energy(cubes, total, params)
-        return jnp.einsum("...k,mk->...m", viol.astype(jnp.float32), A) * BIG + cost
+    def score(pick: Array) -> Array:  # option per MU [..., K] -> [..., M]
+        take = lambda x: jnp.take_along_axis(  # noqa: E731
+            jnp.broadcast_to(x, (*pick.shape, x.shape[-1])), pick[..., None], axis=-1
+        )[..., 0]
+        viol = ~take(o.ok)
+        fits = per_uav(take(o.freq)) <= f_max * (1.0 + _DEADLINE_TOL)
+        total = per_uav(viol.astype(jnp.float32)) * _BIG + per_uav(take(cost))
+        return jnp.where(fits, total, jnp.inf)
 
-    # Phase-1 options, scored with the same model.
-    take = lambda x, i: jnp.take_along_axis(x, i[..., None], axis=-1)[..., 0]  # noqa: E731
-    w1 = take(o.load, option)
-    t_edge1 = (A @ w1)[own] / f_max
-    viol1 = take(o.latency(t_edge1[:, None]), option) > deadline[:, 0]
-    score1 = uav_score(take(o.e_mu, option), w1, viol1)  # [M]
-
-    # Joint re-pick over (tau, lam): [Tn, Ln, K, C].
-    tau = jnp.asarray(TAU_GRID)[:, None, None, None]
-    lam = jnp.asarray(PRICE_GRID)[None, :, None, None]
-    allowed = (o.t_dc + o.t_loc <= deadline) & (
-        (o.load == 0) | (o.t_dc + o.t_off + tau <= deadline)
-    )
-    score = o.e_mu + params.omega * params.kappa_uav * o.load**3 / tau**2 + lam * o.load
-    any_ok = jnp.any(allowed, axis=-1)
-    pick = jnp.where(
-        any_ok,
-        jnp.argmin(jnp.where(allowed, score, jnp.inf), axis=-1),
-        jnp.argmin(o.latency(tau), axis=-1),
-    )  # [Tn, Ln, K]
-    w2 = take(jnp.broadcast_to(o.load, allowed.shape), pick)
-    fits = jnp.einsum("tlk,mk->tlm", w2, A) <= f_max * tau[..., 0] * (1.0 + _DEADLINE_TOL)
-    score2 = jnp.where(
-        fits, uav_score(take(jnp.broadcast_to(o.e_mu, allowed.shape), pick), w2, ~any_ok), jnp.inf
-    )
-    score2 = score2.reshape(-1, M)
-    best = jnp.argmin(score2, axis=0)  # [M]
+    lam = jnp.asarray(PRICE_GRID)[:, None, None]
+    priced = jnp.where(o.ok, cost + lam * o.freq, jnp.inf)  # [L, K, C]
+    pick = jnp.where(jnp.any(o.ok, axis=-1), jnp.argmin(priced, axis=-1), fallback)  # [L, K]
+    score2 = score(pick)  # [L, M]
+    score1 = score(option)  # [M]
+    best = jnp.argmin(score2, axis=0)
     use2 = jnp.min(score2, axis=0) < score1
-    option2 = pick.reshape(-1, K)[best[own], jnp.arange(K)]
-    return jnp.where((assoc > 0) & use2[own], option2, option)
+    return jnp.where((assoc > 0) & use2[own], pick[best[own], jnp.arange(K)], option)
 
 
 def _energy_min_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
-    """Least weighted energy e_k + omega * (caused edge energy) that meets the deadline.
+    """Least weighted energy e_k + omega e_edge that meets the deadline (docs/baselines.md).
 
     Phase 1, association: `SWEEPS` Gauss-Seidel passes over the MUs in index order from
     all-local, each MU taking its `_best_response` to the others' current choices, with
@@ -349,14 +338,13 @@ def _energy_min_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MU
     model = uplink_model(state, params)
 
     def rates_given(choice: _Choice) -> Callable[[Array], Array]:
-        tx = choice.load > 0
-        return lambda k: estimated_rates(k, model, choice.assoc, tx, params)
+        return lambda k: estimated_rates(k, model, choice.assoc, choice.assoc > 0, params)
 
     def step(choice: _Choice, k: Array) -> tuple[_Choice, None]:
         return _best_response(k, state, rates_given(choice)(k), choice, params), None
 
-    zeros = jnp.zeros(K)
-    start = _Choice(jnp.zeros(K, jnp.int32), jnp.zeros(K, jnp.int32), zeros, jnp.full(K, jnp.inf))
+    zeros = jnp.zeros(K, jnp.int32)
+    start = _Choice(zeros, zeros, jnp.zeros(K))
     final, _ = jax.lax.scan(step, start, jnp.tile(jnp.arange(K), SWEEPS))
     rates = jax.vmap(rates_given(final))(jnp.arange(K))  # [K, M]
     own_rate = rates[jnp.arange(K), jnp.clip(final.assoc - 1, 0, params.num_uavs - 1)]
@@ -364,6 +352,69 @@ def _energy_min_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MU
     rho, eta = _option_grid()
     rho, eta = rho[option], eta[option]
     return env.MUAction(jnp.where(rho > 0, final.assoc, 0), rho, eta)
+
+
+def deadline_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
+    """Edge DVFS: CPU requests [M, K] that finish each MU's edge work just in time.
+
+    MU k of UAV m gets f = load / (T - t_dc - (1 + OFFLOAD_SLACK) t_off - EDGE_SLACK_S)
+    (`_plan`), with t_off at the `estimated_rates` proxy; if these exceed f_max they are
+    scaled down together. MUs that cannot make their deadline share the leftover
+    frequency in proportion to their load, but get at least LATE_FLOOR f_max (then all
+    requests are rescaled to sum to at most 1, as the env would).
+    """
+    K = params.num_mus
+    f_max = params.uav_cpu_max_hz
+    serving, offloads = env.association(mu, params)
+    alpha = env.membership(serving, offloads, params)
+    rho = jnp.where(offloads, jnp.clip(mu.rho, 0.0, 1.0), 0.0)
+    eta = jnp.where(offloads, jnp.clip(mu.eta, 0.0, 1.0), 0.0)
+    model = uplink_model(state, params)
+    rates = jax.vmap(lambda k: estimated_rates(k, model, mu.assoc, offloads & (rho > 0), params))
+    rate = rates(jnp.arange(K))[jnp.arange(K), serving]
+    o = _plan(state.task, rho, eta, state.uav_decompress_cycles[serving], rate, params)
+    need = alpha * o.freq  # [M, K]; 0 where infeasible
+    need = need * jnp.minimum(1.0, f_max / jnp.maximum(jnp.sum(need, axis=1, keepdims=True), 1.0))
+    late = alpha * ((o.load > 0) & ~o.ok) * o.load
+    left = jnp.maximum(f_max - jnp.sum(need, axis=1, keepdims=True), 0.0)
+    extra = left * late / jnp.maximum(jnp.sum(late, axis=1, keepdims=True), 1e-9)
+    extra = jnp.where(late > 0, jnp.maximum(extra, LATE_FLOOR * f_max), 0.0)
+    request = (need + extra) / f_max
+    return request / jnp.maximum(1.0, jnp.sum(request, axis=1, keepdims=True))
+
+
+def sensing_radius(params: EnvParams) -> Array:
+    """Largest horizontal UAV-target distance at which P_rad^max meets R_min without clutter.
+
+    The per-watt echo SINR is |phi|^2 (rho/d^2)^2 W_R^2 / sigma^2 (`radar.echo_signature`),
+    so d^4 = P_max |phi|^2 rho^2 W_R^2 / (sigma^2 gamma_th); the radius is sqrt(d^2 - H^2).
+    About 366 m with the default parameters.
+    """
+    d4 = (
+        params.radar_power_max_w
+        * params.target_gain
+        * params.channel_gain**2
+        * params.uav_antennas**2
+        / (params.noise_w * params.radar_snr_threshold)
+    )
+    return jnp.sqrt(jnp.maximum(jnp.sqrt(d4) - params.altitude_m**2, 0.0))
+
+
+def tethered_centroid(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
+    """The served MUs' centroid, pulled back to within SENSING_TETHER x `sensing_radius`
+    of the UAV's target, so that the radar can still meet R_min: [M, 2]."""
+    offset = served_centroid(state, mu, params) - state.target_pos
+    leash = SENSING_TETHER * sensing_radius(params)
+    return state.target_pos + kinematics.clip_norm(offset, leash)
+
+
+def _energy_min_uav(
+    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
+) -> env.UAVAction:
+    """Fly to the served MUs' centroid, tethered to the target (`tethered_centroid`);
+    CPU by edge DVFS (`deadline_shares`)."""
+    goal = tethered_centroid(state, mu, params)
+    return env.UAVAction(_seek(state, goal, params), deadline_shares(state, mu, params))
 
 
 # --------------------------------------------------------------------------- other schemes
@@ -391,8 +442,8 @@ def _target_idle_uav(
 def _target_uav(
     key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
 ) -> env.UAVAction:
-    """Fly to the sensing target and hold there; CPU in proportion to demand."""
-    return env.UAVAction(_seek(state, state.target_pos, params), demand_shares(state, mu, params))
+    """Fly to the sensing target and hold there; CPU by edge DVFS (`deadline_shares`)."""
+    return env.UAVAction(_seek(state, state.target_pos, params), deadline_shares(state, mu, params))
 
 
 def _hover_uav(
@@ -416,7 +467,7 @@ POLICIES: dict[str, Policy] = {
     "greedy": Policy(_nearest_mu, _centroid_uav),
     "random": Policy(_random_mu, _random_uav),
     # Paper, Sec. IV "Energy Minimization": least-energy feasible choices, greedily.
-    "energy-min": Policy(_energy_min_mu, _centroid_uav),
+    "energy-min": Policy(_energy_min_mu, _energy_min_uav),
     # Paper, Sec. IV "Without Computation": UAVs sense (and relay), never compute.
     "no-computation": Policy(_local_mu, _target_idle_uav),
     # Paper, Sec. IV "Accuracy Maximization": at the targets, full radar power

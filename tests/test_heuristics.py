@@ -1,0 +1,161 @@
+"""The heuristic baselines of docs/baselines.md obey their definitions, checked through the env.
+
+Every policy is compiled once (one jitted `evaluation.run_episode` on the tiny scenario,
+M = 2, K = 4, 20 slots) and replayed on the same three episode keys, so all policies see
+the same MU trajectories and task draws.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uav_iscc import env, evaluation, scenarios
+from uav_iscc.algos import heuristics
+
+PARAMS = scenarios.get("tiny")
+KEYS = [jax.random.PRNGKey(i) for i in range(3)]
+NEW = ["energy-min", "no-computation", "accuracy-max", "local-only", "nearest-offload"]
+
+
+@functools.cache
+def episodes(name: str) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """(info, trajectory) of policy `name` under its own params, stacked over KEYS."""
+    params = heuristics.policy_params(name, PARAMS)
+    run = jax.jit(evaluation.run_episode, static_argnums=2)
+    outs = [run(k, params, heuristics.get(name)) for k in KEYS]
+    return jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(a) for a in x]), *outs)
+
+
+def target_distance(traj: dict[str, np.ndarray]) -> np.ndarray:
+    """UAV-target horizontal distance [episodes, T + 1, M]."""
+    return np.linalg.norm(traj["uav_pos"] - traj["target_pos"][:, None], axis=-1)
+
+
+def test_registry_and_params_transforms() -> None:
+    for name in ["greedy", "random", *NEW]:
+        assert isinstance(heuristics.get(name), heuristics.Policy)
+    assert set(heuristics.POLICY_PARAMS) == set(heuristics.POLICIES)
+    with pytest.raises(ValueError, match="unknown policy"):
+        heuristics.get("nope")
+    with pytest.raises(ValueError, match="unknown policy"):
+        heuristics.policy_params("nope", PARAMS)
+    assert heuristics.accuracy_max_params(PARAMS).radar_full_power
+    assert heuristics.policy_params("accuracy-max", PARAMS).radar_full_power
+    for name in heuristics.POLICIES:
+        if name != "accuracy-max":
+            assert heuristics.policy_params(name, PARAMS) == PARAMS
+
+
+@pytest.mark.parametrize("name", list(heuristics.POLICIES))
+def test_jittable_and_finite(name: str) -> None:
+    info, traj = episodes(name)
+    for key, v in {**info, **traj}.items():
+        if np.issubdtype(v.dtype, np.floating):
+            assert np.all(np.isfinite(v)), f"{name}: {key} not finite"
+    # Actions stay in range: requests never exceed a UAV's f_max.
+    assert np.all(info["f_edge"] <= PARAMS.uav_cpu_max_hz * (1 + 1e-5))
+
+
+def test_no_computation_never_computes_at_the_edge() -> None:
+    info, traj = episodes("no-computation")
+    assert not info["offloads"].any()
+    assert np.all(info["rho"] == 0) and np.all(info["eta"] == 0)
+    assert np.all(info["e_con"] == 0) and np.all(info["e_dd"] == 0)
+    assert np.all(info["f_edge"] == 0)
+    # UAVs fly to their sensing targets.
+    d = target_distance(traj)
+    assert np.all(d[:, -1] <= d[:, 0] + 1e-3)
+    assert np.all(d[:, -1] < np.maximum(d[:, 0] - 50.0, 5.0))
+
+
+def test_local_only_computes_everything_locally() -> None:
+    info, _ = episodes("local-only")
+    assert not info["offloads"].any()
+    assert np.all(info["rho"] == 0)
+    assert np.all(info["e_off"] == 0) and np.all(info["t_off"] == 0)
+    assert np.all(info["rate"] == 0)
+    assert np.all(info["e_con"] == 0) and np.all(info["e_dd"] == 0)
+
+
+def test_nearest_offload_is_full_offload_to_the_nearest_uav() -> None:
+    info, traj = episodes("nearest-offload")
+    # Slot t is played from the positions at index t of the trajectory.
+    mu, uav = traj["mu_pos"][:, :-1], traj["uav_pos"][:, :-1]  # [E, T, K, 2], [E, T, M, 2]
+    nearest = np.argmin(np.linalg.norm(mu[..., :, None, :] - uav[..., None, :, :], axis=-1), -1)
+    assert info["offloads"].all()
+    np.testing.assert_array_equal(info["serving"], nearest)
+    assert np.all(info["rho"] == 1) and np.all(info["eta"] == 0)
+    # Even CPU split: every MU of UAV m gets f_max / |K_m|.
+    n = info["alpha"].sum(-1)  # [E, T, M]
+    expected = PARAMS.uav_cpu_max_hz / np.take_along_axis(n, info["serving"], axis=-1)
+    np.testing.assert_allclose(info["f_edge"], expected, rtol=1e-5)
+
+
+def test_accuracy_max_full_power_and_flies_to_targets() -> None:
+    info, traj = episodes("accuracy-max")
+    np.testing.assert_allclose(info["p_rad"], PARAMS.radar_power_max_w)
+    d = target_distance(traj)
+    assert np.all(np.diff(d, axis=1) <= 0.5), "distance to target must not grow"
+    assert np.all(d[:, -1] < np.maximum(d[:, 0] - 50.0, 5.0))
+    # The MUs still offload (energy-min's rule): most tasks go to a UAV, deadlines held.
+    assert info["offloads"].mean() > 0.5
+    assert info["latency_violation"].mean() < episodes("local-only")[0]["latency_violation"].mean()
+
+
+def test_accuracy_max_senses_at_least_as_well_as_energy_min() -> None:
+    acc, _ = episodes("accuracy-max")
+    emin, _ = episodes("energy-min")
+    assert acc["r_rad"].sum(-1).mean() > emin["r_rad"].sum(-1).mean()
+
+
+def test_energy_min_beats_local_and_nearest_offload_on_the_objective() -> None:
+    obj = {n: episodes(n)[0]["objective"].mean(axis=1) for n in NEW}  # per episode
+    assert np.all(obj["energy-min"] <= obj["local-only"])
+    assert np.all(obj["energy-min"] <= obj["nearest-offload"])
+    # Same MU trajectories for every policy (the env's MU mobility ignores the actions).
+    np.testing.assert_array_equal(
+        episodes("energy-min")[1]["mu_pos"], episodes("local-only")[1]["mu_pos"]
+    )
+
+
+def test_energy_min_meets_more_deadlines_than_local_only() -> None:
+    v_min = episodes("energy-min")[0]["latency_violation"].mean()
+    v_loc = episodes("local-only")[0]["latency_violation"].mean()
+    assert v_loc > 0.3  # local is often infeasible
+    assert v_min < v_loc
+    assert v_min <= 0.05
+
+
+def test_energy_min_actions_are_on_its_grid() -> None:
+    info, _ = episodes("energy-min")
+    rho, eta, off = info["rho"], info["eta"], info["offloads"]
+    assert np.all((rho > 0) == off), "assoc = 0 exactly when nothing is offloaded"
+    grid = np.asarray(heuristics.RHO_GRID, np.float32)
+    assert np.all(np.isclose(rho[off][:, None], grid[None]).any(-1))
+    eta_grid = np.asarray(heuristics.ETA_GRID, np.float32)
+    assert np.all(np.isclose(eta[off][:, None], eta_grid[None]).any(-1))
+    assert off.mean() > 0.5
+
+
+def test_energy_min_is_vmappable() -> None:
+    _, states = jax.jit(lambda k: env.batch_reset(k, PARAMS, 3))(jax.random.PRNGKey(7))
+    policy = heuristics.get("energy-min")
+
+    def act(key: jax.Array, state: env.EnvState) -> tuple[env.MUAction, env.UAVAction]:
+        mu = policy.mu(key, state, PARAMS)
+        return mu, policy.uav(key, state, mu, PARAMS)
+
+    keys = jax.random.split(jax.random.PRNGKey(8), 3)
+    mu_b, uav_b = jax.jit(jax.vmap(act))(keys, states)
+    one = jax.jit(act)
+    for i in range(3):
+        mu_i, uav_i = one(keys[i], jax.tree_util.tree_map(lambda x, i=i: x[i], states))
+        np.testing.assert_array_equal(mu_b.assoc[i], mu_i.assoc)
+        np.testing.assert_allclose(mu_b.rho[i], mu_i.rho, atol=1e-6)
+        np.testing.assert_allclose(uav_b.cpu[i], uav_i.cpu, rtol=1e-4, atol=1e-6)
+    assert jnp.all(jnp.sum(uav_b.cpu, axis=-1) <= 1 + 1e-5)
