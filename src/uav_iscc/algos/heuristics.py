@@ -501,6 +501,7 @@ def policy_params(name: str, params: EnvParams) -> EnvParams:
 
 
 def get(name: str) -> Policy:
+    """The registered policy `name` (ValueError listing the names if unknown)."""
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; allowed: {', '.join(POLICIES)}")
     return POLICIES[name]
