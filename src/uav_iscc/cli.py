@@ -209,7 +209,32 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=int, default=5)
     e.add_argument("--seed", type=int, default=1000)
     e.add_argument("--out", default="runs/evaluation")
+    _reproduce_parser(sub)
     return p
+
+
+def _reproduce_parser(sub: Any) -> None:
+    from uav_iscc.experiments import runner, specs
+
+    r = sub.add_parser("reproduce", help="run the declared experiments of Sec. IV and report")
+    r.add_argument("--figure", default="all", help=f"all, or ids among: {', '.join(specs.FIGURES)}")
+    r.add_argument("--seeds", type=int, default=None, help="seeds per point (budget default)")
+    r.add_argument("--budget", default="quick", choices=list(specs.BUDGETS))
+    r.add_argument("--backend", default="local", choices=runner.BACKENDS)
+    r.add_argument("--address", default="", help="Ray cluster address (default: local Ray)")
+    r.add_argument("--workers", type=int, default=2, help="local processes / local Ray CPUs")
+    r.add_argument("--retries", type=int, default=1, help="retries of a failed trial")
+    r.add_argument("--out", default="runs/reproduce")
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from uav_iscc.experiments import reproduce
+
+    failed = reproduce(
+        args.figure, args.budget, args.seeds, args.backend, args.address, args.out,
+        args.workers, args.retries,
+    )  # fmt: skip
+    return 1 if failed else 0
 
 
 def enable_compile_cache() -> None:
@@ -231,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
         return _train(args, extra)
     if extra:
         raise SystemExit(f"unrecognized arguments: {' '.join(extra)}")
-    return {"demo": _demo, "evaluate": _evaluate}[args.cmd](args)
+    return {"demo": _demo, "evaluate": _evaluate, "reproduce": _reproduce}[args.cmd](args)
 
 
 if __name__ == "__main__":

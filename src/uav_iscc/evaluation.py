@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
@@ -90,3 +91,59 @@ def format_table(rows: dict[str, dict[str, float]], columns: list[str] | None = 
         cells = [f"{r[c]:.4g}".rjust(w) for c, w in zip(columns, widths, strict=True)]
         lines.append(name.ljust(w0) + "  " + "  ".join(cells))
     return "\n".join(lines)
+
+
+@functools.cache
+def _learned_runner(cfg: Any) -> Any:
+    """Episodes of a trained policy with its weights as an argument: one compile per config."""
+    from uav_iscc import algos
+
+    def run(keys: Array, params: EnvParams, weights: dict) -> tuple[dict, dict]:
+        policy = algos.greedy_policy(cfg, params, weights)
+        return jax.vmap(lambda k: run_episode(k, params, policy))(keys)
+
+    return jax.jit(run)
+
+
+def evaluate_learned(
+    cfg: Any, params: EnvParams, weights: dict, episodes: int, seed: int
+) -> tuple[dict, dict]:
+    """`evaluate` for a trained policy (the deterministic actor of `cfg` with `weights`).
+
+    Unlike `evaluate(algos.greedy_policy(...))`, checkpoints of one config and params of
+    one shape share a single compilation.
+    """
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    infos, traj = _learned_runner(cfg)(keys, params, weights)
+    first = jax.tree_util.tree_map(lambda x: x[0], traj)
+    return summarize(infos, params), first
+
+
+def decision_cost(policy: Policy, params: EnvParams, reps: int = 30) -> dict[str, float]:
+    """Wall time and XLA's FLOP count of one slot's decisions (all MUs, then all UAVs).
+
+    Median of `reps` jitted calls on one environment, after compilation.
+    """
+    import time
+
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+
+    def decide(key: Array, state: env.EnvState) -> tuple:
+        k_mu, k_uav = jax.random.split(key)
+        mu = policy.mu(k_mu, state, params)
+        return mu, policy.uav(k_uav, state, mu, params)
+
+    key = jax.random.PRNGKey(1)
+    compiled = jax.jit(decide).lower(key, state).compile()
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    jax.block_until_ready(compiled(key, state))
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(key, state))
+        times.append(time.perf_counter() - t0)
+    return {
+        "decision_ms": 1e3 * float(np.median(times)),
+        "decision_flops": float((cost or {}).get("flops", float("nan"))),
+    }

@@ -14,12 +14,11 @@ import numpy as np
 from uav_iscc.params import EnvParams
 
 
-def trajectory_plot(traj: dict[str, Any], params: EnvParams, path: Path, title: str = "") -> Path:
-    """UAV paths (start o, end *), MU start and end positions, and sensing targets."""
+def draw_trajectories(ax: Any, traj: dict[str, Any], params: EnvParams, title: str = "") -> None:
+    """UAV paths (start o, end *), MU start and end positions, and sensing targets on `ax`."""
     uav = np.asarray(traj["uav_pos"])  # [T+1, M, 2]
     mu = np.asarray(traj["mu_pos"])  # [T+1, K, 2]
     tgt = np.asarray(traj["target_pos"])  # [M, 2]
-    fig, ax = plt.subplots(figsize=(5.5, 5.5))
     ax.scatter(mu[0, :, 0], mu[0, :, 1], s=12, c="0.6", label="MU start")
     ax.scatter(mu[-1, :, 0], mu[-1, :, 1], s=12, c="k", marker="x", label="MU end")
     colors = plt.cm.tab10(np.arange(uav.shape[1]) % 10)
@@ -34,6 +33,12 @@ def trajectory_plot(traj: dict[str, Any], params: EnvParams, path: Path, title: 
     ax.set(xlim=(0, side), ylim=(0, side), xlabel="x (m)", ylabel="y (m)", aspect="equal")
     ax.set_title(title or f"M={params.num_uavs}, K={params.num_mus}")
     ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+
+
+def trajectory_plot(traj: dict[str, Any], params: EnvParams, path: Path, title: str = "") -> Path:
+    """One trajectory figure in the style of Fig. 11 (see `draw_trajectories`)."""
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    draw_trajectories(ax, traj, params, title)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -1,0 +1,79 @@
+"""Reproduce Sec. IV: declared figure specs -> trials (local or Ray) -> tidy table -> plots.
+
+`reproduce(...)` is what `uav-iscc reproduce` runs:
+
+    specs.py    one `Figure` per paper figure/table, the budgets and the trial identity
+    runner.py   one trial = train + evaluate, written atomically; local pool or Ray tasks
+    table.py    the tidy results table and curves, aggregation over seeds
+    figures.py  the plots (mean +- std over seeds)
+    report.py   the paper's trend beside ours, checked, in a Markdown report
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from uav_iscc.experiments import figures, report, runner, specs, table
+
+
+def _trajectories(out: Path, trials: list[specs.Trial], fig: specs.Figure) -> dict[str, Any]:
+    import numpy as np
+
+    trajs = {}
+    for t in trials:
+        if t.method == fig.methods[0] and t.scenario in fig.scenarios and t.seed == 0:
+            p = runner.trial_path(out, t).with_suffix(".traj.npz")
+            if p.exists():
+                with np.load(p) as z:
+                    trajs[t.scenario] = {k: z[k] for k in z.files}
+    return trajs
+
+
+def reproduce(
+    figure: str = "all",
+    budget: str = "quick",
+    seeds: int | None = None,
+    backend: str = "local",
+    address: str = "",
+    out: str | Path = "runs/reproduce",
+    workers: int = 2,
+    retries: int = 1,
+) -> int:
+    """Run (or resume) every trial of the selected figures, then tabulate, plot, report.
+
+    Returns the number of failed trials (0 on success).
+    """
+    figs = specs.select(figure)
+    seeds = seeds or specs.BUDGETS.get(budget, specs.BUDGETS["quick"]).seeds
+    trials = specs.plan(figs, budget, seeds)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    res = runner.execute(trials, out, backend, workers, address, retries)
+    elapsed = time.perf_counter() - t0
+    results_csv, curves_csv = table.write(res.rows, out)
+    results, curves = table.results_frame(res.rows), table.curves_frame(res.rows)
+    images: dict[str, Path | None] = {}
+    if not results.empty:
+        for f in figs:
+            trajs = _trajectories(out, trials, f) if f.kind == "trajectories" else {}
+            images[f.id] = figures.draw(f, results, curves, out, trajs)
+    header = (
+        f"Budget `{budget}`, {seeds} seed(s), backend `{backend}`: {len(trials)} trials "
+        f"({res.skipped} done before), {elapsed:.0f} s. Table: `{results_csv.name}`, "
+        f"curves: `{curves_csv.name}`."
+    )
+    if res.failed:
+        header += f" **{len(res.failed)} trial(s) failed:** " + ", ".join(sorted(res.failed))
+    path = report.write_report(figs, results, curves, images, out, header)
+    (out / "failures.json").write_text(json.dumps(res.failed, indent=1))
+    print(f"{len(res.rows)} of {len(trials)} trials done in {elapsed:.0f} s; report: {path}")
+    for tid, err in sorted(res.failed.items()):
+        print(f"FAILED {tid}: {err.strip().splitlines()[-1] if err else '?'}")
+    return len(res.failed)
+
+
+__all__ = ["figures", "report", "reproduce", "runner", "specs", "table"]

@@ -1,0 +1,100 @@
+"""Draw each declared figure from the tidy tables: mean +- std over seeds."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from uav_iscc import plots, scenarios
+from uav_iscc.experiments import table
+from uav_iscc.experiments.specs import Figure
+
+LABELS = {
+    "charts/reward_mu": "MU reward per slot",
+    "charts/reward_uav": "UAV reward per slot",
+    "weighted_energy_per_slot": "weighted energy per slot",
+    "mu_energy_per_slot_J": "MU energy per slot (J)",
+    "uav_energy_per_slot_J": "UAV energy per slot (J)",
+    "total_radar_rate_bps": "total radar rate (bit/s)",
+}
+
+
+def _select(df: pd.DataFrame, fig: Figure) -> pd.DataFrame:
+    """The rows of `df` that belong to `fig`: its methods, scenarios and x overrides."""
+    allowed = {fig.x} if fig.x else set()
+    overrides = df["env_overrides"].map(lambda s: set(json.loads(s)) <= allowed)
+    keep = df["method"].isin(fig.methods) & df["scenario"].isin(fig.scenarios) & overrides
+    return df[keep]
+
+
+def sweep_data(results: pd.DataFrame, fig: Figure) -> pd.DataFrame:
+    """The results rows of a sweep figure, with the swept value in column `fig.x`."""
+    return _select(results, fig)
+
+
+def curve_data(curves: pd.DataFrame, fig: Figure) -> pd.DataFrame:
+    return _select(curves, fig) if not curves.empty else curves
+
+
+def _band(ax, x, mean, std, label: str) -> None:
+    (line,) = ax.plot(x, mean, marker="o" if len(x) < 12 else None, lw=1.6, label=label)
+    ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+
+
+def draw(
+    fig: Figure, results: pd.DataFrame, curves: pd.DataFrame, out: Path, trajs: dict
+) -> Path | None:
+    """Write `out/fig<id>.png`; `trajs` maps scenario -> trajectory for Fig. 11."""
+    path = Path(out) / f"fig{fig.id}.png"
+    if fig.kind == "cost":
+        return None
+    if fig.kind == "trajectories":
+        n = len(fig.scenarios)
+        f, axes = plt.subplots(1, n, figsize=(4.6 * n, 4.6))
+        for ax, (i, s) in zip(np.atleast_1d(axes), enumerate(fig.scenarios), strict=True):
+            if s in trajs:
+                plots.draw_trajectories(ax, trajs[s], scenarios.get(s), f"({'abcd'[i]}) {s}")
+            else:
+                ax.set_title(f"({'abcd'[i]}) {s}: no result")
+    else:
+        n = len(fig.metrics)
+        f, axes = plt.subplots(1, n, figsize=(5.2 * n, 3.8), squeeze=False)
+        for ax, metric in zip(axes[0], fig.metrics, strict=True):
+            if fig.kind == "sweep":
+                data = sweep_data(results, fig)
+                for method in fig.methods:
+                    s = table.sweep(data[data["method"] == method], fig.x, metric)
+                    if not s.empty:
+                        _band(ax, s[fig.x].to_numpy(), s["mean"], s["std"], method)
+                ax.set_xlabel(fig.x_label or fig.x)
+                if fig.log_x:
+                    ax.set_xscale("log")
+            elif fig.kind == "curves":
+                c = curve_data(curves, fig)
+                for method in fig.methods:
+                    s = table.curve_stats(c[c["method"] == method], metric)
+                    if not s.empty:
+                        _band(ax, s["env_steps"].to_numpy(), s["mean"], s["std"], method)
+                ax.set_xlabel("env steps")
+            elif fig.kind == "seeds":
+                c = curve_data(curves, fig)
+                c = c[c["metric"] == metric]
+                for seed, g in c.groupby("seed"):
+                    ax.plot(g["env_steps"], g["value"], lw=1.4, label=f"seed {seed}")
+                ax.set_xlabel("env steps")
+            ax.set_ylabel(LABELS.get(metric, metric))
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    f.suptitle(f"Fig. {fig.id}: {fig.title}", fontsize=10)
+    f.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    f.savefig(path, dpi=110)
+    plt.close(f)
+    return path

@@ -1,0 +1,247 @@
+"""Run trials: one function per trial, a local process pool or Ray tasks around it.
+
+`run_trial(trial, out)` trains (learned methods) and evaluates, then writes
+`out/trials/<trial_id>.json` atomically. A trial whose file exists is skipped, and an
+interrupted training run resumes from its checkpoint in `out/runs/<trial_id>/`, so an
+interrupted reproduction loses at most the updates since the last checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+from uav_iscc.experiments.specs import BUDGETS, EVAL_SEED, Trial
+
+CURVE_COLUMNS = ("env_steps", "charts/reward_mu", "charts/reward_uav", "env/objective")
+BACKENDS = ("local", "ray")
+
+
+def trial_path(out: Path, trial: Trial) -> Path:
+    return Path(out) / "trials" / f"{trial.trial_id}.json"
+
+
+def _read_curve(path: Path) -> dict[str, list[float]]:
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    return {c: [float(r[c]) for r in rows if r.get(c, "") != ""] for c in CURVE_COLUMNS}
+
+
+def _setup_jax() -> None:
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    from uav_iscc.cli import enable_compile_cache
+
+    enable_compile_cache()
+
+
+def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -> dict[str, Any]:
+    """Train and/or evaluate one trial; write and return its result row (idempotent)."""
+    out = Path(out)
+    path = trial_path(out, trial)
+    if path.exists():
+        return json.loads(path.read_text())
+    _setup_jax()
+    import numpy as np
+
+    from uav_iscc import algos, evaluation, training
+    from uav_iscc.algos import heuristics
+
+    params = trial.env_params()
+    budget = BUDGETS[trial.budget]
+    if measure_cost is None:  # one cost measurement per method: seed 0 of the base point
+        measure_cost = trial.seed == 0 and not trial.env
+    row: dict[str, Any] = {
+        "trial_id": trial.trial_id,
+        "config_hash": trial.config_hash,
+        "method": trial.method,
+        "learned": trial.learned,
+        "scenario": trial.scenario,
+        "seed": trial.seed,
+        "budget": trial.budget,
+        "env_overrides": json.dumps(dict(trial.env), sort_keys=True),
+        "num_uavs": params.num_uavs,
+        "num_mus": params.num_mus,
+        "r_rad_min_bps": float(params.r_rad_min_bps),
+        "omega": float(params.omega),
+        **dict(trial.env),
+    }
+    t0 = time.perf_counter()
+    if trial.learned:
+        cfg = trial.train_config()
+        run_dir = out / "runs" / trial.trial_id
+        resume = (run_dir / training.CHECKPOINT).exists()
+        runner = training.train_run(
+            cfg, params, run_dir, trial.seed, trial.scenario, resume=resume,
+            checkpoint_every=5, progress=False,
+        )  # fmt: skip
+        row["train_s"] = time.perf_counter() - t0
+        row["env_steps"] = int(runner.update) * int(cfg.num_envs * cfg.rollout_steps)
+        row["resumed"] = resume
+        policy = algos.greedy_policy(cfg, params, runner.params)
+        t1 = time.perf_counter()
+        summary, traj = evaluation.evaluate_learned(
+            cfg, params, runner.params, budget.eval_episodes, EVAL_SEED
+        )
+        curve = _read_curve(run_dir / "metrics.csv")
+    else:
+        policy = heuristics.get(trial.method)
+        prm = heuristics.policy_params(trial.method, params)
+        t1 = time.perf_counter()
+        summary, traj = evaluation.evaluate(policy, prm, budget.eval_episodes, EVAL_SEED)
+        params, curve = prm, {}
+    row["eval_s"] = time.perf_counter() - t1
+    row.update(summary)
+    if measure_cost:
+        row.update(evaluation.decision_cost(policy, params))
+    row["wall_s"] = time.perf_counter() - t0
+    row["git_sha"] = training.git_sha()
+    row["versions"] = json.dumps(training.versions(), sort_keys=True)
+    row["curve"] = curve
+    path.parent.mkdir(parents=True, exist_ok=True)
+    traj_np = {k: np.asarray(v) for k, v in traj.items()}
+    buf = Path(path.with_suffix(".traj.npz"))
+    with open(buf.with_name(f".{buf.name}.tmp"), "wb") as fh:
+        np.savez_compressed(fh, **traj_np)
+    os.replace(buf.with_name(f".{buf.name}.tmp"), buf)
+    training.atomic_write(path, json.dumps(row, indent=1, default=float).encode())
+    return row
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What `execute` did: rows of every finished trial, and the failures."""
+
+    rows: list[dict[str, Any]]
+    failed: dict[str, str]  # trial_id -> last error
+    skipped: int  # trials already done before this call
+
+
+def _attempt(trial: Trial, out: str, retries: int) -> tuple[dict | None, str]:
+    err = ""
+    for _ in range(retries + 1):
+        try:
+            return run_trial(trial, out), ""
+        except Exception:  # recorded and reported; the sweep goes on
+            err = traceback.format_exc()
+    return None, err
+
+
+def _chunks(trials: list[Trial]) -> list[list[Trial]]:
+    """Consecutive trials sharing compiled code go to one worker, in order."""
+    groups: dict[tuple, list[Trial]] = {}
+    for t in trials:
+        groups.setdefault(t.shape_key, []).append(t)
+    return sorted(groups.values(), key=len, reverse=True)
+
+
+def _run_chunk(trials: list[Trial], out: str, retries: int) -> list[tuple[str, dict | None, str]]:
+    return [(t.trial_id, *_attempt(t, out, retries)) for t in trials]
+
+
+def _local(
+    trials: list[Trial], out: Path, workers: int, retries: int, report: Callable
+) -> dict[str, tuple[dict | None, str]]:
+    results: dict[str, tuple[dict | None, str]] = {}
+    if workers <= 1:
+        for t in trials:
+            results[t.trial_id] = _attempt(t, str(out), retries)
+            report(t.trial_id, *results[t.trial_id])
+        return results
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # One XLA thread per worker: the workers share the cores instead of fighting for them.
+    saved = os.environ.get("XLA_FLAGS")
+    os.environ["XLA_FLAGS"] = (
+        f"{saved or ''} --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    )
+    try:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            futs = [pool.submit(_run_chunk, c, str(out), retries) for c in _chunks(trials)]
+            for f in as_completed(futs):
+                for tid, row, err in f.result():
+                    results[tid] = (row, err)
+                    report(tid, row, err)
+    finally:
+        if saved is None:
+            os.environ.pop("XLA_FLAGS", None)
+        else:
+            os.environ["XLA_FLAGS"] = saved
+    return results
+
+
+def _ray(
+    trials: list[Trial], out: Path, address: str, workers: int, retries: int, report: Callable
+) -> dict[str, tuple[dict | None, str]]:
+    try:
+        import ray
+    except ImportError as e:  # pragma: no cover - depends on the extra
+        raise SystemExit("the ray backend needs Ray: pip install 'uav-iscc[distributed]'") from e
+    started = not ray.is_initialized()
+    if started:
+        kw: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
+        ray.init(**kw, include_dashboard=False, log_to_driver=False)
+    task = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=True)(run_trial)
+    refs = {task.remote(t, str(Path(out).resolve())): t.trial_id for t in trials}
+    results: dict[str, tuple[dict | None, str]] = {}
+    try:
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            tid = refs[done[0]]
+            try:
+                results[tid] = (ray.get(done[0]), "")
+            except Exception as e:  # the trial failed after its retries
+                results[tid] = (None, f"{type(e).__name__}: {e}")
+            report(tid, *results[tid])
+    finally:
+        if started:
+            ray.shutdown()
+    return results
+
+
+def execute(
+    trials: Iterable[Trial],
+    out: str | Path,
+    backend: str = "local",
+    workers: int = 1,
+    address: str = "",
+    retries: int = 1,
+    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+) -> Outcome:
+    """Run every trial not yet done; return all rows (done before and now) and failures."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
+    if workers < 1:
+        raise ValueError(f"workers = {workers}; allowed: an integer >= 1")
+    out = Path(out)
+    trials = list(trials)
+    todo = [t for t in trials if not trial_path(out, t).exists()]
+    log(f"{len(trials)} trials: {len(trials) - len(todo)} done before, {len(todo)} to run")
+    n_done = [0]
+    t_start = time.perf_counter()
+
+    def report(tid: str, row: dict | None, err: str) -> None:
+        n_done[0] += 1
+        what = f"{row['wall_s']:.1f} s" if row else "FAILED: " + err.strip().splitlines()[-1]
+        el = time.perf_counter() - t_start
+        log(f"[{n_done[0]}/{len(todo)} {el:.0f} s] {tid}: {what}")
+
+    if backend == "ray":
+        res = _ray(todo, out, address, workers, retries, report)
+    else:
+        res = _local(todo, out, workers, retries, report)
+    failed = {tid: err for tid, (row, err) in res.items() if row is None}
+    rows = [
+        json.loads(trial_path(out, t).read_text()) for t in trials if trial_path(out, t).exists()
+    ]
+    return Outcome(rows, failed, len(trials) - len(todo))

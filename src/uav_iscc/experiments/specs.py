@@ -1,0 +1,390 @@
+"""The evaluation of Sec. IV declared as data: one `Figure` per paper figure or table.
+
+A figure is a grid of trials (method x sweep point x seed), a kind of plot and the trend
+the paper states, written as checks (`Trend`) that the report evaluates on our numbers.
+A `Trial` is one training run plus its evaluation (learned methods) or one evaluation
+(heuristic schemes). Trials are identified by a hash of everything that determines
+their result except the seed, so figures that need the same run share it.
+
+Budgets: `paper` is Table III's training length (300 episodes of 200 slots, 10
+environments per update); `quick` is a smoke-test budget sized so that `--figure all`
+finishes in minutes on two cores. Sweep points are listed per budget; docs/reproduction.md
+says why they were chosen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from typing import Any
+
+from uav_iscc import algos, scenarios
+from uav_iscc.params import EnvParams
+
+LEARNED = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
+EVAL_SEED = 10_000  # every method is evaluated on the same seeded episodes
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """Training and evaluation length of one reproduction."""
+
+    name: str
+    mappo: dict[str, Any]  # MAPPOConfig overrides
+    maddpg: dict[str, Any]  # MADDPGConfig overrides
+    eval_episodes: int
+    seeds: int  # default number of seeds
+
+    def train_overrides(self, algo: str) -> dict[str, Any]:
+        return dict(self.maddpg if algo == "maddpg" else self.mappo)
+
+
+BUDGETS: dict[str, Budget] = {
+    # Table III: Mte = 300 episodes x Epl = 200 slots = 60,000 env steps.
+    "paper": Budget("paper", {"total_steps": 60_000}, {"total_steps": 60_000}, 5, 3),
+    # Pipeline check: ~10 short updates; the learned policies are far from converged.
+    "quick": Budget(
+        "quick",
+        {"num_envs": 4, "rollout_steps": 50, "total_steps": 2_000, "epochs": 2,
+         "num_minibatches": 1},
+        {"num_envs": 4, "total_steps": 2_000},
+        2,
+        2,
+    ),
+    # Install check and tests: a handful of tiny updates.
+    "smoke": Budget(
+        "smoke",
+        {"num_envs": 2, "rollout_steps": 20, "total_steps": 80, "epochs": 2,
+         "num_minibatches": 1},
+        {"num_envs": 2, "total_steps": 80},
+        1,
+        1,
+    ),
+}  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class Trial:
+    """One run: `method` (a learned algorithm or a heuristic policy) on a scenario point."""
+
+    method: str
+    scenario: str
+    env: tuple[tuple[str, Any], ...]  # EnvParams overrides, sorted by name
+    seed: int
+    budget: str
+
+    @property
+    def learned(self) -> bool:
+        return self.method in LEARNED
+
+    def env_params(self) -> EnvParams:
+        return scenarios.get(self.scenario, **dict(self.env))
+
+    def train_config(self) -> Any:
+        return algos.make_config(self.method, **BUDGETS[self.budget].train_overrides(self.method))
+
+    def spec(self) -> dict[str, Any]:
+        """Everything that determines the result, except the seed."""
+        b = BUDGETS[self.budget]
+        doc: dict[str, Any] = {
+            "method": self.method,
+            "scenario": self.scenario,
+            "env": dict(self.env),
+            "eval_episodes": b.eval_episodes,
+            "eval_seed": EVAL_SEED,
+        }
+        if self.learned:
+            doc["train"] = dataclasses.asdict(self.train_config())
+        return doc
+
+    @property
+    def config_hash(self) -> str:
+        blob = json.dumps(self.spec(), sort_keys=True, default=str).encode()
+        return hashlib.sha256(blob).hexdigest()[:12]
+
+    @property
+    def trial_id(self) -> str:
+        return f"{self.method}-{self.scenario}-{self.config_hash}-s{self.seed}"
+
+    @property
+    def shape_key(self) -> tuple:
+        """Trials with the same key share compiled code (static params, method, budget)."""
+        p = self.env_params()
+        return (self.method, self.budget, p.num_uavs, p.num_mus, p.mu_layout, p.uav_start)
+
+
+@dataclasses.dataclass(frozen=True)
+class Trend:
+    """One claim of the paper, checked on our aggregate numbers by the report.
+
+    kind: "increases" / "decreases" (a sweep's y between the first and last x, for each
+    method), "lowest" / "highest" (method's y against every other method, at every x or
+    at the end of training), "rises" (a curve's last fifth above its first fifth),
+    "converges" (the spread over seeds at the end below that at the start), "equals"
+    (y equal to `target(x)` within 10 %).
+    """
+
+    text: str
+    kind: str
+    metric: str
+    methods: tuple[str, ...] = ()
+    target: str = ""  # "x_times_M": x times the number of UAVs (Fig. 8)
+
+
+@dataclasses.dataclass(frozen=True)
+class Figure:
+    """A declared experiment: which trials, which plot, which trends."""
+
+    id: str
+    title: str
+    kind: str  # "curves" | "sweep" | "seeds" | "trajectories" | "cost"
+    methods: tuple[str, ...]
+    metrics: tuple[str, ...]
+    paper_trend: str
+    trends: tuple[Trend, ...] = ()
+    scenarios: tuple[str, ...] = ("default",)
+    x: str = ""  # the swept EnvParams field
+    points: dict[str, tuple] = dataclasses.field(default_factory=dict)  # budget -> x values
+    x_label: str = ""
+    log_x: bool = False
+    max_seeds: int = 0  # 0: all seeds; else at most this many
+
+    def trials(self, budget: str, seeds: int) -> list[Trial]:
+        n = min(seeds, self.max_seeds) if self.max_seeds else seeds
+        out = []
+        for scenario in self.scenarios:
+            base = scenarios.get(scenario)
+            for x in self.points.get(budget, (None,)):
+                # The scenario's own value is the base point: no override, a shared trial.
+                same = x is None or getattr(base, self.x) == x
+                env = () if same else ((self.x, x),)
+                for method in self.methods:
+                    out += [Trial(method, scenario, env, s, budget) for s in range(n)]
+        return out
+
+
+_CONVERGENCE = "default: M = 5 UAVs, K = 25 MUs"
+FIGURES: dict[str, Figure] = {
+    f.id: f
+    for f in [
+        Figure(
+            "3",
+            "MU reward during training (" + _CONVERGENCE + ")",
+            "curves",
+            LEARNED,
+            ("charts/reward_mu",),
+            "Rewards of all schemes rise with training; ATB-MAPPO converges faster than "
+            "Beta-MAPPO and higher than Pure-MAPPO; MAPPO variants beat MADDPG.",
+            (
+                Trend("MU reward rises with training", "rises", "charts/reward_mu", LEARNED),
+                Trend("ATB-MAPPO ends highest", "highest", "charts/reward_mu", ("atb-mappo",)),
+            ),
+        ),
+        Figure(
+            "4",
+            "UAV reward during training (" + _CONVERGENCE + ")",
+            "curves",
+            LEARNED,
+            ("charts/reward_uav",),
+            "As Fig. 3, for the UAV agents.",
+            (
+                Trend("UAV reward rises with training", "rises", "charts/reward_uav", LEARNED),
+                Trend("ATB-MAPPO ends highest", "highest", "charts/reward_uav", ("atb-mappo",)),
+            ),
+        ),
+        Figure(
+            "5",
+            "Weighted energy per slot against the number of MUs (M = 5)",
+            "sweep",
+            (*LEARNED, "energy-min"),
+            ("weighted_energy_per_slot",),
+            "Weighted energy grows with K for every scheme, and faster at larger K; "
+            "ATB-MAPPO is lowest.",
+            (
+                Trend(
+                    "weighted energy grows with K",
+                    "increases",
+                    "weighted_energy_per_slot",
+                    (*LEARNED, "energy-min"),
+                ),
+                Trend(
+                    "ATB-MAPPO lowest of the learned schemes",
+                    "lowest",
+                    "weighted_energy_per_slot",
+                    ("atb-mappo", *LEARNED[1:]),
+                ),
+            ),
+            x="num_mus",
+            points={"paper": (15, 20, 25, 30, 35), "quick": (15, 25, 35)},
+            x_label="number of MUs K",
+        ),
+        Figure(
+            "6",
+            "Weighted energy per slot against the number of UAVs (K = 25)",
+            "sweep",
+            (*LEARNED, "energy-min"),
+            ("weighted_energy_per_slot", "mu_energy_per_slot_J"),
+            "MU energy falls as UAVs are added (more edge CPU); ATB-MAPPO is lowest and "
+            "the gap to MADDPG narrows with M.",
+            (
+                Trend(
+                    "MU energy falls with M",
+                    "decreases",
+                    "mu_energy_per_slot_J",
+                    (*LEARNED, "energy-min"),
+                ),
+                Trend(
+                    "ATB-MAPPO lowest of the learned schemes",
+                    "lowest",
+                    "weighted_energy_per_slot",
+                    ("atb-mappo", *LEARNED[1:]),
+                ),
+            ),
+            x="num_uavs",
+            points={"paper": (3, 4, 5, 6, 7), "quick": (3, 5, 7)},
+            x_label="number of UAVs M",
+        ),
+        Figure(
+            "7",
+            "UAV energy per slot against the required radar rate R_min",
+            "sweep",
+            (*LEARNED, "energy-min"),
+            ("uav_energy_per_slot_J",),
+            "UAV energy grows with R_min (more time sensing, more flight); ATB-MAPPO lowest.",
+            (
+                Trend(
+                    "UAV energy grows with R_min",
+                    "increases",
+                    "uav_energy_per_slot_J",
+                    (*LEARNED, "energy-min"),
+                ),
+                Trend(
+                    "ATB-MAPPO lowest of the learned schemes",
+                    "lowest",
+                    "uav_energy_per_slot_J",
+                    ("atb-mappo", *LEARNED[1:]),
+                ),
+            ),
+            x="r_rad_min_bps",
+            points={"paper": (100.0, 160.0, 220.0, 280.0, 340.0), "quick": (100.0, 220.0, 340.0)},
+            x_label="required radar rate R_min (bit/s)",
+        ),
+        Figure(
+            "8",
+            "Total accuracy level (sum of radar rates) against the threshold R_min",
+            "sweep",
+            ("accuracy-max", "energy-min", "atb-mappo"),
+            ("total_radar_rate_bps",),
+            "Total accuracy grows with the threshold; accuracy-max is highest; energy-min "
+            "and ATB-MAPPO sit at the sum of the thresholds (M R_min).",
+            (
+                Trend(
+                    "total accuracy grows with R_min",
+                    "increases",
+                    "total_radar_rate_bps",
+                    ("accuracy-max", "energy-min", "atb-mappo"),
+                ),
+                Trend(
+                    "accuracy-max highest",
+                    "highest",
+                    "total_radar_rate_bps",
+                    ("accuracy-max", "energy-min", "atb-mappo"),
+                ),
+                Trend(
+                    "energy-min and ATB-MAPPO at M x R_min",
+                    "equals",
+                    "total_radar_rate_bps",
+                    ("energy-min", "atb-mappo"),
+                    target="x_times_M",
+                ),
+            ),
+            x="r_rad_min_bps",
+            points={"paper": (100.0, 160.0, 220.0, 280.0, 340.0), "quick": (100.0, 220.0, 340.0)},
+            x_label="minimum accuracy threshold R_min (bit/s)",
+        ),
+        Figure(
+            "9",
+            "MU and UAV energy against the weight factor omega",
+            "sweep",
+            ("atb-mappo", "energy-min"),
+            ("mu_energy_per_slot_J", "uav_energy_per_slot_J"),
+            "As omega grows, MU energy rises and UAV energy falls.",
+            (
+                Trend(
+                    "MU energy rises with omega",
+                    "increases",
+                    "mu_energy_per_slot_J",
+                    ("atb-mappo", "energy-min"),
+                ),
+                Trend(
+                    "UAV energy falls with omega",
+                    "decreases",
+                    "uav_energy_per_slot_J",
+                    ("atb-mappo", "energy-min"),
+                ),
+            ),
+            x="omega",
+            points={"paper": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2), "quick": (1e-4, 1e-3, 1e-2)},
+            x_label="weight factor omega",
+            log_x=True,
+        ),
+        Figure(
+            "10",
+            "ATB-MAPPO convergence across training seeds",
+            "seeds",
+            ("atb-mappo",),
+            ("charts/reward_mu", "charts/reward_uav"),
+            "Seeds start apart and converge to the same range.",
+            (
+                Trend("MU rewards of the seeds converge", "converges", "charts/reward_mu"),
+                Trend("UAV rewards of the seeds converge", "converges", "charts/reward_uav"),
+            ),
+        ),
+        Figure(
+            "11",
+            "UAV trajectories of ATB-MAPPO in the four scenarios",
+            "trajectories",
+            ("atb-mappo",),
+            (),
+            "(a) UAVs move to and hover over the MU cluster; (b) UAVs leave the corner "
+            "and spread over the MUs; (c)-(d) UAVs head for the MU concentrations.",
+            scenarios=("s1-random", "s2-fixed", "s3-random", "s4-fixed"),
+            max_seeds=1,
+        ),
+        Figure(
+            "table1",
+            "Measured cost of training and of one decision",
+            "cost",
+            LEARNED,
+            (),
+            "ATB-MAPPO: O(Mte (Pec I^2 V + Epl sum_i (C_{i-1} C_i + C_i C_{i+1}))).",
+            max_seeds=1,
+        ),
+    ]
+}
+
+
+def select(figures: str) -> list[Figure]:
+    """`"all"`, one id, or a comma-separated list of ids."""
+    if figures == "all":
+        return list(FIGURES.values())
+    out = []
+    for fid in figures.split(","):
+        if fid not in FIGURES:
+            raise ValueError(f"unknown figure {fid!r}; allowed: all, {', '.join(FIGURES)}")
+        out.append(FIGURES[fid])
+    return out
+
+
+def plan(figures: list[Figure], budget: str, seeds: int) -> list[Trial]:
+    """The distinct trials of `figures`, grouped so trials sharing compiled code are adjacent."""
+    if budget not in BUDGETS:
+        raise ValueError(f"unknown budget {budget!r}; allowed: {', '.join(BUDGETS)}")
+    if seeds < 1:
+        raise ValueError(f"seeds = {seeds}; allowed: an integer >= 1")
+    seen: dict[str, Trial] = {}
+    for f in figures:
+        for t in f.trials(budget, seeds):
+            seen.setdefault(t.trial_id, t)
+    return sorted(seen.values(), key=lambda t: (str(t.shape_key), t.trial_id))

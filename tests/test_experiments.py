@@ -1,0 +1,243 @@
+"""Experiment specs, the trial runner (local and Ray), the tidy table, plots and report."""
+
+import json
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from uav_iscc.experiments import figures, report, runner, specs, table
+from uav_iscc.experiments.specs import Figure, Trend, Trial
+
+# --------------------------------------------------------------------------- specs
+
+
+def test_every_paper_figure_is_declared():
+    assert set(specs.FIGURES) == {"3", "4", "5", "6", "7", "8", "9", "10", "11", "table1"}
+    for f in specs.FIGURES.values():
+        if f.kind == "sweep":
+            for budget in ("paper", "quick"):
+                pts = f.points[budget]
+                assert len(pts) >= 3 and list(pts) == sorted(pts)
+                # The default scenario's own value is a sweep point (a shared trial).
+                assert getattr(specs.scenarios.get("default"), f.x) in pts
+
+
+def test_plan_shares_trials_between_figures():
+    f3, f4, f10 = (specs.FIGURES[i] for i in ("3", "4", "10"))
+    a = specs.plan([f3], "quick", 2)
+    assert {t.trial_id for t in specs.plan([f3, f4, f10], "quick", 2)} == {t.trial_id for t in a}
+    assert len(a) == 4 * 2
+    # Fig. 5's K = 25 point is the default trial of Fig. 3 (no override).
+    f5 = {t.trial_id for t in specs.plan([specs.FIGURES["5"]], "quick", 2)}
+    assert {t.trial_id for t in a} <= f5
+    assert len(f5) == 3 * 5 * 2
+
+
+def test_trial_identity():
+    t = Trial("energy-min", "default", (("omega", 0.01),), 0, "quick")
+    assert t.config_hash == Trial("energy-min", "default", (("omega", 0.01),), 5, "quick").config_hash
+    assert t.trial_id != Trial("energy-min", "default", (("omega", 0.01),), 1, "quick").trial_id
+    assert t.config_hash != Trial("energy-min", "default", (("omega", 0.02),), 0, "quick").config_hash
+    # A learned trial's hash covers its training config, so budgets differ.
+    q = Trial("atb-mappo", "default", (), 0, "quick")
+    p = Trial("atb-mappo", "default", (), 0, "paper")
+    assert q.config_hash != p.config_hash
+    assert q.train_config().total_steps == specs.BUDGETS["quick"].mappo["total_steps"]
+
+
+def test_bad_selection_names_allowed_values():
+    with pytest.raises(ValueError, match="allowed: all, 3"):
+        specs.select("12")
+    with pytest.raises(ValueError, match="allowed: paper"):
+        specs.plan(specs.select("3"), "huge", 1)
+    with pytest.raises(ValueError, match="seeds = 0"):
+        specs.plan(specs.select("3"), "quick", 0)
+
+
+# --------------------------------------------------------------------------- synthetic table
+
+SWEEP = Figure(
+    "s",
+    "synthetic sweep",
+    "sweep",
+    ("a", "b"),
+    ("y",),
+    "y grows with x; a lowest",
+    (
+        Trend("y grows", "increases", "y", ("a", "b")),
+        Trend("y falls", "decreases", "y", ("a",)),
+        Trend("a lowest", "lowest", "y", ("a", "b")),
+        Trend("b at M x", "equals", "y", ("b",), target="x_times_M"),
+    ),
+    scenarios=("tiny",),
+    x="omega",
+    points={"quick": (1.0, 2.0, 3.0)},
+)
+CURVES = Figure(
+    "c",
+    "synthetic curves",
+    "curves",
+    ("a", "b"),
+    ("r",),
+    "rewards rise",
+    (Trend("r rises", "rises", "r"), Trend("b ends highest", "highest", "r", ("b",))),
+    scenarios=("tiny",),
+)
+SEEDS = Figure(
+    "d", "seeds", "seeds", ("a",), ("r",), "converge", (Trend("conv", "converges", "r"),),
+    scenarios=("tiny",),
+)  # fmt: skip
+
+
+def _synthetic_rows() -> list[dict]:
+    """y = x + 10 (method a) or M x (method b, M = 2); seeds add 0 or 1."""
+    rows = []
+    for method in ("a", "b"):
+        for x in (1.0, 2.0, 3.0):
+            for seed in (0, 1):
+                y = (x + 10 if method == "a" else 2 * x) + seed
+                over = {} if x == 1.0 else {"omega": x}
+                steps = [0.0, 1.0, 2.0, 3.0, 4.0]
+                # Curves: a from -seed to 1 (converging), b from 0 to 2.
+                r = [(-seed if method == "a" else 0.0) + i / 4 * (1 + seed if method == "a" else 2)
+                     for i in range(5)]  # fmt: skip
+                rows.append(
+                    {
+                        "trial_id": f"{method}-{x}-s{seed}",
+                        "config_hash": f"{method}{x}",
+                        "method": method,
+                        "learned": method == "a",
+                        "scenario": "tiny",
+                        "seed": seed,
+                        "budget": "quick",
+                        "env_overrides": json.dumps(over),
+                        "num_uavs": 2,
+                        "num_mus": 4,
+                        "r_rad_min_bps": 220.0,
+                        "omega": x,
+                        "y": y,
+                        "git_sha": "abc",
+                        "versions": "{}",
+                        "curve": {"env_steps": steps, "r": r} if x == 1.0 else {},
+                    }
+                )
+    return rows
+
+
+def test_aggregation_over_seeds():
+    df = table.results_frame(_synthetic_rows())
+    s = table.sweep(df[df["method"] == "a"], "omega", "y")
+    np.testing.assert_allclose(s["mean"], [11.5, 12.5, 13.5])
+    np.testing.assert_allclose(s["std"], np.std([0, 1], ddof=1))
+    assert list(s["count"]) == [2, 2, 2]
+    c = table.curve_stats(table.curves_frame(_synthetic_rows()), "r")
+    a = c[c["method"] == "a"].sort_values("env_steps")
+    # seed 0: 0, .25, .5, .75, 1; seed 1: -1, -.5, 0, .5, 1
+    np.testing.assert_allclose(a["mean"], [-0.5, -0.125, 0.25, 0.625, 1.0])
+    # identity columns lead, provenance trails
+    assert list(df.columns[:3]) == ["trial_id", "config_hash", "method"]
+    assert list(df.columns[-2:]) == ["git_sha", "versions"]
+
+
+def test_trend_checks_on_synthetic_table():
+    rows = _synthetic_rows()
+    df, cur = table.results_frame(rows), table.curves_frame(rows)
+    got = {t.text: report.check(t, SWEEP, df, cur)[0] for t in SWEEP.trends}
+    # a: 11.5 -> 13.5 rises; b: 2.5 -> 6.5 rises; a is never lowest (b is); b = M x + 0.5.
+    assert got == {"y grows": True, "y falls": False, "a lowest": False, "b at M x": False}
+    holds, ev = report.check(SWEEP.trends[3], SWEEP, df[df["seed"] == 0], cur)
+    assert holds and "b@3: 6 vs 6" in ev
+    got = {t.text: report.check(t, CURVES, df, cur)[0] for t in CURVES.trends}
+    assert got == {"r rises": True, "b ends highest": True}
+    holds, ev = report.check(SEEDS.trends[0], SEEDS, df, cur)
+    assert holds, ev  # spread 0.5 at the start, 0 at the end
+
+
+def test_plots_and_report_on_synthetic_table(tmp_path):
+    rows = _synthetic_rows()
+    df, cur = table.results_frame(rows), table.curves_frame(rows)
+    images = {f.id: figures.draw(f, df, cur, tmp_path, {}) for f in (SWEEP, CURVES, SEEDS)}
+    for p in images.values():
+        assert p.exists() and p.stat().st_size > 5_000
+    path = report.write_report([SWEEP, CURVES, SEEDS], df, cur, images, tmp_path, "synthetic")
+    text = path.read_text()
+    assert "![Fig. s](figs.png)" in text
+    assert "| s | y grows | yes |" in text and "| s | y falls | **no** |" in text
+
+
+# --------------------------------------------------------------------------- end to end
+
+TINY = Figure(
+    "t",
+    "tiny end to end",
+    "sweep",
+    ("beta-mappo", "local-only"),
+    ("weighted_energy_per_slot",),
+    "-",
+    (Trend("energy vs omega", "increases", "uav_energy_per_slot_J"),),
+    scenarios=("tiny",),
+    x="omega",
+    points={"smoke": (0.001, 0.01)},
+)
+
+
+def _mtimes(out) -> dict[str, float]:
+    return {p.name: p.stat().st_mtime_ns for p in (out / "trials").glob("*.json")}
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("local")
+    trials = specs.plan([TINY], "smoke", 1)
+    res = runner.execute(trials, out, "local", workers=1, log=lambda s: None)
+    return out, trials, res
+
+
+def test_local_backend_end_to_end(local_run):
+    out, trials, res = local_run
+    assert len(trials) == 4 and not res.failed and res.skipped == 0
+    df = table.results_frame(res.rows)
+    assert len(df) == 4 and set(df["method"]) == {"beta-mappo", "local-only"}
+    learned = df[df["learned"]]
+    assert (learned["env_steps"] == 80).all()  # the smoke budget: 2 updates x 2 envs x 20 slots
+    # local-only computes nothing at the edge, so its UAV energy has no computing part.
+    lo = df[df["method"] == "local-only"]
+    assert (lo["uav_compute_energy_per_slot_J"] == 0).all()
+    # omega only weights the objective; local-only's physics is unchanged by it.
+    assert lo["mu_energy_per_slot_J"].nunique() == 1
+    assert df["git_sha"].notna().all() and all(json.loads(v) for v in df["versions"])
+    # the cost of a decision is measured once per method (seed 0, base point)
+    assert df["decision_ms"].notna().sum() == 2
+
+
+def test_rerun_skips_finished_trials_and_resumes_interrupted_ones(local_run):
+    out, trials, _ = local_run
+    before = _mtimes(out)
+    res = runner.execute(trials, out, "local", workers=1, log=lambda s: None)
+    assert res.skipped == 4 and _mtimes(out) == before
+    # Interrupt one learned trial after its training checkpoint: only it reruns, and its
+    # training resumes from the checkpoint (nothing left to train) with the same result.
+    victim = next(t for t in trials if t.learned)
+    path = runner.trial_path(out, victim)
+    old = json.loads(path.read_text())
+    os.remove(path)
+    res = runner.execute(trials, out, "local", workers=1, log=lambda s: None)
+    assert res.skipped == 3
+    new = json.loads(path.read_text())
+    assert new["resumed"] and new["weighted_energy_per_slot"] == old["weighted_energy_per_slot"]
+    after = _mtimes(out)
+    assert {k: v for k, v in after.items() if k != path.name} == {
+        k: v for k, v in before.items() if k != path.name
+    }
+
+
+def test_ray_backend_gives_the_same_table(local_run, tmp_path):
+    pytest.importorskip("ray")
+    out, trials, res_local = local_run
+    res = runner.execute(trials, tmp_path, "ray", workers=2, log=lambda s: None)
+    assert not res.failed
+    a = table.comparable(table.results_frame(res_local.rows))
+    b = table.comparable(table.results_frame(res.rows))
+    pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-6)
