@@ -147,3 +147,105 @@ def decision_cost(policy: Policy, params: EnvParams, reps: int = 30) -> dict[str
         "decision_ms": 1e3 * float(np.median(times)),
         "decision_flops": float((cost or {}).get("flops", float("nan"))),
     }
+
+
+# --------------------------------------------------------------------------- oracle gap
+
+
+def run_episode_states(key: Array, params: EnvParams, policy: Policy) -> dict[str, Any]:
+    """`run_episode` (same keys, same slots) that also returns what each slot started from:
+    {"info": per-slot info, "state": the slot's EnvState, "mu": its MUAction, "accel": the
+    UAV accelerations, "k_env": the key `env.step_env` got}, each with a leading axis T."""
+    k_reset, k_run = jax.random.split(key)
+    _, state = env.reset(k_reset, params)
+
+    def slot(state: env.EnvState, k: Array) -> tuple[env.EnvState, dict]:
+        k_mu, k_uav, k_env = jax.random.split(k, 3)
+        mu = policy.mu(k_mu, state, params)
+        uav = policy.uav(k_uav, state, mu, params)
+        _, nxt, _, _, info = env.step_env(k_env, state, env.Actions(mu, uav), params)
+        return nxt, {"info": info, "state": state, "mu": mu, "accel": uav.accel, "k_env": k_env}
+
+    _, out = jax.lax.scan(slot, state, jax.random.split(k_run, params.episode_length))
+    return out
+
+
+_run_episodes_states = jax.jit(
+    jax.vmap(run_episode_states, in_axes=(0, None, None)), static_argnums=2
+)
+
+
+def oracle_gap(
+    policy: Policy,
+    params: EnvParams,
+    episodes: int,
+    seed: int,
+    every: int = 10,
+    offset: int = 0,
+    polish: bool = True,
+) -> dict[str, float]:
+    """Gap of `policy` to the optimisation reference (`algos.oracle`), per slot.
+
+    Runs the policy's episodes with `evaluate`'s seeds; at every `every`-th slot (from
+    `offset`) it solves `oracle.solve_slot` with the policy's own association (rho = 0 MUs
+    as local), positions, UAV accelerations and the same fading key, and compares the
+    env objective (`info["objective"]`, the weighted energy (37a) incl. flight and radar)
+    of both. Flight and radar energy are the same for both, so the gap is the allocation
+    part. Evaluate a scheme under `heuristics.policy_params(name, params)`.
+
+    Returns the means over the visited slots: policy and oracle objective, the gap
+    (absolute, J/slot, and in % of the oracle), the allocation-only parts (objective
+    minus omega (e_fly + e_rad)), both latency-violation rates (% of MU-slots), the gap
+    over the slots where the policy met every deadline (there the oracle is a lower
+    bound on the policy up to solver accuracy), and the oracle's median solve time.
+    """
+    from uav_iscc.algos import oracle
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    out = jax.device_get(_run_episodes_states(keys, params, policy))
+    T = params.episode_length
+    rows = []
+    for e in range(episodes):
+        for t in range(offset, T, every):
+            info, state, mu, accel, k_env = (
+                jax.tree_util.tree_map(lambda a, e=e, t=t: a[e, t], out[name])
+                for name in ("info", "state", "mu", "accel", "k_env")
+            )
+            _, _, sol = oracle.solve_slot(
+                state, mu, params, oracle.slot_key(k_env), accel, polish=polish
+            )
+            fixed = params.omega * float(np.sum(info["e_fly"] + info["e_rad"]))
+            om = sol["metrics"]
+            rows.append(
+                (
+                    float(info["objective"]),
+                    sol["objective"],
+                    fixed,
+                    float(np.mean(info["latency_violation"])),
+                    float(np.mean(om["latency_violation"])),
+                    sol["solve_s"],
+                    params.omega * float(np.sum(om["e_fly"] + om["e_rad"])),
+                )
+            )
+    r = np.asarray(rows)
+    pol, orc, fixed = r[:, 0], r[:, 1], r[:, 2]
+    on_time = r[:, 3] == 0
+    gap = pol.mean() - orc.mean()
+    gap_on = float(pol[on_time].mean() - orc[on_time].mean()) if on_time.any() else float("nan")
+    return {
+        "slots": len(r),
+        "policy_objective": float(pol.mean()),
+        "oracle_objective": float(orc.mean()),
+        "gap_abs": float(gap),
+        "gap_pct": float(100.0 * gap / orc.mean()),
+        "policy_allocation": float((pol - fixed).mean()),
+        "oracle_allocation": float((orc - r[:, 6]).mean()),
+        "allocation_gap_pct": float(100.0 * gap / (orc - r[:, 6]).mean()),
+        "policy_latency_violation_pct": 100.0 * float(r[:, 3].mean()),
+        "oracle_latency_violation_pct": 100.0 * float(r[:, 4].mean()),
+        "on_time_slots": int(on_time.sum()),
+        "gap_pct_on_time_slots": float(100.0 * gap_on / orc[on_time].mean())
+        if on_time.any()
+        else float("nan"),
+        "oracle_solve_s_median": float(np.median(r[:, 5])),
+    }

@@ -1,0 +1,199 @@
+"""The optimisation reference (`algos.oracle`) against the heuristics and a brute force.
+
+All objectives are the env's own (`env.slot_metrics` at the returned actions and the same
+fading key), so every comparison is between achievable values of the same slot.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uav_iscc import env, evaluation, scenarios
+from uav_iscc.algos import heuristics, oracle
+
+PARAMS = scenarios.get("tiny")
+HEURISTICS = ["energy-min", "greedy", "nearest-offload", "local-only", "no-computation"]
+HEURISTICS += ["accuracy-max"]
+REL = 1e-6  # float32 objectives of ~0.1-1 J
+
+
+@functools.cache
+def tiny_states() -> list[tuple[env.EnvState, jax.Array]]:
+    """(state, slot key) pairs along two energy-min episodes of `tiny` (every 4th slot)."""
+    out = []
+    policy = heuristics.get("energy-min")
+    for seed in (0, 1):
+        _, state = oracle._reset(jax.random.PRNGKey(seed), PARAMS)
+        for t, k in enumerate(jax.random.split(jax.random.PRNGKey(10 + seed), 12)):
+            mu, uav, k_env = oracle._base_actions(k, state, policy, PARAMS)
+            if t % 4 == 0:
+                out.append((state, k))
+            state, _ = oracle._step(k_env, state, env.Actions(mu, uav), PARAMS)
+    return out
+
+
+def heuristic_slot(name: str, state: env.EnvState, k: jax.Array):
+    """(params, mu, uav, slot key, env metrics) of heuristic `name` in this slot."""
+    params = heuristics.policy_params(name, PARAMS)
+    mu, uav, k_env = oracle._base_actions(k, state, heuristics.get(name), params)
+    key = oracle.slot_key(k_env)
+    m = oracle._metrics(key, state, env.Actions(mu, uav), params)
+    return params, mu, uav, key, {n: np.asarray(v) for n, v in m.items()}
+
+
+@pytest.mark.parametrize("name", HEURISTICS)
+def test_never_worse_than_a_heuristic(name: str) -> None:
+    """Same association, positions, accelerations and fading: the oracle's objective is at
+    most the heuristic's whenever the heuristic meets its deadlines, and it never misses
+    more deadlines than the heuristic."""
+    compared = 0
+    for state, k in tiny_states():
+        params, mu, uav, key, m = heuristic_slot(name, state, k)
+        a, cpu, info = oracle.solve_slot(state, mu, params, key, uav.accel)
+        om = info["metrics"]
+        np.testing.assert_array_equal(np.asarray(a.assoc), oracle.effective_assoc(mu, params))
+        assert om["latency_violation"].sum() <= m["latency_violation"].sum()
+        assert np.all(np.asarray(cpu).sum(axis=1) <= 1.0 + 1e-6)
+        if not m["offloads"].any():  # all local: nothing to allocate, the same slot
+            np.testing.assert_allclose(info["objective"], float(m["objective"]), rtol=REL)
+        if not m["latency_violation"].any():
+            compared += 1
+            assert info["objective"] <= float(m["objective"]) * (1 + REL), (name, compared)
+            assert not om["latency_violation"].any()
+    # Local-only rules miss deadlines in every sampled slot (58 % of tasks cannot finish
+    # locally); nearest-offload often does. The others must be compared often.
+    assert compared >= {"local-only": 0, "no-computation": 0, "nearest-offload": 1}.get(name, 4)
+
+
+def test_local_association_reproduces_local_only() -> None:
+    """Association all-local: rho = eta = 0, no CPU, and local-only's objective."""
+    for state, k in tiny_states()[:3]:
+        params, _, uav, key, m = heuristic_slot("local-only", state, k)
+        a, cpu, info = oracle.solve_slot(
+            state, np.zeros(PARAMS.num_mus, np.int32), params, key, uav.accel
+        )
+        assert np.all(np.asarray(a.assoc) == 0) and np.all(np.asarray(a.rho) == 0)
+        assert np.all(np.asarray(a.eta) == 0) and np.all(np.asarray(cpu) == 0)
+        np.testing.assert_allclose(info["objective"], float(m["objective"]), rtol=1e-6)
+        np.testing.assert_allclose(info["metrics"]["e_mu"], m["e_mu"], rtol=1e-6)
+
+
+def test_rho_zero_counts_as_local() -> None:
+    K = PARAMS.num_mus
+    mu = env.MUAction(jnp.array([1, 2, 1, 0]), jnp.array([0.0, 0.5, 0.3, 0.9]), jnp.zeros(K))
+    np.testing.assert_array_equal(oracle.effective_assoc(mu, PARAMS), [0, 2, 1, 0])
+
+
+# --------------------------------------------------------------------------- brute force
+
+SMALL = scenarios.get("tiny").replace(num_uavs=1, num_mus=2)
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _mu_table(key, state, j: int, rho, eta, req, params):
+    """MU j at every (rho, eta, CPU request) point, through env.slot_metrics; the other MU
+    transmits (rho = 0.5) with request 0, so it neither changes MU j's rate nor adds edge
+    energy. Returns (MU j's energy + omega edge energy, MU j late)."""
+    K, M = params.num_mus, params.num_uavs
+
+    def one(r, e, c):
+        mu = env.MUAction(
+            jnp.ones(K, jnp.int32), jnp.full(K, 0.5).at[j].set(r), jnp.zeros(K).at[j].set(e)
+        )
+        uav = env.UAVAction(jnp.zeros((M, 2)), jnp.zeros((M, K)).at[0, j].set(c))
+        m = env.slot_metrics(key, state, env.Actions(mu, uav), params)
+        return m["e_mu"][j] + params.omega * jnp.sum(m["e_con"] + m["e_dd"]), m[
+            "latency_violation"
+        ][j]
+
+    return jax.vmap(one)(rho, eta, req)
+
+
+def brute_force(key, state, n_rho=100, n_eta=21, n_req=201) -> float:
+    """Least allocation energy of the 1-UAV, 2-MU slot over the product grid
+    rho in {0.01, ..., 1} x eta in {0, 0.05, ..., 1} x request in {0, 0.005, ..., 1} per MU,
+    with r_1 + r_2 <= 1 (no rescaling); inf if no grid point meets both deadlines.
+
+    Exhaustive over the product grid: the slot's energy is MU 1's terms plus MU 2's (each
+    MU's latency and energy depend only on its own (rho, eta, request) once both transmit),
+    so the grid minimum is min_{r1 + r2 <= 1} V_1(r1) + V_2(r2), V_j(r) the best of MU j's
+    (rho, eta) grid at request r.
+    """
+    R, E, F = np.meshgrid(
+        np.linspace(0, 1, n_rho + 1)[1:],
+        np.linspace(0, 1, n_eta),
+        np.linspace(0, 1, n_req),
+        indexing="ij",
+    )
+    pts = [jnp.asarray(x.ravel(), jnp.float32) for x in (R, E, F)]
+    V = []
+    for j in range(2):
+        cost, late = _mu_table(key, state, j, *pts, SMALL)
+        cost = np.where(np.asarray(late), np.inf, np.asarray(cost, np.float64)).reshape(R.shape)
+        V.append(cost.min(axis=(0, 1)))
+    r = np.linspace(0, 1, n_req)
+    total = np.where(r[:, None] + r[None, :] <= 1 + 1e-9, V[0][:, None] + V[1][None, :], np.inf)
+    return float(total.min())
+
+
+def small_states() -> list[tuple[env.EnvState, jax.Array]]:
+    """Five slots with the UAV above the MUs' centroid and one with it 400 m away."""
+    out = []
+    for s in range(6):
+        k1, k2 = jax.random.split(jax.random.PRNGKey(100 + s))
+        _, state = env.reset(k1, SMALL)
+        centre = jnp.mean(state.mu_pos, 0, keepdims=True)
+        shift = jnp.array([[400.0, 0.0]]) if s == 5 else 0.0
+        out.append((state.replace(uav_pos=jnp.clip(centre + shift, 0, 1000)), k2))
+    return out
+
+
+def test_matches_brute_force() -> None:
+    """On 1 UAV and 2 MUs the oracle is at most the brute force's grid minimum and within
+    2 % of it (allocation energy). Grid resolution: a request step of 0.005 f_max = 50 MHz
+    is 2.5-5 % of the ~1-2 GHz an MU needs here; rounding the frequency up by that much
+    raises its edge energy (~f^2) by up to 5-10 %, about a third of the allocation
+    energy, i.e. <= ~3 %. Measured: 0.1-0.6 %, falling as the grid is refined (0.3-1.2 %
+    at half, 0.05-0.27 % at double the resolution). Also: whenever the grid holds a point
+    that meets both deadlines, the oracle meets both."""
+    feasible = 0
+    for state, key in small_states():
+        _, _, info = oracle.solve_slot(state, np.ones(2, np.int32), SMALL, key)
+        m = info["metrics"]
+        alloc = info["objective"] - SMALL.omega * float(np.sum(m["e_fly"] + m["e_rad"]))
+        bf = brute_force(key, state)
+        if np.isfinite(bf):
+            feasible += 1
+            assert not m["latency_violation"].any()
+            assert alloc <= bf * (1 + 1e-4) + 1e-8
+            assert (bf - alloc) / alloc <= 0.02
+        else:
+            assert info["late"].any()
+    assert feasible >= 5
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def test_oracle_gap_and_episode_summary() -> None:
+    """oracle_gap: the gap of greedy is >= 0 on its on-time slots; the oracle episode
+    summary has evaluate's keys, and its objective is at most energy-min's (same seeds:
+    same association, motion and draws)."""
+    gap = evaluation.oracle_gap(heuristics.get("greedy"), PARAMS, episodes=1, seed=3, every=5)
+    assert gap["slots"] == 4
+    assert gap["on_time_slots"] == 0 or gap["gap_pct_on_time_slots"] >= -1e-4
+    assert gap["oracle_latency_violation_pct"] <= gap["policy_latency_violation_pct"]
+
+    short = PARAMS.replace(episode_length=6)
+    summary, traj = oracle.evaluate(short, episodes=1, seed=3)
+    ref, _ = evaluation.evaluate(heuristics.get("energy-min"), short, 1, 3)
+    assert set(ref) <= set(summary)
+    assert traj["uav_pos"].shape == (7, PARAMS.num_uavs, 2)
+    assert summary["latency_violation_pct"] <= ref["latency_violation_pct"]
+    if ref["latency_violation_pct"] == 0:
+        assert summary["weighted_energy_per_slot"] <= ref["weighted_energy_per_slot"] * (1 + REL)
