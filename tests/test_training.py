@@ -204,7 +204,7 @@ def test_cli_evaluate_run(cli_run, tmp_path, capsys):
     assert cli.main(["evaluate", str(d), "--episodes", "8"]) == 0
     with open(d / "evaluation.csv") as fh:
         rows = {r["policy"]: r for r in csv.DictReader(fh)}
-    assert set(rows) == {"beta-mappo", "greedy", "random"}
+    assert set(rows) == {"beta-mappo:run", "greedy", "random"}
     for r in rows.values():
         assert np.isfinite(float(r["weighted_energy_per_slot"]))
     assert json.loads((d / "evaluation.json").read_text()).keys() == rows.keys()

@@ -70,11 +70,10 @@ def _cast(cls: Any, overrides: dict[str, str]) -> dict[str, Any]:
 
 def _demo(args: argparse.Namespace) -> int:
     """The main job: a short ATB-MAPPO training run, its curves, and an evaluation."""
-    from uav_iscc import plots, training
-    from uav_iscc.algos import mappo
+    from uav_iscc import algos, plots, training
 
     params = scenarios.get(args.scenario)
-    cfg = mappo.MAPPOConfig(algo=args.algo, total_steps=args.steps)
+    cfg = algos.make_config(args.algo, total_steps=args.steps)
     run_dir = Path(args.out)
     print(
         f"demo: {cfg.algo} on {args.scenario} (M={params.num_uavs}, K={params.num_mus}) for "
@@ -90,7 +89,7 @@ def _demo(args: argparse.Namespace) -> int:
     )
     print(f"wrote {png}")
     eval_args = argparse.Namespace(
-        run_dir=str(run_dir),
+        run_dir=[str(run_dir)],
         policy=["greedy", "random"],
         scenario=args.scenario,
         episodes=args.episodes,
@@ -101,16 +100,21 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace, extra: list[str]) -> int:
-    from uav_iscc import training
-    from uav_iscc.algos import mappo
+    from uav_iscc import algos, training
 
     if args.resume:
+        if extra:
+            raise SystemExit(
+                f"--resume takes the configuration from {Path(args.resume) / 'config.json'}; "
+                f"drop the overrides ({' '.join(extra)}) or edit that file"
+            )
         cfg, params, seed, scenario = training.read_config(Path(args.resume))
         run_dir = Path(args.resume)
     else:
         env_o, train_o = parse_overrides(extra)
         params = scenarios.get(args.scenario, **_cast(type(scenarios.get(args.scenario)), env_o))
-        cfg = mappo.MAPPOConfig(algo=args.algo, **_cast(mappo.MAPPOConfig, train_o))
+        cls = algos.config_class(args.algo)
+        cfg = algos.make_config(args.algo, **_cast(cls, train_o))
         seed, scenario = args.seed, args.scenario
         run_dir = Path(
             args.out or f"runs/{args.algo}-{scenario}-s{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -139,35 +143,49 @@ def _train(args: argparse.Namespace, extra: list[str]) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    """One table: every trained run's deterministic policy (row `<algo>:<run dir name>`) and
+    every named heuristic, on the same seeded episodes."""
     from uav_iscc import evaluation, plots, training
-    from uav_iscc.algos import heuristics, mappo
+    from uav_iscc.algos import heuristics
 
     rows: dict[str, dict[str, float]] = {}
-    run_dir = Path(args.run_dir) if args.run_dir else None
-    if run_dir is not None:
-        cfg, params, _, scenario = training.read_config(run_dir)
-        trainer = mappo.make_trainer(cfg, params)
-        import jax
-
-        runner = training.load_checkpoint(run_dir, jax.jit(trainer.init)(jax.random.PRNGKey(0)))
-        policy = mappo.greedy_policy(cfg, params, runner.params)
-        rows[cfg.algo], traj = evaluation.evaluate(policy, params, args.episodes, args.seed)
+    run_dirs = [Path(d) for d in (args.run_dir or [])]
+    params = None
+    for run_dir in run_dirs:
+        cfg, prm, _, scenario, runner = _load(training, run_dir)
+        if params is None:
+            params = prm
+        elif prm != params:
+            raise SystemExit(
+                f"{run_dir} was trained on other environment params than {run_dirs[0]}; "
+                "evaluate them separately"
+            )
+        # One compilation per trainer config, shared by every checkpoint of that config.
+        name = f"{cfg.algo}:{run_dir.name}"
+        rows[name], traj = evaluation.evaluate_learned(
+            cfg, params, runner.params, args.episodes, args.seed
+        )
         plots.trajectory_plot(
             traj,
             params,
             run_dir / "eval_trajectory.png",
             f"{scenario}: {cfg.algo} (deterministic), seed {args.seed}",
         )
-        out = run_dir
-    else:
+    if params is None:
         params = scenarios.get(args.scenario)
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-    names = args.policy or (["greedy", "random"] if run_dir else ["greedy"])
-    for name in names:
+    out = run_dirs[0] if len(run_dirs) == 1 else Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    names = args.policy
+    if names is None:
+        names = ["greedy", "random"] if run_dirs else ["greedy"]
+    if "all" in names:
+        names = [*[n for n in names if n != "all"], *heuristics.POLICIES]
+    for name in dict.fromkeys(names):
         # Accuracy maximisation runs its radar at full power (docs/baselines.md).
         prm = heuristics.policy_params(name, params)
         rows[name], _ = evaluation.evaluate(heuristics.get(name), prm, args.episodes, args.seed)
+    if not rows:
+        raise SystemExit("nothing to evaluate: give run directories and/or --policy names")
     print(f"{args.episodes} episodes, seed {args.seed}, M={params.num_uavs}, K={params.num_mus}")
     print(evaluation.format_table(rows, EVAL_COLUMNS))
     with open(out / "evaluation.csv", "w", newline="") as fh:
@@ -181,8 +199,15 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load(training: Any, run_dir: Path) -> tuple[Any, Any, int, str, Any]:
+    if not (run_dir / "config.json").exists():
+        raise SystemExit(f"{run_dir} is not a run directory (no config.json)")
+    cfg, params, runner, seed, scenario = training.load_run(run_dir)
+    return cfg, params, seed, scenario, runner
+
+
 def build_parser() -> argparse.ArgumentParser:
-    from uav_iscc.algos.mappo import ALGOS
+    from uav_iscc.algos import ALGOS
 
     p = argparse.ArgumentParser(prog="uav-iscc", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -194,7 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="runs/demo")
     d.add_argument("--quiet", action="store_true")
-    t = sub.add_parser("train", help="train a MAPPO variant (overrides: --env.X V, --train.X V)")
+    t = sub.add_parser(
+        "train", help="train a MAPPO variant or MADDPG (overrides: --env.X V, --train.X V)"
+    )
     t.add_argument("--algo", default="atb-mappo", choices=ALGOS)
     t.add_argument("--scenario", default="default", choices=scenarios.names())
     t.add_argument("--seed", type=int, default=0)
@@ -202,13 +229,15 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", default="", metavar="RUN_DIR")
     t.add_argument("--checkpoint-every", type=int, default=10)
     t.add_argument("--quiet", action="store_true")
-    e = sub.add_parser("evaluate", help="evaluate a trained run and/or heuristic policies")
-    e.add_argument("run_dir", nargs="?", default="")
-    e.add_argument("--policy", nargs="*", default=None)
+    e = sub.add_parser("evaluate", help="evaluate trained runs and/or heuristic policies")
+    e.add_argument("run_dir", nargs="*", default=[], help="run directories (checkpoints)")
+    e.add_argument(
+        "--policy", nargs="*", default=None, help="heuristic policy names, or 'all' for every one"
+    )
     e.add_argument("--scenario", default="default", choices=scenarios.names())
     e.add_argument("--episodes", type=int, default=5)
     e.add_argument("--seed", type=int, default=1000)
-    e.add_argument("--out", default="runs/evaluation")
+    e.add_argument("--out", default="runs/evaluation", help="output dir (unless one run dir)")
     _reproduce_parser(sub)
     return p
 

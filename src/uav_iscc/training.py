@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -26,7 +27,7 @@ import jax
 import numpy as np
 from flax import serialization
 
-from uav_iscc.algos import mappo
+from uav_iscc.algos import registry
 from uav_iscc.params import EnvParams
 
 CHECKPOINT = "checkpoint.msgpack"
@@ -67,7 +68,7 @@ def env_params_dict(p: EnvParams) -> dict[str, Any]:
 
 
 def write_config(
-    run_dir: Path, cfg: mappo.MAPPOConfig, params: EnvParams, seed: int, scenario: str
+    run_dir: Path, cfg: registry.Config, params: EnvParams, seed: int, scenario: str
 ) -> None:
     doc = {
         "scenario": scenario,
@@ -80,11 +81,42 @@ def write_config(
     atomic_write(run_dir / "config.json", json.dumps(doc, indent=2).encode())
 
 
-def read_config(run_dir: Path) -> tuple[mappo.MAPPOConfig, EnvParams, int, str]:
+def read_config(run_dir: Path) -> tuple[registry.Config, EnvParams, int, str]:
+    """(trainer config, env params, seed, scenario) of a run; the config class is the one
+    of `train.algo` (a MAPPO variant or MADDPG), JSON lists restored to tuples."""
     doc = json.loads((Path(run_dir) / "config.json").read_text())
     train = doc["train"]
-    train["hidden"] = tuple(train["hidden"])
-    return mappo.MAPPOConfig(**train), EnvParams(**doc["env"]), doc["seed"], doc["scenario"]
+    cls = registry.config_class(train.get("algo", "atb-mappo"))
+    for f in dataclasses.fields(cls):
+        if isinstance(f.default, tuple) and f.name in train:
+            train[f.name] = tuple(train[f.name])
+    return cls(**train), EnvParams(**doc["env"]), doc["seed"], doc["scenario"]
+
+
+@functools.lru_cache(maxsize=16)
+def jitted_trainer(cfg: registry.Config) -> tuple[Any, Any]:
+    """(init(key, params), update(runner, params)), jitted once per config.
+
+    The EnvParams are an argument, so runs that differ only in non-static params (R_min,
+    omega, ...) reuse one compilation.
+    """
+    init = jax.jit(lambda k, p: registry.make_trainer(cfg, p).init(k))
+    update = jax.jit(lambda r, p: registry.make_trainer(cfg, p).update(r))
+    return init, update
+
+
+def load_run(run_dir: Path) -> tuple[registry.Config, EnvParams, Any, int, str]:
+    """(cfg, params, runner, seed, scenario) of a run directory's latest checkpoint.
+
+    The checkpoint template comes from `jax.eval_shape` of the trainer's init, so no
+    initialisation is computed.
+    """
+    cfg, params, seed, scenario = read_config(run_dir)
+    template = jax.eval_shape(
+        lambda k: registry.make_trainer(cfg, params).init(k), jax.random.PRNGKey(0)
+    )
+    runner = load_checkpoint(run_dir, template)
+    return cfg, params, jax.tree_util.tree_map(jax.numpy.asarray, runner), seed, scenario
 
 
 def atomic_write(path: Path, data: bytes) -> None:
@@ -97,11 +129,11 @@ def atomic_write(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def save_checkpoint(run_dir: Path, runner: mappo.RunnerState) -> None:
+def save_checkpoint(run_dir: Path, runner: Any) -> None:
     atomic_write(Path(run_dir) / CHECKPOINT, serialization.to_bytes(jax.device_get(runner)))
 
 
-def load_checkpoint(run_dir: Path, template: mappo.RunnerState) -> mappo.RunnerState:
+def load_checkpoint(run_dir: Path, template: Any) -> Any:
     data = (Path(run_dir) / CHECKPOINT).read_bytes()
     return serialization.from_bytes(template, data)
 
@@ -151,7 +183,7 @@ def truncate_csv(path: Path, max_update: int) -> None:
 
 
 def train_run(
-    cfg: mappo.MAPPOConfig,
+    cfg: registry.Config,
     params: EnvParams,
     run_dir: Path,
     seed: int,
@@ -159,20 +191,23 @@ def train_run(
     resume: bool = False,
     checkpoint_every: int = 10,
     progress: bool = True,
-) -> mappo.RunnerState:
-    """Train (or resume) into run_dir; Ctrl-C writes a checkpoint before exiting."""
+) -> Any:
+    """Train (or resume) into run_dir; Ctrl-C writes a checkpoint before exiting.
+
+    `cfg` is any registered trainer config (`registry.ALGOS`); the returned runner state
+    has `.params` and `.update`.
+    """
     from tqdm import tqdm
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    trainer = mappo.make_trainer(cfg, params)
-    init = jax.jit(trainer.init)
-    update = jax.jit(trainer.update)
-    runner = init(jax.random.PRNGKey(seed))
+    init, update = jitted_trainer(cfg)
     if resume:
-        runner = load_checkpoint(run_dir, runner)
+        template = jax.eval_shape(init, jax.random.PRNGKey(seed), params)
+        runner = jax.tree_util.tree_map(jax.numpy.asarray, load_checkpoint(run_dir, template))
         truncate_csv(run_dir / "metrics.csv", int(runner.update))
     else:
+        runner = init(jax.random.PRNGKey(seed), params)
         write_config(run_dir, cfg, params, seed, scenario)
     logger = Logger(run_dir, resume)
     start = int(runner.update)
@@ -183,7 +218,7 @@ def train_run(
     t_last = time.perf_counter()
     try:
         for _ in range(start, cfg.num_updates):
-            runner, metrics = update(runner)
+            runner, metrics = update(runner, params)
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
             now = time.perf_counter()
             sps = steps_per_update / max(now - t_last, 1e-9)

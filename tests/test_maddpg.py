@@ -1,0 +1,238 @@
+"""MADDPG (algos/maddpg.py): replay buffer, Polyak update, Gumbel-softmax, critic, resume,
+learning on `tiny`, and the registry/CLI paths it shares with MAPPO.
+
+Compiling one update takes about 20 s on CPU, so everything that trains uses the one
+config `CFG` (the reference run, also the learning run) and `CFG_HALF` (its interrupted
+first half).
+"""
+
+import csv
+import dataclasses
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uav_iscc import algos, cli, env, scenarios, training
+from uav_iscc.algos import maddpg, mappo
+
+PARAMS = scenarios.get("tiny")  # M = 2 UAVs, K = 4 MUs, 20-slot episodes
+K, M = PARAMS.num_mus, PARAMS.num_uavs
+SEED = 0
+N_UPDATES = 30  # 30 x 4 envs x 20 slots = 2,400 env steps, 600 gradient steps
+CFG = maddpg.MADDPGConfig(
+    num_envs=4,
+    rollout_steps=20,
+    total_steps=4 * 20 * N_UPDATES,
+    buffer_size=4 * 20 * N_UPDATES,
+    batch_size=128,
+    warmup_steps=400,
+    noise_decay_steps=4 * 20 * N_UPDATES,  # explicit, so CFG_HALF explores like CFG
+)
+CFG_HALF = dataclasses.replace(CFG, total_steps=CFG.total_steps // 2)
+EVAL_EPISODES, EVAL_SEED = 8, 1000
+
+
+def _leaves_equal(a, b) -> bool:
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    assert len(la) == len(lb)
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True))
+
+
+# ----------------------------------------------------------------------------- config
+
+
+def test_config_validation_names_field_value_and_range():
+    with pytest.raises(ValueError, match=r"MADDPGConfig.batch_size = 0; allowed: an integer >= 1"):
+        maddpg.MADDPGConfig(batch_size=0)
+    with pytest.raises(ValueError, match=r"MADDPGConfig.tau = 1.5; allowed: \(0, 1\]"):
+        maddpg.MADDPGConfig(tau=1.5)
+    with pytest.raises(ValueError, match=r"train_every = 3 must divide rollout_steps = 200"):
+        maddpg.MADDPGConfig(train_every=3)
+    with pytest.raises(ValueError, match=r"warmup_steps = -1; allowed: an integer >= 0"):
+        maddpg.MADDPGConfig(warmup_steps=-1)
+    with pytest.raises(ValueError, match="algo"):
+        maddpg.MADDPGConfig(algo="atb-mappo")
+    assert maddpg.MADDPGConfig().num_updates == 30  # 60,000 / (10 x 200)
+    assert CFG.gradient_steps == 20
+    assert algos.ALGOS == ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
+    assert algos.config_class("maddpg") is maddpg.MADDPGConfig
+    assert algos.config_class("pure-mappo") is mappo.MAPPOConfig
+    assert algos.make_config("maddpg", tau=0.5).tau == 0.5
+    with pytest.raises(ValueError, match="unknown algo"):
+        algos.config_class("dqn")
+
+
+# ----------------------------------------------------------------------------- pieces
+
+
+def test_replay_buffer_ring_semantics():
+    """Capacity 5: write 3, then 4 (wrapping), then sample only filled slots."""
+    buf = maddpg.Buffer.init({"x": jnp.zeros(()), "v": jnp.zeros(2, jnp.int32)}, 5)
+    assert buf.capacity == 5 and int(buf.size) == 0 and int(buf.ptr) == 0
+
+    def items(a):
+        a = jnp.asarray(a)
+        return {"x": a.astype(jnp.float32), "v": jnp.stack([a, -a], -1).astype(jnp.int32)}
+
+    buf = buf.add(items([1, 2, 3]))
+    assert (int(buf.ptr), int(buf.size)) == (3, 3)
+    np.testing.assert_array_equal(buf.data["x"], [1, 2, 3, 0, 0])
+    # Only the filled slots 0..2 are drawn.
+    s = buf.sample(jax.random.PRNGKey(0), 500)
+    assert set(np.asarray(s["x"]).tolist()) == {1.0, 2.0, 3.0}
+    np.testing.assert_array_equal(s["v"][:, 1], -s["v"][:, 0])  # items stay whole
+    # 4 more: slots 3, 4, then wrap to 0, 1; the oldest (1, 2) are overwritten.
+    buf = buf.add(items([4, 5, 6, 7]))
+    assert (int(buf.ptr), int(buf.size)) == (2, 5)
+    np.testing.assert_array_equal(buf.data["x"], [6, 7, 3, 4, 5])
+    np.testing.assert_array_equal(buf.data["v"][:, 1], [-6, -7, -3, -4, -5])
+    s = buf.sample(jax.random.PRNGKey(1), 500)
+    assert set(np.asarray(s["x"]).tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0}
+    # Jit-compatible: the same under jit.
+    buf2 = jax.jit(lambda b, i: b.add(i))(buf, items([8]))
+    assert (int(buf2.ptr), int(buf2.size)) == (3, 5)
+    np.testing.assert_array_equal(buf2.data["x"], [6, 7, 8, 4, 5])
+
+
+def test_soft_update_by_hand():
+    online = {"w": jnp.array([1.0, 2.0]), "b": {"c": jnp.array(10.0)}}
+    target = {"w": jnp.array([3.0, -2.0]), "b": {"c": jnp.array(0.0)}}
+    new = maddpg.soft_update(online, target, 0.25)
+    np.testing.assert_allclose(new["w"], [0.25 * 1 + 0.75 * 3, 0.25 * 2 - 0.75 * 2])
+    np.testing.assert_allclose(new["b"]["c"], 2.5)
+    assert _leaves_equal(maddpg.soft_update(online, target, 1.0), online)
+
+
+def test_gumbel_softmax_straight_through():
+    logits = jnp.array([[0.5, -1.0, 2.0], [0.0, 0.0, 0.0]])
+    key = jax.random.PRNGKey(3)
+    y = maddpg.gumbel_softmax(key, logits, 0.7)
+    # Forward: exactly one-hot, at the argmax of the soft sample.
+    soft = maddpg.gumbel_softmax(key, logits, 0.7, hard=False)
+    np.testing.assert_array_equal(y, jax.nn.one_hot(jnp.argmax(soft, -1), 3))
+    np.testing.assert_allclose(jnp.sum(soft, -1), 1.0, rtol=1e-6)
+    # Backward: the soft sample's gradient, non-zero.
+    w = jnp.array([1.0, -2.0, 3.0])
+    g = jax.grad(lambda lg: jnp.sum(maddpg.gumbel_softmax(key, lg, 0.7) @ w))(logits)
+    g_soft = jax.grad(lambda lg: jnp.sum(maddpg.gumbel_softmax(key, lg, 0.7, False) @ w))(logits)
+    np.testing.assert_allclose(g, g_soft, rtol=1e-6)
+    assert np.all(np.abs(np.asarray(g)).sum(-1) > 1e-3)
+    # Gumbel-max: the hard samples follow softmax(logits), whatever the temperature.
+    keys = jax.random.split(jax.random.PRNGKey(4), 4000)
+    hard = jax.vmap(lambda k: maddpg.gumbel_softmax(k, logits[0], 5.0))(keys)
+    np.testing.assert_allclose(hard.mean(0), jax.nn.softmax(logits[0]), atol=0.03)
+
+
+def test_critic_replace_is_each_agents_own_action_swapped():
+    """Q_i(x, a_1..a_i'..a_n) by the linear first-layer shortcut equals the critic on the
+    joint action with only a_i replaced; a Q_i also depends on the other agents' actions."""
+    n, A, D, S = 4, 3, 5, 7
+    ks = jax.random.split(jax.random.PRNGKey(0), 5)
+    s = jax.random.normal(ks[0], (2, S))
+    a = jax.random.uniform(ks[1], (2, n, A))
+    o = jax.random.normal(ks[2], (2, n, D))
+    new = jax.random.uniform(ks[3], (2, n, A))
+    critic = maddpg.QCritic((16, 8))
+    p = critic.init(ks[4], s, a, o)
+    q = critic.apply(p, s, a, o)
+    assert q.shape == (2, n)
+    fast = critic.apply(p, s, a, o, new)
+    for i in range(n):
+        swapped = a.at[:, i].set(new[:, i])
+        np.testing.assert_allclose(fast[:, i], critic.apply(p, s, swapped, o)[:, i], rtol=1e-5)
+    np.testing.assert_allclose(critic.apply(p, s, a, o, a), q, rtol=1e-6)  # no-op replace
+    # Centralised: Q_0 responds to agent 1's action.
+    dq = jax.grad(lambda x: critic.apply(p, s, x, o)[:, 0].sum())(a)
+    assert float(jnp.abs(dq[:, 1]).sum()) > 0
+
+
+def test_uav_obs_after_matches_env_observation():
+    _, state = env.reset(jax.random.PRNGKey(5), PARAMS)
+    act = env.random_actions(jax.random.PRNGKey(6), PARAMS).mu
+    mu_obs = env.mu_observation(state, PARAMS)
+    want = env.uav_observation(state, act, PARAMS)
+    own = want[:, : env.UAV_OBS_BASE + 2 * (M - 1)]
+    np.testing.assert_allclose(maddpg.uav_obs_after(own, mu_obs, act, PARAMS), want, rtol=1e-6)
+
+
+# ----------------------------------------------------------------------------- training
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted run of N_UPDATES through training.train_run."""
+    d = tmp_path_factory.mktemp("maddpg") / "reference"
+    runner = training.train_run(CFG, PARAMS, d, SEED, "tiny", progress=False)
+    return d, runner
+
+
+def test_reference_run_logs_and_round_trips(reference):
+    d, runner = reference
+    assert int(runner.update) == N_UPDATES
+    with open(d / "metrics.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["update"]) for r in rows] == list(range(1, N_UPDATES + 1))
+    for k in ("losses/q_mu", "losses/q_uav", "losses/actor_mu", "losses/actor_uav"):
+        assert all(np.isfinite(float(r[k])) for r in rows), k
+    for k in ("env/objective", "charts/reward_mu", "charts/episode_return_uav", "charts/SPS"):
+        assert k in rows[0], k
+    # Learning starts once the buffer holds warmup_steps = 400 transitions: at the last
+    # of update 5's 20 gradient steps (5 x 80 transitions).
+    assert [float(r["charts/gradient_steps"]) for r in rows[:6]] == [0.0] * 4 + [1.0, 20.0]
+    assert float(rows[-1]["charts/buffer_size"]) == CFG.buffer_size
+    assert training.read_config(d) == (CFG, PARAMS, SEED, "tiny")
+    cfg, params, loaded, seed, scenario = training.load_run(d)
+    assert (cfg, params, seed, scenario) == (CFG, PARAMS, SEED, "tiny")
+    assert _leaves_equal(loaded, runner)
+
+
+def test_resume_is_bit_exact(reference, tmp_path):
+    _, ref = reference
+    d = tmp_path / "run"
+    half = training.train_run(CFG_HALF, PARAMS, d, SEED, "tiny", progress=False)
+    assert int(half.update) == N_UPDATES // 2
+    resumed = training.train_run(CFG, PARAMS, d, SEED, "tiny", resume=True, progress=False)
+    assert int(resumed.update) == N_UPDATES
+    # Actors, critics, targets, optimiser, replay buffer, env state and key.
+    assert _leaves_equal(resumed, ref)
+
+
+def test_maddpg_learns_and_cli_evaluates_several_runs(reference, tmp_path):
+    """The deterministic MADDPG policy after 2,400 env steps on `tiny` vs uniformly random
+    actions, on the same 8 seeded episodes (`uav-iscc evaluate RUN RUN --policy random`).
+
+    Seeds 0-3 of this config gave 0.15, 0.19, 0.16, 0.22 x random's weighted energy
+    (random 2.47 per slot); the untrained actor gives 0.71 x.
+    """
+    d, _ = reference
+    copy = tmp_path / "copy"
+    shutil.copytree(d, copy)
+    out = tmp_path / "eval"
+    argv = ["evaluate", str(d), str(copy), "--policy", "random", "--episodes", "8"]
+    assert cli.main([*argv, "--seed", str(EVAL_SEED), "--out", str(out)]) == 0
+    with open(out / "evaluation.csv") as fh:
+        rows = {r["policy"]: r for r in csv.DictReader(fh)}
+    assert list(rows) == ["maddpg:reference", "maddpg:copy", "random"]
+    ours = float(rows["maddpg:reference"]["weighted_energy_per_slot"])
+    assert float(rows["maddpg:copy"]["weighted_energy_per_slot"]) == ours
+    rand = float(rows["random"]["weighted_energy_per_slot"])
+    print(f"\nweighted energy per slot: random {rand:.3f}, maddpg greedy {ours:.3f}")
+    assert ours < 0.3 * rand, (ours, rand)
+    assert (d / "eval_trajectory.png").exists()
+
+
+def test_cli_refuses_overrides_on_resume(tmp_path):
+    with pytest.raises(SystemExit, match=r"config\.json"):
+        cli.main(["train", "--resume", str(tmp_path), "--train.tau", "0.5", "--quiet"])
+
+
+def test_cli_casts_overrides_against_the_algos_config():
+    assert cli._cast(maddpg.MADDPGConfig, {"tau": "0.1", "batch_size": "64"}) == {
+        "tau": 0.1,
+        "batch_size": 64,
+    }
+    with pytest.raises(SystemExit, match="unknown field 'epochs' of MADDPGConfig"):
+        cli._cast(maddpg.MADDPGConfig, {"epochs": "3"})
