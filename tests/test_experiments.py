@@ -30,9 +30,10 @@ def test_plan_shares_trials_between_figures():
     assert {t.trial_id for t in specs.plan([f3, f4, f10], "quick", 2)} == {t.trial_id for t in a}
     assert len(a) == 4 * 2
     # Fig. 5's K = 25 point is the default trial of Fig. 3 (no override).
-    f5 = {t.trial_id for t in specs.plan([specs.FIGURES["5"]], "quick", 2)}
-    assert {t.trial_id for t in a} <= f5
-    assert len(f5) == 3 * 5 * 2
+    fig5 = specs.FIGURES["5"]
+    f5 = {t.trial_id for t in specs.plan([fig5], "quick", 2)}
+    assert {t.trial_id for t in a if t.method in fig5.methods_for("quick")} <= f5
+    assert len(f5) == 3 * 3 * 2  # quick sweeps atb-mappo, maddpg and energy-min
 
 
 def test_trial_identity():

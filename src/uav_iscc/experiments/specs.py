@@ -149,6 +149,11 @@ class Figure:
     x_label: str = ""
     log_x: bool = False
     max_seeds: int = 0  # 0: all seeds; else at most this many
+    budget_methods: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+
+    def methods_for(self, budget: str) -> tuple[str, ...]:
+        """The methods run under `budget` (a budget may run a subset to save compiles)."""
+        return self.budget_methods.get(budget, self.methods)
 
     def trials(self, budget: str, seeds: int) -> list[Trial]:
         n = min(seeds, self.max_seeds) if self.max_seeds else seeds
@@ -159,12 +164,15 @@ class Figure:
                 # The scenario's own value is the base point: no override, a shared trial.
                 same = x is None or getattr(base, self.x) == x
                 env = () if same else ((self.x, x),)
-                for method in self.methods:
+                for method in self.methods_for(budget):
                     out += [Trial(method, scenario, env, s, budget) for s in range(n)]
         return out
 
 
 _CONVERGENCE = "default: M = 5 UAVs, K = 25 MUs"
+# The quick budget sweeps two learned schemes, not four: every new (K, M) point costs one
+# compilation per scheme, and compilation dominates a quick run on two cores.
+_QUICK_SWEEP = ("atb-mappo", "maddpg", "energy-min")
 FIGURES: dict[str, Figure] = {
     f.id: f
     for f in [
@@ -216,6 +224,7 @@ FIGURES: dict[str, Figure] = {
                 ),
             ),
             x="num_mus",
+            budget_methods={"quick": _QUICK_SWEEP},
             points={"paper": (15, 20, 25, 30, 35), "quick": (15, 25, 35)},
             x_label="number of MUs K",
         ),
@@ -242,6 +251,7 @@ FIGURES: dict[str, Figure] = {
                 ),
             ),
             x="num_uavs",
+            budget_methods={"quick": _QUICK_SWEEP},
             points={"paper": (3, 4, 5, 6, 7), "quick": (3, 5, 7)},
             x_label="number of UAVs M",
         ),
@@ -267,6 +277,7 @@ FIGURES: dict[str, Figure] = {
                 ),
             ),
             x="r_rad_min_bps",
+            budget_methods={"quick": _QUICK_SWEEP},
             points={"paper": (100.0, 160.0, 220.0, 280.0, 340.0), "quick": (100.0, 220.0, 340.0)},
             x_label="required radar rate R_min (bit/s)",
         ),
