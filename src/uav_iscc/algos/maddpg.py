@@ -517,14 +517,12 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
             "charts/q_mean_uav": jnp.mean(q_uav),
         }
 
-    def grad_step(carry: tuple, key: Array) -> tuple[tuple, dict]:
-        p, target, opt, buffer = carry
-        k_s, k_g = jax.random.split(key)
-        batch = buffer.sample(k_s, cfg.batch_size)
-        (_, aux), grads = jax.value_and_grad(losses, has_aux=True)(p, target, batch, k_g)
+    def grad_step(carry: tuple, batch: Transition, key: Array) -> tuple[tuple, dict]:
+        p, target, opt = carry
+        (_, aux), grads = jax.value_and_grad(losses, has_aux=True)(p, target, batch, key)
         upd, opt = tx.update(grads, opt, p)
         p = optax.apply_updates(p, upd)
-        return (p, soft_update(p, target, cfg.tau), opt, buffer), aux
+        return (p, soft_update(p, target, cfg.tau), opt), aux
 
     def chunk(carry: tuple, key: Array) -> tuple[tuple, tuple]:
         """`train_every` slots of all envs, then one gradient step once warmed up."""
@@ -534,6 +532,9 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
             rollout_step, (p, env_state, buffer, steps), jax.random.split(k_roll, cfg.train_every)
         )
         ready = buffer.size >= warmup
+        # The minibatch is gathered outside the cond, so the buffer is no operand of it.
+        k_s, k_g = jax.random.split(k_grad)
+        batch = buffer.sample(k_s, cfg.batch_size)
         zeros = {
             k: jnp.zeros(())
             for k in (
@@ -545,11 +546,11 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
                 "charts/q_mean_uav",
             )
         }
-        (p, target, opt, buffer), aux = jax.lax.cond(
+        (p, target, opt), aux = jax.lax.cond(
             ready,
-            lambda c: grad_step(c, k_grad),
+            lambda c: grad_step(c, batch, k_g),
             lambda c: (c, zeros),
-            (p, target, opt, buffer),
+            (p, target, opt),
         )
         return (p, target, opt, buffer, env_state, steps), (m, aux, ready)
 
