@@ -1,10 +1,12 @@
 """Training benchmarks: throughput, wall time of the paper's budget, and learning quality.
 
-    python benchmarks/train_benchmark.py speed   [--scenarios default s4-fixed]
+    python benchmarks/train_benchmark.py speed   [--scenarios default s4-fixed] [--algo maddpg]
     python benchmarks/train_benchmark.py budget  [--algo atb-mappo]
     python benchmarks/train_benchmark.py quality [--seeds 3] [--algos ...] [--out DIR]
 
-speed:   env steps/s with PPO updates included (median over updates after the first).
+speed:   env steps/s with PPO updates included (median over updates after the first);
+         for --algo maddpg, with its gradient steps included (warmup_steps = 0, so every
+         timed update does its rollout_steps / train_every gradient steps).
 budget:  wall time of Table III's budget (300 episodes x 200 slots) on `default`,
          compile included, through the jitted `make_train` (one call).
 quality: each algorithm trained on `default` for --total-steps over S seeds (vmapped in one
@@ -24,15 +26,16 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from uav_iscc import evaluation, scenarios
+from uav_iscc import algos, evaluation, scenarios
 from uav_iscc.algos import heuristics, mappo
 
 
 def speed(args: argparse.Namespace) -> None:
     for sc in args.scenarios:
         p = scenarios.get(sc)
-        cfg = mappo.MAPPOConfig(algo=args.algo, num_envs=args.num_envs, total_steps=10**9)
-        tr = mappo.make_trainer(cfg, p)
+        extra = {"warmup_steps": 0} if args.algo == "maddpg" else {}
+        cfg = algos.make_config(args.algo, num_envs=args.num_envs, total_steps=10**9, **extra)
+        tr = algos.make_trainer(cfg, p)
         runner = jax.jit(tr.init)(jax.random.PRNGKey(0))
         upd = jax.jit(tr.update)
         t0 = time.perf_counter()
@@ -53,6 +56,7 @@ def speed(args: argparse.Namespace) -> None:
                     "algo": args.algo,
                     "num_envs": cfg.num_envs,
                     "steps_per_update": steps,
+                    "gradient_steps_per_update": getattr(cfg, "gradient_steps", None),
                     "compile_plus_first_s": first,
                     "median_update_s": float(np.median(ts)),
                     "train_steps_per_s": steps / float(np.median(ts)),
@@ -64,9 +68,9 @@ def speed(args: argparse.Namespace) -> None:
 
 def budget(args: argparse.Namespace) -> None:
     p = scenarios.get("default")
-    cfg = mappo.MAPPOConfig(algo=args.algo, num_envs=args.num_envs)
+    cfg = algos.make_config(args.algo, num_envs=args.num_envs)
     t0 = time.perf_counter()
-    train = jax.jit(mappo.make_train(cfg, p))
+    train = jax.jit(algos.make_train(cfg, p))
     _, metrics = train(jax.random.PRNGKey(0))
     jax.block_until_ready(metrics)
     wall = time.perf_counter() - t0
@@ -92,9 +96,9 @@ def quality(args: argparse.Namespace) -> None:
     p = scenarios.get("default")
     rows, curves = {}, []
     for algo in args.algos:
-        cfg = mappo.MAPPOConfig(algo=algo, num_envs=args.num_envs, total_steps=args.total_steps)
+        cfg = algos.make_config(algo, num_envs=args.num_envs, total_steps=args.total_steps)
         t0 = time.perf_counter()
-        train = jax.jit(jax.vmap(mappo.make_train(cfg, p)))
+        train = jax.jit(jax.vmap(algos.make_train(cfg, p)))
         runners, metrics = train(jax.random.split(jax.random.PRNGKey(args.seed), args.seeds))
         jax.block_until_ready(metrics)
         wall = time.perf_counter() - t0
@@ -113,7 +117,7 @@ def quality(args: argparse.Namespace) -> None:
         evals = []
         for s in range(args.seeds):
             prm = jax.tree_util.tree_map(lambda x, s=s: x[s], runners.params)
-            pol = mappo.greedy_policy(cfg, p, prm)
+            pol = algos.greedy_policy(cfg, p, prm)
             evals.append(evaluation.evaluate(pol, p, args.eval_episodes, 10_000)[0])
         keys = evals[0].keys()
         rows[algo] = {
@@ -142,8 +146,8 @@ def quality(args: argparse.Namespace) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("mode", choices=["speed", "budget", "quality"])
-    ap.add_argument("--algo", default="atb-mappo")
-    ap.add_argument("--algos", nargs="+", default=list(mappo.ALGOS))
+    ap.add_argument("--algo", default="atb-mappo", choices=algos.ALGOS)
+    ap.add_argument("--algos", nargs="+", default=list(mappo.ALGOS), choices=algos.ALGOS)
     ap.add_argument("--scenarios", nargs="+", default=["default", "s4-fixed"])
     ap.add_argument("--num-envs", type=int, default=10)
     ap.add_argument("--updates", type=int, default=5)
