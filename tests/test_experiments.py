@@ -37,10 +37,13 @@ def test_plan_shares_trials_between_figures():
 
 
 def test_trial_identity():
-    t = Trial("energy-min", "default", (("omega", 0.01),), 0, "quick")
-    assert t.config_hash == Trial("energy-min", "default", (("omega", 0.01),), 5, "quick").config_hash
-    assert t.trial_id != Trial("energy-min", "default", (("omega", 0.01),), 1, "quick").trial_id
-    assert t.config_hash != Trial("energy-min", "default", (("omega", 0.02),), 0, "quick").config_hash
+    def em(omega: float, seed: int) -> Trial:
+        return Trial("energy-min", "default", (("omega", omega),), seed, "quick")
+
+    t = em(0.01, 0)
+    assert t.config_hash == em(0.01, 5).config_hash
+    assert t.trial_id != em(0.01, 1).trial_id
+    assert t.config_hash != em(0.02, 0).config_hash
     # A learned trial's hash covers its training config, so budgets differ.
     q = Trial("atb-mappo", "default", (), 0, "quick")
     p = Trial("atb-mappo", "default", (), 0, "paper")
@@ -197,7 +200,7 @@ def local_run(tmp_path_factory):
 
 
 def test_local_backend_end_to_end(local_run):
-    out, trials, res = local_run
+    _, trials, res = local_run
     assert len(trials) == 4 and not res.failed and res.skipped == 0
     df = table.results_frame(res.rows)
     assert len(df) == 4 and set(df["method"]) == {"beta-mappo", "local-only"}
@@ -236,9 +239,24 @@ def test_rerun_skips_finished_trials_and_resumes_interrupted_ones(local_run):
 
 def test_ray_backend_gives_the_same_table(local_run, tmp_path):
     pytest.importorskip("ray")
-    out, trials, res_local = local_run
+    _, trials, res_local = local_run
     res = runner.execute(trials, tmp_path, "ray", workers=2, log=lambda s: None)
     assert not res.failed
     a = table.comparable(table.results_frame(res_local.rows))
     b = table.comparable(table.results_frame(res.rows))
     pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-6)
+
+
+def test_reproduce_writes_table_figures_and_report(local_run, monkeypatch, capsys):
+    from uav_iscc import experiments
+
+    out, trials, _ = local_run
+    monkeypatch.setitem(specs.FIGURES, "t", TINY)
+    failed = experiments.reproduce("t", "smoke", 1, "local", "", out, workers=1)
+    assert failed == 0
+    df = pd.read_csv(out / "results.csv")
+    assert sorted(df["trial_id"]) == sorted(t.trial_id for t in trials)
+    assert (out / "figt.png").stat().st_size > 5_000
+    text = (out / "report.md").read_text()
+    assert "4 trials (4 done before)" in text and "energy vs omega" in text
+    assert "report:" in capsys.readouterr().out

@@ -485,7 +485,8 @@ def run_episode(
     """One episode of the oracle policy, host-side, slot by slot; like
     `evaluation.run_episode` (same keys): association and UAV accelerations from `base`,
     (rho, eta, CPU) from `solve_slot` with the slot's fading key. Returns (infos, traj)
-    with numpy arrays and a leading time axis; infos also hold "solve_s" [T]."""
+    with numpy arrays and a leading time axis; infos also hold "solve_s" [T] and
+    "oracle_late" [T, K] (the MUs `solve_slot` could not fit on time)."""
     policy = oracle_policy(base)
     k_reset, k_run = jax.random.split(key)
     _, state = _reset(k_reset, params)
@@ -497,6 +498,7 @@ def run_episode(
         state, info = _step(k_env, state, env.Actions(mu, env.UAVAction(uav_b.accel, cpu)), params)
         info = {k: np.asarray(v) for k, v in info.items()}
         info["solve_s"] = np.asarray(sol["solve_s"])
+        info["oracle_late"] = sol["late"]
         infos.append(info)
         pos.append({"uav_pos": np.asarray(state.uav_pos), "mu_pos": np.asarray(state.mu_pos)})
     stacked = {k: np.stack([i[k] for i in infos]) for k in infos[0]}
