@@ -33,7 +33,7 @@ def test_plan_shares_trials_between_figures():
     fig5 = specs.FIGURES["5"]
     f5 = {t.trial_id for t in specs.plan([fig5], "quick", 2)}
     assert {t.trial_id for t in a if t.method in fig5.methods_for("quick")} <= f5
-    assert len(f5) == 3 * 3 * 2  # quick sweeps atb-mappo, maddpg and energy-min
+    assert len(f5) == 3 * 2 * 2  # quick sweeps atb-mappo and energy-min
 
 
 def test_trial_identity():
@@ -212,8 +212,10 @@ def test_local_backend_end_to_end(local_run):
     # omega only weights the objective; local-only's physics is unchanged by it.
     assert lo["mu_energy_per_slot_J"].nunique() == 1
     assert df["git_sha"].notna().all() and all(json.loads(v) for v in df["versions"])
-    # the cost of a decision is measured once per method (seed 0, base point)
-    assert df["decision_ms"].notna().sum() == 2
+    # the cost of a decision is measured once per learned method (seed 0, base point)
+    assert df["decision_ms"].notna().sum() == 1
+    base = learned[learned["env_overrides"] == "{}"]
+    assert len(base) == 1 and base["decision_flops"].iloc[0] > 0
 
 
 def test_rerun_skips_finished_trials_and_resumes_interrupted_ones(local_run):

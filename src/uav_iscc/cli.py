@@ -22,6 +22,7 @@ EVAL_COLUMNS = [
     "collisions",
     "boundary_exits",
     "total_radar_rate_bps",
+    "gap_to_oracle_pct",
 ]
 
 
@@ -95,6 +96,7 @@ def _demo(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         seed=1000,
         out=str(run_dir),
+        oracle_every=40,
     )
     return _evaluate(eval_args)
 
@@ -145,10 +147,11 @@ def _train(args: argparse.Namespace, extra: list[str]) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     """One table: every trained run's deterministic policy (row `<algo>:<run dir name>`) and
     every named heuristic, on the same seeded episodes."""
-    from uav_iscc import evaluation, plots, training
-    from uav_iscc.algos import heuristics
+    from uav_iscc import algos, evaluation, plots, training
+    from uav_iscc.algos import heuristics, oracle
 
     rows: dict[str, dict[str, float]] = {}
+    policies: dict[str, Any] = {}  # name -> (Policy, params) for the gap to the oracle
     run_dirs = [Path(d) for d in (args.run_dir or [])]
     params = None
     for run_dir in run_dirs:
@@ -165,6 +168,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         rows[name], traj = evaluation.evaluate_learned(
             cfg, params, runner.params, args.episodes, args.seed
         )
+        policies[name] = (algos.greedy_policy(cfg, params, runner.params), params)
         plots.trajectory_plot(
             traj,
             params,
@@ -179,21 +183,36 @@ def _evaluate(args: argparse.Namespace) -> int:
     if names is None:
         names = ["greedy", "random"] if run_dirs else ["greedy"]
     if "all" in names:
-        names = [*[n for n in names if n != "all"], *heuristics.POLICIES]
+        names = [*[n for n in names if n != "all"], *heuristics.POLICIES, "oracle"]
     for name in dict.fromkeys(names):
+        if name == "oracle":  # host-side solver, slot by slot (docs/baselines.md)
+            print(f"oracle: {args.episodes} episodes, about 0.1 s per slot ...", flush=True)
+            rows[name], _ = oracle.evaluate(params, args.episodes, args.seed)
+            rows[name]["gap_to_oracle_pct"] = 0.0
+            continue
         # Accuracy maximisation runs its radar at full power (docs/baselines.md).
         prm = heuristics.policy_params(name, params)
         rows[name], _ = evaluation.evaluate(heuristics.get(name), prm, args.episodes, args.seed)
+        policies[name] = (heuristics.get(name), prm)
+    every = getattr(args, "oracle_every", 20)
+    for name, (policy, prm) in policies.items():
+        # Gap of each policy to the per-slot optimum of its own association and positions.
+        gap = evaluation.oracle_gap(policy, prm, args.episodes, args.seed, every) if every else {}
+        rows[name]["gap_to_oracle_pct"] = gap.get("gap_pct", float("nan"))
+        rows[name]["gap_to_oracle_on_time_slots_pct"] = gap.get(
+            "gap_pct_on_time_slots", float("nan")
+        )
+        rows[name]["oracle_objective_same_slots"] = gap.get("oracle_objective", float("nan"))
     if not rows:
         raise SystemExit("nothing to evaluate: give run directories and/or --policy names")
     print(f"{args.episodes} episodes, seed {args.seed}, M={params.num_uavs}, K={params.num_mus}")
     print(evaluation.format_table(rows, EVAL_COLUMNS))
     with open(out / "evaluation.csv", "w", newline="") as fh:
-        cols = list(next(iter(rows.values())))
+        cols = list(dict.fromkeys(c for r in rows.values() for c in r))
         w = csv.writer(fh)
         w.writerow(["policy", *cols])
         for name, r in rows.items():
-            w.writerow([name, *[r[c] for c in cols]])
+            w.writerow([name, *[r.get(c, "") for c in cols]])
     (out / "evaluation.json").write_text(json.dumps(rows, indent=2))
     print(f"wrote {out / 'evaluation.csv'}")
     return 0
@@ -232,12 +251,21 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="evaluate trained runs and/or heuristic policies")
     e.add_argument("run_dir", nargs="*", default=[], help="run directories (checkpoints)")
     e.add_argument(
-        "--policy", nargs="*", default=None, help="heuristic policy names, or 'all' for every one"
+        "--policy",
+        nargs="*",
+        default=None,
+        help="heuristic policy names, 'oracle', or 'all' for every one",
     )
     e.add_argument("--scenario", default="default", choices=scenarios.names())
     e.add_argument("--episodes", type=int, default=5)
     e.add_argument("--seed", type=int, default=1000)
     e.add_argument("--out", default="runs/evaluation", help="output dir (unless one run dir)")
+    e.add_argument(
+        "--oracle-every",
+        type=int,
+        default=20,
+        help="solve the oracle at every N-th slot for each policy's gap column (0: off)",
+    )
     _reproduce_parser(sub)
     return p
 

@@ -119,29 +119,34 @@ def evaluate_learned(
     return summarize(infos, params), first
 
 
-def decision_cost(policy: Policy, params: EnvParams, reps: int = 30) -> dict[str, float]:
-    """Wall time and XLA's FLOP count of one slot's decisions (all MUs, then all UAVs).
+def decision_cost(cfg: Any, params: EnvParams, weights: dict, reps: int = 30) -> dict[str, float]:
+    """Wall time and XLA's FLOP count of one slot's decentralised decisions of a trained
+    policy: the MU actor on all K observations, then the UAV actor on all M.
 
-    Median of `reps` jitted calls on one environment, after compilation.
+    Median of `reps` jitted calls after compilation (Table I's per-decision cost).
     """
     import time
 
+    from uav_iscc import algos
+
+    nets = algos.make_trainer(cfg, params).nets
     _, state = env.reset(jax.random.PRNGKey(0), params)
+    mu_obs = env.mu_observation(state, params)
+    uav_obs = env.uav_observation(state, state.last_mu_action, params)
 
-    def decide(key: Array, state: env.EnvState) -> tuple:
-        k_mu, k_uav = jax.random.split(key)
-        mu = policy.mu(k_mu, state, params)
-        return mu, policy.uav(k_uav, state, mu, params)
+    def decide(w: dict, mu_obs: Array, uav_obs: Array) -> tuple:
+        return nets.actor_mu.apply(w["actor_mu"], mu_obs), nets.actor_uav.apply(
+            w["actor_uav"], uav_obs
+        )
 
-    key = jax.random.PRNGKey(1)
-    compiled = jax.jit(decide).lower(key, state).compile()
+    compiled = jax.jit(decide).lower(weights, mu_obs, uav_obs).compile()
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    jax.block_until_ready(compiled(key, state))
+    jax.block_until_ready(compiled(weights, mu_obs, uav_obs))
     times = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        jax.block_until_ready(compiled(key, state))
+        jax.block_until_ready(compiled(weights, mu_obs, uav_obs))
         times.append(time.perf_counter() - t0)
     return {
         "decision_ms": 1e3 * float(np.median(times)),

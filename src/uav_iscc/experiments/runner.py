@@ -51,13 +51,13 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
     _setup_jax()
     import numpy as np
 
-    from uav_iscc import algos, evaluation, training
+    from uav_iscc import evaluation, training
     from uav_iscc.algos import heuristics
 
     params = trial.env_params()
     budget = BUDGETS[trial.budget]
-    if measure_cost is None:  # one cost measurement per method: seed 0 of the base point
-        measure_cost = trial.seed == 0 and not trial.env
+    if measure_cost is None:  # Table I: seed 0 of each learned method's base point
+        measure_cost = trial.learned and trial.seed == 0 and not trial.env
     row: dict[str, Any] = {
         "trial_id": trial.trial_id,
         "config_hash": trial.config_hash,
@@ -85,22 +85,21 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         row["train_s"] = time.perf_counter() - t0
         row["env_steps"] = int(runner.update) * int(cfg.num_envs * cfg.rollout_steps)
         row["resumed"] = resume
-        policy = algos.greedy_policy(cfg, params, runner.params)
         t1 = time.perf_counter()
         summary, traj = evaluation.evaluate_learned(
             cfg, params, runner.params, budget.eval_episodes, EVAL_SEED
         )
         curve = _read_curve(run_dir / "metrics.csv")
+        if measure_cost:
+            row.update(evaluation.decision_cost(cfg, params, runner.params))
     else:
         policy = heuristics.get(trial.method)
         prm = heuristics.policy_params(trial.method, params)
         t1 = time.perf_counter()
         summary, traj = evaluation.evaluate(policy, prm, budget.eval_episodes, EVAL_SEED)
-        params, curve = prm, {}
+        curve = {}
     row["eval_s"] = time.perf_counter() - t1
     row.update(summary)
-    if measure_cost:
-        row.update(evaluation.decision_cost(policy, params))
     row["wall_s"] = time.perf_counter() - t0
     row["git_sha"] = training.git_sha()
     row["versions"] = json.dumps(training.versions(), sort_keys=True)

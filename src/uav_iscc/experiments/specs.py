@@ -172,9 +172,10 @@ class Figure:
 
 
 _CONVERGENCE = "default: M = 5 UAVs, K = 25 MUs"
-# The quick budget sweeps two learned schemes, not four: every new (K, M) point costs one
-# compilation per scheme, and compilation dominates a quick run on two cores.
-_QUICK_SWEEP = ("atb-mappo", "maddpg", "energy-min")
+# The quick budget sweeps one learned scheme beside energy-min, not four: every new (K, M)
+# point costs two compilations (trainer, evaluation) per scheme, about 90 s of CPU each,
+# and compilation dominates a quick run on two cores.
+_QUICK_SWEEP = ("atb-mappo", "energy-min")
 FIGURES: dict[str, Figure] = {
     f.id: f
     for f in [
