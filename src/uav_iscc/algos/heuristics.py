@@ -111,8 +111,10 @@ RATE_MARGIN_DB: float = 0.0
 EDGE_SLACK_S: float = 0.02
 OFFLOAD_SLACK: float = 1.0
 # Energy-min UAVs stay within this fraction of `sensing_radius` of their target (the
-# rest of the power budget is left for clutter from the other UAVs).
-SENSING_TETHER: float = 0.8
+# rest of the power budget is left for clutter from the other UAVs). On `default`, 0.8
+# left 47 % of UAV-slots below R_min (clutter from a UAV at full power cascades through
+# the power control); 0.5 leaves 29 % at the same weighted energy (docs/baselines.md).
+SENSING_TETHER: float = 0.5
 # Least CPU share of an MU that cannot meet its deadline (keeps its latency finite).
 LATE_FLOOR: float = 0.01
 # Gauss-Seidel best-response sweeps over the MUs (each MU re-chooses given the others).

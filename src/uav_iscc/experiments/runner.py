@@ -87,7 +87,7 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         row["resumed"] = resume
         t1 = time.perf_counter()
         summary, traj = evaluation.evaluate_learned(
-            cfg, params, runner.params, budget.eval_episodes, EVAL_SEED
+            cfg, params, runner.params, budget.eval_episodes, EVAL_SEED + trial.seed
         )
         curve = _read_curve(run_dir / "metrics.csv")
         if measure_cost:
@@ -96,9 +96,13 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         policy = heuristics.get(trial.method)
         prm = heuristics.policy_params(trial.method, params)
         t1 = time.perf_counter()
-        summary, traj = evaluation.evaluate(policy, prm, budget.eval_episodes, EVAL_SEED)
+        # Seed s of every method sees the same episodes; a heuristic's seeds differ only there.
+        summary, traj = evaluation.evaluate(
+            policy, prm, budget.eval_episodes, EVAL_SEED + trial.seed
+        )
         curve = {}
     row["eval_s"] = time.perf_counter() - t1
+    row["eval_seed"] = EVAL_SEED + trial.seed
     row.update(summary)
     row["wall_s"] = time.perf_counter() - t0
     row["git_sha"] = training.git_sha()
@@ -138,7 +142,14 @@ def _chunks(trials: list[Trial]) -> list[list[Trial]]:
     groups: dict[tuple, list[Trial]] = {}
     for t in trials:
         groups.setdefault(t.shape_key, []).append(t)
-    return sorted(groups.values(), key=len, reverse=True)
+    # Longest first, so the pool does not end on one long chunk (MADDPG's gradient steps
+    # make it about 2.5x a MAPPO run of the same length; heuristics are nearly free).
+    def cost(chunk: list[Trial]) -> float:
+        w = {"maddpg": 2.5}.get(chunk[0].method, 1.0 if chunk[0].learned else 0.1)
+        p = chunk[0].env_params()
+        return w * len(chunk) * (p.num_uavs + p.num_mus)
+
+    return sorted(groups.values(), key=cost, reverse=True)
 
 
 def _run_chunk(trials: list[Trial], out: str, retries: int) -> list[tuple[str, dict | None, str]]:

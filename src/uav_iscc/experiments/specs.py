@@ -23,7 +23,7 @@ from uav_iscc import algos, scenarios
 from uav_iscc.params import EnvParams
 
 LEARNED = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
-EVAL_SEED = 10_000  # every method is evaluated on the same seeded episodes
+EVAL_SEED = 10_000  # seed s of every method is evaluated on episodes seeded EVAL_SEED + s
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,7 +94,7 @@ class Trial:
             "scenario": self.scenario,
             "env": dict(self.env),
             "eval_episodes": b.eval_episodes,
-            "eval_seed": EVAL_SEED,
+            "eval_seed": EVAL_SEED,  # plus the trial's seed (runner.run_trial)
         }
         if self.learned:
             doc["train"] = dataclasses.asdict(self.train_config())
