@@ -207,6 +207,9 @@ def test_cli_evaluate_run(cli_run, tmp_path, capsys):
     assert set(rows) == {"beta-mappo:run", "greedy", "random"}
     for r in rows.values():
         assert np.isfinite(float(r["weighted_energy_per_slot"]))
+        # every policy's gap to the per-slot oracle on its own association and positions
+        assert np.isfinite(float(r["gap_to_oracle_pct"]))
+        assert float(r["oracle_objective_same_slots"]) > 0
     assert json.loads((d / "evaluation.json").read_text()).keys() == rows.keys()
     png = (d / "eval_trajectory.png").read_bytes()
     assert png.startswith(b"\x89PNG\r\n\x1a\n") and len(png) > 1000
