@@ -262,3 +262,24 @@ def test_reproduce_writes_table_figures_and_report(local_run, monkeypatch, capsy
     text = (out / "report.md").read_text()
     assert "4 trials (4 done before)" in text and "energy vs omega" in text
     assert "report:" in capsys.readouterr().out
+
+
+def test_failed_trials_are_retried_and_reported(local_run, tmp_path, monkeypatch):
+    _, trials, _ = local_run
+    bad = Trial("no-such-policy", "tiny", (), 0, "smoke")
+    attempts = []
+    real = runner.run_trial
+
+    def counting(trial, out):
+        attempts.append(trial.trial_id)
+        return real(trial, out)
+
+    monkeypatch.setattr(runner, "run_trial", counting)
+    calls = []
+    res = runner.execute(
+        [bad, *trials[:1]], tmp_path, "local", workers=1, retries=2, log=calls.append
+    )
+    assert set(res.failed) == {bad.trial_id} and "no-such-policy" in res.failed[bad.trial_id]
+    assert len(res.rows) == 1  # the good trial still ran
+    assert any("FAILED" in line for line in calls)
+    assert attempts.count(bad.trial_id) == 3  # the first try and 2 retries
