@@ -48,6 +48,16 @@ def _band(ax, x, mean, std, label: str) -> None:
     ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
 
 
+def _focus(ax, late: list) -> None:
+    """Zoom the y axis onto the means after the first fifth of training, so that one
+    method's early excursion (MADDPG's warmup) does not flatten the others."""
+    vals = np.concatenate([np.asarray(v, float) for v in late]) if late else np.array([])
+    if vals.size:
+        lo, hi = float(vals.min()), float(vals.max())
+        pad = 0.15 * max(hi - lo, 1e-3)
+        ax.set_ylim(lo - pad, hi + pad)
+
+
 def draw(
     fig: Figure, results: pd.DataFrame, curves: pd.DataFrame, out: Path, trajs: dict
 ) -> Path | None:
@@ -78,10 +88,13 @@ def draw(
                     ax.set_xscale("log")
             elif fig.kind == "curves":
                 c = curve_data(curves, fig)
+                late = []
                 for method in fig.methods:
                     s = table.curve_stats(c[c["method"] == method], metric)
                     if not s.empty:
                         _band(ax, s["env_steps"].to_numpy(), s["mean"], s["std"], method)
+                        late.append(s["mean"][s["env_steps"] >= 0.2 * s["env_steps"].max()])
+                _focus(ax, late)
                 ax.set_xlabel("env steps")
             elif fig.kind == "seeds":
                 c = curve_data(curves, fig)
