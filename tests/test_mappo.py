@@ -390,3 +390,25 @@ def test_trainer_config_is_frozen():
     # The trainer's static config must be hashable/immutable (it is closed over by jit).
     with pytest.raises(dataclasses.FrozenInstanceError):
         CFG.epochs = 3  # type: ignore[misc]
+
+
+def test_sampling_policy_draws_from_the_actor_distributions(trained):
+    """The sampled policy's actions stay in bounds, vary with the key, and average to the
+    deterministic policy's Beta mean; its association frequencies follow the softmax."""
+    _, runner, _ = trained
+    _, state = env.reset(jax.random.PRNGKey(3), PARAMS)
+    pol = mappo.sampling_policy(CFG, PARAMS, runner.params)
+    keys = jax.random.split(jax.random.PRNGKey(4), 4000)
+    mu = jax.jit(jax.vmap(lambda k: pol.mu(k, state, PARAMS)))(keys)
+    assert (mu.rho >= 0).all() and (mu.rho <= 1).all() and (mu.eta >= 0).all()
+    assert float(jnp.std(mu.rho[:, 0])) > 1e-3
+    nets = mappo.make_nets(CFG, PARAMS)
+    out = nets.actor_mu.apply(runner.params["actor_mu"], env.mu_observation(state, PARAMS))
+    beta_mean = mappo._continuous(out, CFG).mean()
+    np.testing.assert_allclose(mu.rho.mean(0), beta_mean[:, 0], atol=0.02)
+    freq = jax.nn.one_hot(mu.assoc, PARAMS.num_uavs + 1).mean(0)
+    np.testing.assert_allclose(freq, jax.nn.softmax(out["logits"]), atol=0.03)
+    uav = jax.jit(jax.vmap(lambda k: pol.uav(k, state, env.idle_mu_action(PARAMS), PARAMS)))(
+        keys[:50]
+    )
+    assert (jnp.abs(uav.accel) <= PARAMS.a_max_mps2 + 1e-6).all()

@@ -169,6 +169,14 @@ def _evaluate(args: argparse.Namespace) -> int:
             cfg, params, runner.params, args.episodes, args.seed
         )
         policies[name] = (algos.greedy_policy(cfg, params, runner.params), params)
+        if getattr(args, "stochastic", False):  # the sampled policy beside the mean
+            rows[f"{name}:sampled"], _ = evaluation.evaluate_learned(
+                cfg, params, runner.params, args.episodes, args.seed, stochastic=True
+            )
+            policies[f"{name}:sampled"] = (
+                algos.sampling_policy(cfg, params, runner.params),
+                params,
+            )
         plots.trajectory_plot(
             traj,
             params,
@@ -260,6 +268,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=int, default=5)
     e.add_argument("--seed", type=int, default=1000)
     e.add_argument("--out", default="runs/evaluation", help="output dir (unless one run dir)")
+    e.add_argument(
+        "--stochastic",
+        action="store_true",
+        help="also evaluate each checkpoint's sampled policy (row <algo>:<run>:sampled)",
+    )
     e.add_argument(
         "--oracle-every",
         type=int,

@@ -94,27 +94,30 @@ def format_table(rows: dict[str, dict[str, float]], columns: list[str] | None = 
 
 
 @functools.cache
-def _learned_runner(cfg: Any) -> Any:
+def _learned_runner(cfg: Any, stochastic: bool = False) -> Any:
     """Episodes of a trained policy with its weights as an argument: one compile per config."""
     from uav_iscc import algos
 
+    make = algos.sampling_policy if stochastic else algos.greedy_policy
+
     def run(keys: Array, params: EnvParams, weights: dict) -> tuple[dict, dict]:
-        policy = algos.greedy_policy(cfg, params, weights)
+        policy = make(cfg, params, weights)
         return jax.vmap(lambda k: run_episode(k, params, policy))(keys)
 
     return jax.jit(run)
 
 
 def evaluate_learned(
-    cfg: Any, params: EnvParams, weights: dict, episodes: int, seed: int
+    cfg: Any, params: EnvParams, weights: dict, episodes: int, seed: int, stochastic: bool = False
 ) -> tuple[dict, dict]:
-    """`evaluate` for a trained policy (the deterministic actor of `cfg` with `weights`).
+    """`evaluate` for a trained policy: the deterministic actor of `cfg` with `weights`
+    (Beta mean, most likely association), or with `stochastic` its sampled actions.
 
     Unlike `evaluate(algos.greedy_policy(...))`, checkpoints of one config and params of
     one shape share a single compilation.
     """
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    infos, traj = _learned_runner(cfg)(keys, params, weights)
+    infos, traj = _learned_runner(cfg, stochastic)(keys, params, weights)
     first = jax.tree_util.tree_map(lambda x: x[0], traj)
     return summarize(infos, params), first
 

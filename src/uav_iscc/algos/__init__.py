@@ -1,8 +1,9 @@
 """Policies and trainers: heuristics, MAPPO variants, MADDPG.
 
 The trainer registry (`registry.py`) is re-exported here: `ALGOS`, `config_class(algo)`,
-`make_config(algo, **overrides)`, `make_trainer(cfg, params)`, `make_train(cfg, params)` and
-`greedy_policy(cfg, params, p)` dispatch on the algorithm name or the config's type.
+`make_config(algo, **overrides)`, `make_trainer(cfg, params)`, `make_train(cfg, params)`,
+`greedy_policy(cfg, params, p)` and `sampling_policy(cfg, params, p)` dispatch on the
+algorithm name or the config's type.
 """
 
 from uav_iscc.algos.registry import (
@@ -13,6 +14,7 @@ from uav_iscc.algos.registry import (
     make_config,
     make_train,
     make_trainer,
+    sampling_policy,
 )
 
 __all__ = [
@@ -23,4 +25,5 @@ __all__ = [
     "make_config",
     "make_train",
     "make_trainer",
+    "sampling_policy",
 ]

@@ -523,3 +523,19 @@ def greedy_policy(cfg: MAPPOConfig, params: EnvParams, p: dict) -> Policy:
         return uav_action(cfg, _continuous(out, cfg).mean(), prm)
 
     return Policy(mu, uav)
+
+
+def sampling_policy(cfg: MAPPOConfig, params: EnvParams, p: dict) -> Policy:
+    """The trained stochastic policy (the distributions the rollouts sample) as a Policy."""
+    nets = make_nets(cfg, params)
+
+    def mu(key: Array, state: env.EnvState, prm: EnvParams) -> env.MUAction:
+        out = nets.actor_mu.apply(p["actor_mu"], env.mu_observation(state, prm))
+        return mu_action(cfg, mu_policy(cfg, out, key).raw)
+
+    def uav(key: Array, state: env.EnvState, m: env.MUAction, prm: EnvParams) -> env.UAVAction:
+        obs = env.uav_observation(state, m, prm)
+        out = nets.actor_uav.apply(p["actor_uav"], obs)
+        return uav_action(cfg, uav_policy(cfg, out, served_mask(obs, prm), key).raw, prm)
+
+    return Policy(mu, uav)

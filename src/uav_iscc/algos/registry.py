@@ -53,3 +53,10 @@ def make_train(cfg: Config, params: EnvParams):
 def greedy_policy(cfg: Config, params: EnvParams, p: dict) -> Policy:
     """The trained deterministic policy of `cfg`'s algorithm as a heuristics.Policy."""
     return _module(cfg).greedy_policy(cfg, params, p)
+
+
+def sampling_policy(cfg: Config, params: EnvParams, p: dict) -> Policy:
+    """The trained stochastic policy; MADDPG's actors are deterministic, so its greedy one."""
+    if isinstance(cfg, maddpg.MADDPGConfig):
+        return maddpg.greedy_policy(cfg, params, p)
+    return mappo.sampling_policy(cfg, params, p)

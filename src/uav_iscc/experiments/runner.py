@@ -142,6 +142,7 @@ def _chunks(trials: list[Trial]) -> list[list[Trial]]:
     groups: dict[tuple, list[Trial]] = {}
     for t in trials:
         groups.setdefault(t.shape_key, []).append(t)
+
     # Longest first, so the pool does not end on one long chunk (MADDPG's gradient steps
     # make it about 2.5x a MAPPO run of the same length; heuristics are nearly free).
     def cost(chunk: list[Trial]) -> float:
