@@ -40,7 +40,14 @@ from jax import Array
 from uav_iscc import env
 from uav_iscc.agents.networks import MLP
 from uav_iscc.algos.heuristics import Policy
-from uav_iscc.algos.mappo import LOGGED_INFO, Trainer, mu_action, served_mask, uav_action
+from uav_iscc.algos.mappo import (
+    LOGGED_INFO,
+    Nets,
+    Trainer,
+    mu_action,
+    served_mask,
+    uav_action,
+)
 from uav_iscc.params import EnvParams
 
 ALGOS = ("maddpg",)
@@ -174,13 +181,6 @@ class QCritic(nn.Module):
         if replace is not None:
             h = h + jnp.einsum("...ia,iah->...ih", replace - actions, w_a)
         return MLP(tuple(self.hidden[1:]), 1)(nn.relu(h))[..., 0]
-
-
-class Nets(NamedTuple):
-    actor_mu: DeterministicActor
-    actor_uav: DeterministicActor
-    critic_mu: QCritic
-    critic_uav: QCritic
 
 
 def make_nets(cfg: MADDPGConfig, params: EnvParams) -> Nets:

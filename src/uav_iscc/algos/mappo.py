@@ -89,8 +89,10 @@ class MAPPOConfig:
 
 
 class Nets(NamedTuple):
-    actor_mu: Actor
-    actor_uav: Actor
+    """One actor and one critic per agent type (MADDPG uses the same container)."""
+
+    actor_mu: Any
+    actor_uav: Any
     critic_mu: Any
     critic_uav: Any
 

@@ -176,6 +176,36 @@ _CONVERGENCE = "default: M = 5 UAVs, K = 25 MUs"
 # point costs two compilations (trainer, evaluation) per scheme, about 90 s of CPU each,
 # and compilation dominates a quick run on two cores.
 _QUICK_SWEEP = ("atb-mappo", "energy-min")
+
+
+def _learned_sweep(
+    fid: str,
+    title: str,
+    metrics: tuple[str, ...],
+    paper_trend: str,
+    trend: Trend,
+    lowest_metric: str,
+    **sweep: Any,
+) -> Figure:
+    """Figs. 5-7: the four learned schemes and energy-min along one sweep; the paper's
+    trend holds for every scheme and ATB-MAPPO is the lowest of the learned ones."""
+    methods = (*LEARNED, "energy-min")
+    return Figure(
+        fid,
+        title,
+        "sweep",
+        methods,
+        metrics,
+        paper_trend,
+        (
+            dataclasses.replace(trend, methods=methods),
+            Trend("ATB-MAPPO lowest of the learned schemes", "lowest", lowest_metric, LEARNED),
+        ),
+        budget_methods={"quick": _QUICK_SWEEP},
+        **sweep,
+    )
+
+
 FIGURES: dict[str, Figure] = {
     f.id: f
     for f in [
@@ -204,83 +234,38 @@ FIGURES: dict[str, Figure] = {
                 Trend("ATB-MAPPO ends highest", "highest", "charts/reward_uav", ("atb-mappo",)),
             ),
         ),
-        Figure(
+        _learned_sweep(
             "5",
             "Weighted energy per slot against the number of MUs (M = 5)",
-            "sweep",
-            (*LEARNED, "energy-min"),
             ("weighted_energy_per_slot",),
             "Weighted energy grows with K for every scheme, and faster at larger K; "
             "ATB-MAPPO is lowest.",
-            (
-                Trend(
-                    "weighted energy grows with K",
-                    "increases",
-                    "weighted_energy_per_slot",
-                    (*LEARNED, "energy-min"),
-                ),
-                Trend(
-                    "ATB-MAPPO lowest of the learned schemes",
-                    "lowest",
-                    "weighted_energy_per_slot",
-                    ("atb-mappo", *LEARNED[1:]),
-                ),
-            ),
+            Trend("weighted energy grows with K", "increases", "weighted_energy_per_slot"),
+            "weighted_energy_per_slot",
             x="num_mus",
-            budget_methods={"quick": _QUICK_SWEEP},
             points={"paper": (15, 20, 25, 30, 35), "quick": (15, 25, 35)},
             x_label="number of MUs K",
         ),
-        Figure(
+        _learned_sweep(
             "6",
             "Weighted energy per slot against the number of UAVs (K = 25)",
-            "sweep",
-            (*LEARNED, "energy-min"),
             ("weighted_energy_per_slot", "mu_energy_per_slot_J"),
             "MU energy falls as UAVs are added (more edge CPU); ATB-MAPPO is lowest and "
             "the gap to MADDPG narrows with M.",
-            (
-                Trend(
-                    "MU energy falls with M",
-                    "decreases",
-                    "mu_energy_per_slot_J",
-                    (*LEARNED, "energy-min"),
-                ),
-                Trend(
-                    "ATB-MAPPO lowest of the learned schemes",
-                    "lowest",
-                    "weighted_energy_per_slot",
-                    ("atb-mappo", *LEARNED[1:]),
-                ),
-            ),
+            Trend("MU energy falls with M", "decreases", "mu_energy_per_slot_J"),
+            "weighted_energy_per_slot",
             x="num_uavs",
-            budget_methods={"quick": _QUICK_SWEEP},
             points={"paper": (3, 4, 5, 6, 7), "quick": (3, 5, 7)},
             x_label="number of UAVs M",
         ),
-        Figure(
+        _learned_sweep(
             "7",
             "UAV energy per slot against the required radar rate R_min",
-            "sweep",
-            (*LEARNED, "energy-min"),
             ("uav_energy_per_slot_J",),
             "UAV energy grows with R_min (more time sensing, more flight); ATB-MAPPO lowest.",
-            (
-                Trend(
-                    "UAV energy grows with R_min",
-                    "increases",
-                    "uav_energy_per_slot_J",
-                    (*LEARNED, "energy-min"),
-                ),
-                Trend(
-                    "ATB-MAPPO lowest of the learned schemes",
-                    "lowest",
-                    "uav_energy_per_slot_J",
-                    ("atb-mappo", *LEARNED[1:]),
-                ),
-            ),
+            Trend("UAV energy grows with R_min", "increases", "uav_energy_per_slot_J"),
+            "uav_energy_per_slot_J",
             x="r_rad_min_bps",
-            budget_methods={"quick": _QUICK_SWEEP},
             points={"paper": (100.0, 160.0, 220.0, 280.0, 340.0), "quick": (100.0, 220.0, 340.0)},
             x_label="required radar rate R_min (bit/s)",
         ),
