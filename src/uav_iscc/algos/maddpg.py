@@ -44,6 +44,7 @@ from uav_iscc.algos.mappo import (
     LOGGED_INFO,
     Nets,
     Trainer,
+    init_envs,
     mu_action,
     served_mask,
     uav_action,
@@ -371,11 +372,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         return s_mu, s_uav
 
     def init(key: Array) -> RunnerState:
-        k_env, k_a1, k_a2, k_c1, k_c2, key = jax.random.split(key, 6)
-        _, env_state = env.batch_reset(k_env, params, N)
-        _, s0 = env.reset(k_env, params)
-        mu0 = env.mu_observation(s0, params)
-        uav0 = env.uav_observation(s0, s0.last_mu_action, params)
+        (k_a1, k_a2, k_c1, k_c2, key), env_state, mu0, uav0 = init_envs(key, params, N)
         a_mu0 = jnp.zeros((K, M + 3))
         a_uav0 = jnp.zeros((M, 2 + K))
         s_mu0, s_uav0 = critic_inputs(mu0, uav0, uav0, a_mu0)
@@ -388,8 +385,8 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         example = Transition(
             mu0,
             uav0[:, :own],
-            s0.last_mu_action,
-            s0.last_mu_action,
+            env.idle_mu_action(params),  # a reset state's last MU action
+            env.idle_mu_action(params),  # a reset state's last MU action
             a_uav0,
             jnp.zeros((K,)),
             jnp.zeros((M,)),

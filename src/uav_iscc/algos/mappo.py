@@ -307,6 +307,17 @@ LOGGED_INFO = (
 )
 
 
+def init_envs(key: Array, params: EnvParams, n: int) -> tuple[tuple, env.EnvState, Array, Array]:
+    """Trainer start: (4 network-init keys + the runner key), n reset environments, and one
+    environment's MU and UAV observations to size the networks with."""
+    k_env, k_a1, k_a2, k_c1, k_c2, key = jax.random.split(key, 6)
+    _, env_state = env.batch_reset(k_env, params, n)
+    _, s0 = env.reset(k_env, params)
+    mu0 = env.mu_observation(s0, params)
+    uav0 = env.uav_observation(s0, s0.last_mu_action, params)
+    return (k_a1, k_a2, k_c1, k_c2, key), env_state, mu0, uav0
+
+
 class Trainer(NamedTuple):
     config: MAPPOConfig
     params: EnvParams
@@ -333,11 +344,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
 
     def init(key: Array) -> RunnerState:
-        k_env, k_a1, k_a2, k_c1, k_c2, key = jax.random.split(key, 6)
-        _, env_state = env.batch_reset(k_env, params, N)
-        _, s0 = env.reset(k_env, params)
-        mu0 = env.mu_observation(s0, params)
-        uav0 = env.uav_observation(s0, s0.last_mu_action, params)
+        (k_a1, k_a2, k_c1, k_c2, key), env_state, mu0, uav0 = init_envs(key, params, N)
         p = {
             "actor_mu": nets.actor_mu.init(k_a1, mu0),
             "actor_uav": nets.actor_uav.init(k_a2, uav0),
