@@ -83,6 +83,11 @@ def draw(
                     s = table.sweep(data[data["method"] == method], fig.x, metric)
                     if not s.empty:
                         _band(ax, s[fig.x].to_numpy(), s["mean"], s["std"], method)
+                for t in fig.trends:  # the reference line of an "equals M x" trend
+                    if t.kind == "equals" and t.metric == metric and not data.empty:
+                        xs = np.sort(data[fig.x].unique())
+                        m = float(data["num_uavs"].iloc[0])
+                        ax.plot(xs, m * xs, "k--", lw=1, label=f"{m:g} x {fig.x}")
                 ax.set_xlabel(fig.x_label or fig.x)
                 if fig.log_x:
                     ax.set_xscale("log")
