@@ -1,0 +1,99 @@
+"""Two seeds on two cores: a process pool (one seed per process) against one vmapped call.
+
+    python benchmarks/seed_parallelism.py [--algo atb-mappo] [--scenario default] [--updates 10]
+
+Each mode trains `--updates` updates of the `quick` budget's MAPPO shape (4 envs x 50 slots,
+2 epochs) for seeds 0 and 1, compile included, with an empty compilation cache, and prints
+the wall time. The vmapped mode runs in a subprocess with a timeout, since an earlier
+session saw a vmapped `make_train` hang.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def _config(algo: str, updates: int):
+    from uav_iscc import algos
+
+    return algos.make_config(
+        algo,
+        num_envs=4,
+        rollout_steps=50,
+        epochs=2,
+        num_minibatches=1,
+        total_steps=4 * 50 * updates,
+    )
+
+
+def train_seeds(algo: str, scenario: str, updates: int, seeds: list[int], vmap: bool) -> float:
+    import jax
+
+    from uav_iscc import algos, scenarios
+
+    params = scenarios.get(scenario)
+    train = algos.make_train(_config(algo, updates), params)
+    keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
+    t0 = time.perf_counter()
+    run = jax.jit(jax.vmap(train)) if vmap else (lambda ks: [jax.jit(train)(k) for k in ks])
+    jax.block_until_ready(run(keys))
+    return time.perf_counter() - t0
+
+
+def _child(args: argparse.Namespace, seeds: list[int], vmap: bool, env: dict) -> float:
+    cmd = [sys.executable, __file__, "--child", json.dumps([args.algo, args.scenario,
+           args.updates, seeds, vmap])]  # fmt: skip
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=args.timeout)
+    return float(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--algo", default="atb-mappo")
+    ap.add_argument("--scenario", default="default")
+    ap.add_argument("--updates", type=int, default=10)
+    ap.add_argument("--timeout", type=int, default=600)
+    ap.add_argument("--child", default="")
+    args = ap.parse_args()
+    if args.child:
+        algo, scenario, updates, seeds, vmap = json.loads(args.child)
+        print(train_seeds(algo, scenario, updates, seeds, vmap))
+        return
+    one_thread = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    results = {}
+    for mode in ("pool", "vmap"):
+        with tempfile.TemporaryDirectory() as cache:
+            env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_COMPILATION_CACHE_DIR": cache}
+            t0 = time.perf_counter()
+            try:
+                if mode == "pool":  # two processes at once, one XLA thread each
+                    env["XLA_FLAGS"] = one_thread
+                    cmd = [sys.executable, __file__, "--algo", args.algo, "--scenario",
+                           args.scenario, "--updates", str(args.updates)]  # fmt: skip
+                    procs = [
+                        subprocess.Popen(
+                            [*cmd, "--child", json.dumps([args.algo, args.scenario,
+                                                          args.updates, [s], False])],
+                            env=env, stdout=subprocess.PIPE, text=True,
+                        )
+                        for s in (0, 1)
+                    ]  # fmt: skip
+                    for p in procs:
+                        p.wait(timeout=args.timeout)
+                else:
+                    _child(args, [0, 1], True, env)
+                results[mode] = time.perf_counter() - t0
+            except subprocess.TimeoutExpired:
+                results[mode] = float("inf")
+        print(f"{mode}: {results[mode]:.1f} s for seeds 0 and 1", flush=True)
+    print(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()
