@@ -15,26 +15,44 @@ from uav_iscc.algos.heuristics import Policy
 from uav_iscc.params import EnvParams
 
 
+def _rollout(key: Array, params: EnvParams, policy: Policy) -> tuple[env.EnvState, dict]:
+    """The episode loop (two phases per slot): (initial state, per-slot record [T, ...]).
+
+    A slot's record holds its info, the state it started from, the MU action, the UAV
+    accelerations, the key `env.step_env` got and the positions after the slot. Under jit
+    the parts a caller does not use are dropped.
+    """
+    k_reset, k_run = jax.random.split(key)
+    _, state = env.reset(k_reset, params)
+
+    def slot(state: env.EnvState, k: Array) -> tuple[env.EnvState, dict]:
+        k_mu, k_uav, k_env = jax.random.split(k, 3)
+        mu = policy.mu(k_mu, state, params)
+        uav = policy.uav(k_uav, state, mu, params)
+        _, nxt, _, _, info = env.step_env(k_env, state, env.Actions(mu, uav), params)
+        return nxt, {
+            "info": info,
+            "state": state,
+            "mu": mu,
+            "accel": uav.accel,
+            "k_env": k_env,
+            "uav_pos": nxt.uav_pos,
+            "mu_pos": nxt.mu_pos,
+        }
+
+    _, out = jax.lax.scan(slot, state, jax.random.split(k_run, params.episode_length))
+    return state, out
+
+
 def run_episode(key: Array, params: EnvParams, policy: Policy) -> tuple[dict, dict]:
     """One episode under `policy` (two phases per slot). Returns (per-slot info, trajectory).
 
     Every info entry gets a leading time axis T; the trajectory holds positions [T+1, ...].
     """
-    k_reset, k_run = jax.random.split(key)
-    _, state = env.reset(k_reset, params)
-
-    def slot(state: env.EnvState, k: Array) -> tuple[env.EnvState, tuple[dict, dict]]:
-        k_mu, k_uav, k_env = jax.random.split(k, 3)
-        mu = policy.mu(k_mu, state, params)
-        uav = policy.uav(k_uav, state, mu, params)
-        _, nxt, _, _, info = env.step_env(k_env, state, env.Actions(mu, uav), params)
-        return nxt, (info, {"uav_pos": nxt.uav_pos, "mu_pos": nxt.mu_pos})
-
-    _, (infos, traj) = jax.lax.scan(slot, state, jax.random.split(k_run, params.episode_length))
-    start = {"uav_pos": state.uav_pos[None], "mu_pos": state.mu_pos[None]}
-    traj = {k: jnp.concatenate([start[k], v]) for k, v in traj.items()}
-    traj["target_pos"] = state.target_pos
-    return infos, traj
+    start, out = _rollout(key, params, policy)
+    traj = {k: jnp.concatenate([getattr(start, k)[None], out[k]]) for k in ("uav_pos", "mu_pos")}
+    traj["target_pos"] = start.target_pos
+    return out["info"], traj
 
 
 # One jitted runner for the module: compiled once per (policy, shapes), reused across calls.
@@ -164,18 +182,8 @@ def run_episode_states(key: Array, params: EnvParams, policy: Policy) -> dict[st
     """`run_episode` (same keys, same slots) that also returns what each slot started from:
     {"info": per-slot info, "state": the slot's EnvState, "mu": its MUAction, "accel": the
     UAV accelerations, "k_env": the key `env.step_env` got}, each with a leading axis T."""
-    k_reset, k_run = jax.random.split(key)
-    _, state = env.reset(k_reset, params)
-
-    def slot(state: env.EnvState, k: Array) -> tuple[env.EnvState, dict]:
-        k_mu, k_uav, k_env = jax.random.split(k, 3)
-        mu = policy.mu(k_mu, state, params)
-        uav = policy.uav(k_uav, state, mu, params)
-        _, nxt, _, _, info = env.step_env(k_env, state, env.Actions(mu, uav), params)
-        return nxt, {"info": info, "state": state, "mu": mu, "accel": uav.accel, "k_env": k_env}
-
-    _, out = jax.lax.scan(slot, state, jax.random.split(k_run, params.episode_length))
-    return out
+    _, out = _rollout(key, params, policy)
+    return {k: out[k] for k in ("info", "state", "mu", "accel", "k_env")}
 
 
 _run_episodes_states = jax.jit(

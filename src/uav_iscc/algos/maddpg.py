@@ -600,3 +600,9 @@ def greedy_policy(cfg: MADDPGConfig, params: EnvParams, p: dict) -> Policy:
         return uav_action(cfg, out["x"], prm)
 
     return Policy(mu, uav)
+
+
+def sampling_policy(cfg: MADDPGConfig, params: EnvParams, p: dict) -> Policy:
+    """MADDPG's actors are deterministic; exploration noise belongs to training only, so
+    the policy to evaluate is the greedy one."""
+    return greedy_policy(cfg, params, p)

@@ -56,7 +56,5 @@ def greedy_policy(cfg: Config, params: EnvParams, p: dict) -> Policy:
 
 
 def sampling_policy(cfg: Config, params: EnvParams, p: dict) -> Policy:
-    """The trained stochastic policy; MADDPG's actors are deterministic, so its greedy one."""
-    if isinstance(cfg, maddpg.MADDPGConfig):
-        return maddpg.greedy_policy(cfg, params, p)
-    return mappo.sampling_policy(cfg, params, p)
+    """The trained stochastic policy (MADDPG's actors are deterministic: its greedy one)."""
+    return _module(cfg).sampling_policy(cfg, params, p)

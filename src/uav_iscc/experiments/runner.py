@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import os
 import sys
@@ -109,11 +110,9 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
     row["versions"] = json.dumps(training.versions(), sort_keys=True)
     row["curve"] = curve
     path.parent.mkdir(parents=True, exist_ok=True)
-    traj_np = {k: np.asarray(v) for k, v in traj.items()}
-    buf = Path(path.with_suffix(".traj.npz"))
-    with open(buf.with_name(f".{buf.name}.tmp"), "wb") as fh:
-        np.savez_compressed(fh, **traj_np)
-    os.replace(buf.with_name(f".{buf.name}.tmp"), buf)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in traj.items()})
+    training.atomic_write(path.with_suffix(".traj.npz"), buf.getvalue())
     training.atomic_write(path, json.dumps(row, indent=1, default=float).encode())
     return row
 
