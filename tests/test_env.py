@@ -346,7 +346,8 @@ def test_edge_computing_chain_by_hand():
 
     - CPU shares: UAV 0 asks 1.0 for all four MUs but only its two count, sum 2 -> scaled
       by 1/2: f^e = 10 GHz / 2 = 5e9 Hz each (an unpaired MU's request takes nothing).
-    - DVFS: f_k = D (rho eta J + (1 - rho) C)/T = 1e6 (0.25*200 + 0.5*1000) = 5.5e8 Hz;
+    - DVFS (item 12): the local branch dominates (t_e = t_off + 0.105 s < t_loc), so
+      f_k = D (rho eta J + (1 - rho) C)/T = 1e6 (0.25*200 + 0.5*1000) = 5.5e8 Hz;
       t_loc = 0.5e9/5.5e8 = 0.9090909 s, t_dc = 0.5e8/5.5e8 = 0.0909091 s (sum = T).
       e_loc = 1e-27 * 5e8 * (5.5e8)^2 = 0.15125 J, e_dc = 1e-27 * 5e7 * 3.025e17 = 0.015125 J.
     - Edge: t_com = 0.5e9/5e9 = 0.1 s, t_dd = 0.25e6*100/5e9 = 0.005 s;
@@ -375,6 +376,28 @@ def test_edge_computing_chain_by_hand():
     lat = 0.1 / 1.1 + np.maximum(1 / 1.1, i["t_off"][:2] + 0.105)
     np.testing.assert_allclose(i["latency"][:2], lat, rtol=1e-5)
     np.testing.assert_allclose(rew.mu, mu_reward_np(state, i, [1, 1, 0, 0]), rtol=1e-5)
+
+
+def test_full_offload_with_compression_is_on_time():
+    """Model notes item 12 (corrected DVFS) through the env: MUs 0, 1 right below UAV 0,
+    rho = 1, eta = 0.5, D = 1e6, C = 1000, J = 200, beta = 0.5, T = 1 s, J_m = 100, CPU
+    requests 1 each -> f^e = 5e9 Hz: t_com = 1e9/5e9 = 0.2 s, t_dd = 0.5e6*100/5e9 = 0.01 s,
+    tau = 0.75, t_off = 0.75e6/R, t_e = t_off + 0.21 s. The MU compresses c_dc = 0.5e6*200
+    = 1e8 cycles at f = max(1e8/1, 1e8/(1 - t_e)) = 1e8/(1 - t_e): t_dc = 1 - t_e, so the
+    latency is exactly T and the task is on time (the old f = 1e8 Hz made t_dc = 1 s and the
+    latency 1 + t_e). e_dc = 1e-27 * 1e8 * f^2."""
+    state = make_state(
+        [(500.0, 500.0), (900.0, 100.0)], mu_pos=[(500.0, 500.0)] * 2 + [(100.0, 900.0)] * 2
+    )
+    actions = make_actions([1, 1, 0, 0], rho=[1.0, 1.0, 0.0, 0.0], eta=0.5, cpu=1.0)
+    (_, _, _, _, i), _, _ = play(state, actions)
+    t_e = 0.75e6 / i["rate"][:2] + 0.21
+    assert np.all(t_e < 0.9)
+    np.testing.assert_allclose(i["f_mu"][:2], 1e8 / (1.0 - t_e), rtol=1e-5)
+    np.testing.assert_allclose(i["t_dc"][:2], 1.0 - t_e, rtol=1e-5)
+    np.testing.assert_allclose(i["latency"][:2], 1.0, rtol=1e-6)
+    assert not i["latency_violation"][:2].any()
+    np.testing.assert_allclose(i["e_dc"][:2], 1e-27 * 1e8 * (1e8 / (1.0 - t_e)) ** 2, rtol=1e-4)
 
 
 def test_mu_reward_eq40_recomputed():
@@ -475,18 +498,20 @@ def test_radar_power_rate_and_penalty_by_hand():
     Per watt, gamma = |phi|^2 (rho/d^2)^2 W^2 / sigma^2 (echo amplitude sqrt(W), |a|^2 = W):
       UAV 0: 10^2.1 * (1e-3/4e4)^2 * 4 / 10^-9.5 = 9.9526e-4 /W
       UAV 1: 10^2.1 * (1e-3/2.9e5)^2 * 4 / 10^-9.5 = 1.8935e-5 /W
-    gamma_th = (2^(220*2*2e-5/0.01) - 1)/(2*1e7*2e-5) = (2^0.88 - 1)/400 = 2.10094e-3, so
+    gamma_th = (2^(2.2e4*2*2e-5) - 1)/(2*1e7*2e-5) = (2^0.88 - 1)/400 = 2.10094e-3 (eq. (18)
+    with the prefactor 1/(2 T_p) = 25,000 bit/s, item 9), so
       UAV 0 needs 2.1109 W (< 10 W): the least power meeting R_min (a few % of margin
-      allowed), P_R = 1, and R = 250 log2(1 + 400 * 9.9526e-4 * P_rad);
+      allowed), P_R = 1, and R = 25000 log2(1 + 400 * 9.9526e-4 * P_rad);
       UAV 1 needs 111 W, gets P_max = 10 W, gamma = 1.8935e-4,
-      R = 250 log2(1 + 400*1.8935e-4) = 26.332 bit/s, P_R = 1 + (220 - 26.332)/220 = 1.88031."""
+      R = 25000 log2(1 + 400*1.8935e-4) = 2633.2 bit/s, P_R = 1 + (22000 - 2633.2)/22000
+      = 1.88031."""
     state = make_state([(300.0, 500.0), (800.0, 500.0)], target_pos=[(300.0, 500.0), (800.0, 0.0)])
     (_, _, rew, _, i), (_, nxt, *_), _ = play(state, make_actions([0] * K))
     assert 2.11093 * (1 - 1e-4) <= i["p_rad"][0] <= 2.11093 * 1.05
     np.testing.assert_allclose(i["p_rad"][1], 10.0, rtol=1e-6)
     np.testing.assert_allclose(i["e_rad"], i["p_rad"] * P.slot_s, rtol=1e-6)  # P_rad * 1 s
-    r0 = 250.0 * math.log2(1.0 + 400.0 * 9.9526e-4 * float(i["p_rad"][0]))
-    np.testing.assert_allclose(i["r_rad"], [r0, 26.3323], rtol=1e-4)
+    r0 = 25000.0 * math.log2(1.0 + 400.0 * 9.9526e-4 * float(i["p_rad"][0]))
+    np.testing.assert_allclose(i["r_rad"], [r0, 2633.23], rtol=1e-4)
     assert i["r_rad"][0] >= P.r_rad_min_bps * (1 - 1e-4)
     np.testing.assert_array_equal(i["radar_violation"], [False, True])
     no_short = dict(i, r_rad=np.full(M, P.r_rad_min_bps))

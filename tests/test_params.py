@@ -84,9 +84,13 @@ def test_default_matches_table(p: EnvParams, field: str, value: float) -> None:
     assert getattr(p, field) == pytest.approx(value, rel=1e-12)
 
 
-def test_r_min_default_is_the_calibrated_value(p: EnvParams) -> None:
-    """Model notes item 9: R_min = 220 bit/s with duty 0.01 (the paper's 2.2e4 is infeasible)."""
-    assert p.r_rad_min_bps == pytest.approx(220.0)
+def test_r_min_default_is_the_papers_value(p: EnvParams) -> None:
+    """Model notes item 9: the paper's R_min = 2.2e4 bit/s, read with eq. (18)'s prefactor
+    1/(2 T_p) (the duty dropped), and a clutter suppression of -40 dB (item 8)."""
+    assert p.r_rad_min_bps == pytest.approx(2.2e4)
+    assert not p.radar_duty_in_rate
+    assert p.radar_rate_prefactor == pytest.approx(1 / (2 * 2e-5))  # 25,000 bit/s
+    assert p.clutter_suppression == pytest.approx(1e-4, rel=1e-12)
 
 
 # --------------------------------------------------------------------------- unit conversions
@@ -126,33 +130,45 @@ def test_conversions_are_traceable(p: EnvParams) -> None:
 
 
 def test_radar_snr_threshold_by_hand(p: EnvParams) -> None:
-    """Inverse of eq. (18): R_min = duty/(2 T) log2(1 + 2 B T gamma)
-    => gamma_th = (2^(2 T R_min / duty) - 1) / (2 B T).
+    """Inverse of eq. (18) without the duty: R_min = 1/(2 T) log2(1 + 2 B T gamma)
+    => gamma_th = (2^(2 T R_min) - 1) / (2 B T).
 
-    2 T R_min / duty = 2 * 2e-5 * 220 / 0.01 = 0.88; 2^0.88 = 1.840375;
+    2 T R_min = 2 * 2e-5 * 2.2e4 = 0.88; 2^0.88 = 1.840375;
     2 B T = 2 * 1e7 * 2e-5 = 400  => gamma_th = 0.840375 / 400 = 2.10094e-3 (-26.78 dB).
+    The printed prefactor with the duty and R_min = 220 bit/s gives the same threshold.
     """
     expected = (2.0**0.88 - 1.0) / 400.0
     assert expected == pytest.approx(2.10094e-3, rel=1e-4)
     assert p.radar_snr_threshold == pytest.approx(expected, rel=1e-12)
     assert 10 * math.log10(p.radar_snr_threshold) == pytest.approx(-26.776, abs=1e-3)
+    q = p.replace(radar_duty_in_rate=True, r_rad_min_bps=220.0)
+    assert q.radar_snr_threshold == pytest.approx(expected, rel=1e-12)
 
 
-def test_radar_snr_threshold_paper_value_is_infeasible(p: EnvParams) -> None:
-    """Model notes item 9: with the paper's R_min = 2.2e4 bit/s the exponent is 88 and
-    gamma_th = (2^88 - 1)/400 ~ 7.74e23, i.e. ~ +239 dB."""
-    q = p.replace(r_rad_min_bps=2.2e4)
+def test_radar_snr_threshold_printed_prefactor_is_infeasible(p: EnvParams) -> None:
+    """Model notes item 9: with the printed prefactor duty/(2 T) = 250 bit/s and the paper's
+    R_min = 2.2e4 bit/s the exponent is 88 and gamma_th = (2^88 - 1)/400 ~ 7.74e23, +239 dB."""
+    q = p.replace(radar_duty_in_rate=True)
     assert q.radar_snr_threshold == pytest.approx((2.0**88 - 1.0) / 400.0, rel=1e-12)
     assert 10 * math.log10(q.radar_snr_threshold) == pytest.approx(238.9, abs=0.1)
 
 
 def test_radar_snr_threshold_roundtrip(p: EnvParams) -> None:
-    """Plugging gamma_th back into eq. (18) (written out here) returns R_min."""
-    for r_min, duty, pulse in [(220.0, 0.01, 2e-5), (2.2e4, 1.0, 2e-5), (500.0, 0.05, 1e-5)]:
-        q = p.replace(r_rad_min_bps=r_min, radar_duty=duty, radar_pulse_s=pulse)
+    """Plugging gamma_th back into eq. (18) (written out here) returns R_min, with and
+    without the duty in the prefactor."""
+    cases = [(220.0, 0.01, 2e-5, True), (2.2e4, 0.01, 2e-5, False), (500.0, 0.05, 1e-5, True)]
+    for r_min, duty, pulse, in_rate in cases:
+        q = p.replace(
+            r_rad_min_bps=r_min, radar_duty=duty, radar_pulse_s=pulse, radar_duty_in_rate=in_rate
+        )
         g = q.radar_snr_threshold
-        rate = duty / (2 * pulse) * math.log2(1 + 2 * q.bandwidth_hz * pulse * g)
+        pre = (duty if in_rate else 1.0) / (2 * pulse)
+        rate = pre * math.log2(1 + 2 * q.bandwidth_hz * pulse * g)
         assert rate == pytest.approx(r_min, rel=1e-9)
+
+
+def test_clutter_suppression_range() -> None:
+    _raises(["clutter_suppression_db", "5.0", "[-200, 0] dB"], clutter_suppression_db=5.0)
 
 
 # --------------------------------------------------------------------------- validation

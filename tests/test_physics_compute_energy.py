@@ -40,12 +40,12 @@ F_EDGE = jnp.array([2e9, 0.0, 0.0])
 
 
 def _all() -> dict[str, np.ndarray]:
-    f = compute.mu_frequency(TASK, RHO, ETA, BASE)
-    t_loc = compute.local_latency(TASK, RHO, f)
-    t_dc = compute.compression_latency(TASK, RHO, ETA, f)
     t_off = compute.offload_latency(TASK, RHO, ETA, RATE)
     t_dd = compute.decompression_latency(TASK, RHO, ETA, J_UAV, F_EDGE)
     t_com = compute.edge_latency(TASK, RHO, F_EDGE)
+    f = compute.mu_frequency(TASK, RHO, ETA, t_off + t_dd + t_com, BASE)
+    t_loc = compute.local_latency(TASK, RHO, f)
+    t_dc = compute.compression_latency(TASK, RHO, ETA, f)
     out = {
         "f": f,
         "t_loc": t_loc,
@@ -73,16 +73,112 @@ def r() -> dict[str, np.ndarray]:
 
 
 def test_dvfs_frequency(r: dict[str, np.ndarray]) -> None:
-    """Model notes item 12: f = min(f_max, D (rho eta J + (1 - rho) C) / T_max).
-    MU0: 1e6 (0.25*200 + 0.5*1000)/0.8 = 1e6 * 550/0.8 = 6.875e8 Hz.
-    MU1: 1e6 * 800 / 1.0 = 8e8 Hz (eta is irrelevant when rho = 0).
+    """Model notes item 12: f = min(f_max, max((c_dc + c_loc)/T, c_dc/(T - t_e))).
+    MU0: c_dc = 0.25 * 1e6 * 200 = 5e7, c_loc = 5e8, t_e = 0.035 + 0.0125 + 0.25 = 0.2975 s:
+         max(5.5e8/0.8, 5e7/0.5025) = max(6.875e8, 9.950e7) = 6.875e8 Hz.
+    MU1: rho = 0, t_e = 0: 1e6 * 800 / 1.0 = 8e8 Hz (eta is irrelevant when rho = 0).
     MU2: 1.5e6 * 1500 / 0.7 = 3.214e9 > 1e9 -> f_max = 1e9 Hz."""
     np.testing.assert_allclose(r["f"], [6.875e8, 8e8, 1e9], rtol=1e-6)
 
 
 def test_dvfs_meets_deadline_exactly_when_uncapped(r: dict[str, np.ndarray]) -> None:
-    """The least f meeting t_dc + t_loc <= T_max makes it tight: MU0 0.8 s, MU1 1.0 s."""
-    np.testing.assert_allclose((r["t_dc"] + r["t_loc"])[:2], [0.8, 1.0], rtol=1e-6)
+    """The least f meeting (24) makes it tight: MU0 0.8 s, MU1 1.0 s."""
+    np.testing.assert_allclose(r["total"][:2], [0.8, 1.0], rtol=1e-6)
+
+
+# A full offload with compression (rho = 1, eta = 0.5), worked by hand:
+#   D = 1e6, C = 1000, J = 200, beta = 0.4, T = 0.8, R = 1e7 bit/s, J_m = 100, f_e = 2e9 Hz.
+#   tau = 0.5 * 0.4 + 0.5 = 0.7 -> t_off = 0.07 s; t_dd = 0.5e6 * 100 / 2e9 = 0.025 s;
+#   t_com = 1e9 / 2e9 = 0.5 s; t_e = 0.595 s. c_dc = 0.5 * 1e6 * 200 = 1e8, c_loc = 0.
+#   f = max(1e8 / 0.8, 1e8 / (0.8 - 0.595)) = 1e8 / 0.205 = 4.87805e8 Hz, t_dc = 0.205 s,
+#   latency = 0.205 + max(0, 0.595) = 0.8 s = T. The old rule f = (c_dc + c_loc)/T
+#   = 1.25e8 Hz gave t_dc = 0.8 s and a latency of 1.395 s: late by construction.
+FULL = _task(
+    bits=[1e6], cycles_per_bit=[1000.0], compress_cycles=[200.0], ratio=[0.4], deadline=[0.8]
+)
+
+
+def _full_offload(eta: float, f_scale: float = 1.0) -> dict[str, float]:
+    rho, e = jnp.ones(1), jnp.full(1, eta)
+    t_off = compute.offload_latency(FULL, rho, e, jnp.array([1e7]))
+    t_dd = compute.decompression_latency(FULL, rho, e, jnp.array([100.0]), jnp.array([2e9]))
+    t_com = compute.edge_latency(FULL, rho, jnp.array([2e9]))
+    t_e = compute.edge_branch_latency(t_off, t_dd, t_com)
+    f = compute.mu_frequency(FULL, rho, e, t_e, BASE) * f_scale
+    t_dc = compute.compression_latency(FULL, rho, e, f)
+    t_loc = compute.local_latency(FULL, rho, f)
+    out = {
+        "t_e": t_e,
+        "f": f,
+        "t_dc": t_dc,
+        "latency": compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com),
+        "e_mu": energy.compression_energy(FULL, rho, e, f, BASE)
+        + energy.transmit_energy(t_off, BASE),
+    }
+    return {k: float(np.asarray(v)[0]) for k, v in out.items()}
+
+
+def test_dvfs_full_offload_with_compression_meets_deadline() -> None:
+    """rho = 1, eta > 0 with t_e < T is on time (hand values above)."""
+    r = _full_offload(0.5)
+    assert r["t_e"] == pytest.approx(0.595, rel=1e-6)
+    assert r["f"] == pytest.approx(1e8 / 0.205, rel=1e-5)
+    assert r["t_dc"] == pytest.approx(0.205, rel=1e-5)
+    assert r["latency"] == pytest.approx(0.8, rel=1e-6)
+    assert r["latency"] <= 0.8 * (1 + 1e-6)
+
+
+def test_dvfs_is_the_least_feasible_frequency() -> None:
+    """1 % below the DVFS frequency the deadline is missed: for the full offload above,
+    t_dc = 0.205 / 0.99 = 0.20707 s -> 0.80207 s; for MU0 (balanced branches) t_dc + t_loc
+    = 0.8 / 0.99 = 0.80808 s."""
+    assert _full_offload(0.5, 0.99)["latency"] == pytest.approx(0.595 + 0.205 / 0.99, rel=1e-5)
+    assert _full_offload(0.5, 0.99)["latency"] > 0.8
+    t_off = compute.offload_latency(TASK, RHO, ETA, RATE)
+    t_dd = compute.decompression_latency(TASK, RHO, ETA, J_UAV, F_EDGE)
+    t_com = compute.edge_latency(TASK, RHO, F_EDGE)
+    f = 0.99 * compute.mu_frequency(TASK, RHO, ETA, t_off + t_dd + t_com, BASE)
+    late = compute.total_latency(
+        compute.compression_latency(TASK, RHO, ETA, f),
+        compute.local_latency(TASK, RHO, f),
+        t_off,
+        t_dd,
+        t_com,
+    )
+    assert float(late[0]) == pytest.approx(0.8 / 0.99, rel=1e-5)
+
+
+def test_dvfs_continuous_as_eta_goes_to_zero() -> None:
+    """At rho = 1, as eta -> 0 the task stays on time (lateness max(latency - T, 0) = 0 on
+    both sides of eta = 0; the old rule jumped from 0.595 s late to on time) and the MU
+    energy tends to its eta = 0 value. With eta = 0 there is no MU work, f = 0 and the
+    latency is t_e = t_off + t_com = 0.1 + 0.5 = 0.6 s (sent uncompressed); with eta > 0
+    the least frequency uses the slack, so the latency is T = 0.8 s. Energy at eta = 1e-4:
+    e_dc = k1 c_dc^3 / (T - t_e)^2 with c_dc = 2e4 -> 1e-27 * 8e12 / 0.04 = 2e-13 J, and
+    e_off = 0.5 * (1 - 0.6e-4) * 0.1 = 0.049997 J -> 3e-6 J below the eta = 0 value."""
+    at0 = _full_offload(0.0)
+    assert at0["f"] == 0.0 and at0["latency"] == pytest.approx(0.6, rel=1e-6)
+    for eta in (1e-1, 1e-2, 1e-3, 1e-4):
+        r = _full_offload(eta)
+        assert max(r["latency"] - 0.8, 0.0) <= 0.8 * 1e-6
+        assert abs(r["e_mu"] - at0["e_mu"]) <= 0.08 * eta  # Lipschitz near 0 (hand bound)
+    assert _full_offload(1e-4)["e_mu"] == pytest.approx(at0["e_mu"] - 3e-6, abs=1e-7)
+
+
+def test_dvfs_late_edge_branch_runs_at_f_max() -> None:
+    """t_e >= T: late whatever f is, so f = f_max (item 12). With f_e = 1e9 Hz the full
+    offload's t_com = 1 s > T = 0.8 s."""
+    rho, e = jnp.ones(1), jnp.full(1, 0.5)
+    t_e = jnp.array([1.07])
+    assert float(compute.mu_frequency(FULL, rho, e, t_e, BASE)[0]) == BASE.mu_cpu_max_hz
+
+
+def test_dvfs_numpy_in_numpy_out() -> None:
+    """The oracle calls the same rule on float64 numpy arrays: same value, numpy result."""
+    t = Task(*(np.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 0.8)))
+    f = compute.mu_frequency(t, np.ones(1), np.full(1, 0.5), np.array([0.595]), BASE)
+    assert isinstance(f, np.ndarray) and f.dtype == np.float64
+    assert f[0] == pytest.approx(1e8 / 0.205, rel=1e-12)
 
 
 # --------------------------------------------------------------------------- latencies
@@ -181,7 +277,7 @@ def test_rho_zero_is_all_local() -> None:
     )
     rho, eta = jnp.zeros(2), jnp.array([1.0, 0.4])
     rate, f_e, j_m = jnp.array([0.0, 5e6]), jnp.array([0.0, 3e9]), jnp.array([80.0, 120.0])
-    f = compute.mu_frequency(task, rho, eta, BASE)
+    f = compute.mu_frequency(task, rho, eta, jnp.zeros(2), BASE)
     # f = D C / T: 8.4e8/0.9 = 9.3333e8 Hz, 7.2e8/0.75 = 9.6e8 Hz (both below 1e9)
     np.testing.assert_allclose(np.asarray(f), [8.4e8 / 0.9, 9.6e8], rtol=1e-6)
     np.testing.assert_allclose(
@@ -207,7 +303,7 @@ def test_eta_zero_means_no_compression() -> None:
         bits=[1e6], cycles_per_bit=[1000.0], compress_cycles=[200.0], ratio=[0.3], deadline=[1.0]
     )
     rho, eta = jnp.ones(1), jnp.zeros(1)
-    f = compute.mu_frequency(task, rho, eta, BASE)
+    f = compute.mu_frequency(task, rho, eta, jnp.array([0.5]), BASE)
     assert float(f[0]) == 0.0
     assert float(compute.transmitted_fraction(rho, eta, task.ratio)[0]) == pytest.approx(1.0)
     assert float(compute.local_latency(task, rho, f)[0]) == 0.0

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from uav_iscc.experiments import calibration
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import radar
 
@@ -17,7 +18,9 @@ BASE = EnvParams()
 SIGMA2 = 10 ** (-9.5)  # -65 dBm
 PHI2 = 10**2.1  # |phi|^2 = 21 dB
 RHO = 1e-3
-GAMMA_TH = (2**0.88 - 1) / 400  # inverse of eq. (18) at R_min = 220 bit/s (see test_params)
+GAMMA_TH = (2**0.88 - 1) / 400  # inverse of eq. (18) at R_min = 2.2e4 bit/s (see test_params)
+R_MIN = 2.2e4  # bit/s, with eq. (18)'s prefactor 1/(2 T_p) = 25,000 bit/s (item 9)
+CHI = 1e-4  # clutter suppression -40 dB (item 8)
 
 _power = jax.jit(radar.radar_power)
 _sinr = jax.jit(radar.sensing_sinr)
@@ -138,8 +141,14 @@ def test_sensing_sinr_independent_of_angle_without_clutter() -> None:
 
 def test_sensing_sinr_with_clutter_vs_numpy_mmse() -> None:
     """Eqs. (16)-(17) with the MMSE filter c = R^{-1} Xi W: gamma_m = P_m e^H R_m^{-1} e,
-    R_m = sum_i P_i c_mi c_mi^H + sigma^2 I, against numpy; and MMSE >= matched filter."""
-    p = BASE.replace(num_uavs=3, num_mus=1)
+    R_m = chi sum_i P_i c_mi c_mi^H + sigma^2 I, against numpy; and MMSE >= matched filter.
+    Both without suppression (chi = 1) and with the default -40 dB."""
+    for chi in (1.0, CHI):
+        _sinr_vs_numpy(chi)
+
+
+def _sinr_vs_numpy(chi: float) -> None:
+    p = BASE.replace(num_uavs=3, num_mus=1, clutter_suppression_db=10 * math.log10(chi))
     uav = np.array([[200.0, 200.0], [260.0, 210.0], [700.0, 800.0]])
     tgt = np.array([[300.0, 250.0], [150.0, 100.0], [720.0, 790.0]])
     echo, _, clutter = _pipeline(uav, tgt, p)
@@ -147,7 +156,9 @@ def test_sensing_sinr_with_clutter_vs_numpy_mmse() -> None:
     gamma = np.asarray(_sinr(jnp.asarray(P, jnp.float32), echo, clutter, p))
     e, c = np.asarray(echo).astype(complex), np.asarray(clutter).astype(complex)
     for m in range(3):
-        R = SIGMA2 * np.eye(4) + sum(P[i] * np.outer(c[m, i], c[m, i].conj()) for i in range(3))
+        R = SIGMA2 * np.eye(4) + chi * sum(
+            P[i] * np.outer(c[m, i], c[m, i].conj()) for i in range(3)
+        )
         ref = P[m] * np.real(np.vdot(e[m], np.linalg.solve(R, e[m])))
         assert gamma[m] == pytest.approx(ref, rel=2e-4)
         matched = P[m] * np.linalg.norm(e[m]) ** 4 / np.real(np.vdot(e[m], R @ e[m]))
@@ -160,8 +171,9 @@ def test_sensing_sinr_close_uavs_strong_clutter() -> None:
     other UAV is ~69 dB above the noise, but UAV 0's echo is almost orthogonal to it
     (sin^2 of the angle = 0.9983), so the MMSE SINR must stay just below the clutter-free value
     P ||e||^2 / sigma^2 = 5.5079e-3: float64 numpy on the same float32 e, c gives 5.4987e-3.
-    Invariant: interference never raises the MMSE SINR above the clutter-free SINR."""
-    p = BASE.replace(num_uavs=2, num_mus=1)
+    Invariant: interference never raises the MMSE SINR above the clutter-free SINR.
+    Without clutter suppression (0 dB), the regime float32 struggles with."""
+    p = BASE.replace(num_uavs=2, num_mus=1, clutter_suppression_db=0.0)
     uav = np.array([[400.0, 400.0], [403.0, 404.0]])
     tgt = np.array([[318.0, 437.0], [278.0, 504.0]])
     echo, _, clutter = _pipeline(uav, tgt, p)
@@ -182,23 +194,26 @@ def test_sensing_sinr_close_uavs_strong_clutter() -> None:
 
 
 def test_estimation_rate_eq18_by_hand() -> None:
-    """Eq. (18): R = duty/(2 T) log2(1 + 2 B T gamma), duty/(2T) = 0.01/4e-5 = 250 bit/s,
-    2 B T = 400. gamma = 1 -> 250 log2(401) = 2161.86; gamma = 0 -> 0;
-    gamma = gamma_th -> R_min = 220; gamma = 0.01 -> 250 log2(5) = 580.48."""
+    """Eq. (18) without the duty (item 9): R = 1/(2 T) log2(1 + 2 B T gamma), 1/(2T) =
+    1/4e-5 = 25,000 bit/s, 2 B T = 400. gamma = 1 -> 25000 log2(401) = 216,186;
+    gamma = 0 -> 0; gamma = gamma_th -> R_min = 2.2e4; gamma = 0.01 -> 25000 log2(5) = 58,048.
+    With the printed prefactor duty/(2T) = 250 bit/s every value is 100 times smaller."""
     gamma = jnp.array([1.0, 0.0, GAMMA_TH, 0.01])
     r = np.asarray(radar.estimation_rate(gamma, BASE))
-    np.testing.assert_allclose(
-        r, [250 * math.log2(401), 0.0, 220.0, 250 * math.log2(5)], rtol=1e-5, atol=1e-4
-    )
-    assert r[0] == pytest.approx(2161.86, rel=1e-5)
+    expected = [25e3 * math.log2(401), 0.0, R_MIN, 25e3 * math.log2(5)]
+    np.testing.assert_allclose(r, expected, rtol=1e-5, atol=1e-2)
+    assert r[0] == pytest.approx(216186, rel=1e-5)
+    printed = np.asarray(radar.estimation_rate(gamma, BASE.replace(radar_duty_in_rate=True)))
+    np.testing.assert_allclose(printed, np.asarray(expected) / 100, rtol=1e-5, atol=1e-4)
 
 
 def test_estimation_rate_uses_parameters() -> None:
-    """Model notes item 9: duty, pulse and bandwidth are parameters. duty 1, T = 1e-5,
-    B = 5 MHz: 1/(2e-5) log2(1 + 2 * 5e6 * 1e-5 * 0.3) = 5e4 log2(31) = 2.47702e5."""
-    p = BASE.replace(radar_duty=1.0, radar_pulse_s=1e-5, bandwidth_hz=5e6)
+    """Model notes item 9: duty, pulse and bandwidth are parameters. duty 0.5 in the
+    prefactor, T = 1e-5, B = 5 MHz: 0.5/(2e-5) log2(1 + 2 * 5e6 * 1e-5 * 0.3) = 2.5e4 log2(31)
+    = 1.23851e5."""
+    p = BASE.replace(radar_duty=0.5, radar_pulse_s=1e-5, bandwidth_hz=5e6, radar_duty_in_rate=True)
     r = float(radar.estimation_rate(jnp.array(0.3), p))
-    assert r == pytest.approx(5e4 * math.log2(31.0), rel=1e-5)
+    assert r == pytest.approx(2.5e4 * math.log2(31.0), rel=1e-5)
 
 
 # --------------------------------------------------------------------------- power control
@@ -206,28 +221,29 @@ def test_estimation_rate_uses_parameters() -> None:
 
 def test_radar_power_single_uav_meets_threshold_exactly() -> None:
     """Least power meeting R_min (model notes item 7): P = gamma_th / (per-watt SINR)
-    = 2.10094e-3 / 3.98107e-3 = 0.52773 W at d = 200 m, and then R_rad = R_min = 220 bit/s."""
+    = 2.10094e-3 / 3.98107e-3 = 0.52773 W at d = 200 m, and then R_rad = R_min = 2.2e4 bit/s."""
     p = _one()
     echo, _, clutter = _pipeline(np.array([[500.0, 500.0]]), np.array([[500.0, 500.0]]), p)
     power = float(_power(echo, clutter, p)[0])
     assert power == pytest.approx(GAMMA_TH / (PHI2 * (RHO / 4e4) ** 2 * 16 / SIGMA2), rel=1e-5)
     assert power == pytest.approx(0.52773, rel=1e-4)
     r = float(radar.estimation_rate(_sinr(jnp.array([power]), echo, clutter, p), p)[0])
-    assert r == pytest.approx(220.0, rel=1e-5)
+    assert r == pytest.approx(R_MIN, rel=1e-5)
 
 
 def test_radar_power_infeasible_gives_p_max() -> None:
     """Target 800 m away horizontally: d^2 = 6.8e5, per-watt SINR = 125.893 (1e-3/6.8e5)^2 16
     / 3.16228e-10 = 1.3776e-5, so even 10 W gives 1.3776e-4 < gamma_th = 2.1e-3: P = P_max = 10 W,
-    and R_rad = 250 log2(1 + 400 * 1.3776e-4) = 19.35 bit/s < R_min."""
+    and R_rad = 25000 log2(1 + 400 * 1.3776e-3) = 1,935 bit/s < R_min."""
     p = _one()
     echo, _, clutter = _pipeline(np.array([[100.0, 500.0]]), np.array([[900.0, 500.0]]), p)
     P = np.asarray(_power(echo, clutter, p))
     assert P[0] == pytest.approx(10.0, rel=1e-6)
     r = float(radar.estimation_rate(_sinr(jnp.asarray(P), echo, clutter, p), p)[0])
     per_watt = PHI2 * (RHO / 6.8e5) ** 2 * 16 / SIGMA2
-    assert r == pytest.approx(250 * math.log2(1 + 400 * 10 * per_watt), rel=1e-4)
-    assert r < 220.0
+    assert r == pytest.approx(25e3 * math.log2(1 + 400 * 10 * per_watt), rel=1e-4)
+    assert r == pytest.approx(1935, rel=1e-3)
+    assert r < R_MIN
 
 
 def test_radar_power_multi_uav_clutter_meets_threshold() -> None:
@@ -241,7 +257,7 @@ def test_radar_power_multi_uav_clutter_meets_threshold() -> None:
     P = _power(echo, clutter, p)
     assert np.all(np.asarray(P) < 10.0)
     r = np.asarray(radar.estimation_rate(_sinr(P, echo, clutter, p), p))
-    np.testing.assert_allclose(r, 220.0, rtol=1e-4)
+    np.testing.assert_allclose(r, R_MIN, rtol=1e-4)
 
 
 def test_radar_power_mixed_feasibility() -> None:
@@ -255,20 +271,22 @@ def test_radar_power_mixed_feasibility() -> None:
     assert P[0] == pytest.approx(10.0)
     assert P[1] < 10.0
     r = np.asarray(radar.estimation_rate(_sinr(jnp.asarray(P), echo, clutter, p), p))
-    assert r[0] < 220.0
-    assert r[1] == pytest.approx(220.0, rel=1e-4)
+    assert r[0] < R_MIN
+    assert r[1] == pytest.approx(R_MIN, rel=1e-4)
 
 
-def _yates_reference(e: np.ndarray, c: np.ndarray, p_max: float, steps: int = 300) -> np.ndarray:
+def _yates_reference(
+    e: np.ndarray, c: np.ndarray, p_max: float, chi: float, steps: int = 300
+) -> np.ndarray:
     """Least powers meeting gamma_th under mutual clutter, capped at p_max: the Yates fixed
-    point P_m = min(p_max, gamma_th / g_m(P)), g_m(P) = e_m^H (sigma^2 I + sum_i P_i c_mi
+    point P_m = min(p_max, gamma_th / g_m(P)), g_m(P) = e_m^H (sigma^2 I + chi sum_i P_i c_mi
     c_mi^H)^{-1} e_m, iterated to convergence in float64 (independent of the code)."""
     m_count, w = e.shape
     P = np.zeros(m_count)
     for _ in range(steps):
         g = np.empty(m_count)
         for m in range(m_count):
-            R = SIGMA2 * np.eye(w) + sum(
+            R = SIGMA2 * np.eye(w) + chi * sum(
                 P[i] * np.outer(c[m, i], c[m, i].conj()) for i in range(m_count)
             )
             g[m] = np.real(np.vdot(e[m], np.linalg.solve(R, e[m])))
@@ -276,40 +294,76 @@ def _yates_reference(e: np.ndarray, c: np.ndarray, p_max: float, steps: int = 30
     return P
 
 
-@pytest.mark.parametrize(
-    ("uav", "tgt"),
-    [
-        pytest.param(  # five UAVs within ~40 m of each other: strong clutter coupling
-            [[144.4, 129.3], [108.8, 120.4], [111.4, 128.8], [118.1, 114.1], [129.2, 111.3]],
-            [[75.5, 158.4], [42.9, 51.3], [-62.4, -46.8], [250.5, -69.3], [70.6, 65.7]],
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="known limitation (docs/model.md): float32 loses the noise floor under "
-                "clutter > ~60 dB above it (UAVs a few metres apart)",
-            ),
-        ),
-        (  # spread out; three UAVs cannot reach R_min, the other two couple through clutter
-            [[191.2, 399.1], [970.9, 223.5], [623.5, 364.9], [716.9, 868.2], [594.3, 835.7]],
-            [[336.9, 307.7], [946.7, 256.1], [541.8, 398.3], [780.6, 1048.5], [677.8, 804.4]],
-        ),
-    ],
+# Five UAVs within ~40 m of each other (strong clutter coupling), and five spread out (three
+# cannot reach R_min, the other two couple through clutter).
+CLOSE = (
+    [[144.4, 129.3], [108.8, 120.4], [111.4, 128.8], [118.1, 114.1], [129.2, 111.3]],
+    [[75.5, 158.4], [42.9, 51.3], [-62.4, -46.8], [250.5, -69.3], [70.6, 65.7]],
 )
-def test_radar_power_five_uavs_is_least_feasible_fixed_point(uav, tgt) -> None:
+SPREAD = (
+    [[191.2, 399.1], [970.9, 223.5], [623.5, 364.9], [716.9, 868.2], [594.3, 835.7]],
+    [[336.9, 307.7], [946.7, 256.1], [541.8, 398.3], [780.6, 1048.5], [677.8, 804.4]],
+)
+
+
+def _five(layout, supp_db: float, iterations: int = 16):
+    """(code powers, float64 reference powers, echo, clutter, params) of a 5-UAV layout."""
+    p = BASE.replace(
+        num_uavs=5, num_mus=1, clutter_suppression_db=supp_db, radar_power_iterations=iterations
+    )
+    echo, _, clutter = _pipeline(np.array(layout[0]), np.array(layout[1]), p)
+    ref = _yates_reference(
+        np.asarray(echo).astype(complex), np.asarray(clutter).astype(complex), 10.0,
+        10 ** (supp_db / 10),
+    )  # fmt: skip
+    return np.asarray(radar.radar_power(echo, clutter, p), np.float64), ref, echo, clutter, p
+
+
+@pytest.mark.parametrize(
+    ("layout", "supp_db"),
+    [(CLOSE, -40.0), (SPREAD, -40.0), (SPREAD, 0.0)],
+    ids=["close-40dB", "spread-40dB", "spread-0dB"],
+)
+def test_radar_power_five_uavs_is_least_feasible_fixed_point(layout, supp_db: float) -> None:
     """Model notes item 7 with M = 5: the returned powers are the least powers meeting R_min
     (numpy Yates fixed point, converged): P = P* (rtol 1e-3), every UAV below P_max ends at
     R_rad = R_min, every UAV at P_max falls short of it."""
-    p = BASE.replace(num_uavs=5, num_mus=1)
-    echo, _, clutter = _pipeline(np.array(uav), np.array(tgt), p)
-    ref = _yates_reference(
-        np.asarray(echo).astype(complex), np.asarray(clutter).astype(complex), 10.0
-    )
-    P = np.asarray(_power(echo, clutter, p), dtype=np.float64)
+    P, ref, echo, clutter, p = _five(layout, supp_db)
     np.testing.assert_allclose(P, ref, rtol=1e-3)
     r = np.asarray(radar.estimation_rate(_sinr(jnp.asarray(P, jnp.float32), echo, clutter, p), p))
     feasible = ref < 10.0
     assert feasible.any()
-    np.testing.assert_allclose(r[feasible], 220.0, rtol=1e-4)
-    assert np.all(r[~feasible] < 220.0)
+    np.testing.assert_allclose(r[feasible], R_MIN, rtol=1e-4)
+    assert np.all(r[~feasible] < R_MIN)
+
+
+def test_radar_power_unsuppressed_close_uavs_invariants_and_float32() -> None:
+    """Without clutter suppression, UAVs tens of metres apart put their clutter > 60 dB
+    above the noise. The invariants hold: powers finite and in [0, P_max], SINRs finite and
+    at most the clutter-free value. The error against the float64 fixed point is float32
+    rounding, not a lack of iterations: 200 updates are no closer than the default 17
+    (measured 1.8 % and 0.9 %)."""
+    P16, ref, echo, clutter, p = _five(CLOSE, 0.0)
+    P200, *_ = _five(CLOSE, 0.0, iterations=200)
+    for P in (P16, P200):
+        assert np.all(np.isfinite(P)) and np.all((P >= 0) & (P <= 10.0))
+        g = np.asarray(_sinr(jnp.asarray(P, jnp.float32), echo, clutter, p), np.float64)
+        free = P * np.sum(np.abs(np.asarray(echo)) ** 2, -1) / SIGMA2
+        assert np.all(np.isfinite(g)) and np.all(g <= free * (1 + 1e-5))
+    err16, err200 = (np.max(np.abs(P / ref - 1)) for P in (P16, P200))
+    assert err200 >= 0.5 * err16 > 0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="known limitation (docs/model.md): float32 loses the noise floor under clutter "
+    "> ~60 dB above it (UAVs a few metres apart, clutter not suppressed)",
+)
+def test_radar_power_unsuppressed_close_uavs_accuracy() -> None:
+    """The same layout's powers within 1e-3 of the float64 fixed point (fails: 0.9 %)."""
+    P, ref, *_ = _five(CLOSE, 0.0)
+    np.testing.assert_allclose(P, ref, rtol=1e-3)
 
 
 def test_radar_full_power_returns_p_max() -> None:
@@ -340,3 +394,21 @@ def test_radar_covariance_at_uav_receivers() -> None:
         ref = P[m] * np.outer(e[m], e[m].conj())
         ref = ref + sum(P[i] * np.outer(c[m, i], c[m, i].conj()) for i in range(2))
         np.testing.assert_allclose(cov[m], ref, rtol=1e-4, atol=1e-6 * np.max(np.abs(ref)))
+
+
+# --------------------------------------------------------------------------- calibration (item 8)
+
+
+@pytest.mark.parametrize("M", calibration.PRESET_UAVS)
+def test_calibration_hovering_meets_and_far_cannot(M: int) -> None:
+    """docs/model.md item 8, with the other UAVs' clutter: every UAV hovering over its own
+    target meets R_min in >= 95 % of random layouts (measured 99.5-100 %), and at 400 m from
+    it none can (the clutter-free radius at P_max is 366 m: d^4 = P_max |phi|^2 rho^2 W^2 /
+    (sigma^2 gamma_th) = 10 * 125.89 * 1e-6 * 16 / (3.162e-10 * 2.1009e-3) = 3.03e10 m^4 ->
+    d = 417.3 m -> horizontal sqrt(417.3^2 - 200^2) = 366.3 m)."""
+    p = BASE.replace(num_uavs=M, num_mus=M)
+    assert calibration.radar_feasibility(p, 0.0, layouts=300)["meets_pct"] >= 95.0
+    assert calibration.radar_feasibility(p, 400.0, layouts=300)["meets_pct"] == 0.0
+    unsuppressed = p.replace(clutter_suppression_db=0.0)
+    if M >= 5:  # without suppression the calibration fails (the reason for it)
+        assert calibration.radar_feasibility(unsuppressed, 0.0, layouts=300)["meets_pct"] < 95.0

@@ -302,13 +302,15 @@ def slot_metrics(key: Array, state: EnvState, actions: Actions, params: EnvParam
     f_edge = params.uav_cpu_max_hz * jnp.sum(request * scale, axis=0)  # [K]
     j_uav = state.uav_decompress_cycles[serving]
 
-    # Latencies, eqs. (19)-(24).
-    f_mu = compute.mu_frequency(task, rho, eta, params)
-    t_loc = compute.local_latency(task, rho, f_mu)
-    t_dc = compute.compression_latency(task, rho, eta, f_mu)
+    # Latencies, eqs. (19)-(24): the offloaded branch first, then the MU's DVFS meets the
+    # deadline on both branches (item 12).
     t_off = compute.offload_latency(task, rho, eta, rate)
     t_dd = compute.decompression_latency(task, rho, eta, j_uav, f_edge)
     t_com = compute.edge_latency(task, rho, f_edge)
+    t_edge = compute.edge_branch_latency(t_off, t_dd, t_com)
+    f_mu = compute.mu_frequency(task, rho, eta, t_edge, params)
+    t_loc = compute.local_latency(task, rho, f_mu)
+    t_dc = compute.compression_latency(task, rho, eta, f_mu)
     latency = compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com)
 
     # Energies, eqs. (25)-(30), (34)-(36).

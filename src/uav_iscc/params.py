@@ -52,6 +52,13 @@ class EnvParams:
         False, "-", "ours", static=True, doc="radar at P_rad_max instead of least feasible power"
     )
     radar_energy: bool = _f(True, "-", "ours", static=True, doc="count P_rad*dt in e_m")
+    radar_duty_in_rate: bool = _f(
+        False,
+        "-",
+        "ours",
+        static=True,
+        doc="duty/(2 T_p) as eq. (18)'s prefactor (True) or 1/(2 T_p) (False: the paper's R_min)",
+    )
     power_iterations: int = _f(
         4, "-", "ours", static=True, doc="iterations for the dominant singular vector"
     )
@@ -87,9 +94,12 @@ class EnvParams:
     # ---- radar ----
     radar_duty: float = _f(0.01, "-", "paper", doc="duty factor (Table II symbol swapped)")
     radar_pulse_s: float = _f(2e-5, "s", "paper", doc="pulse duration")
-    r_rad_min_bps: float = _f(220.0, "bit/s", "ours", doc="R_min; paper 2.2e4 is infeasible")
+    r_rad_min_bps: float = _f(2.2e4, "bit/s", "paper", doc="R_min (eq. (18) without the duty)")
     radar_power_max_w: float = _f(10.0, "W", "ours", doc="P_m^max of the radar")
     target_gain_db: float = _f(21.0, "dB", "ours", doc="|phi_m|^2, target reflection gain")
+    clutter_suppression_db: float = _f(
+        -40.0, "dB", "ours", doc="gain of the other UAVs' clutter after target-aware processing"
+    )
 
     # ---- computation (task tuple Phi_k, redrawn every slot) ----
     task_bits_min: float = _f(0.5e6, "bit", "paper", doc="D_k lower bound")
@@ -149,9 +159,20 @@ class EnvParams:
         return 10.0 ** (self.target_gain_db / 10.0)
 
     @property
+    def clutter_suppression(self) -> Any:
+        """Linear factor on the clutter covariance of the sensing receiver."""
+        return 10.0 ** (self.clutter_suppression_db / 10.0)
+
+    @property
+    def radar_rate_prefactor(self) -> Any:
+        """Eq. (18)'s prefactor in bit/s: 1/(2 T_p), or duty/(2 T_p) with `radar_duty_in_rate`."""
+        duty = self.radar_duty if self.radar_duty_in_rate else 1.0
+        return duty / (2.0 * self.radar_pulse_s)
+
+    @property
     def radar_snr_threshold(self) -> Any:
         """Least radar SINR meeting R_min: inverse of eq. (18)."""
-        expo = self.r_rad_min_bps * 2.0 * self.radar_pulse_s / self.radar_duty
+        expo = self.r_rad_min_bps / self.radar_rate_prefactor
         return (2.0**expo - 1.0) / (2.0 * self.bandwidth_hz * self.radar_pulse_s)
 
 
@@ -208,7 +229,7 @@ _RANGES = (
     ("compress_ratio_min", "compress_ratio_max"),
     ("deadline_min_s", "deadline_max_s"),
 )
-_CHECKED = (*_POSITIVE, *_NONNEG, *_UNIT, "num_uavs", "num_mus")
+_CHECKED = (*_POSITIVE, *_NONNEG, *_UNIT, "num_uavs", "num_mus", "clutter_suppression_db")
 
 
 def _bad(name: str, value: Any, allowed: str) -> ValueError:
@@ -254,6 +275,8 @@ def validate(p: EnvParams) -> None:
         raise _bad("noise_dbm", p.noise_dbm, "[-200, 30] dBm")
     if not -100 <= p.target_gain_db <= 100:
         raise _bad("target_gain_db", p.target_gain_db, "[-100, 100] dB")
+    if not -200 <= p.clutter_suppression_db <= 0:
+        raise _bad("clutter_suppression_db", p.clutter_suppression_db, "[-200, 0] dB")
     # The random start draws distinct cells of a G x G grid (G = start_grid_cells) and
     # jitters inside each cell by at most (cell - d_min), so cells must be >= 2 d_min.
     g = start_grid_cells(p.num_uavs)

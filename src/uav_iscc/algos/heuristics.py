@@ -208,42 +208,49 @@ class _Plan(NamedTuple):
     freq: Array  # edge frequency that finishes the load within the budget (0 if not ok)
     e_edge: Array  # the UAV energy it causes, kappa_2 f^2 load, eqs. (29)-(30)
     ok: Array  # meets the deadline on its own (f <= f_max, MU time within T)
-    t_dc: Array
-    t_loc: Array
     t_off: Array
-
-    def latency(self, f_edge: Array) -> Array:
-        """Eq. (24) with the edge work run at f_edge (instead of the planned freq)."""
-        edge = self.t_off + compute.safe_div(self.load, f_edge)
-        return self.t_dc + jnp.maximum(self.t_loc, jnp.where(self.load > 0, edge, 0.0))
 
 
 def _plan(task: Task, rho: Array, eta: Array, j_m: Array, rate: Array, p: EnvParams) -> _Plan:
     """Energies and times of offloading (rho, eta) at rate `rate` to a UAV with cost j_m.
 
-    MU side: the env's DVFS (`compute.mu_frequency`). Edge side (edge DVFS): the least
-    frequency that finishes the edge work within the budget, f = load / budget, with
-    budget = T - t_dc - (1 + OFFLOAD_SLACK) t_off - EDGE_SLACK_S. All arguments
+    The offloading time is planned with slack for errors of the rate proxy,
+    t_pre = (1 + OFFLOAD_SLACK) t_off + EDGE_SLACK_S. The edge work gets the time y of the
+    rest that `compute.least_energy_edge_time` picks, at f = load / y (edge DVFS), and the
+    MU frequency is the env's DVFS
+    (`compute.mu_frequency`) at the planned offloaded branch t_pre + y. All arguments
     broadcast together.
     """
-    f_mu = compute.mu_frequency(task, rho, eta, p)
+    t_off = compute.offload_latency(task, rho, eta, rate)
+    load = rho * task.bits * (task.cycles_per_bit + eta * j_m)
+    offl = load > 0
+    t_pre = jnp.where(offl, t_off * (1.0 + OFFLOAD_SLACK) + EDGE_SLACK_S, 0.0)
+    budget = task.deadline - t_pre
+    y = jnp.where(offl, compute.least_energy_edge_time(task, rho, eta, load, budget, p), 0.0)
+    f_mu = compute.mu_frequency(task, rho, eta, t_pre + y, p)
     t_loc = compute.local_latency(task, rho, f_mu)
     t_dc = compute.compression_latency(task, rho, eta, f_mu)
-    t_off = compute.offload_latency(task, rho, eta, rate)
     e_mu = (
         energy.local_energy(task, rho, f_mu, p)
         + energy.compression_energy(task, rho, eta, f_mu, p)
         + energy.transmit_energy(t_off, p)
     )
-    load = rho * task.bits * (task.cycles_per_bit + eta * j_m)
-    budget = task.deadline - t_dc - t_off * (1.0 + OFFLOAD_SLACK) - EDGE_SLACK_S
-    offl = load > 0
-    freq = jnp.where(offl, load / jnp.where(budget > 0, budget, 1.0), 0.0)
-    mu_ok = t_dc + t_loc <= task.deadline * (1.0 + _DEADLINE_TOL)
-    ok = mu_ok & (~offl | ((budget > 0) & (freq <= p.uav_cpu_max_hz)))
+    freq = jnp.where(offl, load / jnp.where(y > 0, y, 1.0), 0.0)
+    mu_ok = t_dc + jnp.maximum(t_loc, t_pre + y) <= task.deadline * (1.0 + _DEADLINE_TOL)
+    ok = mu_ok & (~offl | ((budget > 0) & (y > 0) & (freq <= p.uav_cpu_max_hz * (1 + 1e-6))))
     freq = jnp.where(ok, freq, 0.0)
     e_edge = p.kappa_uav * freq**2 * load
-    return _Plan(*jnp.broadcast_arrays(e_mu, load, freq, e_edge, ok, t_dc, t_loc, t_off))
+    return _Plan(*jnp.broadcast_arrays(e_mu, load, freq, e_edge, ok, t_off))
+
+
+def _latency_at(o: _Plan, task: Task, rho: Array, eta: Array, f_edge: Array, p: EnvParams):
+    """Eq. (24) with the edge work run at f_edge instead of the planned frequency, the MU
+    at the env's DVFS for that branch."""
+    t_edge = jnp.where(o.load > 0, o.t_off + compute.safe_div(o.load, f_edge), 0.0)
+    f_mu = compute.mu_frequency(task, rho, eta, t_edge, p)
+    t_loc = compute.local_latency(task, rho, f_mu)
+    t_dc = compute.compression_latency(task, rho, eta, f_mu)
+    return t_dc + jnp.maximum(t_loc, t_edge)
 
 
 class _Choice(NamedTuple):
@@ -274,7 +281,7 @@ def _best_response(
     used = jnp.sum(jnp.where(on_m, choice.freq[None, :], 0.0), axis=1)[:, None]  # [M, 1]
     ok = o.ok & (used + o.freq <= f_max * (1.0 + _DEADLINE_TOL))
     cost = o.e_mu + params.omega * o.e_edge
-    latency = o.latency(jnp.maximum(f_max - used, 0.0))
+    latency = _latency_at(o, task_k, rho, eta, jnp.maximum(f_max - used, 0.0), params)
     ok, cost, latency = ok.reshape(-1), cost.reshape(-1), latency.reshape(-1)
     feasible = jnp.any(ok)
     best = jnp.where(feasible, jnp.argmin(jnp.where(ok, cost, jnp.inf)), jnp.argmin(latency))
@@ -307,7 +314,7 @@ def _reallocate(
     o = _plan(task, rho, eta, j_m, rates[:, None], params)  # [K, C]
     A = (assoc[None, :] == jnp.arange(1, M + 1)[:, None]).astype(jnp.float32)  # [M, K]
     cost = o.e_mu + params.omega * o.e_edge
-    fallback = jnp.argmin(o.latency(jnp.full((K, 1), f_max)), axis=-1)  # [K]
+    fallback = jnp.argmin(_latency_at(o, task, rho, eta, f_max, params), axis=-1)  # [K]
     per_uav = lambda x: jnp.einsum("...k,mk->...m", x, A)  # noqa: E731
 
     def score(pick: Array) -> Array:  # option per MU [..., K] -> [..., M]

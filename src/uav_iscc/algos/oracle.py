@@ -15,24 +15,28 @@ What the solver uses (all verified in `env.slot_metrics`):
   or eta. With the association fixed and every associated MU given rho > 0, the rates are
   constants; the oracle reads them from `env.slot_metrics` (it sees the slot's fading:
   a reference, not a causal policy).
-* The MU CPU frequency is the env's DVFS, f_k = min(f_max, D (rho eta J + (1 - rho) C)/T)
-  (`compute.mu_frequency`); no action sets it, so the oracle does not either.
+* The MU CPU frequency is the env's DVFS (`compute.mu_frequency`, model notes item 12):
+  the least f that meets the deadline on both branches of (24) given the offloaded
+  branch t_e = t_off + t_dd + t_com; no action sets it, so the oracle does not either.
 * The edge frequency of MU k is f_max r_k / max(1, sum_k r_k) for requests r. Any
   f >= 0 with sum_{k in K_m} f_k <= f_max is reachable (r = f / f_max), so the oracle
   chooses frequencies and returns r = f / f_max.
 * Flight and radar energy do not depend on (rho, eta, r); the UAV accelerations come
   from outside (the base policy) and are passed through.
 
-Per UAV the problem is then: minimise sum_k e_k(rho_k, eta_k) + omega kappa_2 f_k^2 L_k
-subject to t_dc + t_off + L_k / f_k <= T_k, the MU's own work within T_k at f_max, and
-sum_k f_k <= f_max, with L_k = rho D (C + eta J_m) the edge cycles. For given (rho, eta)
-the least f_k that meets the deadline is optimal (energy grows with f), so f_k = L_k / b_k
-with b_k = T_k - t_dc - t_off ("edge DVFS"). The solver:
+Per UAV the problem is then: minimise sum_k e_k(rho_k, eta_k, f_k) + omega kappa_2 f_k^2 L_k
+subject to t_off + L_k / f_k <= T_k (the offloaded branch), the MU's own work within T_k
+at f_max, and sum_k f_k <= f_max, with L_k = rho D (C + eta J_m) the edge cycles. The
+edge time y_k = L_k / f_k trades the MU's compression speed (its DVFS frequency rises as
+y_k eats into the time left after offloading) against the edge energy. The solver:
 
-1. evaluates every MU on a (rho, eta) grid (`RHO_GRID_N` x `ETA_GRID_N` points);
+1. evaluates every MU on a (rho, eta, edge time) grid: `RHO_GRID_N` x `ETA_GRID_N`
+   points times the `EDGE_TIME_GRID` fractions plus the least-energy fraction
+   (`compute.least_energy_edge_time`);
 2. keeps as many MUs feasible as possible (sorting by least needed edge frequency, which
    maximises the count exactly for the grid); the rest are "late";
-3. solves the coupling sum_k f_k <= cap by Lagrangian bisection on a price per Hz;
+3. solves the coupling sum_k f_k <= cap by Lagrangian bisection on a price per Hz, over
+   each MU's lower convex hull of (f_k, cost) points;
 4. polishes each UAV's solution with SLSQP in (rho, eta, f) from that point and keeps the
    polished point only if it is feasible and better in the model;
 5. late MUs minimise their latency with what frequency is left (at least `LATE_FLOOR`).
@@ -59,10 +63,15 @@ from scipy import optimize
 from uav_iscc import env
 from uav_iscc.algos import heuristics
 from uav_iscc.params import EnvParams
+from uav_iscc.physics import compute, energy
+from uav_iscc.physics.compute import Task
 
 RHO_MIN: float = 1e-4  # least rho of an associated MU (rho = 0 would change the transmit set)
 RHO_GRID_N: int = 100  # rho grid 0.01, 0.02, ..., 1
 ETA_GRID_N: int = 51  # eta grid 0, 0.02, ..., 1
+# Fractions of the time left after offloading that the edge work gets (the rest is the
+# MU's compression time; item 12), besides the least-energy fraction of each (rho, eta).
+EDGE_TIME_GRID: tuple[float, ...] = (1.0, 0.95, 0.85, 0.7, 0.5, 0.3, 0.15)
 TIME_MARGIN: float = 1e-5  # relative time kept in hand for float32 rounding in the env
 LATE_FLOOR: float = 0.01  # least share of f_max given to a late MU (keeps latency finite)
 BISECTION_STEPS: int = 60
@@ -142,63 +151,91 @@ class _MU:
     def __init__(self, state: env.EnvState, idx: np.ndarray, rate: np.ndarray, serving, p):
         t = state.task
         col = lambda x: np.asarray(x, np.float64)[idx][:, None]  # noqa: E731
-        self.D, self.C, self.J = col(t.bits), col(t.cycles_per_bit), col(t.compress_cycles)
-        self.beta, self.T = col(t.ratio), col(t.deadline)
+        self.task = Task(*(col(x) for x in t))
         self.Jm = np.asarray(state.uav_decompress_cycles, np.float64)[serving[idx]][:, None]
         self.R = np.asarray(rate, np.float64)[idx][:, None]
-        self.f_mu = float(p.mu_cpu_max_hz)
+        self.params = p
         self.f_uav = float(p.uav_cpu_max_hz)
-        self.k1, self.k2 = float(p.kappa_mu), float(p.kappa_uav)
-        self.P, self.omega = float(p.mu_power_w), float(p.omega)
+        self.omega, self.k2 = float(p.omega), float(p.kappa_uav)
 
-    def take(self, i: int) -> _MU:
+    def take(self, idx: np.ndarray | slice) -> _MU:
+        """The MUs `idx` (rows) of this set."""
         out = object.__new__(_MU)
-        out.__dict__ = {
-            k: (v[i : i + 1] if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()
-        }
+        out.__dict__ = dict(self.__dict__)
+        out.task = Task(*(x[idx] for x in self.task))
+        out.Jm, out.R = self.Jm[idx], self.R[idx]
         return out
 
 
-def _model(u: _MU, rho: np.ndarray, eta: np.ndarray) -> dict[str, np.ndarray]:
-    """The env's equations (19)-(30) for the MU side, the edge load and the edge budget.
+def _model(u: _MU, rho: np.ndarray, eta: np.ndarray, f_edge: np.ndarray) -> dict:
+    """The env's equations (19)-(30) for the MU side and the edge load, in float64, through
+    the env's own `compute` and `energy` functions (numpy in, numpy out).
 
-    Mirrors `compute` and `energy` (float64). budget = T (1 - TIME_MARGIN) - t_dc - t_off
-    is the time left for the edge work; the edge DVFS frequency is load / budget.
+    f_edge is the edge frequency of each MU's offloaded work; the MU frequency is the
+    env's DVFS for the resulting offloaded branch (`compute.mu_frequency`). `ok` means the
+    deadline is met, the offloaded branch with TIME_MARGIN to spare, and f_edge <= f_m^max.
     """
+    t, p = u.task, u.params
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        work = u.D * (rho * eta * u.J + (1.0 - rho) * u.C)  # MU cycles
-        f = np.minimum(u.f_mu, work / u.T)
-        t_mu = np.where(work > 0, work / np.where(f > 0, f, 1.0), 0.0)  # t_dc + t_loc
-        t_dc = np.where(work > 0, rho * eta * u.D * u.J / np.where(f > 0, f, 1.0), 0.0)
-        tau = rho * (eta * u.beta + 1.0 - eta)
-        t_off = np.where(u.R > 0, tau * u.D / np.where(u.R > 0, u.R, 1.0), np.inf)
-        e_mu = u.k1 * work * f**2 + u.P * t_off
-        load = rho * u.D * (u.C + eta * u.Jm)
-        budget = u.T * (1.0 - TIME_MARGIN) - t_dc - t_off
-        mu_ok = work <= u.f_mu * u.T  # DVFS not capped: t_dc + t_loc = T (else > T)
-        fe = np.where(budget > 0, load / np.where(budget > 0, budget, 1.0), np.inf)
-        ok = mu_ok & (budget > 0) & (fe <= u.f_uav)
-        cost = e_mu + u.omega * u.k2 * fe**2 * load
+        t_off = compute.offload_latency(t, rho, eta, u.R)
+        load = rho * t.bits * (t.cycles_per_bit + eta * u.Jm)
+        t_edge = np.where(load > 0, t_off + compute.safe_div(load, f_edge), 0.0)
+        f = compute.mu_frequency(t, rho, eta, t_edge, p)
+        t_loc = compute.local_latency(t, rho, f)
+        t_dc = compute.compression_latency(t, rho, eta, f)
+        latency = t_dc + np.maximum(t_loc, t_edge)  # eq. (24)
+        e_mu = (
+            energy.local_energy(t, rho, f, p)
+            + energy.compression_energy(t, rho, eta, f, p)
+            + energy.transmit_energy(t_off, p)
+        )
+        # The DVFS puts the latency at T whenever the MU has work; the offloaded branch
+        # keeps TIME_MARGIN in hand for the env's float32 rounding.
+        on_time = (t_edge <= t.deadline * (1.0 - TIME_MARGIN)) & (latency <= t.deadline)
+        ok = on_time & (f_edge <= u.f_uav)
+        cost = e_mu + u.omega * u.k2 * f_edge**2 * load
     return {
-        "work": work,
-        "t_mu": t_mu,
-        "t_dc": t_dc,
         "t_off": t_off,
+        "t_dc": t_dc,
         "e_mu": e_mu,
         "load": load,
-        "budget": budget,
-        "fe": fe,
+        "latency": latency,
         "ok": ok,
         "cost": np.where(ok, cost, np.inf),
     }
 
 
-def _latency(m: dict[str, np.ndarray], f_edge: np.ndarray | float, u: _MU) -> np.ndarray:
-    """Eq. (24) with the edge work at f_edge: t_dc + max(t_loc, t_off + load / f_edge)."""
+def _edge_budget(u: _MU, rho: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(edge load, time left after offloading T (1 - TIME_MARGIN) - t_off)."""
+    t = u.task
     with np.errstate(divide="ignore", invalid="ignore"):
-        edge = m["t_off"] + np.where(m["load"] > 0, m["load"] / f_edge, 0.0)
-    t_loc = m["t_mu"] - m["t_dc"]
-    return m["t_dc"] + np.maximum(t_loc, edge)
+        t_off = compute.offload_latency(t, rho, eta, u.R)
+    load = rho * t.bits * (t.cycles_per_bit + eta * u.Jm)
+    return load, t.deadline * (1.0 - TIME_MARGIN) - t_off
+
+
+def _grid_model(u: _MU) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+    """`_model` on the (rho, eta, edge time) grid: (model [n, G], rho, eta, f_edge [n, G]).
+
+    The edge work gets a fraction y / budget in `EDGE_TIME_GRID` of the time left after
+    offloading, plus the fraction that `compute.least_energy_edge_time` finds best at no CPU price
+    (exact for one MU with spare CPU), so f_edge = load / y.
+    """
+    rg, eg = _grid()
+    load, budget = _edge_budget(u, rg, eg)  # [n, RE]
+    fracs = [np.broadcast_to(np.float64(x), load.shape) for x in EDGE_TIME_GRID]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        y = compute.least_energy_edge_time(u.task, rg, eg, load, budget, u.params)
+        best = y / np.where(budget > 0, budget, 1.0)
+    fracs.append(np.clip(best, 1e-6, 1.0))
+    frac = np.concatenate(fracs, axis=1)  # [n, RE * F]
+    rho = np.tile(rg, (1, len(fracs)))
+    eta = np.tile(eg, (1, len(fracs)))
+    load, budget = np.tile(load, (1, len(fracs))), np.tile(budget, (1, len(fracs)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f_edge = np.where(budget > 0, load / (frac * np.where(budget > 0, budget, 1.0)), np.inf)
+    rho, eta = np.broadcast_to(rho, f_edge.shape), np.broadcast_to(eta, f_edge.shape)
+    return _model(u, rho, eta, f_edge), rho, eta, f_edge
 
 
 @functools.cache
@@ -212,14 +249,43 @@ def _grid() -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- per-UAV solver
 
 
+def _lower_hull(fe: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """Indices of the lower-left convex hull of the points (fe, cost) with finite cost:
+    the only points argmin_g cost_g + lam fe_g can pick for some lam >= 0."""
+    idx = np.flatnonzero(np.isfinite(cost))
+    if idx.size == 0:
+        return idx
+    order = idx[np.lexsort((cost[idx], fe[idx]))]
+    keep = order[cost[order] < np.minimum.accumulate(np.concatenate([[np.inf], cost[order]]))[:-1]]
+    hull: list[int] = []
+    for g in keep:  # monotone chain: fe increasing, cost decreasing
+        while len(hull) >= 2:
+            a, b = hull[-2], hull[-1]
+            cross = (fe[b] - fe[a]) * (cost[g] - cost[a]) - (cost[b] - cost[a]) * (fe[g] - fe[a])
+            if cross <= 0:
+                hull.pop()
+            else:
+                break
+        hull.append(int(g))
+    return np.asarray(hull, dtype=np.int64)
+
+
 def _dual(cost: np.ndarray, fe: np.ndarray, cap: float) -> tuple[np.ndarray, float]:
-    """argmin_g cost + lam fe per MU (rows), least lam >= 0 with sum fe <= cap."""
+    """argmin_g cost + lam fe per MU (rows), least lam >= 0 with sum fe <= cap.
+
+    Each row is first reduced to its lower convex hull (`_lower_hull`), on which the
+    minimiser for a price lam lies; the price is then found by bisection.
+    """
+    hulls = [_lower_hull(fe[i], cost[i]) for i in range(cost.shape[0])]
+    n_h = max(len(h) for h in hulls)
+    H = np.array([np.pad(h, (0, n_h - len(h)), mode="edge") for h in hulls])
+    rows = np.arange(cost.shape[0])[:, None]
+    c_h, f_h = cost[rows, H], fe[rows, H]
 
     def pick(lam: float) -> np.ndarray:
-        return np.argmin(cost + lam * np.where(np.isfinite(fe), fe, 0.0), axis=1)
+        return H[rows[:, 0], np.argmin(c_h + lam * f_h, axis=1)]
 
-    rows = np.arange(cost.shape[0])
-    total = lambda g: float(np.sum(fe[rows, g]))  # noqa: E731
+    total = lambda g: float(np.sum(fe[rows[:, 0], g]))  # noqa: E731
     g = pick(0.0)
     if total(g) <= cap:
         return g, 0.0
@@ -236,58 +302,59 @@ def _dual(cost: np.ndarray, fe: np.ndarray, cap: float) -> tuple[np.ndarray, flo
     return pick(hi), hi
 
 
-def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, cap: float) -> tuple[np.ndarray, ...] | None:
-    """SLSQP in (rho, eta, f / f_max) from a feasible start; None if it fails to improve.
-
-    Derivatives: analytic in f and in the linear terms (edge load, MU cycles), central
-    differences of the model for the MU energy and the edge budget (one vectorised model
-    call per Jacobian). MUs that start on the full-offload corner (rho = 1, eta = 0), where
-    t_dc jumps from 0 to T, keep eta = 0 (the edge along which the model is smooth).
-    """
+def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float):
+    """SLSQP in (rho, eta, f_edge / f_max) from a feasible start; None if it fails to
+    improve. The model is the env's (`_model`), with central-difference derivatives (one
+    vectorised model call per Jacobian). Constraints: the edge branch and the MU's own work
+    within T (1 - TIME_MARGIN) (the DVFS then meets the deadline, item 12), and the
+    frequencies within `cap`."""
     n = rho.shape[0]
-    m0 = _model(u, rho[:, None], eta[:, None])
+    f_max = u.f_uav
+    m0 = _model(u, rho[:, None], eta[:, None], fe[:, None])
     c0 = float(np.sum(m0["cost"]))
     scale = max(c0, 1e-12)
-    corner = (rho >= 1.0) & (eta <= 0.0)
-    T, D, f_max = u.T[:, 0], u.D[:, 0], u.f_uav
-    w = u.omega * u.k2 * f_max**2 / scale  # objective weight of phi^2 load
+    t = u.task
+    T = t.deadline[:, 0] * (1.0 - TIME_MARGIN)
     h = 1e-6
+    lo = np.concatenate([np.full(n, RHO_MIN), np.zeros(n), np.full(n, 1e-6)])
+    hi = np.concatenate([np.ones(n), np.ones(n), np.full(n, min(1.0, cap / f_max))])
+
+    def columns(x: np.ndarray) -> np.ndarray:
+        """x, then x +- h e_j for every variable j (clipped to the bounds): [3n, 1 + 6n]."""
+        E = np.eye(3 * n) * h
+        return np.concatenate(
+            [x[:, None], np.clip(x[:, None] + E, lo[:, None], hi[:, None]),
+             np.clip(x[:, None] - E, lo[:, None], hi[:, None])], axis=1,
+        )  # fmt: skip
 
     def evaluate(x: np.ndarray) -> dict[str, np.ndarray]:
-        r, e, phi = x[:n], x[n : 2 * n], x[2 * n :]
-        rp, rm = np.minimum(r + h, 1.0), np.maximum(r - h, RHO_MIN)
-        ep, em = np.minimum(e + h, 1.0), np.maximum(e - h, 0.0)
-        cols_r = np.stack([r, rp, rm, r, r], axis=1)
-        cols_e = np.stack([e, e, e, ep, em], axis=1)
-        m = _model(u, cols_r, cols_e)
-        d_r = lambda q: (q[:, 1] - q[:, 2]) / (rp - rm)  # noqa: E731
-        d_e = lambda q: np.where(corner, 0.0, (q[:, 3] - q[:, 4]) / np.maximum(ep - em, 1e-30))  # noqa: E731
-        load = m["load"][:, 0]
-        dload_r, dload_e = D * (u.C[:, 0] + e * u.Jm[:, 0]), r * D * u.Jm[:, 0]
-        budget = m["budget"][:, 0]
-        obj = float(np.sum(m["e_mu"][:, 0])) / scale + float(np.sum(w * phi**2 * load))
-        g_obj = np.concatenate(
-            [
-                d_r(m["e_mu"]) / scale + w * phi**2 * dload_r,
-                d_e(m["e_mu"]) / scale + w * phi**2 * dload_e,
-                2.0 * w * phi * load,
-            ]
-        )
-        deadline = (phi * f_max * budget - load) / (f_max * T)
-        mu_side = 1.0 - m["work"][:, 0] / (u.f_mu * T)
-        coupling = (cap - f_max * np.sum(phi)) / f_max
-        con = np.concatenate([deadline, mu_side, [coupling]])
-        J = np.zeros((2 * n + 1, 3 * n))
-        i = np.arange(n)
-        J[i, i] = (phi * f_max * d_r(m["budget"]) - dload_r) / (f_max * T)
-        J[i, n + i] = np.where(
-            corner, 0.0, (phi * f_max * d_e(m["budget"]) - dload_e) / (f_max * T)
-        )
-        J[i, 2 * n + i] = budget / T
-        J[n + i, i] = -D * (e * u.J[:, 0] - u.C[:, 0]) / (u.f_mu * T)
-        J[n + i, n + i] = np.where(corner, 0.0, -D * r * u.J[:, 0] / (u.f_mu * T))
-        J[2 * n, 2 * n :] = -1.0
-        return {"obj": obj, "g_obj": g_obj, "con": con, "J": J}
+        X = columns(x)
+        r, e, phi = X[:n], X[n : 2 * n], X[2 * n :]
+        with np.errstate(all="ignore"):
+            load = r * t.bits * (t.cycles_per_bit + e * u.Jm)
+            t_off = compute.offload_latency(t, r, e, u.R)
+            t_edge = t_off + load / (phi * f_max)
+            f = compute.mu_frequency(t, r, e, t_edge, u.params)
+            e_mu = (
+                energy.local_energy(t, r, f, u.params)
+                + energy.compression_energy(t, r, e, f, u.params)
+                + energy.transmit_energy(t_off, u.params)
+            )
+            edge = u.omega * u.k2 * (phi * f_max) ** 2 * load
+            c_dc = r * e * t.bits * t.compress_cycles
+            c_loc = (1.0 - r) * t.bits * t.cycles_per_bit
+            f_cap = float(u.params.mu_cpu_max_hz)
+            g_edge = (T[:, None] - t_edge) / T[:, None]  # offloaded branch in time
+            g_comp = (f_cap * (T[:, None] - t_edge) - c_dc) / (f_cap * T[:, None])
+            g_own = 1.0 - (c_dc + c_loc) / (f_cap * T[:, None])
+        obj = np.sum(e_mu + edge, axis=0) / scale  # [1 + 6n]
+        con = np.concatenate([g_edge, g_comp, g_own], axis=0)  # [3n, 1 + 6n]
+        coupling = (cap - f_max * np.sum(phi, axis=0)) / f_max
+        con = np.concatenate([con, coupling[None]], axis=0)
+        step = X[:, 1 : 1 + 3 * n].diagonal() - X[:, 1 + 3 * n :].diagonal()
+        step = np.where(step > 0, step, 1.0)
+        d = lambda q: (q[..., 1 : 1 + 3 * n] - q[..., 1 + 3 * n :]) / step  # noqa: E731
+        return {"obj": obj[0], "g_obj": d(obj), "con": con[:, 0], "J": d(con)}
 
     cache: dict[bytes, dict[str, np.ndarray]] = {}
 
@@ -295,17 +362,10 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, cap: float) -> tuple[np.nd
         k = x.tobytes()
         if k not in cache:
             cache.clear()
-            with np.errstate(all="ignore"):
-                cache[k] = evaluate(x)
+            cache[k] = evaluate(x)
         return cache[k]
 
-    phi0 = np.where(m0["ok"][:, 0], m0["fe"][:, 0], 0.0) / f_max
-    x0 = np.concatenate([rho, eta, phi0])
-    bounds = (
-        [(RHO_MIN, 1.0)] * n
-        + [(0.0, 0.0) if c else (0.0, 1.0) for c in corner]
-        + [(0.0, min(1.0, cap / f_max))] * n
-    )
+    x0 = np.clip(np.concatenate([rho, eta, fe / f_max]), lo, hi)
     try:
         with _one_blas_thread():
             res = optimize.minimize(
@@ -313,7 +373,7 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, cap: float) -> tuple[np.nd
                 x0,
                 jac=lambda x: get(x)["g_obj"],
                 method="SLSQP",
-                bounds=bounds,
+                bounds=list(zip(lo, hi, strict=True)),
                 constraints=[
                     {"type": "ineq", "fun": lambda x: get(x)["con"], "jac": lambda x: get(x)["J"]}
                 ],
@@ -323,23 +383,22 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, cap: float) -> tuple[np.nd
         return None
     if not np.all(np.isfinite(res.x)):
         return None
-    r, e, _ = np.split(np.clip(res.x, [b[0] for b in bounds], [b[1] for b in bounds]), 3)
-    m = _model(u, r[:, None], e[:, None])
-    if not np.all(m["ok"]) or np.sum(m["fe"]) > cap * (1.0 + 1e-9):
+    r, e, phi = np.split(np.clip(res.x, lo, hi), 3)
+    m = _model(u, r[:, None], e[:, None], (phi * f_max)[:, None])
+    if not np.all(m["ok"]) or np.sum(phi * f_max) > cap * (1.0 + 1e-9):
         return None
     if float(np.sum(m["cost"])) >= c0:
         return None
-    return r, e
+    return r, e, phi * f_max
 
 
 def _solve_uav(u: _MU, polish: bool) -> dict[str, Any]:
     """Allocation for one UAV's n offloading MUs: rho, eta, f [n], late [n] bool."""
-    n = u.D.shape[0]
-    rg, eg = _grid()
-    m = _model(u, rg, eg)  # [n, G]
+    n = u.task.bits.shape[0]
+    m, rho_g, eta_g, fe_g = _grid_model(u)  # [n, G]
     f_max = u.f_uav
     feasible_any = np.any(m["ok"], axis=1)
-    need = np.where(feasible_any, np.min(np.where(m["ok"], m["fe"], np.inf), axis=1), np.inf)
+    need = np.where(feasible_any, np.min(np.where(m["ok"], fe_g, np.inf), axis=1), np.inf)
     # Most MUs on time: smallest needs first, each late MU reserving LATE_FLOOR f_max.
     on_time = np.zeros(n, bool)
     used = 0.0
@@ -356,27 +415,21 @@ def _solve_uav(u: _MU, polish: bool) -> dict[str, Any]:
     lam, polished = 0.0, False
     idx = np.flatnonzero(on_time)
     if idx.size:
-        g, lam = _dual(m["cost"][idx], m["fe"][idx], cap)
-        rho[idx], eta[idx] = rg[0, g], eg[0, g]
+        g, lam = _dual(m["cost"][idx], fe_g[idx], cap)
+        rho[idx], eta[idx], f[idx] = rho_g[idx, g], eta_g[idx, g], fe_g[idx, g]
         if polish:
-            sub = _MU.__new__(_MU)
-            sub.__dict__ = {
-                k: (v[idx] if isinstance(v, np.ndarray) else v) for k, v in u.__dict__.items()
-            }
-            better = _polish(sub, rho[idx], eta[idx], cap)
+            better = _polish(u.take(idx), rho[idx], eta[idx], f[idx], cap)
             if better is not None:
-                rho[idx], eta[idx] = better
+                rho[idx], eta[idx], f[idx] = better
                 polished = True
-        mi = _model(u, rho[:, None], eta[:, None])
-        f[idx] = mi["fe"][idx, 0]
     if late.any():
         share = max(f_max - float(np.sum(f)), 0.0) / late.sum()
+        rg, eg = _grid()
         for i in np.flatnonzero(late):
-            ui = u.take(i)
-            mi = _model(ui, rg, eg)
-            lat = _latency(mi, share, ui)[0]
+            ui = u.take(slice(i, i + 1))
+            mi = _model(ui, rg, eg, np.full_like(rg, share))
             e = mi["e_mu"][0] + ui.omega * ui.k2 * share**2 * mi["load"][0]
-            g = np.lexsort((e, lat))[0]
+            g = np.lexsort((e, mi["latency"][0]))[0]
             rho[i], eta[i], f[i] = rg[0, g], eg[0, g], share
     return {"rho": rho, "eta": eta, "f": f, "late": late, "lam": lam, "polished": polished}
 

@@ -266,7 +266,7 @@ FIGURES: dict[str, Figure] = {
             Trend("UAV energy grows with R_min", "increases", "uav_energy_per_slot_J"),
             "uav_energy_per_slot_J",
             x="r_rad_min_bps",
-            points={"paper": (100.0, 160.0, 220.0, 280.0, 340.0), "quick": (100.0, 220.0, 340.0)},
+            points={"paper": (1e4, 1.6e4, 2.2e4, 2.8e4, 3.4e4), "quick": (1e4, 2.2e4, 3.4e4)},
             x_label="required radar rate R_min (bit/s)",
         ),
         Figure(
@@ -299,7 +299,7 @@ FIGURES: dict[str, Figure] = {
                 ),
             ),
             x="r_rad_min_bps",
-            points={"paper": (100.0, 160.0, 220.0, 280.0, 340.0), "quick": (100.0, 220.0, 340.0)},
+            points={"paper": (1e4, 1.6e4, 2.2e4, 2.8e4, 3.4e4), "quick": (1e4, 2.2e4, 3.4e4)},
             x_label="minimum accuracy threshold R_min (bit/s)",
         ),
         Figure(

@@ -6,9 +6,10 @@ is compressed at ratio beta before transmission; (1 - rho) is computed locally.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from uav_iscc.params import EnvParams
@@ -27,11 +28,17 @@ class Task(NamedTuple):
     deadline: Array
 
 
+def _namespace(*xs: Any) -> Any:
+    """numpy for host-side float64 callers (the oracle), jax.numpy otherwise (traced)."""
+    return np if all(isinstance(x, np.ndarray | np.generic | float | int) for x in xs) else jnp
+
+
 def safe_div(work: Array, rate: Array) -> Array:
     """work / rate, with 0 work -> 0 s and positive work at zero rate -> MAX_LATENCY_S."""
-    safe = jnp.where(rate > 0, rate, 1.0)
-    t = jnp.where(rate > 0, work / safe, MAX_LATENCY_S)
-    return jnp.where(work > 0, jnp.minimum(t, MAX_LATENCY_S), 0.0)
+    xp = _namespace(work, rate)
+    safe = xp.where(rate > 0, rate, 1.0)
+    t = xp.where(rate > 0, work / safe, MAX_LATENCY_S)
+    return xp.where(work > 0, xp.minimum(t, MAX_LATENCY_S), 0.0)
 
 
 def transmitted_fraction(rho: Array, eta: Array, ratio: Array) -> Array:
@@ -39,17 +46,54 @@ def transmitted_fraction(rho: Array, eta: Array, ratio: Array) -> Array:
     return rho * (eta * ratio + 1.0 - eta)
 
 
-def mu_cycles(task: Task, rho: Array, eta: Array) -> Array:
-    """Cycles the MU executes: compression rho eta D J plus local rho-complement (1-rho) D C."""
-    return task.bits * (rho * eta * task.compress_cycles + (1.0 - rho) * task.cycles_per_bit)
+def mu_frequency(task: Task, rho: Array, eta: Array, t_edge: Array, params: EnvParams) -> Array:
+    """DVFS (Sec. III-A; model notes item 12, corrected): the least f_k meeting eq. (24) on
+    both branches, t_dc + max(t_loc, t_e) <= T_max, capped at f_max.
 
-
-def mu_frequency(task: Task, rho: Array, eta: Array, params: EnvParams) -> Array:
-    """DVFS (Sec. III-A, corrected): least f meeting t_dc + t_loc <= T_max, capped at f_max.
-
-    f_k = min(f_max, D (rho eta J + (1 - rho) C) / T_max).
+    With c_dc = rho eta D J and c_loc = (1 - rho) D C, and t_e = t_off + t_dd + t_com the
+    offloaded branch (known when f is set: the rate and the edge CPU come first):
+    f = min(f_max, max((c_dc + c_loc)/T_max, c_dc/(T_max - t_e))) if t_e < T_max, and
+    f = f_max if t_e >= T_max (the task is late whatever f is). The env, the oracle and
+    the heuristics all call this; numpy inputs give a numpy (float64) result.
     """
-    return jnp.minimum(params.mu_cpu_max_hz, mu_cycles(task, rho, eta) / task.deadline)
+    xp = _namespace(task.bits, rho, eta, t_edge)
+    c_dc = rho * eta * task.bits * task.compress_cycles
+    c_loc = (1.0 - rho) * task.bits * task.cycles_per_bit
+    slack = task.deadline - t_edge
+    late = slack <= 0
+    f = xp.maximum((c_dc + c_loc) / task.deadline, c_dc / xp.where(late, 1.0, slack))
+    return xp.minimum(params.mu_cpu_max_hz, xp.where(late, params.mu_cpu_max_hz, f))
+
+
+def least_energy_edge_time(
+    task: Task, rho: Array, eta: Array, load: Array, budget: Array, params: EnvParams
+) -> Array:
+    """Edge-work time y, out of `budget` (T_max less the offloading time), that minimises
+    the MU's CPU energy plus the weighted edge energy at no CPU price.
+
+    Under the DVFS of `mu_frequency` the MU runs at f = max(W/T, c_dc/(budget - y)), with
+    W = c_dc + c_loc its cycles: constant while y <= y_bal = budget - c_dc T / W, then
+    rising. Beyond y_bal the cost k1 W c_dc^2/(budget - y)^2 (eq. (25)-(26)) plus
+    omega k2 load^3 / y^2 (eqs. (29)-(30) at f_e = load / y) is convex in y, least at
+    y* = budget / (1 + (k1 W c_dc^2 / (omega k2 load^3))^(1/3)). Returns max(y*, y_bal)
+    kept within [load / f_m^max, budget - c_dc / f_k^max] (the heuristics' and the
+    oracle's edge DVFS plan).
+    """
+    xp = _namespace(task.bits, rho, eta, load, budget)
+    c_dc = rho * eta * task.bits * task.compress_cycles
+    work = c_dc + (1.0 - rho) * task.bits * task.cycles_per_bit
+    a = params.kappa_mu * work * c_dc**2
+    w = params.omega * params.kappa_uav * load**3
+    y_star = budget / (1.0 + xp.cbrt(a / xp.maximum(w, 1e-30)))
+    y_bal = budget - xp.where(work > 0, c_dc * task.deadline / xp.maximum(work, 1e-30), 0.0)
+    y_lo = load / params.uav_cpu_max_hz
+    y_hi = budget - c_dc / params.mu_cpu_max_hz
+    return xp.minimum(xp.maximum(xp.maximum(y_star, y_bal), y_lo), y_hi)
+
+
+def edge_branch_latency(t_off: Array, t_dd: Array, t_com: Array) -> Array:
+    """Eq. (24)'s offloaded branch t_e = t_off + t_dd + t_com."""
+    return t_off + t_dd + t_com
 
 
 def local_latency(task: Task, rho: Array, f: Array) -> Array:
@@ -79,4 +123,5 @@ def edge_latency(task: Task, rho: Array, f_edge: Array) -> Array:
 
 def total_latency(t_dc: Array, t_loc: Array, t_off: Array, t_dd: Array, t_com: Array) -> Array:
     """Eqs. (24), (37j): t_dc + max(t_loc, t_off + t_dd + t_com)."""
-    return t_dc + jnp.maximum(t_loc, t_off + t_dd + t_com)
+    xp = _namespace(t_dc, t_loc, t_off)
+    return t_dc + xp.maximum(t_loc, edge_branch_latency(t_off, t_dd, t_com))

@@ -78,14 +78,22 @@ def _per_watt_sinr(power: Array, echo: Array, clutter: Array, params: EnvParams)
 
 
 def _clutter_plus_noise(power: Array, clutter: Array, params: EnvParams) -> Array:
-    """Eq. (17): R_m = sum_i P_i c_mi c_mi^H + sigma^2 I -> [M, W, W]."""
-    R = jnp.sum(scale(outer(clutter, clutter), power[None, :, None, None]), axis=1)
+    """Eq. (17): R_m = chi sum_i P_i c_mi c_mi^H + sigma^2 I -> [M, W, W].
+
+    chi = `clutter_suppression` is what is left of the other UAVs' signals after the
+    target-aware processing of Sec. II-B ("prior knowledge ... enables the UAV's radar to
+    distinguish between target and other UAVs' clutter sources"; docs/model.md, item 8).
+    """
+    w = power[None, :, None, None] * params.clutter_suppression
+    R = jnp.sum(scale(outer(clutter, clutter), w), axis=1)
     return R + params.noise_w * jnp.eye(params.uav_antennas)
 
 
 def estimation_rate(sinr: Array, params: EnvParams) -> Array:
-    """Eq. (18): R_rad = duty/(2 T_pulse) log2(1 + 2 B T_pulse gamma) in bit/s."""
-    pre = params.radar_duty / (2.0 * params.radar_pulse_s)
+    """Eq. (18): R_rad = pre log2(1 + 2 B T_pulse gamma) in bit/s, pre = 1/(2 T_pulse)
+    (the paper's R_min reading, docs/model.md item 9), or duty/(2 T_pulse) as printed with
+    `radar_duty_in_rate`."""
+    pre = params.radar_rate_prefactor
     return pre * jnp.log2(1.0 + 2.0 * params.bandwidth_hz * params.radar_pulse_s * sinr)
 
 
