@@ -35,9 +35,8 @@ def main() -> None:
             params = heuristics.policy_params(name, scenarios.get(scen))
             t0 = time.perf_counter()
             every = args.every if scen == "default" else 1
-            g = evaluation.oracle_gap(
-                heuristics.get(name), params, args.episodes, args.seed, every=every
-            )
+            record = evaluation.episodes(heuristics.get(name), params, args.episodes, args.seed)
+            g = evaluation.oracle_gap(record, params, every=every)
             g["wall_s"] = time.perf_counter() - t0
             rows[f"{scen}/{name}"] = g
             print(scen, name, json.dumps(g), flush=True)

@@ -116,9 +116,8 @@ def quality(args: argparse.Namespace) -> None:
                 )
         evals = []
         for s in range(args.seeds):
-            prm = jax.tree_util.tree_map(lambda x, s=s: x[s], runners.params)
-            pol = algos.greedy_policy(cfg, p, prm)
-            evals.append(evaluation.evaluate(pol, p, args.eval_episodes, 10_000)[0])
+            w = jax.tree_util.tree_map(lambda x, s=s: x[s], runners.weights)
+            evals.append(evaluation.evaluate_learned(cfg, p, w, args.eval_episodes, 10_000)[0])
         keys = evals[0].keys()
         rows[algo] = {
             "train_wall_s": wall,

@@ -43,8 +43,20 @@ def _play(key, state, actions, params):
 
 _PLAY = jax.jit(_play)
 _RESET = jax.jit(env.reset)
-_UAV_OBS = jax.jit(env.uav_observation)
-_OBSERVE = jax.jit(env.observe)
+_UAV_OBS = jax.jit(lambda s, mu, p: env.flat(env.uav_observation(s, mu, p)))
+_OBSERVE = jax.jit(lambda s, p: flat_obs(env.observe(s, p)))
+
+
+def flat_obs(obs: env.Observations) -> env.Observations:
+    """Both observations as the flat vectors actors see (`env.flat`)."""
+    return env.Observations(env.flat(obs.mu), env.flat(obs.uav))
+
+
+# The paper's flat layout (`env.flat` with the optional parts off): UAV rows are the own
+# part, 7 + 2 (M - 1) wide, then 10 per MU (served, position, task (5), rho, eta).
+UAV_OWN = 7 + 2 * (M - 1)
+PER_MU = 10
+MU_SIZE, UAV_SIZE = env.obs_sizes(P)
 N_ENVS = 3
 
 
@@ -212,11 +224,12 @@ GEN_ACTIONS = make_actions(
 
 
 def test_reset_shapes_and_initial_state():
-    obs, state = to_np(_RESET(KEY, P))
+    obs, state = _RESET(KEY, P)
+    obs, state = to_np(flat_obs(obs)), to_np(state)
     # (38): 1 index + 5 task + 2 own position + 2 per UAV = 8 + 2*2 = 12.
-    assert env.mu_obs_size(P) == 12 and obs.mu.shape == (K, 12)
+    assert MU_SIZE == 12 and obs.mu.shape == (K, 12)
     # (42): 1 + 2 pos + 2 vel + 2 target + 2 per other UAV + 10 per MU = 7 + 2 + 40 = 49.
-    assert env.uav_obs_size(P) == 49 and obs.uav.shape == (M, 49)
+    assert UAV_SIZE == 49 and obs.uav.shape == (M, 49)
     assert state.t == 0
     assert np.all((state.uav_pos >= 0) & (state.uav_pos <= X))
     assert np.all((state.mu_pos >= 0) & (state.mu_pos <= X))
@@ -247,8 +260,10 @@ def test_reset_state_has_the_dtypes_step_returns():
 def test_step_returns_and_info_keys():
     (obs, nxt, rew, done, info), _, _ = play(GEN_STATE, GEN_ACTIONS)
     assert isinstance(obs, env.Observations) and isinstance(rew, env.Rewards)
+    assert isinstance(obs.mu, env.MUObservation) and isinstance(obs.uav, env.UAVObservation)
     assert isinstance(nxt, env.EnvState)
-    assert obs.mu.shape == (K, env.mu_obs_size(P)) and obs.uav.shape == (M, env.uav_obs_size(P))
+    obs = flat_obs(obs)
+    assert obs.mu.shape == (K, MU_SIZE) and obs.uav.shape == (M, UAV_SIZE)
     assert rew.mu.shape == (K,) and rew.uav.shape == (M,)
     assert done.shape == () and done.dtype == np.bool_
     for name in MU_KEYS.split():
@@ -524,8 +539,8 @@ def test_radar_power_rate_and_penalty_by_hand():
 
 def _slot(obs_row, k):
     """UAV observation slot of MU k: [mask, x, y, task (5), rho, eta]."""
-    base = env.UAV_OBS_BASE + 2 * (M - 1) + env.UAV_OBS_PER_MU * k
-    return obs_row[base : base + env.UAV_OBS_PER_MU]
+    base = UAV_OWN + PER_MU * k
+    return obs_row[base : base + PER_MU]
 
 
 MU_ACT = env.MUAction(
@@ -539,7 +554,7 @@ def test_uav_observation_holds_rho_eta_of_paired_mus_only():
     state = GEN_STATE
     o = np.asarray(_UAV_OBS(state, MU_ACT, P))
     paired = {0: (0, 2), 1: (1,)}
-    feats = np.asarray(env._task_features(state.task, P))
+    feats = np.asarray(env.task_features(state.task, P))
     for m in range(M):
         for k in range(K):
             s = _slot(o[m], k)
@@ -561,13 +576,13 @@ def test_uav_observation_holds_rho_eta_of_paired_mus_only():
     np.testing.assert_array_equal(o2[0], o[0])
     assert _slot(o2[1], 1)[8] == pytest.approx(0.95)
     # MU 3 is local: its eta is seen by nobody; UAV 1 sees only MU 1's new rho.
-    rho1 = env.UAV_OBS_BASE + 2 * (M - 1) + env.UAV_OBS_PER_MU * 1 + 8
+    rho1 = UAV_OWN + PER_MU * 1 + 8
     np.testing.assert_array_equal(np.delete(o2[1], rho1), np.delete(o[1], rho1))
 
 
 def test_mu_observation_eq38_sees_own_position_and_all_uavs():
     obs = to_np(_OBSERVE(GEN_STATE, P))
-    feats = np.asarray(env._task_features(GEN_STATE.task, P))
+    feats = np.asarray(env.task_features(GEN_STATE.task, P))
     for k in range(K):
         row = obs.mu[k]
         assert row[0] == pytest.approx(k / (K - 1))
@@ -591,6 +606,7 @@ def test_step_obs_uses_last_mu_action_one_slot_lag():
     np.testing.assert_array_equal(before.uav[0, 9:], 0.0)
 
     _, (obs, nxt, _, _, _), _ = play(state, act)
+    obs = to_np(flat_obs(obs))
     np.testing.assert_array_equal(nxt.last_mu_action.assoc, [1, 2, 1, 0])
     np.testing.assert_allclose(nxt.last_mu_action.rho, [0.1, 1.0, 0.3, 0.4], rtol=1e-6)
     np.testing.assert_allclose(nxt.last_mu_action.eta, [0.5, 0.0, 0.7, 0.8], rtol=1e-6)
@@ -602,15 +618,16 @@ def test_step_obs_uses_last_mu_action_one_slot_lag():
 
 
 def test_global_state_is_the_concatenation():
-    obs = _OBSERVE(GEN_STATE, P)
+    obs = jax.jit(env.observe)(GEN_STATE, P)
     g = np.asarray(env.global_state(obs))
-    assert g.shape == (K * env.mu_obs_size(P) + M * env.uav_obs_size(P),)
+    flat = flat_obs(obs)
+    assert g.shape == (K * MU_SIZE + M * UAV_SIZE,)
     np.testing.assert_array_equal(
-        g, np.concatenate([np.asarray(obs.mu).ravel(), np.asarray(obs.uav).ravel()])
+        g, np.concatenate([np.asarray(flat.mu).ravel(), np.asarray(flat.uav).ravel()])
     )
     # Agent order: MU agents 1..K, then UAV agents K+1..K+M.
-    np.testing.assert_array_equal(g[: env.mu_obs_size(P)], np.asarray(obs.mu[0]))
-    np.testing.assert_array_equal(g[-env.uav_obs_size(P) :], np.asarray(obs.uav[-1]))
+    np.testing.assert_array_equal(g[:MU_SIZE], np.asarray(flat.mu[0]))
+    np.testing.assert_array_equal(g[-UAV_SIZE:], np.asarray(flat.uav[-1]))
 
 
 # --------------------------------------------------------------------------- 4. auto-reset
@@ -705,7 +722,7 @@ def test_batch_step_and_batch_reset_match_per_env_calls():
     out, (bobs, breset) = to_np(_BATCH(key, bstate, bact, P))
     assert out[3].shape == (N_ENVS,)
     np.testing.assert_array_equal(out[3], [False, True, False])
-    assert bobs.mu.shape == (N_ENVS, K, env.mu_obs_size(P)) and breset.t.shape == (N_ENVS,)
+    assert env.flat(bobs.mu).shape == (N_ENVS, K, MU_SIZE) and breset.t.shape == (N_ENVS,)
     # batch_step splits its key into N and runs `step` per environment; batch_reset too.
     for j, k in enumerate(jax.random.split(key, N_ENVS)):
         single, _, _ = play(states[j], acts[j], key=k)

@@ -155,7 +155,7 @@ def check_slot(state, acts, out):
     obs, nxt, rew, done, info = jax.tree_util.tree_map(np.asarray, out)
     for name, v in info.items():
         assert np.all(np.isfinite(v)), name
-    for leaf in (*obs, *rew):
+    for leaf in (*jax.tree_util.tree_leaves(obs), *rew):
         assert np.all(np.isfinite(leaf))
     for leaf in jax.tree_util.tree_leaves(nxt):
         assert np.all(np.isfinite(leaf))

@@ -16,6 +16,7 @@ import pytest
 
 from uav_iscc import env, evaluation, scenarios
 from uav_iscc.algos import heuristics
+from uav_iscc.algos.policy import Policy
 
 PARAMS = scenarios.get("tiny")
 KEYS = [jax.random.PRNGKey(i) for i in range(3)]
@@ -38,7 +39,7 @@ def target_distance(traj: dict[str, np.ndarray]) -> np.ndarray:
 
 def test_registry_and_params_transforms() -> None:
     for name in ["greedy", "random", *NEW]:
-        assert isinstance(heuristics.get(name), heuristics.Policy)
+        assert isinstance(heuristics.get(name), Policy)
     assert set(heuristics.POLICY_PARAMS) == set(heuristics.POLICIES)
     with pytest.raises(ValueError, match="unknown policy"):
         heuristics.get("nope")

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from uav_iscc import algos, cli, env, scenarios, training
+from uav_iscc.agents.networks import QCritic
 from uav_iscc.algos import maddpg, mappo
 
 PARAMS = scenarios.get("tiny")  # M = 2 UAVs, K = 4 MUs, 20-slot episodes
@@ -135,7 +136,7 @@ def test_critic_replace_is_each_agents_own_action_swapped():
     a = jax.random.uniform(ks[1], (2, n, A))
     o = jax.random.normal(ks[2], (2, n, D))
     new = jax.random.uniform(ks[3], (2, n, A))
-    critic = maddpg.QCritic((16, 8))
+    critic = QCritic((16, 8))
     p = critic.init(ks[4], s, a, o)
     q = critic.apply(p, s, a, o)
     assert q.shape == (2, n)
@@ -154,8 +155,12 @@ def test_uav_obs_after_matches_env_observation():
     act = env.random_actions(jax.random.PRNGKey(6), PARAMS).mu
     mu_obs = env.mu_observation(state, PARAMS)
     want = env.uav_observation(state, act, PARAMS)
-    own = want[:, : env.UAV_OBS_BASE + 2 * (M - 1)]
-    np.testing.assert_allclose(maddpg.uav_obs_after(own, mu_obs, act, PARAMS), want, rtol=1e-6)
+    got = maddpg.uav_obs_after(env.uav_own_observation(state, PARAMS), mu_obs, act, PARAMS)
+    np.testing.assert_allclose(env.flat(got), env.flat(want), rtol=1e-6)
+    # Not just a copy of what it is given: a different MU action changes the MU slots.
+    other = act._replace(assoc=(act.assoc + 1) % (M + 1))
+    moved = maddpg.uav_obs_after(want.own, mu_obs, other, PARAMS)
+    assert not np.allclose(env.flat(moved), env.flat(want))
 
 
 # ----------------------------------------------------------------------------- training
@@ -224,15 +229,15 @@ def test_maddpg_learns_and_cli_evaluates_several_runs(reference, tmp_path):
     assert (d / "eval_trajectory.png").exists()
 
 
-def test_cli_refuses_overrides_on_resume(tmp_path):
-    with pytest.raises(SystemExit, match=r"config\.json"):
-        cli.main(["train", "--resume", str(tmp_path), "--train.tau", "0.5", "--quiet"])
+def test_cli_refuses_overrides_on_resume(tmp_path, capsys):
+    assert cli.main(["train", "--resume", str(tmp_path), "--train.tau", "0.5", "--quiet"]) == 2
+    assert "config.json" in capsys.readouterr().err
 
 
 def test_cli_casts_overrides_against_the_algos_config():
-    assert cli._cast(maddpg.MADDPGConfig, {"tau": "0.1", "batch_size": "64"}) == {
+    assert cli.cast_overrides(maddpg.MADDPGConfig, {"tau": "0.1", "batch_size": "64"}) == {
         "tau": 0.1,
         "batch_size": 64,
     }
-    with pytest.raises(SystemExit, match="unknown field 'epochs' of MADDPGConfig"):
-        cli._cast(maddpg.MADDPGConfig, {"epochs": "3"})
+    with pytest.raises(cli.UsageError, match="unknown field 'epochs' of MADDPGConfig"):
+        cli.cast_overrides(maddpg.MADDPGConfig, {"epochs": "3"})

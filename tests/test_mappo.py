@@ -29,37 +29,44 @@ CFG = mappo.MAPPOConfig(
     num_minibatches=1,
 )
 EVAL_EPISODES, EVAL_SEED = 8, 1000
+OBS0 = env.reset(jax.random.PRNGKey(0), PARAMS)[0]
 
 
 # ----------------------------------------------------------------------------- GAE
 
 
-def test_gae_hand_computed():
-    """T = 3, gamma = 0.9, lambda = 0.8, the episode ends after slot 1.
+def test_gae_hand_computed_with_truncation():
+    """T = 3, gamma = 0.9, lambda = 0.8, the episode is truncated after slot 1; the value of
+    the state it ended in is 4.0 (bootstrapped), the rollout's last next value is 2.0.
 
-    delta_t = r_t + gamma V_{t+1} (1 - d_t) - V_t,  A_t = delta_t + gamma lambda (1 - d_t) A_{t+1}
+    next_values = [V_1, boot_1, last] = [1.0, 4.0, 2.0]
+    delta_t = r_t + gamma next_t - V_t,  A_t = delta_t + gamma lambda (1 - d_t) A_{t+1}
       t = 2: delta = 3 + 0.9 * 2.0 - 1.5 = 3.3            A_2 = 3.3
-      t = 1: done, delta = 2 - 1.0 = 1.0                   A_1 = 1.0 (A_2 not carried over)
-      t = 0: delta = 1 + 0.9 * 1.0 - 0.5 = 1.4             A_0 = 1.4 + 0.72 * 1.0 = 2.12
-    returns = A + V = [2.62, 2.0, 4.8]
-    """
+      t = 1: delta = 2 + 0.9 * 4.0 - 1.0 = 4.6            A_1 = 4.6 (A_2 not carried over)
+      t = 0: delta = 1 + 0.9 * 1.0 - 0.5 = 1.4            A_0 = 1.4 + 0.72 * 4.6 = 4.712
+    returns = A + V = [5.212, 5.6, 4.8]. A true terminal is boot = 0: A_1 = 1.0, as the old
+    time-limit-as-terminal rule gave."""
     r = jnp.array([1.0, 2.0, 3.0])
     v = jnp.array([0.5, 1.0, 1.5])
     d = jnp.array([0.0, 1.0, 0.0])
-    adv, ret = mappo.gae(r, v, d, jnp.array(2.0), 0.9, 0.8)
-    np.testing.assert_allclose(adv, [2.12, 1.0, 3.3], rtol=1e-6)
-    np.testing.assert_allclose(ret, [2.62, 2.0, 4.8], rtol=1e-6)
+    nxt = mappo.next_values(v, jnp.array(2.0), jnp.array([0.0, 4.0, 0.0]), d)
+    np.testing.assert_allclose(nxt, [1.0, 4.0, 2.0])
+    adv, ret = mappo.gae(r, v, nxt, d, 0.9, 0.8)
+    np.testing.assert_allclose(adv, [4.712, 4.6, 3.3], rtol=1e-6)
+    np.testing.assert_allclose(ret, [5.212, 5.6, 4.8], rtol=1e-6)
+    terminal = mappo.next_values(v, jnp.array(2.0), jnp.zeros(3), d)
+    adv0, _ = mappo.gae(r, v, terminal, d, 0.9, 0.8)
+    np.testing.assert_allclose(adv0, [2.12, 1.0, 3.3], rtol=1e-6)
 
 
-def _gae_loop(r, v, d, last, gamma, lam):
+def _gae_loop(r, v, nxt, d, gamma, lam):
     T = len(r)
     adv = np.zeros_like(r)
-    nxt_adv, nxt_v = np.zeros_like(last), last
+    nxt_adv = np.zeros_like(r[0])
     for t in reversed(range(T)):
-        nonterm = 1.0 - d[t]
-        delta = r[t] + gamma * nxt_v * nonterm - v[t]
-        adv[t] = delta + gamma * lam * nonterm * nxt_adv
-        nxt_adv, nxt_v = adv[t], v[t]
+        delta = r[t] + gamma * nxt[t] - v[t]
+        adv[t] = delta + gamma * lam * (1.0 - d[t]) * nxt_adv
+        nxt_adv = adv[t]
     return adv, adv + v
 
 
@@ -70,18 +77,36 @@ def test_gae_matches_python_loop():
     v = rng.normal(size=(T, N, A)).astype(np.float32)
     d = np.broadcast_to((rng.uniform(size=(T, N, 1)) < 0.2).astype(np.float32), (T, N, A))
     last = rng.normal(size=(N, A)).astype(np.float32)
-    for gamma, lam in ((0.98, 0.95), (0.5, 1.0), (1.0, 0.0)):
-        adv, ret = mappo.gae(jnp.asarray(r), jnp.asarray(v), jnp.asarray(d), last, gamma, lam)
-        want_adv, want_ret = _gae_loop(r, v, d, last, gamma, lam)
+    boot = rng.normal(size=(T, N, A)).astype(np.float32)
+    nxt = np.asarray(mappo.next_values(jnp.asarray(v), last, jnp.asarray(boot), jnp.asarray(d)))
+    want_nxt = np.where(d > 0, boot, np.concatenate([v[1:], last[None]]))
+    np.testing.assert_array_equal(nxt, want_nxt)
+    for gamma, lam in ((0.98, 0.95), (0.5, 1.0), (1.0, 0.0), (0.0, 0.9)):
+        adv, ret = mappo.gae(*map(jnp.asarray, (r, v, nxt, d)), gamma, lam)
+        want_adv, want_ret = _gae_loop(r, v, nxt, d, gamma, lam)
         np.testing.assert_allclose(adv, want_adv, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(ret, want_ret, rtol=1e-5, atol=1e-5)
-    # lambda = 0 is the one-step TD error; gamma = lambda = 1 without dones is the MC return.
-    adv0, _ = mappo.gae(jnp.asarray(r), jnp.asarray(v), 0 * jnp.asarray(d), last, 0.9, 0.0)
-    td = r + 0.9 * np.concatenate([v[1:], last[None]]) - v
-    np.testing.assert_allclose(adv0, td, rtol=1e-5, atol=1e-5)
-    _, ret1 = mappo.gae(jnp.asarray(r), jnp.asarray(v), 0 * jnp.asarray(d), last, 1.0, 1.0)
+    # lambda = 0 is the one-step TD error; gamma = 0 leaves r - V (an MU's bandit case);
+    # gamma = lambda = 1 without dones is the MC return.
+    adv0, _ = mappo.gae(*map(jnp.asarray, (r, v, nxt, 0 * d)), 0.9, 0.0)
+    np.testing.assert_allclose(adv0, r + 0.9 * nxt - v, rtol=1e-5, atol=1e-5)
+    adv_b, _ = mappo.gae(*map(jnp.asarray, (r, v, nxt, d)), 0.0, 0.95)
+    np.testing.assert_allclose(adv_b, r - v, rtol=1e-6, atol=1e-6)
+    plain = np.concatenate([v[1:], last[None]])
+    _, ret1 = mappo.gae(*map(jnp.asarray, (r, v, plain, 0 * d)), 1.0, 1.0)
     mc = np.cumsum(r[::-1], axis=0)[::-1] + last
     np.testing.assert_allclose(ret1, mc, rtol=1e-4, atol=1e-4)
+
+
+def test_explained_variance_by_hand():
+    """1 - Var(ret - V)/Var(ret): V = ret -> 1; V = mean(ret) -> 0; ret = [1, 2, 3, 4],
+    V = [1, 1, 3, 3] -> residual [0, 1, 0, 1], Var 0.25 / Var(ret) 1.25 -> 0.8."""
+    ret = jnp.array([1.0, 2.0, 3.0, 4.0])
+    assert float(mappo.explained_variance(ret, ret)) == pytest.approx(1.0)
+    assert float(mappo.explained_variance(jnp.full(4, 2.5), ret)) == pytest.approx(0.0)
+    ev = float(mappo.explained_variance(jnp.array([1.0, 1.0, 3.0, 3.0]), ret))
+    assert ev == pytest.approx(0.8)
+    assert np.isnan(float(mappo.explained_variance(ret, jnp.ones(4))))
 
 
 # ----------------------------------------------------------------------------- ValueNorm
@@ -129,8 +154,12 @@ def test_config_validation_and_num_updates():
         mappo.MAPPOConfig(num_envs=3, rollout_steps=5, num_minibatches=2)
     with pytest.raises(ValueError, match="epochs"):
         mappo.MAPPOConfig(epochs=0)
-    with pytest.raises(ValueError, match="gamma"):
-        mappo.MAPPOConfig(gamma=1.5)
+    with pytest.raises(ValueError, match="gamma_mu"):
+        mappo.MAPPOConfig(gamma_mu=1.5)
+    with pytest.raises(ValueError, match="arch"):
+        mappo.MAPPOConfig(arch="transformer")
+    with pytest.raises(ValueError, match="clip"):
+        mappo.MAPPOConfig(clip=float("nan"))
     assert CFG.num_updates == N_UPDATES
     assert mappo.MAPPOConfig(num_envs=2, rollout_steps=20, total_steps=10).num_updates == 1
     assert mappo.MAPPOConfig(algo="pure-mappo").dist == "gaussian"
@@ -176,6 +205,27 @@ def test_mu_policy_sample_then_evaluate(algo):
         np.testing.assert_array_equal(act.rho, np.clip(x[..., 0], 0, 1))
 
 
+@pytest.mark.parametrize("algo", ["atb-mappo", "pure-mappo"])
+def test_mu_policy_masks_rho_eta_of_local_mus(algo):
+    """A local MU's (rho, eta) have no effect (model notes item 13), so they are not in its
+    log-prob: changing x of a local MU leaves logp unchanged, of an offloading MU changes
+    it. The entropy is H(c) + (1 - pi(local)) H(x), that of the joint distribution."""
+    cfg = mappo.MAPPOConfig(algo=algo)
+    out = _mu_out(cfg.dist)
+    assoc = jnp.array([[0, 1, 2, 0]] * 3)
+    x = jnp.full((3, K, 2), 0.3)
+    base = mappo.mu_policy(cfg, out, None, (assoc, x))
+    local = mappo.mu_policy(cfg, out, None, (assoc, x.at[:, 0].set(0.9)))
+    offl = mappo.mu_policy(cfg, out, None, (assoc, x.at[:, 1].set(0.9)))
+    np.testing.assert_allclose(local.logp, base.logp, rtol=1e-6)
+    assert np.all(np.abs(np.asarray(offl.logp[:, 1] - base.logp[:, 1])) > 1e-4)
+    np.testing.assert_allclose(offl.logp[:, [0, 2, 3]], base.logp[:, [0, 2, 3]], rtol=1e-6)
+    cat = mappo.Categorical(out["logits"])
+    p_local = jax.nn.softmax(out["logits"])[..., 0]
+    h_x = jnp.sum(mappo._continuous(out, cfg).entropy(), -1)
+    np.testing.assert_allclose(base.entropy, cat.entropy() + (1 - p_local) * h_x, rtol=1e-5)
+
+
 def test_uav_policy_masks_unserved_shares():
     cfg = mappo.MAPPOConfig(algo="beta-mappo")
     k = jax.random.split(jax.random.PRNGKey(2), 3)
@@ -194,7 +244,7 @@ def test_uav_policy_masks_unserved_shares():
         same = mappo.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 1].set(0.9))
         diff = mappo.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 0].set(0.9))
         full = Beta.from_raw(out["raw_alpha"], out["raw_beta"]).entropy()
-        return s, same, diff, full, mappo.uav_action(cfg, s.raw, PARAMS)
+        return s, same, diff, full, mappo.uav_action(cfg, s.raw, OBS0.uav, PARAMS)
 
     s, same, diff, full, act = run(out, served, k[2])
     np.testing.assert_allclose(same.logp, s.logp, rtol=1e-6)
@@ -207,23 +257,24 @@ def test_uav_policy_masks_unserved_shares():
     np.testing.assert_array_equal(act.cpu, s.raw[:, 2:])
 
 
-def test_served_mask_matches_association():
-    mu = env.MUAction(jnp.array([0, 1, 2, 1]), jnp.full(K, 0.5), jnp.full(K, 0.5))
-
-    @jax.jit
-    def run(key):
-        _, state = env.reset(key, PARAMS)
-        return mappo.served_mask(env.uav_observation(state, mu, PARAMS), PARAMS)
-
-    served = run(jax.random.PRNGKey(0))
-    np.testing.assert_array_equal(served, env.membership(*env.association(mu, PARAMS), PARAMS))
-    np.testing.assert_array_equal(served, [[0, 1, 0, 1], [0, 0, 1, 0]])
+def test_velocity_command_by_hand():
+    """uav_motion = "velocity": a Beta sample x maps to v* = -v_max + 2 v_max x, and the
+    acceleration is (v* - v)/dt scaled to a_max = 5 (tiny: v_max = 20, dt = 1 s).
+    UAV 0 at v = (5, 0) commands x = (0.65, 0.5) -> v* = (6, 0): a = (1, 0).
+    UAV 1 at v = (0, 0) commands x = (1, 0.5) -> v* = (20, 0): a = (20, 0) -> (5, 0)."""
+    cfg = mappo.MAPPOConfig(uav_motion="velocity")
+    obs = OBS0.uav._replace(
+        own=OBS0.uav.own._replace(velocity=jnp.array([[0.25, 0.0], [0.0, 0.0]]))
+    )
+    raw = jnp.concatenate([jnp.array([[0.65, 0.5], [1.0, 0.5]]), jnp.zeros((M, K))], -1)
+    act = mappo.uav_action(cfg, raw, obs, PARAMS)
+    np.testing.assert_allclose(act.accel, [[1.0, 0.0], [5.0, 0.0]], rtol=1e-5, atol=1e-5)
 
 
 def test_pure_mappo_initial_log_std_from_config():
     cfg = mappo.MAPPOConfig(algo="pure-mappo", gaussian_log_std=-1.0)
     nets = mappo.make_nets(cfg, PARAMS)
-    obs = jnp.zeros((K, env.mu_obs_size(PARAMS)))
+    obs = jnp.zeros((K, env.obs_sizes(PARAMS)[0]))
     p = nets.actor_mu.init(jax.random.PRNGKey(1), obs)
     np.testing.assert_allclose(p["params"]["log_std"], cfg.gaussian_log_std)
 
@@ -256,7 +307,7 @@ def test_update_runs_and_counts(trained):
         assert all(np.isfinite(v) for v in row.values()), row
     # Parameters moved; the value-norm statistics saw the returns.
     moved = jax.tree_util.tree_map(
-        lambda a, b: float(jnp.max(jnp.abs(a - b))), runner0.params, runner.params
+        lambda a, b: float(jnp.max(jnp.abs(a - b))), runner0.weights, runner.weights
     )
     assert all(v > 0 for v in jax.tree_util.tree_leaves(moved))
     assert float(runner.vnorm_mu.debias) > 0 and float(runner.vnorm_uav.debias) > 0
@@ -290,35 +341,33 @@ def test_ppo_loss_decreases_on_fixed_batch(trainer, trained):
     loss and both value losses, and the policy moves towards the positive-advantage
     actions (sum A * dlogp > 0), i.e. the PPO loss has the right sign, not only a minimum."""
     losses = _closure(trainer.update, "losses")
-    tx = _closure(trainer.update, "tx")
     nets, cfg = trainer.nets, trainer.config
     runner = trained[0]  # before any update
+    tx = mappo.optimizer(runner.hyper)
     B = CFG.num_envs
     v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
 
-    def logps(p, batch):
-        mu = mappo.mu_policy(
-            cfg, nets.actor_mu.apply(p["actor_mu"], batch.mu_obs), None, batch.mu_raw
-        )
-        served = mappo.served_mask(batch.uav_obs, PARAMS)
-        uav = mappo.uav_policy(
-            cfg, nets.actor_uav.apply(p["actor_uav"], batch.uav_obs), served, None, batch.uav_raw
-        )
+    def logps(w, batch):
+        out_mu = nets.actor_mu.apply(w["actor_mu"], *mappo.mu_inputs(cfg, batch.mu_obs))
+        mu = mappo.mu_policy(cfg, out_mu, None, batch.mu_raw)
+        out_uav = nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, batch.uav_obs))
+        uav = mappo.uav_policy(cfg, out_uav, batch.uav_obs.mus.served, None, batch.uav_raw)
         return mu.logp, uav.logp
 
     @jax.jit
     def run(runner, key):
-        p = runner.params
+        w = runner.weights
         k = jax.random.split(key, 7)
         states = runner.env_state
         mu_obs = v_mu_obs(states, PARAMS)
         uav_lag = v_uav_obs(states, states.last_mu_action, PARAMS)
-        mu = mappo.mu_policy(cfg, nets.actor_mu.apply(p["actor_mu"], mu_obs), k[1])
+        out_mu = nets.actor_mu.apply(w["actor_mu"], *mappo.mu_inputs(cfg, mu_obs))
+        mu = mappo.mu_policy(cfg, out_mu, k[1])
         uav_obs = v_uav_obs(states, mappo.mu_action(cfg, mu.raw), PARAMS)
-        served = mappo.served_mask(uav_obs, PARAMS)
-        uav = mappo.uav_policy(cfg, nets.actor_uav.apply(p["actor_uav"], uav_obs), served, k[2])
-        v_mu, v_uav = mappo.critic_values(nets, cfg, p, mu_obs, uav_lag, uav_obs)
+        out_uav = nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, uav_obs))
+        uav = mappo.uav_policy(cfg, out_uav, uav_obs.mus.served, k[2])
+        v_mu, v_uav = mappo.critic_values(nets, cfg, w, mu_obs, uav_lag, uav_obs)
         norm = lambda a: (a - a.mean()) / a.std()  # noqa: E731
         adv_mu, adv_uav = (
             norm(jax.random.normal(k[3], (B, K))),
@@ -329,31 +378,84 @@ def test_ppo_loss_decreases_on_fixed_batch(trainer, trained):
         zeros = jnp.zeros(())
         batch = mappo.Transition(
             mu_obs, uav_lag, uav_obs, mu.raw, uav.raw, mu.logp, uav.logp, v_mu, v_uav,
-            zeros, zeros, zeros, {},
+            zeros, zeros, zeros, zeros, zeros, {},
         )  # fmt: skip
         args = (batch, adv_mu, adv_uav, tgt_mu, tgt_uav)
 
         def step(carry, _):
-            p, opt = carry
-            (loss, aux), g = jax.value_and_grad(losses, has_aux=True)(p, *args)
-            upd, opt = tx.update(g, opt, p)
-            return (optax.apply_updates(p, upd), opt), (loss, aux)
+            w, opt = carry
+            (loss, aux), g = jax.value_and_grad(losses, has_aux=True)(w, runner.hyper, *args)
+            upd, opt = tx.update(g, opt, w)
+            return (optax.apply_updates(w, upd), opt), (loss, aux)
 
-        (p_new, _), (loss, aux) = jax.lax.scan(step, (p, runner.opt_state), None, 20)
-        new_mu, new_uav = logps(p_new, batch)
+        (w_new, _), (loss, aux) = jax.lax.scan(step, (w, runner.opt_state), None, 20)
+        new_mu, new_uav = logps(w_new, batch)
         moved_mu = jnp.sum(adv_mu * (new_mu - batch.logp_mu))
         moved_uav = jnp.sum(adv_uav * (new_uav - batch.logp_uav))
         return loss, aux, moved_mu, moved_uav
 
     loss, aux, moved_mu, moved_uav = jax.device_get(run(runner, jax.random.PRNGKey(4)))
-    # Step 0 is the behaviour policy: surrogate = -mean(A) = 0.
+    # Step 0 is the behaviour policy: surrogate = -mean(A) = 0, ratio = 1 (KL 0, nothing clipped).
     assert abs(aux["losses/policy_mu"][0]) < 1e-5 and abs(aux["losses/policy_uav"][0]) < 1e-5
+    assert abs(aux["diagnostics/approx_kl_mu"][0]) < 1e-6
+    assert aux["diagnostics/clip_frac_uav"][0] == 0.0
     assert loss[-1] < loss[0] - 0.05, loss
     for typ in ("mu", "uav"):
         v = aux[f"losses/value_{typ}"]
         assert v[-1] < 0.9 * v[0], (typ, v)
         assert aux[f"losses/policy_{typ}"][-1] < -1e-3, aux[f"losses/policy_{typ}"]
+        assert aux[f"diagnostics/approx_kl_{typ}"][-1] > 0  # the policy moved
     assert moved_mu > 0 and moved_uav > 0, (moved_mu, moved_uav)
+
+
+def test_diagnostics_are_logged_and_in_range(trained):
+    """Per agent type: approx-KL >= 0, clip fraction in [0, 1], explained variance <= 1,
+    entropy, value loss and gradient norms, every update."""
+    _, _, history = trained
+    for row in history:
+        for typ in ("mu", "uav"):
+            assert row[f"diagnostics/approx_kl_{typ}"] >= -1e-6
+            assert 0.0 <= row[f"diagnostics/clip_frac_{typ}"] <= 1.0
+            assert row[f"diagnostics/explained_variance_{typ}"] <= 1.0
+            assert row[f"diagnostics/grad_norm_actor_{typ}"] > 0
+            assert row[f"diagnostics/grad_norm_critic_{typ}"] > 0
+            assert f"losses/entropy_{typ}" in row and f"losses/value_{typ}" in row
+    # The MU critic learns: explained variance rises from about 0 (untrained); measured
+    # 0.12 over the last 5 updates. The paper's UAV reward (multiplicative penalties) stays
+    # near 0 on this budget (docs/learning.md), so only its range is checked above.
+    ev = np.array([h["diagnostics/explained_variance_mu"] for h in history])
+    assert ev[-5:].mean() > max(ev[:3].mean() + 0.05, 0.05), ev
+
+
+def test_rollout_truncation_bootstraps_from_the_final_state(trainer, trained):
+    """tiny has 20-slot episodes and CFG rolls out 20 slots from a fresh reset, so every
+    env's episode ends in the last slot (done = 1 there only). Its bootstrap values are
+    the critics' on the state the episode ended in, computed only in that slot (zero
+    elsewhere), and they are not the values of the reset states that follow (which the
+    old code used through the auto-reset)."""
+    runner = trained[0]
+    traj, env_state, _stats, (_, _, _k_last) = jax.jit(trainer.rollout)(runner)
+    done = np.asarray(traj.done)
+    np.testing.assert_array_equal(done[:-1], 0.0)
+    np.testing.assert_array_equal(done[-1], 1.0)
+    for typ in ("mu", "uav"):
+        boot = np.asarray(getattr(traj, f"boot_{typ}"))
+        np.testing.assert_array_equal(boot[:-1], 0.0)
+        assert np.all(boot[-1] != 0.0)
+    np.testing.assert_array_equal(np.asarray(env_state.t), 0)  # auto-reset happened
+    # The reset states' MU values differ from the bootstrap (a different state).
+    nets, cfg = trainer.nets, trainer.config
+    mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))(env_state, PARAMS)
+    lag = jax.vmap(env.uav_observation, in_axes=(0, 0, None))(
+        env_state, env_state.last_mu_action, PARAMS
+    )
+    v_reset, _ = mappo.critic_values(nets, cfg, runner.weights, mu_obs, lag, lag)
+    assert not np.allclose(np.asarray(v_reset), np.asarray(traj.boot_mu[-1]))
+    # One finished episode per env: its return is the sum of the per-slot mean rewards.
+    _new, m = jax.jit(trainer.update)(runner)
+    want = float(np.mean(np.sum(np.mean(np.asarray(traj.reward_mu), -1), 0)))
+    assert float(m["charts/episode_return_mu"]) == pytest.approx(want, rel=1e-5)
+    assert float(m["charts/episodes"]) == CFG.num_envs
 
 
 # ----------------------------------------------------------------------------- learning
@@ -374,7 +476,7 @@ def test_learning_beats_random_policy(trained, random_baseline):
     1.7 -> ~0.2 J per slot). The asserted margins leave about 2x headroom."""
     _, runner, history = trained
     trained_summary, _ = evaluation.evaluate(
-        mappo.greedy_policy(CFG, PARAMS, runner.params), PARAMS, EVAL_EPISODES, EVAL_SEED
+        mappo.deterministic_policy(CFG, PARAMS, runner.weights), PARAMS, EVAL_EPISODES, EVAL_SEED
     )
     rand = random_baseline["weighted_energy_per_slot"]
     ours = trained_summary["weighted_energy_per_slot"]
@@ -397,13 +499,15 @@ def test_sampling_policy_draws_from_the_actor_distributions(trained):
     deterministic policy's Beta mean; its association frequencies follow the softmax."""
     _, runner, _ = trained
     _, state = env.reset(jax.random.PRNGKey(3), PARAMS)
-    pol = mappo.sampling_policy(CFG, PARAMS, runner.params)
+    pol = mappo.sampling_policy(CFG, PARAMS, runner.weights)
     keys = jax.random.split(jax.random.PRNGKey(4), 4000)
     mu = jax.jit(jax.vmap(lambda k: pol.mu(k, state, PARAMS)))(keys)
     assert (mu.rho >= 0).all() and (mu.rho <= 1).all() and (mu.eta >= 0).all()
     assert float(jnp.std(mu.rho[:, 0])) > 1e-3
     nets = mappo.make_nets(CFG, PARAMS)
-    out = nets.actor_mu.apply(runner.params["actor_mu"], env.mu_observation(state, PARAMS))
+    out = nets.actor_mu.apply(
+        runner.weights["actor_mu"], env.flat(env.mu_observation(state, PARAMS))
+    )
     beta_mean = mappo._continuous(out, CFG).mean()
     np.testing.assert_allclose(mu.rho.mean(0), beta_mean[:, 0], atol=0.02)
     freq = jax.nn.one_hot(mu.assoc, PARAMS.num_uavs + 1).mean(0)

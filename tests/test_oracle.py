@@ -15,6 +15,7 @@ import pytest
 
 from uav_iscc import env, evaluation, scenarios
 from uav_iscc.algos import heuristics, oracle
+from uav_iscc.metrics import summarize
 
 PARAMS = scenarios.get("tiny")
 HEURISTICS = ["energy-min", "greedy", "nearest-offload", "local-only", "no-computation"]
@@ -106,7 +107,7 @@ def _mu_table(key, state, j, rho, eta, req, params):
             jnp.ones(K, jnp.int32), jnp.full(K, 0.5).at[j].set(r), jnp.zeros(K).at[j].set(e)
         )
         uav = env.UAVAction(jnp.zeros((M, 2)), jnp.zeros((M, K)).at[0, j].set(c))
-        m = env.slot_metrics(key, state, env.Actions(mu, uav), params)
+        m, _ = env.slot_metrics(key, state, env.Actions(mu, uav), params)
         return m["e_mu"][j] + params.omega * jnp.sum(m["e_con"] + m["e_dd"]), m[
             "latency_violation"
         ][j]
@@ -181,29 +182,38 @@ def test_matches_brute_force() -> None:
 
 
 def test_oracle_gap_and_episode_summary() -> None:
-    """oracle_gap: greedy's gap is >= 0 on its on-time slots. The oracle's episodes: the
-    summary has `summarize`'s keys, the trajectory is energy-min's (same keys, same
-    association and motion), and every slot's objective is at most energy-min's where
-    energy-min meets its deadlines."""
-    gap = evaluation.oracle_gap(heuristics.get("greedy"), PARAMS, episodes=1, seed=3, every=5)
-    assert gap["slots"] == 4
-    assert gap["on_time_slots"] == 0 or gap["gap_pct_on_time_slots"] >= -1e-4
-    assert gap["oracle_latency_violation_pct"] <= gap["policy_latency_violation_pct"]
-
-    short = PARAMS  # a shorter episode would recompile energy-min (episode_length is static)
-    key = jax.random.split(jax.random.PRNGKey(3), 1)[0]  # evaluate's first episode key
-    infos, traj = oracle.run_episode(key, short)
-    summary, _ = oracle.evaluate(short, episodes=1, seed=3)
-    assert set(evaluation.summarize(infos, short)) < set(summary)
-    assert summary["weighted_energy_per_slot"] == pytest.approx(infos["objective"].mean())
-    # energy-min itself on the same keys, slot by slot as evaluation.run_episode does.
+    """oracle_gap on energy-min's own episode: it meets its deadlines in most visited
+    slots, and there the oracle (same association, positions and fading) is no worse.
+    The oracle's episodes: the summary is `summarize` of its infos, the trajectory is
+    energy-min's (same keys, same association and motion), and every slot's objective is
+    at most energy-min's where energy-min meets its deadlines."""
     policy = heuristics.get("energy-min")
+    record = evaluation.episodes(policy, PARAMS, 1, 3)
+    gap = evaluation.oracle_gap(record, PARAMS, every=5)
+    assert gap["slots"] == 4
+    assert gap["on_time_slots"] >= 2, gap
+    assert gap["gap_pct_on_time_slots"] >= -1e-4
+    assert gap["oracle_latency_violation_pct"] <= gap["policy_latency_violation_pct"]
+    with pytest.raises(ValueError, match="every"):
+        evaluation.oracle_gap(record, PARAMS, every=0)
+
+    key = jax.random.split(jax.random.PRNGKey(3), 1)[0]  # evaluate's first episode key
+    infos, traj = oracle.run_oracle_episode(key, PARAMS)
+    summary, _ = oracle.evaluate_oracle(PARAMS, episodes=1, seed=3)
+    want = {k: v for k, v in summarize({k: v[None] for k, v in infos.items()}).items()}
+    for k, v in want.items():
+        assert summary[k] == pytest.approx(v, rel=1e-6), k
+    assert summary["oracle_solve_s_median"] > 0
+    # energy-min itself on the same keys, slot by slot as evaluation.run_episode does.
     k_reset, k_run = jax.random.split(key)
-    _, state = oracle._reset(k_reset, short)
-    for t, k in enumerate(jax.random.split(k_run, short.episode_length)):
-        mu, uav, k_env = oracle._base_actions(k, state, policy, short)
-        state, info = oracle._step(k_env, state, env.Actions(mu, uav), short)
+    _, state = oracle._reset(k_reset, PARAMS)
+    compared = 0
+    for t, k in enumerate(jax.random.split(k_run, PARAMS.episode_length)):
+        mu, uav, k_env = oracle._base_actions(k, state, policy, PARAMS)
+        state, info = oracle._step(k_env, state, env.Actions(mu, uav), PARAMS)
         np.testing.assert_allclose(traj["uav_pos"][t + 1], np.asarray(state.uav_pos), rtol=1e-6)
         assert infos["latency_violation"][t].sum() <= np.asarray(info["latency_violation"]).sum()
         if not np.asarray(info["latency_violation"]).any():
+            compared += 1
             assert infos["objective"][t] <= float(info["objective"]) * (1 + REL)
+    assert compared >= PARAMS.episode_length // 2

@@ -108,14 +108,20 @@ def test_reference_run_dir(reference):
 
 
 def test_checkpoint_is_msgpack_not_pickle(reference):
+    """A header line (digest, length, update, shapes), then plain msgpack (no pickle)."""
     d, runner = reference
     data = (d / training.CHECKPOINT).read_bytes()
-    assert not data.startswith(b"\x80")  # a pickle stream starts with PROTO (0x80)
-    state = serialization.msgpack_restore(data)  # plain msgpack decoding
-    assert isinstance(state, dict) and {"params", "opt_state", "key", "update"} <= set(state)
+    assert data.startswith(training.MAGIC)
+    end = data.index(b"\n", len(training.MAGIC))
+    header = json.loads(data[len(training.MAGIC) : end])
+    payload = data[end + 1 :]
+    assert not payload.startswith(b"\x80")  # a pickle stream starts with PROTO (0x80)
+    assert header["bytes"] == len(payload) and header["update"] == N_FULL
+    state = serialization.msgpack_restore(payload)  # plain msgpack decoding
+    assert isinstance(state, dict) and {"weights", "opt_state", "key", "update"} <= set(state)
     assert int(state["update"]) == N_FULL
     # load_checkpoint restores the exact runner.
-    template = jax.tree_util.tree_map(np.zeros_like, jax.device_get(runner))
+    template = training.runner_template(CFG, PARAMS)
     assert _leaves_equal(training.load_checkpoint(d, template), runner)
 
 
@@ -151,7 +157,7 @@ def test_resume_is_bit_exact(reference, tmp_path):
         csv.writer(fh).writerow([N_FULL // 2 + 1, *["999"] * (n_cols - 1)])
     resumed = training.train_run(CFG, PARAMS, d, SEED, "tiny", resume=True, progress=False)
     assert int(resumed.update) == N_FULL
-    assert _leaves_equal(resumed.params, ref.params)
+    assert _leaves_equal(resumed.weights, ref.weights)
     assert _leaves_equal(resumed, ref)  # optimiser, value norms, env state and key too
     rows, ref_rows = _rows(d), _rows(ref_dir)
     assert [int(r["update"]) for r in rows] == list(range(1, N_FULL + 1))  # one row each
@@ -173,8 +179,8 @@ def test_cli_resume_after_extending_total_steps(cli_run, reference, tmp_path):
     (d / "config.json").write_text(json.dumps(doc))
     assert cli.main(["train", "--resume", str(d), "--quiet"]) == 0
     assert [int(r["update"]) for r in _rows(d)] == list(range(1, N_FULL + 1))
-    restored = training.load_checkpoint(d, jax.tree_util.tree_map(np.zeros_like, ref))
-    assert _leaves_equal(restored.params, ref.params)
+    restored = training.load_checkpoint(d, training.runner_template(CFG, PARAMS))
+    assert _leaves_equal(restored.weights, ref.weights)
     # Resuming a finished run is a no-op: no new rows, same checkpoint.
     before = (d / training.CHECKPOINT).read_bytes()
     assert cli.main(["train", "--resume", str(d), "--quiet"]) == 0
@@ -187,7 +193,7 @@ def test_cli_resume_after_extending_total_steps(cli_run, reference, tmp_path):
 
 def test_cli_train_writes_run_dir(cli_run):
     doc = json.loads((cli_run / "config.json").read_text())
-    assert doc["scenario"] == "tiny" and doc["seed"] == SEED
+    assert doc["scenario"] == "tiny" and doc["seed"] == SEED and doc["preset"] == "paper"
     assert doc["train"]["algo"] == "beta-mappo" and doc["train"]["num_minibatches"] == 1
     assert doc["train"]["total_steps"] == CFG_HALF.total_steps
     assert {"uav_iscc", "jax", "flax", "optax", "numpy", "python"} <= set(doc["versions"])
@@ -225,13 +231,15 @@ def test_cli_evaluate_run(cli_run, tmp_path, capsys):
         (["--bogus", "1"], "bogus"),
     ],
 )
-def test_cli_invalid_override_names_the_field(extra, message, tmp_path):
-    with pytest.raises(SystemExit, match=message):
-        cli.main([*CLI_TRAIN, "--out", str(tmp_path / "x"), *extra])
+def test_cli_invalid_override_names_the_field(extra, message, tmp_path, capsys):
+    assert cli.main([*CLI_TRAIN, "--out", str(tmp_path / "x"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and "Traceback" not in err
     assert not (tmp_path / "x").exists()  # rejected before anything is written
 
 
-def test_cli_invalid_value_names_the_field(tmp_path):
-    with pytest.raises(ValueError, match="num_minibatches"):
-        cli.main([*CLI_TRAIN, "--train.num_minibatches", "3", "--out", str(tmp_path / "x")])
+def test_cli_invalid_value_names_the_field(tmp_path, capsys):
+    out = str(tmp_path / "x")
+    assert cli.main([*CLI_TRAIN, "--train.num_minibatches", "3", "--out", out]) == 2
+    assert "num_minibatches" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

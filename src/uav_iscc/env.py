@@ -17,16 +17,14 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 from jax import Array
 
+from uav_iscc import spaces
 from uav_iscc.params import EnvParams, start_grid_cells
 from uav_iscc.physics import comm, compute, energy, kinematics, mobility, radar
 from uav_iscc.physics.compute import Task
-
-MU_OBS_BASE = 8  # index, task (5), own position (2); then 2 per UAV
-UAV_OBS_BASE = 7  # index, position (2), velocity (2), target (2); then 2 per other UAV
-UAV_OBS_PER_MU = 10  # mask, position (2), task (5), rho, eta
 
 
 class MUAction(NamedTuple):
@@ -49,9 +47,49 @@ class Actions(NamedTuple):
     uav: UAVAction
 
 
+class MUObservation(NamedTuple):
+    """Eq. (38) for the K MUs, by part, positions scaled by X; `flat` gives the vector an
+    MLP sees. The last two parts are ours and empty (size 0) unless switched on
+    (`obs_relative`, `obs_load`). Shapes without batch axes."""
+
+    index: Array  # [K, 1] k / (K - 1)
+    task: Array  # [K, 5] Phi_k scaled (`task_features`)
+    position: Array  # [K, 2] w_k / X
+    uav_position: Array  # [K, M, 2] q_m / X of every UAV
+    uav_offset: Array  # [K, M, 3] (q_m - w_k) / X and the 3-D distance / X (obs_relative)
+    uav_load: Array  # [K, M, 1] share of the MUs that offloaded to m last slot (obs_load)
+
+
+class UAVOwn(NamedTuple):
+    """The parts of eq. (42) about UAV m itself and the other UAVs ([M, ...])."""
+
+    index: Array  # [M, 1] m / (M - 1)
+    position: Array  # [M, 2] q_m / X
+    velocity: Array  # [M, 2] v_m / v_max (ours: the UAV picks an acceleration)
+    target: Array  # [M, 2] p_m / X (ours: it must meet R_min at this target)
+    others: Array  # [M, M - 1, 2] q_-m / X
+    target_offset: Array  # [M, 2] (p_m - q_m) / X (obs_relative, else [M, 0])
+
+
+class MUSlots(NamedTuple):
+    """What UAV m sees of each MU k (eq. (42)): zero unless k is in K_m ([M, K, ...])."""
+
+    served: Array  # [M, K] alpha_{k,m}
+    position: Array  # [M, K, 2] w_k / X
+    task: Array  # [M, K, 5] Phi_k scaled
+    rho: Array  # [M, K]
+    eta: Array  # [M, K]
+    offset: Array  # [M, K, 2] (w_k - q_m) / X (obs_relative, else [M, K, 0])
+
+
+class UAVObservation(NamedTuple):
+    own: UAVOwn
+    mus: MUSlots
+
+
 class Observations(NamedTuple):
-    mu: Array  # [K, mu_obs_size]
-    uav: Array  # [M, uav_obs_size]
+    mu: MUObservation
+    uav: UAVObservation
 
 
 class Rewards(NamedTuple):
@@ -72,14 +110,6 @@ class EnvState:
     task: Task  # current task tuple Phi_k
     uav_decompress_cycles: Array  # [M] J_m, cycles/bit
     last_mu_action: MUAction  # previous slot's MU action (for the lagged UAV observation)
-
-
-def mu_obs_size(params: EnvParams) -> int:
-    return MU_OBS_BASE + 2 * params.num_uavs
-
-
-def uav_obs_size(params: EnvParams) -> int:
-    return UAV_OBS_BASE + 2 * (params.num_uavs - 1) + UAV_OBS_PER_MU * params.num_mus
 
 
 # --------------------------------------------------------------------------- reset
@@ -163,9 +193,13 @@ def idle_mu_action(params: EnvParams) -> MUAction:
 
 
 # --------------------------------------------------------------------------- observations
+#
+# The env owns the observation layout: the named parts above, their bounds
+# (`observation_space`) and their flat order (`flat`). Trainers, MADDPG's replay buffer
+# and the PettingZoo wrapper read parts by name and never by offset.
 
 
-def _task_features(task: Task, params: EnvParams) -> Array:
+def task_features(task: Task, params: EnvParams) -> Array:
     """Task tuple scaled to about [0, 1]: [K, 5]."""
     return jnp.stack(
         [
@@ -183,13 +217,31 @@ def _agent_index(n: int) -> Array:
     return jnp.arange(n) / max(n - 1, 1)
 
 
-def mu_observation(state: EnvState, params: EnvParams) -> Array:
-    """Eq. (38): o_k = {k, Phi_k, q_m for all m, w_k}, positions scaled by X: [K, 8 + 2M]."""
-    K, X = params.num_mus, params.area_side_m
-    uavs = jnp.broadcast_to(state.uav_pos.reshape(-1) / X, (K, 2 * params.num_uavs))
-    return jnp.concatenate(
-        [_agent_index(K)[:, None], _task_features(state.task, params), state.mu_pos / X, uavs],
-        axis=-1,
+def _sized(x: Array, on: bool) -> Array:
+    """x, or the same leading shape with an empty last axis when the part is off."""
+    return x if on else x[..., :0]
+
+
+def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
+    """Eq. (38): o_k = {k, Phi_k, q_m for all m, w_k}, positions scaled by X.
+
+    With `obs_relative` each MU also sees every UAV's offset and distance from it, and
+    with `obs_load` how many MUs offloaded to each UAV in the last slot (docs/model.md,
+    item 20): what "nearest, least loaded" needs, independent of UAV indices.
+    """
+    K, M, X = params.num_mus, params.num_uavs, params.area_side_m
+    uav = jnp.broadcast_to(state.uav_pos / X, (K, M, 2))
+    dxy = uav - (state.mu_pos / X)[:, None, :]
+    dist = jnp.sqrt(jnp.sum(dxy**2, -1, keepdims=True) + (params.altitude_m / X) ** 2)
+    serving, offloads = association(state.last_mu_action, params)
+    load = jnp.sum(membership(serving, offloads, params), axis=1) / K  # [M]
+    return MUObservation(
+        index=_agent_index(K)[:, None],
+        task=task_features(state.task, params),
+        position=state.mu_pos / X,
+        uav_position=uav,
+        uav_offset=_sized(jnp.concatenate([dxy, dist], -1), params.obs_relative),
+        uav_load=_sized(jnp.broadcast_to(load[None, :, None], (K, M, 1)), params.obs_load),
     )
 
 
@@ -217,40 +269,52 @@ def membership(serving: Array, offloads: Array, params: EnvParams) -> Array:
     )
 
 
-def uav_observation(state: EnvState, mu: MUAction, params: EnvParams) -> Array:
-    """Eq. (42): o_{K+m} = {m, w_k, Phi_k, q_m, q_-m, rho_k, eta_k for k in K_m}.
-
-    Fixed shape [M, 7 + 2(M-1) + 10K]: a slot per MU, zeroed and mask = 0 for MUs not
-    paired with m. Added to the paper's list: the UAV's velocity (it chooses an
-    acceleration) and its sensing target's position (it must meet R_min).
-    """
+def uav_own_observation(state: EnvState, params: EnvParams) -> UAVOwn:
+    """The MU-independent parts of eq. (42): index, position, velocity, target, others."""
     M, X = params.num_uavs, params.area_side_m
+    others = jnp.array([[j for j in range(M) if j != m] for m in range(M)], dtype=jnp.int32)
+    other_pos = state.uav_pos[others] / X if M > 1 else jnp.zeros((M, 0, 2))
+    return UAVOwn(
+        index=_agent_index(M)[:, None],
+        position=state.uav_pos / X,
+        velocity=state.uav_vel / params.v_max_mps,
+        target=state.target_pos / X,
+        others=other_pos.reshape(M, M - 1, 2),
+        target_offset=_sized((state.target_pos - state.uav_pos) / X, params.obs_relative),
+    )
+
+
+def mu_slots(own: UAVOwn, mu_obs: MUObservation, mu: MUAction, params: EnvParams) -> MUSlots:
+    """Eq. (42)'s w_k, Phi_k, rho_k, eta_k for k in K_m, from the MU observations (their
+    position and task parts) and the MU action; zero for MUs not paired with m.
+
+    `uav_observation` builds phase 2 with it, and MADDPG's replay buffer rebuilds stored
+    UAV observations with it (it keeps only `UAVOwn` and the MU observations).
+    """
     serving, offloads = association(mu, params)
     alpha = membership(serving, offloads, params)  # [M, K]
-    per_mu = jnp.concatenate(
-        [
-            state.mu_pos / X,
-            _task_features(state.task, params),
-            jnp.clip(mu.rho, 0, 1)[:, None],
-            jnp.clip(mu.eta, 0, 1)[:, None],
-        ],
-        axis=-1,
-    )  # [K, 9]
-    slots = jnp.concatenate([alpha[..., None], alpha[..., None] * per_mu[None]], axis=-1).reshape(
-        M, -1
+    a2 = alpha[..., None]
+    offset = mu_obs.position[None, :, :] - own.position[:, None, :]
+    return MUSlots(
+        served=alpha,
+        position=a2 * mu_obs.position[None],
+        task=a2 * mu_obs.task[None],
+        rho=alpha * jnp.clip(mu.rho, 0, 1)[None],
+        eta=alpha * jnp.clip(mu.eta, 0, 1)[None],
+        offset=_sized(a2 * offset, params.obs_relative),
     )
-    others = jnp.array([[j for j in range(M) if j != m] for m in range(M)], dtype=jnp.int32)
-    other_pos = state.uav_pos[others].reshape(M, -1) / X if M > 1 else jnp.zeros((M, 0))
-    own = jnp.concatenate(
-        [
-            _agent_index(M)[:, None],
-            state.uav_pos / X,
-            state.uav_vel / params.v_max_mps,
-            state.target_pos / X,
-        ],
-        axis=-1,
-    )
-    return jnp.concatenate([own, other_pos, slots], axis=-1)
+
+
+def uav_observation(state: EnvState, mu: MUAction, params: EnvParams) -> UAVObservation:
+    """Eq. (42): o_{K+m} = {m, w_k, Phi_k, q_m, q_-m, rho_k, eta_k for k in K_m}.
+
+    Fixed shapes: a slot per MU, zeroed with served = 0 for MUs not paired with m. Added to
+    the paper's list: the UAV's velocity (it chooses an acceleration) and its sensing
+    target's position (it must meet R_min); with `obs_relative` also the offsets to its
+    target and to its MUs.
+    """
+    own = uav_own_observation(state, params)
+    return UAVObservation(own, mu_slots(own, mu_observation(state, params), mu, params))
 
 
 def observe(state: EnvState, params: EnvParams) -> Observations:
@@ -260,9 +324,148 @@ def observe(state: EnvState, params: EnvParams) -> Observations:
     )
 
 
+def _rows(x: Array, lead: int) -> Array:
+    """Merge every axis after the first `lead` into one."""
+    return x.reshape(*x.shape[:lead], -1)
+
+
+def flat(obs: MUObservation | UAVObservation) -> Array:
+    """The vector of each agent, [..., K or M, D]: the parts in their declared order, for
+    the UAV its own parts, then one 10-wide slot per MU (served, position, task, rho, eta),
+    then the optional parts. With the optional parts off this is the paper's layout:
+    MU [k, Phi_k (5), w_k, q_1 .. q_M], UAV [m, q_m, v_m, p_m, q_-m, K slots]."""
+    if isinstance(obs, MUObservation):
+        lead = obs.index.ndim - 1  # batch axes plus the agent axis
+        return jnp.concatenate(
+            [obs.index, obs.task, obs.position]
+            + [_rows(x, lead) for x in (obs.uav_position, obs.uav_offset, obs.uav_load)],
+            axis=-1,
+        )
+    own, mus = obs
+    lead = own.index.ndim - 1
+    parts = [own.index, own.position, own.velocity, own.target, _rows(own.others, lead)]
+    parts += [_rows(_slot_rows(mus), lead), own.target_offset, _rows(mus.offset, lead)]
+    return jnp.concatenate(parts, axis=-1)
+
+
+def _slot_rows(mus: MUSlots) -> Array:
+    """The paper's 10 features of each MU slot: served, position, task, rho, eta."""
+    return jnp.concatenate(
+        [mus.served[..., None], mus.position, mus.task, mus.rho[..., None], mus.eta[..., None]],
+        axis=-1,
+    )
+
+
+def mu_parts(obs: MUObservation) -> tuple[Array, Array]:
+    """(own [..., K, 8], pair [..., K, M, F]): what is about MU k itself (index, task,
+    position) and what is about each (MU k, UAV m) pair (q_m, and with the optional parts
+    the offset, distance and load), for actors shared over UAVs."""
+    own = jnp.concatenate([obs.index, obs.task, obs.position], axis=-1)
+    return own, jnp.concatenate([obs.uav_position, obs.uav_offset, obs.uav_load], axis=-1)
+
+
+def uav_parts(obs: UAVObservation) -> tuple[Array, Array, Array]:
+    """(own [..., M, D], slots [..., M, K, F], served [..., M, K]): UAV m's own parts with
+    the other UAVs' positions, and one feature row per MU slot, for actors shared over MUs."""
+    o, mus = obs
+    lead = o.index.ndim - 1
+    own = jnp.concatenate(
+        [o.index, o.position, o.velocity, o.target, o.target_offset, _rows(o.others, lead)], -1
+    )
+    return own, jnp.concatenate([_slot_rows(mus), mus.offset], axis=-1), mus.served
+
+
 def global_state(obs: Observations) -> Array:
-    """S = [O_1, ..., O_U]: the concatenation of all observations (Sec. III-A)."""
-    return jnp.concatenate([obs.mu.reshape(-1), obs.uav.reshape(-1)])
+    """S = [O_1, ..., O_U]: the concatenation of all flat observations (Sec. III-A)."""
+    return jnp.concatenate([flat(obs.mu).reshape(-1), flat(obs.uav).reshape(-1)])
+
+
+def observation_space(params: EnvParams) -> tuple[spaces.Tuple, spaces.Tuple]:
+    """(MU space, UAV space): a Box per named part, for all agents of the type ([K, ...],
+    [M, ...]); `flat_observation_space` gives the flat Box of each agent's vector."""
+    K, M = params.num_mus, params.num_uavs
+    p = params
+    t_lo = [
+        p.task_bits_min / p.task_bits_max,
+        p.cycles_per_bit_min / p.cycles_per_bit_max,
+        p.compress_cycles_min / p.compress_cycles_max,
+        p.compress_ratio_min,
+        p.deadline_min_s / p.slot_s,
+    ]
+    t_hi = [1.0, 1.0, 1.0, p.compress_ratio_max, p.deadline_max_s / p.slot_s]
+    rel, load = 3 if p.obs_relative else 0, 1 if p.obs_load else 0
+    h = p.altitude_m / p.area_side_m
+    box = spaces.Box.of
+    mu = MUObservation(
+        index=box(0.0, 1.0, (K, 1)),
+        task=box(t_lo, t_hi, (K, 5)),
+        position=box(0.0, 1.0, (K, 2)),
+        uav_position=box(0.0, 1.0, (K, M, 2)),
+        uav_offset=box(
+            [-1.0, -1.0, h][:rel], [1.0, 1.0, math.sqrt(2.0 + h * h)][:rel], (K, M, rel)
+        ),
+        uav_load=box(0.0, 1.0, (K, M, load)),
+    )
+    r2 = 2 if p.obs_relative else 0
+    own = UAVOwn(
+        index=box(0.0, 1.0, (M, 1)),
+        position=box(0.0, 1.0, (M, 2)),
+        velocity=box(-1.0, 1.0, (M, 2)),  # ||v|| <= v_max, so each component
+        target=box(0.0, 1.0, (M, 2)),
+        others=box(0.0, 1.0, (M, M - 1, 2)),
+        target_offset=box(-1.0, 1.0, (M, r2)),
+    )
+    slots = MUSlots(  # masked slots are all zero, so every lower bound is at most 0
+        served=box(0.0, 1.0, (M, K)),
+        position=box(0.0, 1.0, (M, K, 2)),
+        task=box(0.0, t_hi, (M, K, 5)),
+        rho=box(0.0, 1.0, (M, K)),
+        eta=box(0.0, 1.0, (M, K)),
+        offset=box(-1.0, 1.0, (M, K, r2)),
+    )
+    return (
+        spaces.Tuple(mu, MUObservation),
+        spaces.Tuple(
+            UAVObservation(spaces.Tuple(own, UAVOwn), spaces.Tuple(slots, MUSlots)), UAVObservation
+        ),
+    )
+
+
+def flat_observation_space(params: EnvParams) -> tuple[spaces.Box, spaces.Box]:
+    """The Box of the flat vectors (`flat`), [K, D_mu] and [M, D_uav]."""
+    mu, uav = observation_space(params)
+    out = []
+    for s in (mu, uav):
+        low = np.asarray(flat(_unpack(s, 0)))
+        high = np.asarray(flat(_unpack(s, 1)))
+        out.append(spaces.Box(low, high, low.shape))
+    return out[0], out[1]
+
+
+def _unpack(space: spaces.Tuple, i: int) -> Any:
+    """The NamedTuple of low (i = 0) or high (i = 1) arrays of a Tuple of Boxes."""
+    parts = [
+        _unpack(s, i) if isinstance(s, spaces.Tuple) else jnp.asarray(s[i]) for s in space.spaces
+    ]
+    return space.cls(*parts)
+
+
+def obs_sizes(params: EnvParams) -> tuple[int, int]:
+    """(D_mu, D_uav): the lengths of the flat MU and UAV vectors."""
+    mu, uav = flat_observation_space(params)
+    return mu.shape[-1], uav.shape[-1]
+
+
+def action_space(params: EnvParams) -> tuple[spaces.Tuple, spaces.Tuple]:
+    """(MU space, UAV space) for all agents of each type: MUAction(assoc in 0..M, rho and
+    eta in [0, 1]) [K], UAVAction(accel in [-a_max, a_max]^2 (the env then scales the norm
+    to a_max), cpu requests in [0, 1]) [M, ...]."""
+    K, M, a = params.num_mus, params.num_uavs, params.a_max_mps2
+    mu = MUAction(
+        spaces.Discrete(M + 1, (K,)), spaces.Box.of(0.0, 1.0, (K,)), spaces.Box.of(0.0, 1.0, (K,))
+    )
+    uav = UAVAction(spaces.Box.of(-a, a, (M, 2)), spaces.Box.of(0.0, 1.0, (M, K)))
+    return spaces.Tuple(mu, MUAction), spaces.Tuple(uav, UAVAction)
 
 
 # --------------------------------------------------------------------------- one slot
@@ -273,8 +476,11 @@ def penalty(x: Array, zeta: Array | float, eta: Array | float) -> Array:
     return 2.0 - jnp.exp(-jnp.maximum((x - zeta) / eta, 0.0))
 
 
-def slot_metrics(key: Array, state: EnvState, actions: Actions, params: EnvParams) -> dict:
-    """Play one slot's physics: every rate, latency, energy and violation, as a flat dict."""
+def slot_metrics(
+    key: Array, state: EnvState, actions: Actions, params: EnvParams
+) -> tuple[dict[str, Array], kinematics.Flight]:
+    """Play one slot's physics: (info, flight). info holds every rate, latency, energy and
+    violation of the slot as a flat dict; flight is the UAVs' motion (`kinematics.fly`)."""
     task = state.task
     serving, offloads = association(actions.mu, params)
     alpha = membership(serving, offloads, params)  # [M, K]
@@ -318,8 +524,9 @@ def slot_metrics(key: Array, state: EnvState, actions: Actions, params: EnvParam
     e_loc = energy.local_energy(task, rho, f_mu, params)
     e_off = energy.transmit_energy(t_off, params)
     e_mu = e_loc + e_dc + e_off
-    e_con = alpha @ energy.edge_compute_energy(task, rho, f_edge, params)
-    e_dd = alpha @ energy.decompression_energy(task, rho, eta, j_uav, f_edge, params)
+    e_con_k = energy.edge_compute_energy(task, rho, f_edge, params)  # MU k's term of (29)
+    e_dd_k = energy.decompression_energy(task, rho, eta, j_uav, f_edge, params)  # of (30)
+    e_con, e_dd = alpha @ e_con_k, alpha @ e_dd_k
     flight = kinematics.fly(state.uav_pos, state.uav_vel, actions.uav.accel, params)
     e_fly = energy.flight_energy(flight.mean_speed, params)
     e_rad = energy.radar_energy(p_rad, params)
@@ -347,6 +554,7 @@ def slot_metrics(key: Array, state: EnvState, actions: Actions, params: EnvParam
         "e_off": e_off,
         "e_mu": e_mu,
         "e_fly": e_fly,
+        "e_edge_mu": e_con_k + e_dd_k,
         "e_con": e_con,
         "e_dd": e_dd,
         "e_rad": e_rad,
@@ -362,47 +570,70 @@ def slot_metrics(key: Array, state: EnvState, actions: Actions, params: EnvParam
         "collision": jnp.min(dist, axis=1) < params.d_min_m,
         "boundary_violation": flight.overshoot > 0,
         "objective": params.omega * jnp.sum(e_uav) + jnp.sum(e_mu),
-        "_flight": flight,
-    }
+    }, flight
 
 
-def rewards(state: EnvState, m: dict, params: EnvParams) -> Rewards:
+def rewards(
+    state: EnvState, info: dict[str, Array], flight: kinematics.Flight, params: EnvParams
+) -> Rewards:
     """MU reward eq. (40) and UAV reward eq. (44) with penalties (41), (45)-(48)."""
-    alpha = m["alpha"]  # [M, K]
+    alpha = info["alpha"]  # [M, K]
     n_served = jnp.sum(alpha, axis=1)  # |K_m|
     has = n_served > 0
     inv_n = jnp.where(has, 1.0 / jnp.maximum(n_served, 1.0), 0.0)
 
     # (41): latency penalty per MU; an unassociated MU's local latency counts (item 13).
-    p_lat = penalty(m["latency"], state.task.deadline, state.task.deadline)
-    uav_energy_of_mu = jnp.sum(alpha * m["e_uav"][:, None], axis=0)  # sum_m alpha e_m
-    r_mu = -(params.omega * uav_energy_of_mu + m["e_mu"]) * p_lat
+    p_lat = penalty(info["latency"], state.task.deadline, state.task.deadline)
+    uav_energy_of_mu = jnp.sum(alpha * info["e_uav"][:, None], axis=0)  # sum_m alpha e_m
+    r_mu = -(params.omega * uav_energy_of_mu + info["e_mu"]) * p_lat
 
     # (44): average energy, distance to the served MUs' centroid, and the penalties.
-    e_bar = inv_n * (alpha @ m["e_mu"]) + params.varpi * m["e_uav"]
+    e_bar = inv_n * (alpha @ info["e_mu"]) + params.varpi * info["e_uav"]
     centroid_served = inv_n[:, None] * (alpha @ state.mu_pos)
     centroid = jnp.where(has[:, None], centroid_served, jnp.mean(state.mu_pos, axis=0))
-    pos_next = m["_flight"].pos
+    pos_next = flight.pos
     d_c = jnp.linalg.norm(pos_next - centroid, axis=-1)
     p_dist = penalty(d_c, params.d_th_m, params.area_side_m)
     p_t = jnp.where(has, inv_n * (alpha @ p_lat), 1.0)  # (45)
     d_uav = kinematics.pairwise_distance(pos_next)
     p_c = 1.0 + jnp.sum(penalty(params.d_min_m - d_uav, 0.0, params.d_min_m) - 1.0, axis=1)  # (46)
-    p_o = 1.0 + m["overshoot"] / params.v_max_mps  # (47)
-    shortfall = jnp.maximum(params.r_rad_min_bps - m["r_rad"], 0.0)
+    p_o = 1.0 + info["overshoot"] / params.v_max_mps  # (47)
+    shortfall = jnp.maximum(params.r_rad_min_bps - info["r_rad"], 0.0)
     p_r = 1.0 + shortfall / params.r_rad_min_bps  # (48)
     r_uav = -(params.k1 * e_bar + params.k2 * p_dist) * p_t * p_o * p_c * p_r
+    if params.reward == "tuned":
+        return tuned_rewards(info, p_c, params)
     return Rewards(r_mu, r_uav)
 
 
-def step_env(
+def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewards:
+    """This project's rewards (`reward = "tuned"`, docs/learning.md): the objective (37a)
+    split by who controls what, with additive penalties in joules that bind.
+
+    MU k: r_k = -(e_k + omega e^edge_k) - c_T [late_k], its own energy and the edge energy
+    it causes (29)-(30). UAV m: r_m = -(omega e_m + sum_{k in K_m} (e_k + c_T [late_k]))
+    - c_R (R_min - R_rad)^+ / R_min - c_O overshoot / v_max - c_C (P_C - 1): its own
+    weighted energy and its MUs' energy and lateness, which its position (rates) and CPU
+    shares (deadlines) decide, and the sensing, boundary and collision penalties.
+    """
+    late = info["latency_violation"].astype(jnp.float32)
+    mu_cost = info["e_mu"] + params.penalty_latency_j * late
+    r_mu = -(info["e_mu"] + params.omega * info["e_edge_mu"]) - params.penalty_latency_j * late
+    shortfall = jnp.maximum(params.r_rad_min_bps - info["r_rad"], 0.0) / params.r_rad_min_bps
+    r_uav = -(params.omega * info["e_uav"] + info["alpha"] @ mu_cost)
+    r_uav = r_uav - params.penalty_radar_j * shortfall
+    r_uav = r_uav - params.penalty_boundary_j * info["overshoot"] / params.v_max_mps
+    r_uav = r_uav - params.penalty_collision_j * (p_c - 1.0)
+    return Rewards(r_mu, r_uav)
+
+
+def _next_state(
     key: Array, state: EnvState, actions: Actions, params: EnvParams
-) -> tuple[Observations, EnvState, Rewards, Array, dict]:
-    """One slot without auto-reset: (obs, next_state, rewards, done, info)."""
+) -> tuple[EnvState, Rewards, Array, dict[str, Array]]:
+    """One slot without reset: (next state, rewards, done, info)."""
     k_ch, k_mob, k_task = jax.random.split(key, 3)
-    m = slot_metrics(k_ch, state, actions, params)
-    rew = rewards(state, m, params)
-    flight = m.pop("_flight")
+    info, flight = slot_metrics(k_ch, state, actions, params)
+    rew = rewards(state, info, flight, params)
     mu_pos, mu_speed, mu_dir, mu_mean_dir = mobility.move(
         k_mob, state.mu_pos, state.mu_speed, state.mu_dir, state.mu_mean_dir, params
     )
@@ -426,26 +657,42 @@ def step_env(
         last_mu_action=last,
     )
     done = nxt.t >= params.episode_length
-    m["reward_mu"], m["reward_uav"] = rew.mu, rew.uav
-    return observe(nxt, params), nxt, rew, done, m
+    info["reward_mu"], info["reward_uav"] = rew.mu, rew.uav
+    return nxt, rew, done, info
+
+
+def step_env(
+    key: Array, state: EnvState, actions: Actions, params: EnvParams
+) -> tuple[Observations, EnvState, Rewards, Array, dict]:
+    """One slot without auto-reset: (obs, next_state, rewards, done, info).
+
+    `done` is a time limit (truncation after `episode_length` slots): the MDP has no
+    terminal states, so a learner bootstraps from the state the slot ended in.
+    """
+    nxt, rew, done, info = _next_state(key, state, actions, params)
+    return observe(nxt, params), nxt, rew, done, info
+
+
+def step_states(
+    key: Array, state: EnvState, actions: Actions, params: EnvParams
+) -> tuple[EnvState, EnvState, Rewards, Array, dict]:
+    """One slot with auto-reset, keeping the state it ended in:
+    (final state, next state, rewards, done, info). The next state is a fresh episode's
+    when `done` (a truncation), else the final state; same keys and values as `step`."""
+    k_step, k_reset = jax.random.split(key)
+    final, rew, done, info = _next_state(k_step, state, actions, params)
+    _, state_r = reset(k_reset, params)
+    nxt = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state_r, final)
+    return final, nxt, rew, done, info
 
 
 def step(
     key: Array, state: EnvState, actions: Actions, params: EnvParams
 ) -> tuple[Observations, EnvState, Rewards, Array, dict]:
-    """One slot with auto-reset: when the episode ends, the returned obs and state are
-    those of a fresh episode; rewards, done and info belong to the finished slot."""
-    k_step, k_reset = jax.random.split(key)
-    obs, nxt, rew, done, info = step_env(k_step, state, actions, params)
-    obs_r, state_r = reset(k_reset, params)
-    pick = lambda a, b: jnp.where(done, a, b)  # noqa: E731
-    return (
-        jax.tree_util.tree_map(pick, obs_r, obs),
-        jax.tree_util.tree_map(pick, state_r, nxt),
-        rew,
-        done,
-        info,
-    )
+    """One slot with auto-reset: when the episode ends (a truncation), the returned obs and
+    state are those of a fresh episode; rewards, done and info belong to the finished slot."""
+    _, nxt, rew, done, info = step_states(key, state, actions, params)
+    return observe(nxt, params), nxt, rew, done, info
 
 
 def random_actions(key: Array, params: EnvParams) -> Actions:
@@ -479,3 +726,12 @@ def batch_step(
     """`step` (auto-reset) for a batch of environments: every input has a leading axis N."""
     n = state.t.shape[0]
     return jax.vmap(step, in_axes=(0, 0, 0, None))(jax.random.split(key, n), state, actions, params)
+
+
+def batch_step_states(
+    key: Array, state: EnvState, actions: Actions, params: EnvParams
+) -> tuple[EnvState, EnvState, Rewards, Array, dict[str, Any]]:
+    """`step_states` for a batch of environments (leading axis N)."""
+    n = state.t.shape[0]
+    keys = jax.random.split(key, n)
+    return jax.vmap(step_states, in_axes=(0, 0, 0, None))(keys, state, actions, params)

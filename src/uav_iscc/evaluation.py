@@ -1,8 +1,20 @@
-"""Roll out a policy for whole episodes and summarise the paper's metrics."""
+"""Roll out policies for whole episodes and summarise the paper's metrics.
+
+Every policy is played on the same seeded episodes by one compiled program per (policy,
+shapes): `episodes` for a heuristic `Policy`, `learned_episodes` for a trained config with
+its weights as an argument (every checkpoint of a config shares the compilation). The
+record it returns holds each slot's info and what the slot started from, so the summary
+(`metrics.summarize`) and the gap to the optimisation reference (`oracle_gap`) come from
+the same rollout. `evaluate_table` is the whole `uav-iscc evaluate`.
+"""
 
 from __future__ import annotations
 
+import csv
 import functools
+import json
+import time
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -11,17 +23,15 @@ import numpy as np
 from jax import Array
 
 from uav_iscc import env
-from uav_iscc.algos.heuristics import Policy
+from uav_iscc.algos.policy import Policy
+from uav_iscc.metrics import format_table, summarize
 from uav_iscc.params import EnvParams
 
 
-def _rollout(key: Array, params: EnvParams, policy: Policy) -> tuple[env.EnvState, dict]:
-    """The episode loop (two phases per slot): (initial state, per-slot record [T, ...]).
-
-    A slot's record holds its info, the state it started from, the MU action, the UAV
-    accelerations, the key `env.step_env` got and the positions after the slot. Under jit
-    the parts a caller does not use are dropped.
-    """
+def _rollout(key: Array, params: EnvParams, policy: Policy) -> dict[str, Any]:
+    """The episode loop (two phases per slot). Returns the per-slot record [T, ...]: its
+    info, the state it started from, the MU action, the UAV accelerations, the key
+    `env.step_env` got and the positions after the slot; plus "start" (the reset state)."""
     k_reset, k_run = jax.random.split(key)
     _, state = env.reset(k_reset, params)
 
@@ -41,7 +51,8 @@ def _rollout(key: Array, params: EnvParams, policy: Policy) -> tuple[env.EnvStat
         }
 
     _, out = jax.lax.scan(slot, state, jax.random.split(k_run, params.episode_length))
-    return state, out
+    out["start"] = state
+    return out
 
 
 def run_episode(key: Array, params: EnvParams, policy: Policy) -> tuple[dict, dict]:
@@ -49,95 +60,70 @@ def run_episode(key: Array, params: EnvParams, policy: Policy) -> tuple[dict, di
 
     Every info entry gets a leading time axis T; the trajectory holds positions [T+1, ...].
     """
-    start, out = _rollout(key, params, policy)
+    out = _rollout(key, params, policy)
+    return out["info"], trajectory(out)
+
+
+def trajectory(out: dict[str, Any]) -> dict[str, Any]:
+    """Positions [T+1, ...] (start included) and the targets of one episode's record."""
+    start = out["start"]
     traj = {k: jnp.concatenate([getattr(start, k)[None], out[k]]) for k in ("uav_pos", "mu_pos")}
     traj["target_pos"] = start.target_pos
-    return out["info"], traj
+    return traj
 
 
 # One jitted runner for the module: compiled once per (policy, shapes), reused across calls.
-_run_episodes = jax.jit(jax.vmap(run_episode, in_axes=(0, None, None)), static_argnums=2)
-
-
-def summarize(infos: dict[str, Any], params: EnvParams) -> dict[str, float]:
-    """Per-slot averages of the objective and its parts, and violation rates (in %)."""
-    i = {k: np.asarray(v) for k, v in infos.items()}
-    return {
-        "weighted_energy_per_slot": float(i["objective"].mean()),
-        "mu_energy_per_slot_J": float(i["e_mu"].sum(-1).mean()),
-        "uav_energy_per_slot_J": float(i["e_uav"].sum(-1).mean()),
-        "uav_flight_energy_per_slot_J": float(i["e_fly"].sum(-1).mean()),
-        "uav_compute_energy_per_slot_J": float((i["e_con"] + i["e_dd"]).sum(-1).mean()),
-        "uav_radar_energy_per_slot_J": float(i["e_rad"].sum(-1).mean()),
-        "mean_latency_s": float(i["latency"].mean()),
-        "latency_violation_pct": 100.0 * float(i["latency_violation"].mean()),
-        "radar_violation_pct": 100.0 * float(i["radar_violation"].mean()),
-        "collisions": int(i["collision"].any(-1).sum()),
-        "boundary_exits": int(i["boundary_violation"].sum()),
-        "total_radar_rate_bps": float(i["r_rad"].sum(-1).mean()),
-        "mean_uplink_rate_Mbps": float((i["rate"].sum() / max(i["offloads"].sum(), 1)) / 1e6),
-        "offload_share_pct": 100.0 * float(i["offloads"].mean()),
-        "mu_reward_per_slot": float(i["reward_mu"].mean()),
-        "uav_reward_per_slot": float(i["reward_uav"].mean()),
-    }
-
-
-def evaluate(policy: Policy, params: EnvParams, episodes: int, seed: int) -> tuple[dict, dict]:
-    """`episodes` seeded episodes at once (vmapped). Returns (summary, first trajectory).
-
-    The same seed gives every policy the same initial states, targets and task draws
-    up to the policies' own influence on the environment.
-    """
-    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    infos, traj = _run_episodes(keys, params, policy)
-    first = jax.tree_util.tree_map(lambda x: x[0], traj)
-    return summarize(infos, params), first
-
-
-def format_table(rows: dict[str, dict[str, float]], columns: list[str] | None = None) -> str:
-    """A fixed-width text table: one row per policy, one column per metric."""
-    columns = columns or list(next(iter(rows.values())))
-    w0 = max(len("policy"), *map(len, rows))
-    widths = [max(len(c), 10) for c in columns]
-    head = (
-        "policy".ljust(w0)
-        + "  "
-        + "  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))
-    )
-    lines = [head, "-" * len(head)]
-    for name, r in rows.items():
-        cells = [f"{r[c]:.4g}".rjust(w) for c, w in zip(columns, widths, strict=True)]
-        lines.append(name.ljust(w0) + "  " + "  ".join(cells))
-    return "\n".join(lines)
+_episodes = jax.jit(jax.vmap(_rollout, in_axes=(0, None, None)), static_argnums=2)
 
 
 @functools.cache
-def _learned_runner(cfg: Any, stochastic: bool = False) -> Any:
+def _learned_episodes(cfg: Any, stochastic: bool) -> Any:
     """Episodes of a trained policy with its weights as an argument: one compile per config."""
     from uav_iscc import algos
 
-    make = algos.sampling_policy if stochastic else algos.greedy_policy
+    make = algos.sampling_policy if stochastic else algos.deterministic_policy
 
-    def run(keys: Array, params: EnvParams, weights: dict) -> tuple[dict, dict]:
-        policy = make(cfg, params, weights)
-        return jax.vmap(lambda k: run_episode(k, params, policy))(keys)
+    def run(keys: Array, params: EnvParams, weights: dict) -> dict[str, Any]:
+        return jax.vmap(lambda k: _rollout(k, params, make(cfg, params, weights)))(keys)
 
     return jax.jit(run)
 
 
+def episodes(policy: Policy, params: EnvParams, n: int, seed: int) -> dict[str, Any]:
+    """The numpy record of `n` seeded episodes (leading axes: episode, slot)."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    return jax.device_get(_episodes(keys, params, policy))
+
+
+def learned_episodes(
+    cfg: Any, params: EnvParams, weights: dict, n: int, seed: int, stochastic: bool = False
+) -> dict[str, Any]:
+    """`episodes` for a trained config's deterministic (or sampled) policy and `weights`."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    return jax.device_get(_learned_episodes(cfg, stochastic)(keys, params, weights))
+
+
+def _first(record: dict[str, Any]) -> dict[str, Any]:
+    return trajectory(jax.tree_util.tree_map(lambda x: x[0], record))
+
+
+def evaluate(policy: Policy, params: EnvParams, n: int, seed: int) -> tuple[dict, dict]:
+    """`n` seeded episodes at once (vmapped). Returns (summary, first trajectory).
+
+    The same seed gives every policy the same initial states, targets and task draws
+    up to the policies' own influence on the environment.
+    """
+    record = episodes(policy, params, n, seed)
+    return summarize(record["info"]), _first(record)
+
+
 def evaluate_learned(
-    cfg: Any, params: EnvParams, weights: dict, episodes: int, seed: int, stochastic: bool = False
+    cfg: Any, params: EnvParams, weights: dict, n: int, seed: int, stochastic: bool = False
 ) -> tuple[dict, dict]:
     """`evaluate` for a trained policy: the deterministic actor of `cfg` with `weights`
-    (Beta mean, most likely association), or with `stochastic` its sampled actions.
-
-    Unlike `evaluate(algos.greedy_policy(...))`, checkpoints of one config and params of
-    one shape share a single compilation.
-    """
-    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    infos, traj = _learned_runner(cfg, stochastic)(keys, params, weights)
-    first = jax.tree_util.tree_map(lambda x: x[0], traj)
-    return summarize(infos, params), first
+    (Beta mean, most likely association), or with `stochastic` its sampled actions."""
+    record = learned_episodes(cfg, params, weights, n, seed, stochastic)
+    return summarize(record["info"]), _first(record)
 
 
 def decision_cost(cfg: Any, params: EnvParams, weights: dict, reps: int = 30) -> dict[str, float]:
@@ -146,28 +132,28 @@ def decision_cost(cfg: Any, params: EnvParams, weights: dict, reps: int = 30) ->
 
     Median of `reps` jitted calls after compilation (Table I's per-decision cost).
     """
-    import time
-
     from uav_iscc import algos
+    from uav_iscc.algos import mappo
 
     nets = algos.make_trainer(cfg, params).nets
-    _, state = env.reset(jax.random.PRNGKey(0), params)
-    mu_obs = env.mu_observation(state, params)
-    uav_obs = env.uav_observation(state, state.last_mu_action, params)
+    obs, _ = env.reset(jax.random.PRNGKey(0), params)
+    structured = getattr(cfg, "arch", "paper") == "structured"
+    mu_in = mappo.mu_inputs(cfg, obs.mu) if structured else (env.flat(obs.mu),)
+    uav_in = mappo.uav_inputs(cfg, obs.uav) if structured else (env.flat(obs.uav),)
 
-    def decide(w: dict, mu_obs: Array, uav_obs: Array) -> tuple:
-        return nets.actor_mu.apply(w["actor_mu"], mu_obs), nets.actor_uav.apply(
-            w["actor_uav"], uav_obs
+    def decide(w: dict, mu_in: tuple, uav_in: tuple) -> tuple:
+        return nets.actor_mu.apply(w["actor_mu"], *mu_in), nets.actor_uav.apply(
+            w["actor_uav"], *uav_in
         )
 
-    compiled = jax.jit(decide).lower(weights, mu_obs, uav_obs).compile()
+    compiled = jax.jit(decide).lower(weights, mu_in, uav_in).compile()
     cost = compiled.cost_analysis()
-    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    jax.block_until_ready(compiled(weights, mu_obs, uav_obs))
+    cost = cost[0] if isinstance(cost, list | tuple) else cost
+    jax.block_until_ready(compiled(weights, mu_in, uav_in))
     times = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        jax.block_until_ready(compiled(weights, mu_obs, uav_obs))
+        jax.block_until_ready(compiled(weights, mu_in, uav_in))
         times.append(time.perf_counter() - t0)
     return {
         "decision_ms": 1e3 * float(np.median(times)),
@@ -178,36 +164,17 @@ def decision_cost(cfg: Any, params: EnvParams, weights: dict, reps: int = 30) ->
 # --------------------------------------------------------------------------- oracle gap
 
 
-def run_episode_states(key: Array, params: EnvParams, policy: Policy) -> dict[str, Any]:
-    """`run_episode` (same keys, same slots) that also returns what each slot started from:
-    {"info": per-slot info, "state": the slot's EnvState, "mu": its MUAction, "accel": the
-    UAV accelerations, "k_env": the key `env.step_env` got}, each with a leading axis T."""
-    _, out = _rollout(key, params, policy)
-    return {k: out[k] for k in ("info", "state", "mu", "accel", "k_env")}
-
-
-_run_episodes_states = jax.jit(
-    jax.vmap(run_episode_states, in_axes=(0, None, None)), static_argnums=2
-)
-
-
 def oracle_gap(
-    policy: Policy,
-    params: EnvParams,
-    episodes: int,
-    seed: int,
-    every: int = 10,
-    offset: int = 0,
-    polish: bool = True,
+    record: dict[str, Any], params: EnvParams, every: int = 10, offset: int = 0
 ) -> dict[str, float]:
-    """Gap of `policy` to the optimisation reference (`algos.oracle`), per slot.
+    """Gap of a policy's episodes (`episodes` / `learned_episodes` record) to the
+    optimisation reference (`algos.oracle`), per slot.
 
-    Runs the policy's episodes with `evaluate`'s seeds; at every `every`-th slot (from
-    `offset`) it solves `oracle.solve_slot` with the policy's own association (rho = 0 MUs
-    as local), positions, UAV accelerations and the same fading key, and compares the
-    env objective (`info["objective"]`, the weighted energy (37a) incl. flight and radar)
-    of both. Flight and radar energy are the same for both, so the gap is the allocation
-    part. Evaluate a scheme under `heuristics.policy_params(name, params)`.
+    At every `every`-th slot (from `offset`) it solves `oracle.solve_slot` with the policy's
+    own association (rho = 0 MUs as local), positions, UAV accelerations and the same fading
+    key, and compares the env objective (`info["objective"]`, the weighted energy (37a)
+    incl. flight and radar) of both. Flight and radar energy are the same for both, so the
+    gap is the allocation part. Evaluate a scheme under `heuristics.policy_params`.
 
     Returns the means over the visited slots: policy and oracle objective, the gap
     (absolute, J/slot, and in % of the oracle), the allocation-only parts (objective
@@ -217,26 +184,23 @@ def oracle_gap(
     """
     from uav_iscc.algos import oracle
 
-    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    out = jax.device_get(_run_episodes_states(keys, params, policy))
-    T = params.episode_length
+    if every < 1:
+        raise ValueError(f"oracle_gap: every = {every!r}; allowed: an integer >= 1")
+    n_ep, T = record["info"]["objective"].shape[:2]
     rows = []
-    for e in range(episodes):
+    for e in range(n_ep):
         for t in range(offset, T, every):
             info, state, mu, accel, k_env = (
-                jax.tree_util.tree_map(lambda a, e=e, t=t: a[e, t], out[name])
+                jax.tree_util.tree_map(lambda a, e=e, t=t: a[e, t], record[name])
                 for name in ("info", "state", "mu", "accel", "k_env")
             )
-            _, _, sol = oracle.solve_slot(
-                state, mu, params, oracle.slot_key(k_env), accel, polish=polish
-            )
-            fixed = params.omega * float(np.sum(info["e_fly"] + info["e_rad"]))
+            _, _, sol = oracle.solve_slot(state, mu, params, oracle.slot_key(k_env), accel)
             om = sol["metrics"]
             rows.append(
                 (
                     float(info["objective"]),
                     sol["objective"],
-                    fixed,
+                    params.omega * float(np.sum(info["e_fly"] + info["e_rad"])),
                     float(np.mean(info["latency_violation"])),
                     float(np.mean(om["latency_violation"])),
                     sol["solve_s"],
@@ -247,7 +211,7 @@ def oracle_gap(
     pol, orc, fixed = r[:, 0], r[:, 1], r[:, 2]
     on_time = r[:, 3] == 0
     gap = pol.mean() - orc.mean()
-    gap_on = float(pol[on_time].mean() - orc[on_time].mean()) if on_time.any() else float("nan")
+    gap_on = pol[on_time].mean() - orc[on_time].mean() if on_time.any() else float("nan")
     return {
         "slots": len(r),
         "policy_objective": float(pol.mean()),
@@ -265,3 +229,111 @@ def oracle_gap(
         else float("nan"),
         "oracle_solve_s_median": float(np.median(r[:, 5])),
     }
+
+
+# --------------------------------------------------------------------------- the table
+
+TABLE_COLUMNS = [
+    "weighted_energy_per_slot",
+    "mu_energy_per_slot_J",
+    "uav_energy_per_slot_J",
+    "latency_violation_pct",
+    "radar_violation_pct",
+    "collisions",
+    "boundary_exits",
+    "total_radar_rate_bps",
+    "mu_reward_per_slot",
+    "uav_reward_per_slot",
+    "gap_to_oracle_pct",
+]
+
+
+def _with_gap(row: dict, record: dict, params: EnvParams, every: int) -> dict:
+    gap = oracle_gap(record, params, every) if every else {}
+    row["gap_to_oracle_pct"] = gap.get("gap_pct", float("nan"))
+    row["gap_to_oracle_on_time_slots_pct"] = gap.get("gap_pct_on_time_slots", float("nan"))
+    row["oracle_objective_same_slots"] = gap.get("oracle_objective", float("nan"))
+    return row
+
+
+def evaluate_table(
+    run_dirs: list[Path],
+    policies: list[str],
+    params: EnvParams | None,
+    episodes_n: int,
+    seed: int,
+    out: Path,
+    oracle_every: int = 20,
+    stochastic: bool = False,
+    log: Any = print,
+) -> dict[str, dict[str, float]]:
+    """The whole `uav-iscc evaluate`: one row per trained run's deterministic policy (row
+    `<algo>:<run dir name>`, and `:sampled` with `stochastic`), per named scheme, and for
+    "oracle"; every row on the same seeded episodes, with its gap to the oracle on its own
+    association and positions (`oracle_every`, 0 = off). `params` are taken from the runs
+    (all must agree) or given. Writes evaluation.csv/json and each run's trajectory plot
+    into `out`. Checkpoints and names are checked before anything is computed."""
+    from uav_iscc import plots, training
+    from uav_iscc.algos import heuristics, oracle
+
+    names = list(dict.fromkeys(policies))
+    if "all" in names:
+        names = [*[n for n in names if n != "all"], *heuristics.POLICIES, "oracle"]
+    for name in names:
+        if name != "oracle":
+            heuristics.get(name)  # ValueError naming the allowed schemes
+    loaded = [training.load_run(d) for d in run_dirs]
+    for d, (_, prm, *_rest) in zip(run_dirs, loaded, strict=True):
+        if params is not None and prm != params:
+            raise ValueError(
+                f"{d} was trained on other environment params than {run_dirs[0]}; "
+                "evaluate them separately"
+            )
+        params = prm
+    if params is None:
+        raise ValueError("nothing to evaluate: give run directories and/or policy names")
+    out.mkdir(parents=True, exist_ok=True)
+    rows: dict[str, dict[str, float]] = {}
+    for d, (cfg, _, runner, _, scenario) in zip(run_dirs, loaded, strict=True):
+        name = f"{cfg.algo}:{d.name}"
+        for sampled in (False, True) if stochastic else (False,):
+            rec = learned_episodes(cfg, params, runner.weights, episodes_n, seed, sampled)
+            row = name + (":sampled" if sampled else "")
+            rows[row] = _with_gap(summarize(rec["info"]), rec, params, oracle_every)
+            if not sampled:
+                plots.trajectory_plot(
+                    _first(rec), params, d / "eval_trajectory.png",
+                    f"{scenario}: {cfg.algo} (deterministic), seed {seed}",
+                )  # fmt: skip
+    for name in names:
+        if name == "oracle":  # host-side solver, slot by slot (docs/baselines.md)
+            log(f"oracle: {episodes_n} episodes, about 0.05 s per slot ...")
+            rows[name], _ = oracle.evaluate_oracle(params, episodes_n, seed)
+            rows[name]["gap_to_oracle_pct"] = 0.0
+            continue
+        prm = heuristics.policy_params(name, params)  # accuracy-max: radar at full power
+        rec = episodes(heuristics.get(name), prm, episodes_n, seed)
+        rows[name] = _with_gap(summarize(rec["info"]), rec, prm, oracle_every)
+    with open(out / "evaluation.csv", "w", newline="") as fh:
+        cols = list(dict.fromkeys(c for r in rows.values() for c in r))
+        w = csv.writer(fh)
+        w.writerow(["policy", *cols])
+        for name, r in rows.items():
+            w.writerow([name, *[r.get(c, "") for c in cols]])
+    (out / "evaluation.json").write_text(json.dumps(rows, indent=2))
+    return rows
+
+
+__all__ = [
+    "decision_cost",
+    "episodes",
+    "evaluate",
+    "evaluate_learned",
+    "evaluate_table",
+    "format_table",
+    "learned_episodes",
+    "oracle_gap",
+    "run_episode",
+    "summarize",
+    "trajectory",
+]

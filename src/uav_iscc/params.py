@@ -66,6 +66,15 @@ class EnvParams:
         16, "-", "ours", static=True, doc="fixed-point iterations of radar power control"
     )
     max_mus_per_uav: int = _f(0, "-", "ours", static=True, doc="per-UAV cap, 0 = no cap")
+    obs_relative: bool = _f(
+        False, "-", "ours", static=True, doc="observations add offsets to UAVs, MUs, target"
+    )
+    obs_load: bool = _f(
+        False, "-", "ours", static=True, doc="MU observations add each UAV's last-slot load"
+    )
+    reward: str = _f(
+        "paper", "-", "ours", static=True, doc="'paper' (eqs. (40)-(48)) or 'tuned' rewards"
+    )
 
     # ---- geometry and time ----
     area_side_m: float = _f(1000.0, "m", "paper", doc="side X = D of the square area")
@@ -135,6 +144,10 @@ class EnvParams:
     k1: float = _f(0.3, "-", "paper", doc="UAV reward energy factor")
     k2: float = _f(0.7, "-", "paper", doc="UAV reward distance factor")
     d_th_m: float = _f(350.0, "m", "paper", doc="UAV-MU distance threshold")
+    penalty_latency_j: float = _f(1.0, "J", "ours", doc="tuned reward: cost of a late task")
+    penalty_radar_j: float = _f(1.0, "J", "ours", doc="tuned reward: cost of R_rad = 0")
+    penalty_boundary_j: float = _f(1.0, "J", "ours", doc="tuned reward: per v_max overshoot")
+    penalty_collision_j: float = _f(1.0, "J", "ours", doc="tuned reward: per (P_C - 1)")
 
     def __post_init__(self) -> None:
         # Only validate concrete Python values: inside jit the leaves are tracers and
@@ -219,6 +232,10 @@ _NONNEG = [
     "gm_mean_speed_mps",
     "gm_speed_std_mps",
     "gm_dir_std_rad",
+    "penalty_latency_j",
+    "penalty_radar_j",
+    "penalty_boundary_j",
+    "penalty_collision_j",
 ]
 _UNIT = ["gm_mu_speed", "gm_mu_dir", "compress_ratio_min", "compress_ratio_max", "radar_duty"]
 _RANGES = (
@@ -252,6 +269,8 @@ def validate(p: EnvParams) -> None:
         raise _bad("mu_layout", p.mu_layout, "'uniform' or 'clustered'")
     if p.uav_start not in ("random", "fixed"):
         raise _bad("uav_start", p.uav_start, "'random' or 'fixed'")
+    if p.reward not in ("paper", "tuned"):
+        raise _bad("reward", p.reward, "'paper' or 'tuned'")
     for name in _POSITIVE:
         v = getattr(p, name)
         if not (math.isfinite(v) and v > 0):

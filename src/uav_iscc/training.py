@@ -1,25 +1,32 @@
 """Training runs on disk: run directories, CSV + TensorBoard logs, atomic checkpoints, resume.
 
 A run directory holds:
-    config.json       full environment and trainer configuration, versions, git sha
-    metrics.csv       one row per update (appended on resume)
-    tb/               TensorBoard event files
-    checkpoint.msgpack  latest RunnerState (flax msgpack, no pickle), written atomically
+    config.json         full environment and trainer configuration, preset, versions, git sha
+    metrics.csv         one row per update (appended on resume)
+    tb/                 TensorBoard event files
+    checkpoint.msgpack  latest runner state (flax msgpack, no pickle) behind a header with
+                        its SHA-256, length and array shapes; written atomically, refused
+                        on load if it is truncated, corrupted or not what config.json builds
 The update is jitted once; the host loop logs and checkpoints between updates, so a run
-resumed from its checkpoint replays the same key stream and ends with the same parameters
-as an uninterrupted run.
+resumed from its checkpoint replays the same key stream and ends with the same weights
+as an uninterrupted run. SIGINT and SIGTERM write a checkpoint of the last finished
+update before the process exits.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import functools
+import hashlib
 import json
 import os
 import platform
+import signal
 import subprocess
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +38,8 @@ from uav_iscc.algos import registry
 from uav_iscc.params import EnvParams
 
 CHECKPOINT = "checkpoint.msgpack"
+CONFIG = "config.json"
+MAGIC = b"UAVISCC-CKPT-1\n"
 
 
 def git_sha() -> str:
@@ -68,54 +77,86 @@ def env_params_dict(p: EnvParams) -> dict[str, Any]:
 
 
 def write_config(
-    run_dir: Path, cfg: registry.Config, params: EnvParams, seed: int, scenario: str
+    run_dir: Path,
+    cfg: registry.Config,
+    params: EnvParams,
+    seed: int,
+    scenario: str,
+    preset: str = "paper",
 ) -> None:
     doc = {
         "scenario": scenario,
         "seed": seed,
+        "preset": preset,
         "train": dataclasses.asdict(cfg),
         "env": env_params_dict(params),
         "versions": versions(),
         "git_sha": git_sha(),
     }
-    atomic_write(run_dir / "config.json", json.dumps(doc, indent=2).encode())
+    atomic_write(run_dir / CONFIG, json.dumps(doc, indent=2).encode())
+
+
+def _config_doc(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / CONFIG
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a run directory (no {CONFIG})")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is not valid JSON: {e}") from None
 
 
 def read_config(run_dir: Path) -> tuple[registry.Config, EnvParams, int, str]:
     """(trainer config, env params, seed, scenario) of a run; the config class is the one
     of `train.algo` (a MAPPO variant or MADDPG), JSON lists restored to tuples."""
-    doc = json.loads((Path(run_dir) / "config.json").read_text())
-    train = doc["train"]
-    cls = registry.config_class(train.get("algo", "atb-mappo"))
-    for f in dataclasses.fields(cls):
-        if isinstance(f.default, tuple) and f.name in train:
-            train[f.name] = tuple(train[f.name])
-    return cls(**train), EnvParams(**doc["env"]), doc["seed"], doc["scenario"]
+    doc = _config_doc(run_dir)
+    try:
+        train = dict(doc["train"])
+        cls = registry.config_class(train.get("algo", "atb-mappo"))
+        for f in dataclasses.fields(cls):
+            if isinstance(f.default, tuple) and f.name in train:
+                train[f.name] = tuple(train[f.name])
+        return cls(**train), EnvParams(**doc["env"]), doc["seed"], doc["scenario"]
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"{Path(run_dir) / CONFIG} does not describe a run: {e}") from None
+
+
+def read_preset(run_dir: Path) -> str:
+    """The preset a run was started with ("paper" for runs from before presets)."""
+    return _config_doc(run_dir).get("preset", "paper")
 
 
 @functools.lru_cache(maxsize=16)
-def jitted_trainer(cfg: registry.Config) -> tuple[Any, Any]:
-    """(init(key, params), update(runner, params)), jitted once per config.
-
-    The EnvParams are an argument, so runs that differ only in non-static params (R_min,
-    omega, ...) reuse one compilation.
-    """
-    init = jax.jit(lambda k, p: registry.make_trainer(cfg, p).init(k))
-    update = jax.jit(lambda r, p: registry.make_trainer(cfg, p).update(r))
+def _jitted(key: registry.Config) -> tuple[Any, Any]:
+    init = jax.jit(lambda k, p, h: registry.make_trainer(key, p).init(k, h))
+    update = jax.jit(lambda r, p: registry.make_trainer(key, p).update(r))
     return init, update
 
 
-def load_run(run_dir: Path) -> tuple[registry.Config, EnvParams, Any, int, str]:
-    """(cfg, params, runner, seed, scenario) of a run directory's latest checkpoint.
+def jitted_trainer(cfg: registry.Config) -> tuple[Any, Any]:
+    """(init(key, params), update(runner, params)), compiled once per (algorithm, shapes).
 
-    The checkpoint template comes from `jax.eval_shape` of the trainer's init, so no
-    initialisation is computed.
+    The EnvParams are an argument and the numeric hyperparameters (`cfg.hyper()`) live in
+    the runner state, so runs that differ only in non-static params (R_min, omega, ...), in
+    learning rates, coefficients or `total_steps` share one compilation
+    (`cfg.compile_key()`).
     """
-    cfg, params, seed, scenario = read_config(run_dir)
-    template = jax.eval_shape(
-        lambda k: registry.make_trainer(cfg, params).init(k), jax.random.PRNGKey(0)
+    init, update = _jitted(cfg.compile_key())
+    hyper = cfg.hyper()
+    return (lambda k, p: init(k, p, hyper)), update
+
+
+def runner_template(cfg: registry.Config, params: EnvParams) -> Any:
+    """The runner state's structure, shapes and dtypes (`jax.eval_shape`, nothing computed)."""
+    return jax.eval_shape(
+        lambda k: registry.make_trainer(cfg, params).init(k, cfg.hyper()), jax.random.PRNGKey(0)
     )
-    runner = load_checkpoint(run_dir, template)
+
+
+def load_run(run_dir: Path) -> tuple[registry.Config, EnvParams, Any, int, str]:
+    """(cfg, params, runner, seed, scenario) of a run directory's latest checkpoint."""
+    cfg, params, seed, scenario = read_config(run_dir)
+    runner = load_checkpoint(run_dir, runner_template(cfg, params))
     return cfg, params, jax.tree_util.tree_map(jax.numpy.asarray, runner), seed, scenario
 
 
@@ -129,13 +170,78 @@ def atomic_write(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+def _shapes(tree: Any) -> list[list[Any]]:
+    leaves, _ = jax.tree_util.tree_flatten_with_path(tree)
+    return [[jax.tree_util.keystr(p), list(np.shape(x)), str(np.asarray(x).dtype)]
+            for p, x in leaves]  # fmt: skip
+
+
+def _template_shapes(template: Any) -> list[list[Any]]:
+    leaves, _ = jax.tree_util.tree_flatten_with_path(template)
+    return [[jax.tree_util.keystr(p), list(x.shape), str(x.dtype)] for p, x in leaves]
+
+
 def save_checkpoint(run_dir: Path, runner: Any) -> None:
-    atomic_write(Path(run_dir) / CHECKPOINT, serialization.to_bytes(jax.device_get(runner)))
+    """The runner state behind a header: MAGIC, then one JSON line with the payload's
+    SHA-256 and length, the update count and every array's path, shape and dtype."""
+    host = jax.device_get(runner)
+    payload = serialization.to_bytes(host)
+    header = {
+        "sha256": hashlib.sha256(payload).hexdigest(),
+        "bytes": len(payload),
+        "update": int(np.asarray(host.update)),
+        "shapes": _shapes(host),
+    }
+    line = json.dumps(header, separators=(",", ":")).encode() + b"\n"
+    atomic_write(Path(run_dir) / CHECKPOINT, MAGIC + line + payload)
+
+
+def _read_checkpoint(run_dir: Path) -> tuple[dict[str, Any], bytes]:
+    path = Path(run_dir) / CHECKPOINT
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} has no checkpoint ({CHECKPOINT}); train it first")
+    data = path.read_bytes()
+    if not data.startswith(MAGIC):
+        raise ValueError(f"{path} is not a uav-iscc checkpoint (bad header)")
+    end = data.find(b"\n", len(MAGIC))
+    try:
+        header = json.loads(data[len(MAGIC) : end])
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise ValueError(f"{path} is corrupted (unreadable header)") from None
+    payload = data[end + 1 :]
+    if len(payload) != header.get("bytes") or hashlib.sha256(payload).hexdigest() != header.get(
+        "sha256"
+    ):
+        raise ValueError(
+            f"{path} is truncated or corrupted: {len(payload)} bytes, header says "
+            f"{header.get('bytes')} with another SHA-256"
+        )
+    return header, payload
+
+
+def check_checkpoint(run_dir: Path) -> int:
+    """Verify a run's checkpoint (header, digest, length) without loading it; returns its
+    update count."""
+    header, _ = _read_checkpoint(run_dir)
+    return int(header["update"])
 
 
 def load_checkpoint(run_dir: Path, template: Any) -> Any:
-    data = (Path(run_dir) / CHECKPOINT).read_bytes()
-    return serialization.from_bytes(template, data)
+    """The checkpoint's runner state, checked against its digest and length and against
+    the shapes of `template` (`runner_template` of the run's config.json); ValueError
+    naming the file otherwise."""
+    header, payload = _read_checkpoint(run_dir)
+    want = _template_shapes(template)
+    if header["shapes"] != want:
+        bad = next((h, w) for h, w in zip(header["shapes"], want, strict=False) if h != w)
+        raise ValueError(
+            f"{Path(run_dir) / CHECKPOINT} does not match its config: saved {bad[0]}, "
+            f"the config builds {bad[1]}"
+            if len(header["shapes"]) == len(want)
+            else f"{Path(run_dir) / CHECKPOINT} does not match its config: "
+            f"{len(header['shapes'])} arrays saved, the config builds {len(want)}"
+        )
+    return serialization.from_bytes(template, payload)
 
 
 class Logger:
@@ -160,7 +266,7 @@ class Logger:
         with open(self.path, "a", newline="") as fh:
             csv.writer(fh).writerow([row.get(k, "") for k in self.fields])
         for k, v in row.items():
-            if "/" in k:
+            if "/" in k and np.isfinite(v):
                 self.tb.add_scalar(k, v, step)
 
     def close(self) -> None:
@@ -182,6 +288,55 @@ def truncate_csv(path: Path, max_update: int) -> None:
         csv.writer(fh).writerows([head, *body])
 
 
+class TrainingInterruptedError(Exception):
+    """SIGINT or SIGTERM during training; a checkpoint of the last update was written."""
+
+    def __init__(self, signum: int, message: str = "") -> None:
+        super().__init__(message or f"signal {signum}")
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _signals_raise() -> Iterator[None]:
+    """SIGINT and SIGTERM raise `TrainingInterruptedError` in the main thread (between
+    updates, since a running XLA call is not interrupted) instead of killing the process."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise TrainingInterruptedError(signum)
+
+    old = {}
+    try:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            old[s] = signal.signal(s, handler)
+    except ValueError:  # not the main thread (e.g. a worker thread): leave them alone
+        old = {}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+# Progress-bar fields: (label, metric, format); the ones a trainer does not log are skipped.
+PROGRESS = (
+    ("mu", "charts/reward_mu", ".3f"),
+    ("uav", "charts/reward_uav", ".3f"),
+    ("obj", "env/objective", ".2f"),
+    ("late", "env/latency_violation", ".1%"),
+    ("kl", "diagnostics/approx_kl_mu", ".3f"),
+    ("ev_mu", "diagnostics/explained_variance_mu", ".2f"),
+    ("ev_uav", "diagnostics/explained_variance_uav", ".2f"),
+)
+
+
+def progress_fields(metrics: dict[str, float], sps: float) -> dict[str, str]:
+    """The progress bar's postfix: steps/s, both rewards, objective, lateness, KL and the
+    critics' explained variance."""
+    out = {"SPS": f"{sps:,.0f}"}
+    out.update({k: format(metrics[m], f) for k, m, f in PROGRESS if m in metrics})
+    return out
+
+
 def train_run(
     cfg: registry.Config,
     params: EnvParams,
@@ -191,24 +346,33 @@ def train_run(
     resume: bool = False,
     checkpoint_every: int = 10,
     progress: bool = True,
+    preset: str = "paper",
 ) -> Any:
-    """Train (or resume) into run_dir; Ctrl-C writes a checkpoint before exiting.
+    """Train (or resume) into run_dir. SIGINT / SIGTERM write a checkpoint of the last
+    finished update and raise `TrainingInterruptedError`; `--resume` then continues
+    bit-exactly.
 
     `cfg` is any registered trainer config (`registry.ALGOS`); the returned runner state
-    has `.params` and `.update`.
+    has `.weights` and `.update`.
     """
     from tqdm import tqdm
 
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every = {checkpoint_every}; allowed: an integer >= 1")
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     init, update = jitted_trainer(cfg)
     if resume:
-        template = jax.eval_shape(init, jax.random.PRNGKey(seed), params)
-        runner = jax.tree_util.tree_map(jax.numpy.asarray, load_checkpoint(run_dir, template))
+        runner = jax.tree_util.tree_map(
+            jax.numpy.asarray, load_checkpoint(run_dir, runner_template(cfg, params))
+        )
+        # The numbers come from `cfg` (an extended run may change e.g. total_steps, on
+        # which a schedule depends); from the CLI it is the run's own config.json.
+        runner = runner._replace(hyper=cfg.hyper())
         truncate_csv(run_dir / "metrics.csv", int(runner.update))
     else:
+        write_config(run_dir, cfg, params, seed, scenario, preset)
         runner = init(jax.random.PRNGKey(seed), params)
-        write_config(run_dir, cfg, params, seed, scenario)
     logger = Logger(run_dir, resume)
     start = int(runner.update)
     steps_per_update = cfg.num_envs * cfg.rollout_steps
@@ -217,32 +381,31 @@ def train_run(
     )
     t_last = time.perf_counter()
     try:
-        for _ in range(start, cfg.num_updates):
-            runner, metrics = update(runner, params)
-            metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-            now = time.perf_counter()
-            sps = steps_per_update / max(now - t_last, 1e-9)
-            t_last = now
-            u = int(runner.update)
-            row = {"update": u, "env_steps": u * steps_per_update, "charts/SPS": sps, **metrics}
-            logger.log(u * steps_per_update, row)
-            bar.set_postfix(
-                SPS=f"{sps:,.0f}",
-                mu=f"{metrics['charts/reward_mu']:.3f}",
-                uav=f"{metrics['charts/reward_uav']:.3f}",
-            )
-            bar.update(1)
-            if u % checkpoint_every == 0 or u == cfg.num_updates:
-                save_checkpoint(run_dir, runner)
-    except KeyboardInterrupt:
+        with _signals_raise():
+            for _ in range(start, cfg.num_updates):
+                nxt, metrics = update(runner, params)
+                metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                now = time.perf_counter()
+                sps = steps_per_update / max(now - t_last, 1e-9)
+                t_last = now
+                u = int(nxt.update)
+                row = {"update": u, "env_steps": u * steps_per_update, "charts/SPS": sps}
+                logger.log(u * steps_per_update, {**row, **metrics})
+                if u % checkpoint_every == 0 or u == cfg.num_updates:
+                    save_checkpoint(run_dir, nxt)
+                # Only now is update u done: an interrupt before this line resumes from u - 1
+                # (the rows logged after the checkpoint are dropped on resume).
+                runner = nxt
+                bar.set_postfix(progress_fields(metrics, sps))
+                bar.update(1)
+    except TrainingInterruptedError as e:
         save_checkpoint(run_dir, runner)
+        raise TrainingInterruptedError(
+            e.signum,
+            f"interrupted (signal {e.signum}): checkpoint at update {int(runner.update)} in "
+            f"{run_dir}; continue with: uav-iscc train --resume {run_dir}",
+        ) from None
+    finally:
         bar.close()
         logger.close()
-        print(
-            f"\ninterrupted: checkpoint at update {int(runner.update)} in {run_dir}; "
-            f"continue with: uav-iscc train --resume {run_dir}"
-        )
-        raise
-    bar.close()
-    logger.close()
     return runner

@@ -1,10 +1,16 @@
-"""Actor and critic networks (flax.linen). Shapes: agents on the second-to-last axis."""
+"""Actor and critic networks (flax.linen). Shapes: agents on the second-to-last axis.
+
+MAPPO: `Actor` (an MLP on the flat observation, Table III), `PairwiseMUActor` and
+`SlotUAVActor` (this project's structured actors, the `tuned` preset), `MLPCritic` and
+`AttentionCritic` (Sec. III-C). MADDPG: `DeterministicActor` and `QCritic`.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -103,3 +109,124 @@ class AttentionCritic(nn.Module):
             num_heads=self.heads, qkv_features=self.features, out_features=self.features
         )(z_own, z_all, z_all, mask=mask[None])
         return MLP(self.hidden, 1)(jnp.concatenate([z_own, attn], axis=-1))[..., 0]
+
+
+class PairwiseMUActor(nn.Module):
+    """The MU policy with an association head shared over UAVs (docs/learning.md).
+
+    own [.., K, D] and pair [.., K, M, F] (`env.mu_parts`): h_k = MLP(own_k); the score of
+    UAV m is a shared MLP of [h_k, pair_km], and "local" has its own linear score, so the
+    head is equivariant to UAV indices and can express "nearest, least loaded". The
+    (rho, eta) Beta parameters are given for every choice c in 0..M ([.., K, M+1, 2]),
+    from h_k and the chosen UAV's pair embedding; the policy uses the sampled choice's.
+    """
+
+    hidden: Sequence[int]
+    dist: str = "beta"  # or "gaussian": mean and a state-independent log-std
+    log_std_init: float = -0.5
+
+    @nn.compact
+    def __call__(self, own: Array, pair: Array) -> dict[str, Array]:
+        init = nn.initializers.orthogonal(jnp.sqrt(2.0))
+        H = self.hidden[-1]
+        h = MLP(self.hidden[:-1], H, out_scale=jnp.sqrt(2.0), name="own")(own)
+        h = nn.relu(h)
+        e = nn.Dense(H, kernel_init=init, name="pair_in")(pair) + h[..., None, :]
+        e = nn.relu(nn.Dense(H, kernel_init=init, name="pair_hidden")(nn.relu(e)))
+        score = nn.Dense(1, kernel_init=nn.initializers.orthogonal(0.01), name="score")(e)
+        local = nn.Dense(1, kernel_init=nn.initializers.orthogonal(0.01), name="local")(h)
+        logits = jnp.concatenate([local, score[..., 0]], axis=-1)  # [.., K, M+1]
+        choice = jnp.concatenate([h[..., None, :], e], axis=-2)  # [.., K, M+1, H]
+        c = nn.Dense(4, kernel_init=nn.initializers.orthogonal(0.01), name="cont")(choice)
+        return {"logits": logits, **_heads(self, c[..., :2], c[..., 2:])}
+
+
+class SlotUAVActor(nn.Module):
+    """The UAV policy over its MU slots (docs/learning.md).
+
+    own [.., M, D], slots [.., M, K, F] and served [.., M, K] (`env.uav_parts`): every
+    slot is embedded by a shared MLP, the served ones are averaged (a deep set over the
+    UAV's MUs), and a trunk on [MLP(own), mean] gives the motion's Beta parameters. The CPU
+    share of MU k comes from a shared head on [trunk, slot_k]: one Beta per MU, the same
+    function for every MU. Output as `Actor`'s: raw_alpha, raw_beta [.., M, 2 + K].
+    """
+
+    hidden: Sequence[int]
+    dist: str = "beta"  # or "gaussian": mean and a state-independent log-std
+    log_std_init: float = -0.5
+
+    @nn.compact
+    def __call__(self, own: Array, slots: Array, served: Array) -> dict[str, Array]:
+        init = nn.initializers.orthogonal(jnp.sqrt(2.0))
+        H = self.hidden[-1]
+        phi = nn.relu(MLP(self.hidden[:-1], H, out_scale=jnp.sqrt(2.0), name="slot")(slots))
+        n = jnp.sum(served, axis=-1, keepdims=True)
+        pooled = jnp.sum(served[..., None] * phi, axis=-2) / jnp.maximum(n, 1.0)
+        g = nn.relu(MLP(self.hidden[:-1], H, out_scale=jnp.sqrt(2.0), name="own")(own))
+        trunk = nn.relu(nn.Dense(H, kernel_init=init, name="trunk")(
+            jnp.concatenate([g, pooled, n / served.shape[-1]], axis=-1)
+        ))  # fmt: skip
+        small = nn.initializers.orthogonal(0.01)
+        motion = nn.Dense(4, kernel_init=small, name="motion")(trunk)  # [.., M, 4]
+        z = nn.relu(nn.Dense(H, kernel_init=init, name="cpu_hidden")(phi + trunk[..., None, :]))
+        cpu = nn.Dense(2, kernel_init=small, name="cpu")(z)  # [.., M, K, 2]
+        first = jnp.concatenate([motion[..., :2], cpu[..., 0]], axis=-1)
+        second = jnp.concatenate([motion[..., 2:], cpu[..., 1]], axis=-1)
+        return {"logits": jnp.zeros((*own.shape[:-1], 0)), **_heads(self, first, second)}
+
+
+def _heads(module: nn.Module, first: Array, second: Array) -> dict[str, Array]:
+    """Continuous head parameters from two equal-shaped outputs: Beta (raw alpha, raw beta),
+    or Gaussian (mean from the first, a learned state-independent log-std)."""
+    if module.dist == "beta":
+        return {"raw_alpha": first, "raw_beta": second}
+    n = first.shape[-1]
+    log_std = module.param("log_std", nn.initializers.constant(module.log_std_init), (n,))
+    return {"mean": first, "log_std": jnp.broadcast_to(log_std, first.shape)}
+
+
+class DeterministicActor(nn.Module):
+    """MADDPG's mu_theta(o): `n_discrete` association logits and `n_continuous` sigmoid
+    outputs in [0, 1]."""
+
+    hidden: Sequence[int]
+    n_discrete: int
+    n_continuous: int
+
+    @nn.compact
+    def __call__(self, obs: Array) -> dict[str, Array]:
+        y = MLP(self.hidden, self.n_discrete + self.n_continuous, out_scale=0.01)(obs)
+        return {"logits": y[..., : self.n_discrete], "x": jax.nn.sigmoid(y[..., self.n_discrete :])}
+
+
+class QCritic(nn.Module):
+    """MADDPG's centralised Q_i(x, a_1..a_n, o_i) for each agent i of one type (Lowe et al.,
+    eq. 5).
+
+    `state` [.., S] holds every observation (and the other type's actions, if any),
+    `actions` [.., n, A] the joint action of this type, `own_obs` [.., n, D] each agent's
+    observation (with its index), so the shared network returns one Q per agent. The first
+    layer is split, W_s s + sum_j W_j a_j + W_o o_i, the same map as one dense layer on the
+    concatenation. `replace` [.., n, A] evaluates every Q_i at the joint action with only
+    a_i replaced by replace_i, others' kept (the MADDPG actor gradient): by linearity that
+    adds W_i (replace_i - a_i) to agent i's first layer, one pass for all n agents.
+    """
+
+    hidden: Sequence[int]
+
+    @nn.compact
+    def __call__(
+        self, state: Array, actions: Array, own_obs: Array, replace: Array | None = None
+    ) -> Array:
+        n, A = actions.shape[-2:]
+        H = self.hidden[0]
+        init = nn.initializers.orthogonal(jnp.sqrt(2.0))
+        w_a = self.param(
+            "actions", lambda k: init(k, (n * A, H)).reshape(n, A, H) / jnp.sqrt(1.0 * n)
+        )
+        h = nn.Dense(H, kernel_init=init, name="state")(state)
+        h = h + jnp.einsum("...ja,jah->...h", actions, w_a)
+        h = h[..., None, :] + nn.Dense(H, use_bias=False, kernel_init=init, name="own")(own_obs)
+        if replace is not None:
+            h = h + jnp.einsum("...ia,iah->...ih", replace - actions, w_a)
+        return MLP(tuple(self.hidden[1:]), 1)(nn.relu(h))[..., 0]

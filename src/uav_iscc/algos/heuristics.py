@@ -21,15 +21,11 @@ import jax.numpy as jnp
 from jax import Array
 
 from uav_iscc import env
+from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import channel, comm, compute, energy, kinematics, radar
 from uav_iscc.physics.compute import Task
 from uav_iscc.physics.linalg import abs2, inverse_quadratic_form, outer, scale
-
-
-class Policy(NamedTuple):
-    mu: Callable[[Array, env.EnvState, EnvParams], env.MUAction]
-    uav: Callable[[Array, env.EnvState, env.MUAction, EnvParams], env.UAVAction]
 
 
 def nearest_uav(state: env.EnvState) -> Array:

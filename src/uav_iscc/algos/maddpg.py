@@ -17,8 +17,9 @@ Multi-agent DDPG with decentralised deterministic actors and centralised Q-criti
   association drawn by Gumbel-max; the actor's gradient through the critic uses the
   straight-through Gumbel-softmax (Jang et al. 2017) with temperature `gumbel_tau`.
 
-`make_trainer(cfg, params)` returns the same `mappo.Trainer(config, params, nets, init,
+`make_trainer(cfg, params)` returns the same `common.Trainer(config, params, nets, init,
 update)` as MAPPO, so `training.train_run` (checkpoints, exact resume, logs) runs either.
+The losses (`losses`) and the replay buffer (`Buffer`) are module-level functions.
 One `update` plays `rollout_steps` slots of all `num_envs` environments, one gradient step
 (critics, actors, targets) after every `train_every` of them, all inside one jitted
 `lax.scan`. Only static `EnvParams` fields are read at the Python level, so
@@ -28,30 +29,34 @@ One `update` plays `rollout_steps` slots of all `num_envs` environments, one gra
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import math
 from typing import Any, NamedTuple
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
 from jax import Array
 
 from uav_iscc import env
-from uav_iscc.agents.networks import MLP
-from uav_iscc.algos.heuristics import Policy
-from uav_iscc.algos.mappo import (
-    LOGGED_INFO,
-    Nets,
-    Trainer,
-    init_envs,
-    mu_action,
-    served_mask,
-    uav_action,
-)
+from uav_iscc.agents.networks import DeterministicActor, QCritic
+from uav_iscc.algos.common import EpisodeStats, Nets, Trainer, init_envs, slot_log
+from uav_iscc.algos.mappo import mu_action, uav_action
+from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 
 ALGOS = ("maddpg",)
+# Fields that only enter as numbers (traced in `RunnerState.hyper`, not compiled in).
+HYPER = (
+    "gamma",
+    "tau",
+    "actor_lr",
+    "critic_lr",
+    "noise_std",
+    "noise_std_final",
+    "gumbel_tau",
+    "logit_reg",
+    "max_grad_norm",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,10 +82,15 @@ class MADDPGConfig:
     logit_reg: float = 1e-3  # weight of mean(logits^2) in the MU actor loss (Lowe et al.)
     hidden: tuple[int, ...] = (64, 128)  # Table III
     max_grad_norm: float = 10.0
+    uav_motion: str = "acceleration"  # what the UAV actor commands (as `MAPPOConfig`)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"MADDPGConfig.algo = {self.algo!r}; allowed: {', '.join(ALGOS)}")
+        if self.uav_motion not in ("acceleration", "velocity"):
+            raise ValueError(
+                f"MADDPGConfig.uav_motion = {self.uav_motion!r}; allowed: acceleration, velocity"
+            )
         for name in (
             "num_envs",
             "rollout_steps",
@@ -106,16 +116,19 @@ class MADDPGConfig:
                 f"MADDPGConfig.buffer_size = {self.buffer_size}; allowed: >= num_envs = "
                 f"{self.num_envs}"
             )
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"MADDPGConfig.gamma = {self.gamma}; allowed: [0, 1]")
-        if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"MADDPGConfig.tau = {self.tau}; allowed: (0, 1]")
+        finite = lambda v: isinstance(v, int | float) and math.isfinite(v)  # noqa: E731
+        if not (finite(self.gamma) and 0.0 <= self.gamma <= 1.0):
+            raise ValueError(f"MADDPGConfig.gamma = {self.gamma!r}; allowed: [0, 1]")
+        if not (finite(self.tau) and 0.0 < self.tau <= 1.0):
+            raise ValueError(f"MADDPGConfig.tau = {self.tau!r}; allowed: (0, 1]")
         for name in ("noise_std", "noise_std_final", "logit_reg"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"MADDPGConfig.{name} = {getattr(self, name)}; allowed: >= 0")
+            v = getattr(self, name)
+            if not (finite(v) and v >= 0):
+                raise ValueError(f"MADDPGConfig.{name} = {v!r}; allowed: a finite value >= 0")
         for name in ("actor_lr", "critic_lr", "max_grad_norm", "gumbel_tau"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"MADDPGConfig.{name} = {getattr(self, name)}; allowed: > 0")
+            v = getattr(self, name)
+            if not (finite(v) and v > 0):
+                raise ValueError(f"MADDPGConfig.{name} = {v!r}; allowed: a finite value > 0")
         if not self.hidden or any(not isinstance(h, int) or h < 1 for h in self.hidden):
             raise ValueError(
                 f"MADDPGConfig.hidden = {self.hidden!r}; allowed: a non-empty tuple of ints >= 1"
@@ -135,53 +148,28 @@ class MADDPGConfig:
         """Continuous actions are clipped to [0, 1] like Pure-MAPPO's (`mappo._unit`)."""
         return "gaussian"
 
+    def hyper(self) -> dict[str, Array]:
+        """The traced hyperparameters of a runner state (the warmup and noise-decay lengths
+        in env steps among them)."""
+        h = {k: jnp.float32(getattr(self, k)) for k in HYPER}
+        h["explore_after"] = jnp.float32(self.warmup_steps)  # uniform actions before
+        h["warmup_steps"] = jnp.float32(max(self.warmup_steps, self.batch_size))  # no learning
+        h["noise_decay_steps"] = jnp.float32(self.noise_decay_steps or self.total_steps)
+        return h
+
+    def compile_key(self) -> MADDPGConfig:
+        """This config with every traced or host-only field at its default."""
+        d = {f.name: f.default for f in dataclasses.fields(self) if f.name in HYPER}
+        return dataclasses.replace(
+            self,
+            total_steps=MADDPGConfig.total_steps,
+            warmup_steps=MADDPGConfig.warmup_steps,
+            noise_decay_steps=MADDPGConfig.noise_decay_steps,
+            **d,
+        )
+
 
 # ----------------------------------------------------------------------------- networks
-
-
-class DeterministicActor(nn.Module):
-    """mu_theta(o): `n_discrete` association logits and `n_continuous` sigmoid outputs in [0, 1]."""
-
-    hidden: Sequence[int]
-    n_discrete: int
-    n_continuous: int
-
-    @nn.compact
-    def __call__(self, obs: Array) -> dict[str, Array]:
-        y = MLP(self.hidden, self.n_discrete + self.n_continuous, out_scale=0.01)(obs)
-        return {"logits": y[..., : self.n_discrete], "x": jax.nn.sigmoid(y[..., self.n_discrete :])}
-
-
-class QCritic(nn.Module):
-    """Centralised Q_i(x, a_1..a_n, o_i) for each agent i of one type (Lowe et al., eq. 5).
-
-    `state` [.., S] holds every observation (and the other type's actions, if any),
-    `actions` [.., n, A] the joint action of this type, `own_obs` [.., n, D] each agent's
-    observation (with its index), so the shared network returns one Q per agent. The first
-    layer is split, W_s s + sum_j W_j a_j + W_o o_i, the same map as one dense layer on the
-    concatenation. `replace` [.., n, A] evaluates every Q_i at the joint action with only
-    a_i replaced by replace_i, others' kept (the MADDPG actor gradient): by linearity that
-    adds W_i (replace_i - a_i) to agent i's first layer, one pass for all n agents.
-    """
-
-    hidden: Sequence[int]
-
-    @nn.compact
-    def __call__(
-        self, state: Array, actions: Array, own_obs: Array, replace: Array | None = None
-    ) -> Array:
-        n, A = actions.shape[-2:]
-        H = self.hidden[0]
-        init = nn.initializers.orthogonal(jnp.sqrt(2.0))
-        w_a = self.param(
-            "actions", lambda k: init(k, (n * A, H)).reshape(n, A, H) / jnp.sqrt(1.0 * n)
-        )
-        h = nn.Dense(H, kernel_init=init, name="state")(state)
-        h = h + jnp.einsum("...ja,jah->...h", actions, w_a)
-        h = h[..., None, :] + nn.Dense(H, use_bias=False, kernel_init=init, name="own")(own_obs)
-        if replace is not None:
-            h = h + jnp.einsum("...ia,iah->...ih", replace - actions, w_a)
-        return MLP(tuple(self.hidden[1:]), 1)(nn.relu(h))[..., 0]
 
 
 def make_nets(cfg: MADDPGConfig, params: EnvParams) -> Nets:
@@ -226,32 +214,14 @@ def uav_action_vec(y: Array, served: Array) -> Array:
     return jnp.concatenate([y[..., :2], y[..., 2:] * served], axis=-1)
 
 
-def uav_obs_after(uav_own: Array, mu_obs: Array, mu: env.MUAction, params: EnvParams) -> Array:
-    """`env.uav_observation(state, mu)` rebuilt from the UAVs' own part and the MU observations.
-
-    uav_own: [M, 7 + 2(M-1)], the leading (index, position, velocity, target, other UAVs)
-    slots; mu_obs: [K, 8 + 2M] holds each MU's task and position. The per-MU slots of eq.
-    (42) are mask, position, task, rho, eta of the MUs that `mu` pairs with each UAV. This is
-    how the replay buffer stores UAV observations compactly and how the UAV critic's target
-    sees phase 2 of the next slot under the target MU actor's association.
-    """
-    serving, offloads = env.association(mu, params)
-    alpha = env.membership(serving, offloads, params)  # [M, K]
-    per_mu = jnp.concatenate(
-        [
-            mu_obs[:, 6:8],  # position / X
-            mu_obs[:, 1:6],  # task features
-            jnp.clip(mu.rho, 0, 1)[:, None],
-            jnp.clip(mu.eta, 0, 1)[:, None],
-        ],
-        axis=-1,
-    )
-    slots = jnp.concatenate([alpha[..., None], alpha[..., None] * per_mu[None]], axis=-1)
-    return jnp.concatenate([uav_own, slots.reshape(params.num_uavs, -1)], axis=-1)
-
-
-def _own_size(params: EnvParams) -> int:
-    return env.UAV_OBS_BASE + 2 * (params.num_uavs - 1)
+def uav_obs_after(
+    own: env.UAVOwn, mu_obs: env.MUObservation, mu: env.MUAction, params: EnvParams
+) -> env.UAVObservation:
+    """`env.uav_observation(state, mu)` rebuilt from the UAVs' own parts and the MU
+    observations (`env.mu_slots`): how the replay buffer stores UAV observations compactly,
+    and how the UAV critic's target sees phase 2 of the next slot under the target MU
+    actor's association."""
+    return env.UAVObservation(own, env.mu_slots(own, mu_obs, mu, params))
 
 
 # ----------------------------------------------------------------------------- replay buffer
@@ -260,15 +230,15 @@ def _own_size(params: EnvParams) -> int:
 class Transition(NamedTuple):
     """One slot of one environment, stored compactly (UAV observations are rebuilt)."""
 
-    mu_obs: Array  # [K, Dmu]
-    uav_own: Array  # [M, 7 + 2(M-1)]
+    mu_obs: env.MUObservation  # [K, ...]
+    uav_own: env.UAVOwn  # [M, ...]
     last_mu: env.MUAction  # previous slot's MU action (the lagged UAV observation)
     mu: env.MUAction  # this slot's MU action (assoc int, rho, eta)
     uav: Array  # [M, 2 + K] UAV action in [0, 1] units
     reward_mu: Array  # [K]
     reward_uav: Array  # [M]
-    next_mu_obs: Array  # [K, Dmu] before any auto-reset
-    next_uav_own: Array  # [M, 7 + 2(M-1)]
+    next_mu_obs: env.MUObservation  # [K, ...] of the state the slot ended in (no reset)
+    next_uav_own: env.UAVOwn  # [M, ...]
     done: Array  # [] 1.0 where the slot ended the episode (a time limit)
 
 
@@ -306,122 +276,197 @@ class Buffer(NamedTuple):
         return jax.tree_util.tree_map(lambda d: d[idx], self.data)
 
 
-def soft_update(online: Any, target: Any, tau: float) -> Any:
+def soft_update(online: Any, target: Any, tau: Array | float) -> Any:
     """Polyak averaging of the target networks: phi' <- tau phi + (1 - tau) phi'."""
     return jax.tree_util.tree_map(lambda o, t: tau * o + (1.0 - tau) * t, online, target)
 
 
-# ----------------------------------------------------------------------------- trainer
-
-
-class RunnerState(NamedTuple):
-    params: dict  # online actor_mu, actor_uav, critic_mu, critic_uav
-    target: dict  # target networks, same structure
-    opt_state: Any
-    buffer: Buffer
-    env_state: env.EnvState
-    key: Array
-    update: Array
+# ----------------------------------------------------------------------------- losses
 
 
 def _flat(x: Array) -> Array:
     return x.reshape(*x.shape[:-2], -1)
 
 
-def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
-    """MADDPG as `mappo.Trainer`: `init(key)` and one `update(runner)`.
+def critic_inputs(
+    mu_obs: env.MUObservation,
+    uav_lag: env.UAVObservation,
+    uav_obs: env.UAVObservation,
+    a_mu: Array,
+) -> tuple[Array, Array]:
+    """(MU critic state, UAV critic state) of a batch: every MU observation with the lagged
+    UAV observations, and every observation after phase 2 with the MU actions."""
+    mu = env.flat(mu_obs)
+    s_mu = jnp.concatenate([_flat(mu), _flat(env.flat(uav_lag))], axis=-1)
+    s_uav = jnp.concatenate([_flat(mu), _flat(env.flat(uav_obs)), _flat(a_mu)], axis=-1)
+    return s_mu, s_uav
 
-    update = `rollout_steps` slots of the `num_envs` environments, each slot:
-    the MUs act (Gumbel-max association, noisy (rho, eta)), the UAVs observe and act
-    (noisy acceleration and shares), the slot's N transitions go to the replay buffer;
-    after every `train_every` slots, once the buffer holds `warmup_steps` transitions,
-    one gradient step on a sampled minibatch:
+
+def losses(
+    nets: Nets,
+    cfg: MADDPGConfig,
+    params: EnvParams,
+    w: dict,
+    target: dict,
+    hyper: dict,
+    b: Transition,
+    key: Array,
+) -> tuple[Array, dict]:
+    """Critic and actor losses of both types on a replay minibatch `b` [B, ...]:
 
         y_k = r_k + gamma Q'_k(x_{t+1}, mu'(o_{t+1}))                     (critic targets)
         L(phi) = mean_k (Q_k(x_t, a_t) - y_k)^2
         grad J(theta) = mean_k grad_theta mu(o_k) grad_{a_k} Q_k(x_t, a_1..mu(o_k)..a_n)
 
-    for both types, then the Polyak update of all four target networks.
     The slot ending an episode is a time limit, not a terminal state, so targets always
     bootstrap from the slot's true next observation (kept before the auto-reset).
     """
-    nets = make_nets(cfg, params)
-    N, K, M = cfg.num_envs, params.num_mus, params.num_uavs
-    own = _own_size(params)
-    tx = optax.multi_transform(
-        {
-            "actor": optax.chain(
-                optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.actor_lr)
-            ),
-            "critic": optax.chain(
-                optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.critic_lr)
-            ),
-        },
+    M = params.num_uavs
+    v_after = jax.vmap(uav_obs_after, in_axes=(0, 0, 0, None))
+    uav_lag = v_after(b.uav_own, b.mu_obs, b.last_mu, params)
+    uav_obs = v_after(b.uav_own, b.mu_obs, b.mu, params)
+    nxt_lag = v_after(b.next_uav_own, b.next_mu_obs, b.mu, params)
+    served = uav_obs.mus.served
+    a_mu = mu_action_vec(jax.nn.one_hot(b.mu.assoc, M + 1), jnp.stack([b.mu.rho, b.mu.eta], -1))
+    a_uav = uav_action_vec(b.uav, served)
+    mu_in, nxt_mu_in = env.flat(b.mu_obs), env.flat(b.next_mu_obs)
+
+    # Critic targets from the target actors (deterministic: argmax association).
+    t_mu = nets.actor_mu.apply(target["actor_mu"], nxt_mu_in)
+    t_assoc = jnp.argmax(t_mu["logits"], axis=-1)
+    t_mu_act = mu_action(cfg, (t_assoc, t_mu["x"]))
+    nxt_uav_obs = v_after(b.next_uav_own, b.next_mu_obs, t_mu_act, params)
+    nxt_uav_in = env.flat(nxt_uav_obs)
+    t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_in)["x"]
+    t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), t_mu["x"])
+    t_a_uav = uav_action_vec(t_y, nxt_uav_obs.mus.served)
+    ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
+    q_next_mu = nets.critic_mu.apply(target["critic_mu"], ts_mu, t_a_mu, nxt_mu_in)
+    q_next_uav = nets.critic_uav.apply(target["critic_uav"], ts_uav, t_a_uav, nxt_uav_in)
+    y_mu = jax.lax.stop_gradient(b.reward_mu + hyper["gamma"] * q_next_mu)
+    y_uav = jax.lax.stop_gradient(b.reward_uav + hyper["gamma"] * q_next_uav)
+
+    uav_in = env.flat(uav_obs)
+    s_mu, s_uav = critic_inputs(b.mu_obs, uav_lag, uav_obs, a_mu)
+    q_mu = nets.critic_mu.apply(w["critic_mu"], s_mu, a_mu, mu_in)
+    q_uav = nets.critic_uav.apply(w["critic_uav"], s_uav, a_uav, uav_in)
+    l_q_mu = jnp.mean((q_mu - y_mu) ** 2)
+    l_q_uav = jnp.mean((q_uav - y_uav) ** 2)
+
+    # Actors: each agent's own action replaced by its policy's, the others' kept.
+    frozen = jax.lax.stop_gradient({"mu": w["critic_mu"], "uav": w["critic_uav"]})
+    out_mu = nets.actor_mu.apply(w["actor_mu"], mu_in)
+    onehot = gumbel_softmax(key, out_mu["logits"], hyper["gumbel_tau"])
+    pi_mu = mu_action_vec(onehot, out_mu["x"])
+    l_pi_mu = -jnp.mean(nets.critic_mu.apply(frozen["mu"], s_mu, a_mu, mu_in, pi_mu))
+    l_pi_mu = l_pi_mu + hyper["logit_reg"] * jnp.mean(out_mu["logits"] ** 2)
+    pi_uav = uav_action_vec(nets.actor_uav.apply(w["actor_uav"], uav_in)["x"], served)
+    l_pi_uav = -jnp.mean(nets.critic_uav.apply(frozen["uav"], s_uav, a_uav, uav_in, pi_uav))
+    total = l_q_mu + l_q_uav + l_pi_mu + l_pi_uav
+    return total, {
+        "losses/q_mu": l_q_mu,
+        "losses/q_uav": l_q_uav,
+        "losses/actor_mu": l_pi_mu,
+        "losses/actor_uav": l_pi_uav,
+        "charts/q_mean_mu": jnp.mean(q_mu),
+        "charts/q_mean_uav": jnp.mean(q_uav),
+    }
+
+
+LOSS_KEYS = (
+    "losses/q_mu",
+    "losses/q_uav",
+    "losses/actor_mu",
+    "losses/actor_uav",
+    "charts/q_mean_mu",
+    "charts/q_mean_uav",
+)
+
+
+def optimizer(hyper: dict) -> optax.GradientTransformation:
+    """Adam with a global-norm clip, one learning rate for the actors and one for the
+    critics (numbers from the possibly traced `hyper`)."""
+
+    def group(lr: Array) -> optax.GradientTransformation:
+        return optax.chain(optax.clip_by_global_norm(hyper["max_grad_norm"]), optax.adam(lr))
+
+    return optax.multi_transform(
+        {"actor": group(hyper["actor_lr"]), "critic": group(hyper["critic_lr"])},
         {"actor_mu": "actor", "actor_uav": "actor", "critic_mu": "critic", "critic_uav": "critic"},
     )
-    decay = cfg.noise_decay_steps or cfg.total_steps
-    warmup = max(cfg.warmup_steps, cfg.batch_size)
+
+
+# ----------------------------------------------------------------------------- trainer
+
+
+class RunnerState(NamedTuple):
+    weights: dict  # online actor_mu, actor_uav, critic_mu, critic_uav
+    target: dict  # target networks, same structure
+    opt_state: Any
+    buffer: Buffer
+    env_state: env.EnvState
+    stats: EpisodeStats
+    hyper: dict
+    key: Array
+    update: Array
+
+
+def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
+    """MADDPG as `common.Trainer`: `init(key, hyper)` and one `update(runner)`.
+
+    update = `rollout_steps` slots of the `num_envs` environments, each slot:
+    the MUs act (Gumbel-max association, noisy (rho, eta)), the UAVs observe and act
+    (noisy motion and shares), the slot's N transitions go to the replay buffer;
+    after every `train_every` of them, once the buffer holds `warmup_steps` transitions,
+    one gradient step on a sampled minibatch (`losses`), then the Polyak update of all four
+    target networks.
+    """
+    nets = make_nets(cfg, params)
+    N, K, M = cfg.num_envs, params.num_mus, params.num_uavs
     v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
-    v_after = jax.vmap(uav_obs_after, in_axes=(0, 0, 0, None))
+    v_own = jax.vmap(env.uav_own_observation, in_axes=(0, None))
 
-    def critic_inputs(mu_obs, uav_obs_mu, uav_obs, mu_vec):
-        """(MU critic state, UAV critic state) of a batch."""
-        s_mu = jnp.concatenate([_flat(mu_obs), _flat(uav_obs_mu)], axis=-1)
-        s_uav = jnp.concatenate([_flat(mu_obs), _flat(uav_obs), _flat(mu_vec)], axis=-1)
-        return s_mu, s_uav
-
-    def init(key: Array) -> RunnerState:
-        (k_a1, k_a2, k_c1, k_c2, key), env_state, mu0, uav0 = init_envs(key, params, N)
+    def init(key: Array, hyper: dict | None = None) -> RunnerState:
+        hyper = cfg.hyper() if hyper is None else hyper
+        (k_a1, k_a2, k_c1, k_c2, key), env_state, obs0 = init_envs(key, params, N)
+        mu0, uav0 = env.flat(obs0.mu), env.flat(obs0.uav)
         a_mu0 = jnp.zeros((K, M + 3))
         a_uav0 = jnp.zeros((M, 2 + K))
-        s_mu0, s_uav0 = critic_inputs(mu0, uav0, uav0, a_mu0)
-        p = {
+        s_mu0, s_uav0 = critic_inputs(obs0.mu, obs0.uav, obs0.uav, a_mu0)
+        w = {
             "actor_mu": nets.actor_mu.init(k_a1, mu0),
             "actor_uav": nets.actor_uav.init(k_a2, uav0),
             "critic_mu": nets.critic_mu.init(k_c1, s_mu0, a_mu0, mu0),
             "critic_uav": nets.critic_uav.init(k_c2, s_uav0, a_uav0, uav0),
         }
+        idle = env.idle_mu_action(params)  # a reset state's last MU action
         example = Transition(
-            mu0,
-            uav0[:, :own],
-            env.idle_mu_action(params),  # a reset state's last MU action
-            env.idle_mu_action(params),  # a reset state's last MU action
-            a_uav0,
-            jnp.zeros((K,)),
-            jnp.zeros((M,)),
-            mu0,
-            uav0[:, :own],
-            jnp.zeros(()),
-        )
+            obs0.mu, obs0.uav.own, idle, idle, a_uav0, jnp.zeros((K,)), jnp.zeros((M,)),
+            obs0.mu, obs0.uav.own, jnp.zeros(()),
+        )  # fmt: skip
         return RunnerState(
-            p,
-            jax.tree_util.tree_map(jnp.copy, p),
-            tx.init(p),
+            w,
+            jax.tree_util.tree_map(jnp.copy, w),
+            optimizer(hyper).init(w),
             Buffer.init(example, cfg.buffer_size),
             env_state,
+            EpisodeStats.init(N),
+            hyper,
             key,
             jnp.zeros((), jnp.int32),
         )
 
-    def env_step(key: Array, state: env.EnvState, actions: env.Actions):
-        """`env.step` (same keys, same auto-reset) that also returns the pre-reset obs."""
-        k_step, k_reset = jax.random.split(key)
-        obs, nxt, rew, done, info = env.step_env(k_step, state, actions, params)
-        _, state_r = env.reset(k_reset, params)
-        nxt = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state_r, nxt)
-        return obs, nxt, rew, done, info
-
     def rollout_step(carry: tuple, key: Array) -> tuple[tuple, tuple]:
-        p, env_state, buffer, steps = carry
+        w, h, env_state, buffer, stats, steps = carry
         k_gum, k_x, k_y, k_r, k_env = jax.random.split(key, 5)
-        explore = steps >= cfg.warmup_steps
-        frac = jnp.clip(steps / decay, 0.0, 1.0)
-        std = cfg.noise_std + (cfg.noise_std_final - cfg.noise_std) * frac
+        explore = steps >= h["explore_after"]
+        frac = jnp.clip(steps / h["noise_decay_steps"], 0.0, 1.0)
+        std = h["noise_std"] + (h["noise_std_final"] - h["noise_std"]) * frac
         kr = jax.random.split(k_r, 3)
         # Phase 1: MUs observe and act.
         mu_obs = v_mu_obs(env_state, params)
-        out_mu = nets.actor_mu.apply(p["actor_mu"], mu_obs)
+        out_mu = nets.actor_mu.apply(w["actor_mu"], env.flat(mu_obs))
         g = jax.random.gumbel(k_gum, out_mu["logits"].shape)
         assoc = jnp.where(
             explore,
@@ -436,144 +481,91 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         mu_act = mu_action(cfg, (assoc, jnp.clip(x, 0.0, 1.0)))
         # Phase 2: UAVs observe their MUs' rho and eta, then act.
         uav_obs = v_uav_obs(env_state, mu_act, params)
-        y_out = nets.actor_uav.apply(p["actor_uav"], uav_obs)["x"]
+        y_out = nets.actor_uav.apply(w["actor_uav"], env.flat(uav_obs))["x"]
         y = jnp.where(
             explore,
             y_out + std * jax.random.normal(k_y, y_out.shape),
             jax.random.uniform(kr[2], y_out.shape),
         )
         y = jnp.clip(y, 0.0, 1.0)
-        actions = env.Actions(mu_act, uav_action(cfg, y, params))
-        obs, env_next, rew, done, info = jax.vmap(env_step, in_axes=(0, 0, 0))(
-            jax.random.split(k_env, N), env_state, actions
-        )
+        actions = env.Actions(mu_act, uav_action(cfg, y, uav_obs, params))
+        final, env_next, rew, done, info = env.batch_step_states(k_env, env_state, actions, params)
         tr = Transition(
             mu_obs,
-            uav_obs[..., :own],
+            uav_obs.own,
             env_state.last_mu_action,
             mu_act,
             y,
             rew.mu,
             rew.uav,
-            obs.mu,
-            obs.uav[..., :own],
+            v_mu_obs(final, params),
+            v_own(final, params),
             done.astype(jnp.float32),
         )
-        metrics = {k: jnp.mean(info[k].astype(jnp.float32)) for k in LOGGED_INFO}
-        metrics["e_mu"] = jnp.mean(jnp.sum(info["e_mu"], -1))
-        metrics["e_uav"] = jnp.mean(jnp.sum(info["e_uav"], -1))
+        metrics = slot_log(info)
         metrics["reward_mu"] = jnp.mean(rew.mu)
         metrics["reward_uav"] = jnp.mean(rew.uav)
         metrics["noise_std"] = jnp.where(explore, std, 1.0)
-        return (p, env_next, buffer.add(tr), steps + N), metrics
-
-    def losses(p: dict, target: dict, b: Transition, key: Array) -> tuple[Array, dict]:
-        uav_lag = v_after(b.uav_own, b.mu_obs, b.last_mu, params)
-        uav_obs = v_after(b.uav_own, b.mu_obs, b.mu, params)
-        nxt_lag = v_after(b.next_uav_own, b.next_mu_obs, b.mu, params)
-        served = served_mask(uav_obs, params)
-        a_mu = mu_action_vec(jax.nn.one_hot(b.mu.assoc, M + 1), jnp.stack([b.mu.rho, b.mu.eta], -1))
-        a_uav = uav_action_vec(b.uav, served)
-
-        # Critic targets from the target actors (deterministic: argmax association).
-        t_mu = nets.actor_mu.apply(target["actor_mu"], b.next_mu_obs)
-        t_assoc = jnp.argmax(t_mu["logits"], axis=-1)
-        t_mu_act = mu_action(cfg, (t_assoc, t_mu["x"]))
-        nxt_uav_obs = v_after(b.next_uav_own, b.next_mu_obs, t_mu_act, params)
-        t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_obs)["x"]
-        t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), t_mu["x"])
-        t_a_uav = uav_action_vec(t_y, served_mask(nxt_uav_obs, params))
-        ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
-        q_next_mu = nets.critic_mu.apply(target["critic_mu"], ts_mu, t_a_mu, b.next_mu_obs)
-        q_next_uav = nets.critic_uav.apply(target["critic_uav"], ts_uav, t_a_uav, nxt_uav_obs)
-        y_mu = jax.lax.stop_gradient(b.reward_mu + cfg.gamma * q_next_mu)
-        y_uav = jax.lax.stop_gradient(b.reward_uav + cfg.gamma * q_next_uav)
-
-        s_mu, s_uav = critic_inputs(b.mu_obs, uav_lag, uav_obs, a_mu)
-        q_mu = nets.critic_mu.apply(p["critic_mu"], s_mu, a_mu, b.mu_obs)
-        q_uav = nets.critic_uav.apply(p["critic_uav"], s_uav, a_uav, uav_obs)
-        l_q_mu = jnp.mean((q_mu - y_mu) ** 2)
-        l_q_uav = jnp.mean((q_uav - y_uav) ** 2)
-
-        # Actors: each agent's own action replaced by its policy's, the others' kept.
-        frozen = jax.lax.stop_gradient({"mu": p["critic_mu"], "uav": p["critic_uav"]})
-        out_mu = nets.actor_mu.apply(p["actor_mu"], b.mu_obs)
-        onehot = gumbel_softmax(key, out_mu["logits"], cfg.gumbel_tau)
-        pi_mu = mu_action_vec(onehot, out_mu["x"])
-        l_pi_mu = -jnp.mean(nets.critic_mu.apply(frozen["mu"], s_mu, a_mu, b.mu_obs, pi_mu))
-        l_pi_mu = l_pi_mu + cfg.logit_reg * jnp.mean(out_mu["logits"] ** 2)
-        pi_uav = uav_action_vec(nets.actor_uav.apply(p["actor_uav"], uav_obs)["x"], served)
-        l_pi_uav = -jnp.mean(nets.critic_uav.apply(frozen["uav"], s_uav, a_uav, uav_obs, pi_uav))
-        total = l_q_mu + l_q_uav + l_pi_mu + l_pi_uav
-        return total, {
-            "losses/q_mu": l_q_mu,
-            "losses/q_uav": l_q_uav,
-            "losses/actor_mu": l_pi_mu,
-            "losses/actor_uav": l_pi_uav,
-            "charts/q_mean_mu": jnp.mean(q_mu),
-            "charts/q_mean_uav": jnp.mean(q_uav),
-        }
+        stats = stats.add(rew.mu, rew.uav, done)
+        return (w, h, env_next, buffer.add(tr), stats, steps + N), metrics
 
     def grad_step(carry: tuple, batch: Transition, key: Array) -> tuple[tuple, dict]:
-        p, target, opt = carry
-        (_, aux), grads = jax.value_and_grad(losses, has_aux=True)(p, target, batch, key)
-        upd, opt = tx.update(grads, opt, p)
-        p = optax.apply_updates(p, upd)
-        return (p, soft_update(p, target, cfg.tau), opt), aux
+        w, target, opt, h = carry
+        (_, aux), grads = jax.value_and_grad(losses, argnums=3, has_aux=True)(
+            nets, cfg, params, w, target, h, batch, key
+        )
+        upd, opt = optimizer(h).update(grads, opt, w)
+        w = optax.apply_updates(w, upd)
+        return (w, soft_update(w, target, h["tau"]), opt, h), aux
 
     def chunk(carry: tuple, key: Array) -> tuple[tuple, tuple]:
         """`train_every` slots of all envs, then one gradient step once warmed up."""
-        p, target, opt, buffer, env_state, steps = carry
+        w, target, opt, h, buffer, env_state, stats, steps = carry
         k_roll, k_grad = jax.random.split(key)
-        (_, env_state, buffer, steps), m = jax.lax.scan(
-            rollout_step, (p, env_state, buffer, steps), jax.random.split(k_roll, cfg.train_every)
+        (_, _, env_state, buffer, stats, steps), m = jax.lax.scan(
+            rollout_step,
+            (w, h, env_state, buffer, stats, steps),
+            jax.random.split(k_roll, cfg.train_every),
         )
-        ready = buffer.size >= warmup
+        ready = buffer.size >= h["warmup_steps"]
         # The minibatch is gathered outside the cond, so the buffer is no operand of it.
         k_s, k_g = jax.random.split(k_grad)
         batch = buffer.sample(k_s, cfg.batch_size)
-        zeros = {
-            k: jnp.zeros(())
-            for k in (
-                "losses/q_mu",
-                "losses/q_uav",
-                "losses/actor_mu",
-                "losses/actor_uav",
-                "charts/q_mean_mu",
-                "charts/q_mean_uav",
-            )
-        }
-        (p, target, opt), aux = jax.lax.cond(
+        zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
+        (w, target, opt, h), aux = jax.lax.cond(
             ready,
             lambda c: grad_step(c, batch, k_g),
             lambda c: (c, zeros),
-            (p, target, opt),
+            (w, target, opt, h),
         )
-        return (p, target, opt, buffer, env_state, steps), (m, aux, ready)
+        return (w, target, opt, h, buffer, env_state, stats, steps), (m, aux, ready)
 
     def update(runner: RunnerState) -> tuple[RunnerState, dict]:
         key, k_upd = jax.random.split(runner.key)
         steps = runner.update * (N * cfg.rollout_steps)
-        carry = (runner.params, runner.target, runner.opt_state, runner.buffer)
-        (p, target, opt, buffer, env_state, _), (m, aux, ready) = jax.lax.scan(
+        carry = (runner.weights, runner.target, runner.opt_state, runner.hyper, runner.buffer)
+        (w, target, opt, h, buffer, env_state, stats, _), (m, aux, ready) = jax.lax.scan(
             chunk,
-            (*carry, runner.env_state, steps),
+            (*carry, runner.env_state, runner.stats, steps),
             jax.random.split(k_upd, cfg.gradient_steps),
         )
         n_ready = jnp.maximum(jnp.sum(ready), 1)
-        metrics = {f"env/{k}": jnp.mean(m[k]) for k in LOGGED_INFO}
+        stats, episode_log = stats.flush()
+        metrics = {f"env/{k}": jnp.mean(v) for k, v in m.items() if k not in _CHART_KEYS}
         metrics.update({k: jnp.sum(v) / n_ready for k, v in aux.items()})
+        metrics.update(episode_log)
         metrics["charts/reward_mu"] = jnp.mean(m["reward_mu"])
         metrics["charts/reward_uav"] = jnp.mean(m["reward_uav"])
-        metrics["charts/episode_return_mu"] = jnp.mean(m["reward_mu"]) * params.episode_length
-        metrics["charts/episode_return_uav"] = jnp.mean(m["reward_uav"]) * params.episode_length
         metrics["charts/noise_std"] = jnp.mean(m["noise_std"])
         metrics["charts/gradient_steps"] = jnp.sum(ready).astype(jnp.float32)
         metrics["charts/buffer_size"] = buffer.size.astype(jnp.float32)
-        new = RunnerState(p, target, opt, buffer, env_state, key, runner.update + 1)
+        new = RunnerState(w, target, opt, buffer, env_state, stats, h, key, runner.update + 1)
         return new, metrics
 
     return Trainer(cfg, params, nets, init, update)
+
+
+_CHART_KEYS = ("reward_mu", "reward_uav", "noise_std")
 
 
 def make_train(cfg: MADDPGConfig, params: EnvParams):
@@ -586,23 +578,24 @@ def make_train(cfg: MADDPGConfig, params: EnvParams):
     return train
 
 
-def greedy_policy(cfg: MADDPGConfig, params: EnvParams, p: dict) -> Policy:
+def deterministic_policy(cfg: MADDPGConfig, params: EnvParams, weights: dict) -> Policy:
     """The decentralised deterministic policy: argmax association, the actors' continuous
     outputs, no exploration noise."""
     nets = make_nets(cfg, params)
 
     def mu(key: Array, state: env.EnvState, prm: EnvParams) -> env.MUAction:
-        out = nets.actor_mu.apply(p["actor_mu"], env.mu_observation(state, prm))
+        out = nets.actor_mu.apply(weights["actor_mu"], env.flat(env.mu_observation(state, prm)))
         return mu_action(cfg, (jnp.argmax(out["logits"], axis=-1), out["x"]))
 
     def uav(key: Array, state: env.EnvState, m: env.MUAction, prm: EnvParams) -> env.UAVAction:
-        out = nets.actor_uav.apply(p["actor_uav"], env.uav_observation(state, m, prm))
-        return uav_action(cfg, out["x"], prm)
+        obs = env.uav_observation(state, m, prm)
+        out = nets.actor_uav.apply(weights["actor_uav"], env.flat(obs))
+        return uav_action(cfg, out["x"], obs, prm)
 
     return Policy(mu, uav)
 
 
-def sampling_policy(cfg: MADDPGConfig, params: EnvParams, p: dict) -> Policy:
+def sampling_policy(cfg: MADDPGConfig, params: EnvParams, weights: dict) -> Policy:
     """MADDPG's actors are deterministic; exploration noise belongs to training only, so
-    the policy to evaluate is the greedy one."""
-    return greedy_policy(cfg, params, p)
+    the policy to evaluate is the deterministic one."""
+    return deterministic_policy(cfg, params, weights)

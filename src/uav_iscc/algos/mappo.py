@@ -8,14 +8,27 @@ configurations of this one trainer:
     beta-mappo  Beta actor + MLP critic on the global state
     pure-mappo  Gaussian actor (clipped to the bounds) + MLP critic
 
+`arch = "paper"` gives the actors of Table III (MLPs on the flat observations);
+`arch = "structured"` this project's actors shared over UAVs and over MU slots
+(`PairwiseMUActor`, `SlotUAVActor`; docs/learning.md). `uav_motion = "velocity"` makes the
+UAV actor command a velocity, turned into the acceleration that reaches it within (33).
+
 `make_train(config)` returns `train(key)`, jitted once: the rollout is a `lax.scan` over N
 vectorised environments, GAE is a reverse scan, and PPO epochs and minibatches are scans.
 `make_trainer` exposes the same pieces chunk-wise (init / update) for checkpointing.
+Numeric hyperparameters live in the runner state (`hyper`), so configs that differ only
+in them share one compilation (`MAPPOConfig.compile_key`).
+
+Each update: rollout, then GAE per agent type with the time limit as a truncation (the
+episode's last slot bootstraps from the state it ended in, the UAV critic from the phase-2
+observation under the current MU policy), then PPO with the (rho, eta) log-prob of a
+local MU and the CPU shares of unserved MUs masked out.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, NamedTuple
 
 import jax
@@ -25,11 +38,36 @@ from jax import Array
 
 from uav_iscc import env
 from uav_iscc.agents.distributions import Beta, Categorical, Gaussian, to_box
-from uav_iscc.agents.networks import Actor, AttentionCritic, MLPCritic
-from uav_iscc.algos.heuristics import Policy
+from uav_iscc.agents.networks import (
+    Actor,
+    AttentionCritic,
+    MLPCritic,
+    PairwiseMUActor,
+    SlotUAVActor,
+)
+from uav_iscc.algos.common import EpisodeStats, Nets, Trainer, init_envs, slot_log
+from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
+from uav_iscc.physics import kinematics
 
 ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
+ARCHS = ("paper", "structured")
+MOTIONS = ("acceleration", "velocity")
+
+# Fields that only enter as numbers (traced in `RunnerState.hyper`, not compiled in).
+HYPER = (
+    "gamma_mu",
+    "gamma_uav",
+    "gae_lambda_mu",
+    "gae_lambda_uav",
+    "clip",
+    "value_clip",
+    "ent_coef",
+    "actor_lr",
+    "critic_lr",
+    "max_grad_norm",
+    "huber_delta",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,9 +80,12 @@ class MAPPOConfig:
     total_steps: int = 60_000  # Table III: 300 episodes x 200 slots
     epochs: int = 5  # PPO epochs (MAPPO usual range 5-15; 5 for CPU time)
     num_minibatches: int = 2
-    gamma: float = 0.98  # Table III
-    gae_lambda: float = 0.95
+    gamma_mu: float = 0.98  # Table III
+    gamma_uav: float = 0.98  # Table III
+    gae_lambda_mu: float = 0.95
+    gae_lambda_uav: float = 0.95
     clip: float = 0.2
+    value_clip: float = 0.2  # 0: no value clipping
     ent_coef: float = 0.01
     actor_lr: float = 5e-4  # Table III
     critic_lr: float = 5e-4
@@ -56,25 +97,40 @@ class MAPPOConfig:
     adv_norm: bool = True
     huber_delta: float = 10.0
     gaussian_log_std: float = -1.0  # initial log-std of Pure-MAPPO in [0, 1] action units
+    arch: str = "paper"  # "paper" (Table III MLP actors) or "structured" (docs/learning.md)
+    uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
-            raise ValueError(f"MAPPOConfig.algo = {self.algo!r}; allowed: {', '.join(ALGOS)}")
+        for name, allowed in (("algo", ALGOS), ("arch", ARCHS), ("uav_motion", MOTIONS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"MAPPOConfig.{name} = {getattr(self, name)!r}; allowed: {', '.join(allowed)}"
+                )
         for name in ("num_envs", "rollout_steps", "total_steps", "epochs", "num_minibatches"):
             v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"MAPPOConfig.{name} = {v!r}; allowed: an integer >= 1")
         if (self.num_envs * self.rollout_steps) % self.num_minibatches:
             raise ValueError(
                 f"MAPPOConfig.num_minibatches = {self.num_minibatches} must divide "
                 f"num_envs * rollout_steps = {self.num_envs * self.rollout_steps}"
             )
-        for name in ("gamma", "gae_lambda"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"MAPPOConfig.{name} = {getattr(self, name)}; allowed: [0, 1]")
-        for name in ("clip", "actor_lr", "critic_lr", "max_grad_norm"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"MAPPOConfig.{name} = {getattr(self, name)}; allowed: > 0")
+        if not self.hidden or any(not isinstance(h, int) or h < 1 for h in self.hidden):
+            raise ValueError(
+                f"MAPPOConfig.hidden = {self.hidden!r}; allowed: a non-empty tuple of ints >= 1"
+            )
+        for name in ("gamma_mu", "gamma_uav", "gae_lambda_mu", "gae_lambda_uav"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
+                raise ValueError(f"MAPPOConfig.{name} = {v!r}; allowed: [0, 1]")
+        for name in ("clip", "actor_lr", "critic_lr", "max_grad_norm", "huber_delta"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"MAPPOConfig.{name} = {v!r}; allowed: a finite value > 0")
+        for name in ("value_clip", "ent_coef"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"MAPPOConfig.{name} = {v!r}; allowed: a finite value >= 0")
 
     @property
     def num_updates(self) -> int:
@@ -84,24 +140,29 @@ class MAPPOConfig:
     def dist(self) -> str:
         return "gaussian" if self.algo == "pure-mappo" else "beta"
 
+    def hyper(self) -> dict[str, Array]:
+        """The traced hyperparameters of a runner state."""
+        return {k: jnp.float32(getattr(self, k)) for k in HYPER}
+
+    def compile_key(self) -> MAPPOConfig:
+        """This config with every traced or host-only field at its default: configs with the
+        same key run the same compiled program."""
+        d = {f.name: f.default for f in dataclasses.fields(self) if f.name in HYPER}
+        return dataclasses.replace(self, total_steps=MAPPOConfig.total_steps, **d)
+
 
 # ----------------------------------------------------------------------------- networks
 
 
-class Nets(NamedTuple):
-    """One actor and one critic per agent type (MADDPG uses the same container)."""
-
-    actor_mu: Any
-    actor_uav: Any
-    critic_mu: Any
-    critic_uav: Any
-
-
 def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
-    """MU actor: association (M+1 choices) + (rho, eta); UAV actor: 2-D acceleration + K shares."""
+    """MU actor: association (M+1 choices) + (rho, eta); UAV actor: 2-D motion + K shares."""
     M, K = params.num_uavs, params.num_mus
-    a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std)
-    a_uav = Actor(cfg.hidden, 0, 2 + K, cfg.dist, cfg.gaussian_log_std)
+    if cfg.arch == "structured":
+        a_mu = PairwiseMUActor(cfg.hidden, cfg.dist, cfg.gaussian_log_std)
+        a_uav = SlotUAVActor(cfg.hidden, cfg.dist, cfg.gaussian_log_std)
+    else:
+        a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std)
+        a_uav = Actor(cfg.hidden, 0, 2 + K, cfg.dist, cfg.gaussian_log_std)
     if cfg.algo == "atb-mappo":
         c_mu = AttentionCritic(cfg.hidden, cfg.features, cfg.heads, "mu")
         c_uav = AttentionCritic(cfg.hidden, cfg.features, cfg.heads, "uav")
@@ -110,25 +171,41 @@ def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
     return Nets(a_mu, a_uav, c_mu, c_uav)
 
 
+def mu_inputs(cfg: MAPPOConfig, obs: env.MUObservation) -> tuple[Array, ...]:
+    """What the MU actor is applied to: the flat vector, or the (own, pair) parts."""
+    return env.mu_parts(obs) if cfg.arch == "structured" else (env.flat(obs),)
+
+
+def uav_inputs(cfg: MAPPOConfig, obs: env.UAVObservation) -> tuple[Array, ...]:
+    """What the UAV actor is applied to: the flat vector, or the (own, slots, served) parts."""
+    return env.uav_parts(obs) if cfg.arch == "structured" else (env.flat(obs),)
+
+
 def critic_values(
-    nets: Nets, cfg: MAPPOConfig, p: dict, mu_obs: Array, uav_lag: Array, uav_obs: Array
+    nets: Nets,
+    cfg: MAPPOConfig,
+    w: dict,
+    mu_obs: env.MUObservation,
+    uav_lag: env.UAVObservation,
+    uav_obs: env.UAVObservation,
 ) -> tuple[Array, Array]:
     """Normalised values of every MU [.., K] and UAV [.., M].
 
     The MU critic sees the slot's state before the MUs act (UAV observations with the
     previous MU actions); the UAV critic sees it after (with this slot's rho, eta).
     """
+    mu, lag, uav = env.flat(mu_obs), env.flat(uav_lag), env.flat(uav_obs)
     if cfg.algo == "atb-mappo":
         return (
-            nets.critic_mu.apply(p["critic_mu"], mu_obs, uav_lag),
-            nets.critic_uav.apply(p["critic_uav"], mu_obs, uav_obs),
+            nets.critic_mu.apply(w["critic_mu"], mu, lag),
+            nets.critic_uav.apply(w["critic_uav"], mu, uav),
         )
     flat = lambda x: x.reshape(*x.shape[:-2], -1)  # noqa: E731
-    s_mu = jnp.concatenate([flat(mu_obs), flat(uav_lag)], axis=-1)
-    s_uav = jnp.concatenate([flat(mu_obs), flat(uav_obs)], axis=-1)
+    s_mu = jnp.concatenate([flat(mu), flat(lag)], axis=-1)
+    s_uav = jnp.concatenate([flat(mu), flat(uav)], axis=-1)
     return (
-        nets.critic_mu.apply(p["critic_mu"], s_mu, mu_obs),
-        nets.critic_uav.apply(p["critic_uav"], s_uav, uav_obs),
+        nets.critic_mu.apply(w["critic_mu"], s_mu, mu),
+        nets.critic_uav.apply(w["critic_uav"], s_uav, uav),
     )
 
 
@@ -149,23 +226,51 @@ class Sampled(NamedTuple):
     entropy: Array
 
 
+def _per_choice(out: dict) -> bool:
+    """Whether the continuous head has one distribution per association choice."""
+    cont = out["raw_alpha"] if "raw_alpha" in out else out["mean"]
+    return cont.ndim > out["logits"].ndim
+
+
+def _at_choice(out: dict, assoc: Array) -> dict:
+    """A per-choice continuous head ([.., K, M+1, 2]) at the chosen association."""
+    pick = lambda x: jnp.take_along_axis(x, assoc[..., None, None], axis=-2)[..., 0, :]  # noqa: E731
+    return {k: (v if k == "logits" else pick(v)) for k, v in out.items()}
+
+
 def mu_policy(cfg: MAPPOConfig, out: dict, key: Array | None, raw: Any = None) -> Sampled:
     """Joint log-prob of (association, rho, eta) per MU; samples when key is given,
-    evaluates `raw` = (assoc, x) otherwise."""
-    cat, cont = Categorical(out["logits"]), _continuous(out, cfg)
+    evaluates `raw` = (assoc, x) otherwise.
+
+    A local MU's (rho, eta) have no effect (item 13), so they enter neither its log-prob
+    nor its entropy: logp = log pi(c) + [c > 0] log pi(x | c), entropy
+    = H(c) + sum_{c > 0} pi(c) H(x | c), the entropy of that joint distribution. With a
+    per-choice head (`PairwiseMUActor`) x's distribution is the chosen UAV's.
+    """
+    cat = Categorical(out["logits"])
+    per_choice = _per_choice(out)
     if raw is None:
         k1, k2 = jax.random.split(key)
-        raw = (cat.sample(k1), cont.sample(k2))
+        assoc = cat.sample(k1)
+        chosen = _at_choice(out, assoc) if per_choice else out
+        raw = (assoc, _continuous(chosen, cfg).sample(k2))
     assoc, x = raw
-    logp = cat.log_prob(assoc) + jnp.sum(cont.log_prob(x), axis=-1)
-    ent = cat.entropy() + jnp.sum(cont.entropy(), axis=-1)
-    return Sampled(raw, logp, ent)
+    chosen = _at_choice(out, assoc) if per_choice else out
+    offl = (assoc > 0).astype(jnp.float32)
+    logp = cat.log_prob(assoc) + offl * jnp.sum(_continuous(chosen, cfg).log_prob(x), axis=-1)
+    probs = jax.nn.softmax(out["logits"])
+    if per_choice:  # H(x | c) for every choice c
+        h_cont = jnp.sum(_continuous(out, cfg).entropy(), axis=-1)  # [.., K, M+1]
+        ent_cont = jnp.sum(probs[..., 1:] * h_cont[..., 1:], axis=-1)
+    else:
+        ent_cont = (1.0 - probs[..., 0]) * jnp.sum(_continuous(out, cfg).entropy(), axis=-1)
+    return Sampled(raw, logp, cat.entropy() + ent_cont)
 
 
 def uav_policy(
     cfg: MAPPOConfig, out: dict, served: Array, key: Array | None, raw: Any = None
 ) -> Sampled:
-    """Log-prob of (acceleration, CPU shares) per UAV. Shares of MUs the UAV does not serve
+    """Log-prob of (motion, CPU shares) per UAV. Shares of MUs the UAV does not serve
     have no effect, so they are masked out of the log-prob and entropy (served: [.., M, K])."""
     cont = _continuous(out, cfg)
     if raw is None:
@@ -182,16 +287,20 @@ def mu_action(cfg: MAPPOConfig, raw: Any) -> env.MUAction:
     return env.MUAction(assoc.astype(jnp.int32), x[..., 0], x[..., 1])
 
 
-def uav_action(cfg: MAPPOConfig, raw: Array, params: EnvParams) -> env.UAVAction:
+def uav_action(
+    cfg: MAPPOConfig, raw: Array, obs: env.UAVObservation, params: EnvParams
+) -> env.UAVAction:
+    """The env action of a UAV sample in [0, 1] units: the acceleration (or, with
+    `uav_motion = "velocity"`, a velocity command v* in [-v_max, v_max]^2 turned into
+    a = (v* - v)/dt, which `kinematics.fly` then scales to a_max) and the CPU requests."""
     x = _unit(raw, cfg)
-    return env.UAVAction(to_box(x[..., :2], -params.a_max_mps2, params.a_max_mps2), x[..., 2:])
-
-
-def served_mask(uav_obs: Array, params: EnvParams) -> Array:
-    """The association mask slots of UAV observations: [.., M, K]."""
-    base = env.UAV_OBS_BASE + 2 * (params.num_uavs - 1)
-    slots = uav_obs[..., base:].reshape(*uav_obs.shape[:-1], params.num_mus, env.UAV_OBS_PER_MU)
-    return slots[..., 0]
+    if cfg.uav_motion == "velocity":
+        v_cmd = to_box(x[..., :2], -params.v_max_mps, params.v_max_mps)
+        v = obs.own.velocity * params.v_max_mps
+        accel = kinematics.clip_norm((v_cmd - v) / params.slot_s, params.a_max_mps2)
+    else:
+        accel = to_box(x[..., :2], -params.a_max_mps2, params.a_max_mps2)
+    return env.UAVAction(accel, x[..., 2:])
 
 
 # ----------------------------------------------------------------------------- value norm
@@ -235,155 +344,161 @@ class ValueNorm(NamedTuple):
 
 
 def gae(
-    rewards: Array, values: Array, dones: Array, last_value: Array, gamma: float, lam: float
+    rewards: Array, values: Array, next_values: Array, dones: Array, gamma: Array, lam: Array
 ) -> tuple[Array, Array]:
     """Generalised advantage estimation by a reverse scan.
 
-    rewards, values: [T, ...]; dones: [T, ...] (1 where the slot ended its episode, so the
-    next value belongs to a new episode); last_value: [...] value after the last slot.
+    rewards, values, next_values, dones: [T, ...]. next_values[t] is the value of the state
+    slot t ended in: the next slot's value, or, where slot t ended an episode (done = 1, a
+    time limit), the value of that episode's final state (0 for a true terminal). The
+    advantage trace does not cross an episode boundary:
+    delta_t = r_t + gamma next_values_t - V_t, A_t = delta_t + gamma lam (1 - d_t) A_{t+1}.
     Returns (advantages, returns = advantages + values).
     """
+    deltas = rewards + gamma * next_values - values
 
-    def body(carry: tuple[Array, Array], x: tuple[Array, Array, Array]):
-        adv_next, v_next = carry
-        r, v, d = x
-        nonterminal = 1.0 - d
-        delta = r + gamma * v_next * nonterminal - v
-        adv = delta + gamma * lam * nonterminal * adv_next
-        return (adv, v), adv
+    def body(adv_next: Array, x: tuple[Array, Array]) -> tuple[Array, Array]:
+        delta, d = x
+        adv = delta + gamma * lam * (1.0 - d) * adv_next
+        return adv, adv
 
-    _, adv = jax.lax.scan(
-        body, (jnp.zeros_like(last_value), last_value), (rewards, values, dones), reverse=True
-    )
+    _, adv = jax.lax.scan(body, jnp.zeros_like(values[0]), (deltas, dones), reverse=True)
     return adv, adv + values
+
+
+def next_values(values: Array, last_value: Array, boot: Array, dones: Array) -> Array:
+    """`gae`'s next_values: values shifted by one slot with `last_value` after the last, and
+    the final-state value `boot` [T, ...] where a slot ended its episode."""
+    shifted = jnp.concatenate([values[1:], last_value[None]], axis=0)
+    return jnp.where(dones > 0, boot, shifted)
+
+
+def explained_variance(values: Array, returns: Array) -> Array:
+    """1 - Var(returns - values) / Var(returns) (1: perfect, 0: no better than the mean)."""
+    var = jnp.var(returns)
+    return jnp.where(var > 1e-12, 1.0 - jnp.var(returns - values) / var, jnp.nan)
 
 
 # ----------------------------------------------------------------------------- trainer
 
 
 class RunnerState(NamedTuple):
-    params: dict
+    weights: dict
     opt_state: Any
     vnorm_mu: ValueNorm
     vnorm_uav: ValueNorm
     env_state: env.EnvState
+    stats: EpisodeStats
+    hyper: dict
     key: Array
     update: Array
 
 
 class Transition(NamedTuple):
-    mu_obs: Array
-    uav_lag: Array
-    uav_obs: Array
+    mu_obs: env.MUObservation
+    uav_lag: env.UAVObservation
+    uav_obs: env.UAVObservation
     mu_raw: Any
     uav_raw: Array
     logp_mu: Array
     logp_uav: Array
     value_mu: Array
     value_uav: Array
+    boot_mu: Array  # final-state values where the slot ended its episode (else 0)
+    boot_uav: Array
     reward_mu: Array
     reward_uav: Array
     done: Array
     metrics: dict
 
 
-LOGGED_INFO = (
-    "objective",
-    "e_mu",
-    "e_uav",
-    "e_fly",
-    "e_con",
-    "e_dd",
-    "e_rad",
-    "e_loc",
-    "e_dc",
-    "e_off",
-    "latency_violation",
-    "radar_violation",
-    "collision",
-    "boundary_violation",
-    "r_rad",
-    "offloads",
-)
+def optimizer(hyper: dict) -> optax.GradientTransformation:
+    """Adam (eps 1e-5) with a global-norm clip, one learning rate for the actors and one
+    for the critics; the numbers come from the (possibly traced) `hyper`."""
+
+    def group(lr: Array) -> optax.GradientTransformation:
+        return optax.chain(
+            optax.clip_by_global_norm(hyper["max_grad_norm"]), optax.adam(lr, eps=1e-5)
+        )
+
+    return optax.multi_transform(
+        {"actor": group(hyper["actor_lr"]), "critic": group(hyper["critic_lr"])},
+        {"actor_mu": "actor", "actor_uav": "actor", "critic_mu": "critic", "critic_uav": "critic"},
+    )
 
 
-def init_envs(key: Array, params: EnvParams, n: int) -> tuple[tuple, env.EnvState, Array, Array]:
-    """Trainer start: (4 network-init keys + the runner key), n reset environments, and one
-    environment's MU and UAV observations to size the networks with."""
-    k_env, k_a1, k_a2, k_c1, k_c2, key = jax.random.split(key, 6)
-    _, env_state = env.batch_reset(k_env, params, n)
-    _, s0 = env.reset(k_env, params)
-    mu0 = env.mu_observation(s0, params)
-    uav0 = env.uav_observation(s0, s0.last_mu_action, params)
-    return (k_a1, k_a2, k_c1, k_c2, key), env_state, mu0, uav0
-
-
-class Trainer(NamedTuple):
-    config: MAPPOConfig
-    params: EnvParams
-    nets: Nets
-    init: Any  # key -> RunnerState
-    update: Any  # RunnerState -> (RunnerState, metrics)
+def _norm(tree: Any) -> Array:
+    """Global L2 norm of a pytree (a gradient, before clipping)."""
+    return jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree_util.tree_leaves(tree)))
 
 
 def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
-    """The pieces of `make_train`: `init(key)` and one `update(runner)` (rollout + PPO)."""
+    """The pieces of `make_train`: `init(key, hyper)` and one `update(runner)`."""
     nets = make_nets(cfg, params)
     N, T = cfg.num_envs, cfg.rollout_steps
-    tx_actor = optax.chain(
-        optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.actor_lr, eps=1e-5)
-    )
-    tx_critic = optax.chain(
-        optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.critic_lr, eps=1e-5)
-    )
-    tx = optax.multi_transform(
-        {"actor": tx_actor, "critic": tx_critic},
-        {"actor_mu": "actor", "actor_uav": "actor", "critic_mu": "critic", "critic_uav": "critic"},
-    )
     v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
 
-    def init(key: Array) -> RunnerState:
-        (k_a1, k_a2, k_c1, k_c2, key), env_state, mu0, uav0 = init_envs(key, params, N)
-        p = {
-            "actor_mu": nets.actor_mu.init(k_a1, mu0),
-            "actor_uav": nets.actor_uav.init(k_a2, uav0),
+    def init(key: Array, hyper: dict | None = None) -> RunnerState:
+        hyper = cfg.hyper() if hyper is None else hyper
+        (k_a1, k_a2, k_c1, k_c2, key), env_state, obs0 = init_envs(key, params, N)
+        mu0, uav0 = env.flat(obs0.mu), env.flat(obs0.uav)
+        w = {
+            "actor_mu": nets.actor_mu.init(k_a1, *mu_inputs(cfg, obs0.mu)),
+            "actor_uav": nets.actor_uav.init(k_a2, *uav_inputs(cfg, obs0.uav)),
         }
         if cfg.algo == "atb-mappo":
-            p["critic_mu"] = nets.critic_mu.init(k_c1, mu0, uav0)
-            p["critic_uav"] = nets.critic_uav.init(k_c2, mu0, uav0)
+            w["critic_mu"] = nets.critic_mu.init(k_c1, mu0, uav0)
+            w["critic_uav"] = nets.critic_uav.init(k_c2, mu0, uav0)
         else:
             g = jnp.concatenate([mu0.reshape(-1), uav0.reshape(-1)])
-            p["critic_mu"] = nets.critic_mu.init(k_c1, g, mu0)
-            p["critic_uav"] = nets.critic_uav.init(k_c2, g, uav0)
+            w["critic_mu"] = nets.critic_mu.init(k_c1, g, mu0)
+            w["critic_uav"] = nets.critic_uav.init(k_c2, g, uav0)
         return RunnerState(
-            p,
-            tx.init(p),
+            w,
+            optimizer(hyper).init(w),
             ValueNorm.init(),
             ValueNorm.init(),
             env_state,
+            EpisodeStats.init(N),
+            hyper,
             key,
             jnp.zeros((), jnp.int32),
         )
 
-    def rollout_step(carry: tuple, key: Array) -> tuple[tuple, Transition]:
-        p, env_state = carry
-        k_mu, k_uav, k_env = jax.random.split(key, 3)
-        # Phase 1: MUs observe and act.
-        mu_obs = v_mu_obs(env_state, params)
-        uav_lag = v_uav_obs(env_state, env_state.last_mu_action, params)
-        mu = mu_policy(cfg, nets.actor_mu.apply(p["actor_mu"], mu_obs), k_mu)
+    def act(w: dict, state: env.EnvState, key: Array) -> tuple:
+        """Both phases of a slot for a batch of states: (MU obs, lagged UAV obs, MU sample,
+        UAV obs, UAV sample, env actions)."""
+        k_mu, k_uav = jax.random.split(key)
+        mu_obs = v_mu_obs(state, params)
+        uav_lag = v_uav_obs(state, state.last_mu_action, params)
+        mu = mu_policy(cfg, nets.actor_mu.apply(w["actor_mu"], *mu_inputs(cfg, mu_obs)), k_mu)
         mu_act = mu_action(cfg, mu.raw)
-        # Phase 2: UAVs observe their MUs' rho and eta, then act.
-        uav_obs = v_uav_obs(env_state, mu_act, params)
-        served = served_mask(uav_obs, params)
-        uav = uav_policy(cfg, nets.actor_uav.apply(p["actor_uav"], uav_obs), served, k_uav)
-        v_mu, v_uav = critic_values(nets, cfg, p, mu_obs, uav_lag, uav_obs)
-        actions = env.Actions(mu_act, uav_action(cfg, uav.raw, params))
-        _, env_state, rew, done, info = env.batch_step(k_env, env_state, actions, params)
-        metrics = {k: jnp.mean(info[k].astype(jnp.float32)) for k in LOGGED_INFO}
-        metrics["e_mu"] = jnp.mean(jnp.sum(info["e_mu"], -1))
-        metrics["e_uav"] = jnp.mean(jnp.sum(info["e_uav"], -1))
+        uav_obs = v_uav_obs(state, mu_act, params)
+        out = nets.actor_uav.apply(w["actor_uav"], *uav_inputs(cfg, uav_obs))
+        uav = uav_policy(cfg, out, uav_obs.mus.served, k_uav)
+        actions = env.Actions(mu_act, uav_action(cfg, uav.raw, uav_obs, params))
+        return mu_obs, uav_lag, mu, uav_obs, uav, actions
+
+    def values_at(w: dict, state: env.EnvState, key: Array) -> tuple[Array, Array]:
+        """V of a batch of states: the MU critic before phase 1, the UAV critic on the
+        phase-2 observation under MU actions sampled from the current policy."""
+        mu_obs, uav_lag, _, uav_obs, _, _ = act(w, state, key)
+        return critic_values(nets, cfg, w, mu_obs, uav_lag, uav_obs)
+
+    def rollout_step(carry: tuple, key: Array) -> tuple[tuple, Transition]:
+        w, env_state, stats = carry
+        k_act, k_env, k_boot = jax.random.split(key, 3)
+        mu_obs, uav_lag, mu, uav_obs, uav, actions = act(w, env_state, k_act)
+        v_mu, v_uav = critic_values(nets, cfg, w, mu_obs, uav_lag, uav_obs)
+        final, env_state, rew, done, info = env.batch_step_states(k_env, env_state, actions, params)
+        # A time limit: bootstrap from the state the episode ended in (computed only in
+        # slots where some episode ends; all envs end together when started together).
+        boot_mu, boot_uav = jax.lax.cond(
+            jnp.any(done),
+            lambda: values_at(w, final, k_boot),
+            lambda: (jnp.zeros_like(v_mu), jnp.zeros_like(v_uav)),
+        )
         tr = Transition(
             mu_obs,
             uav_lag,
@@ -394,41 +509,49 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             uav.logp,
             v_mu,
             v_uav,
+            boot_mu,
+            boot_uav,
             rew.mu,
             rew.uav,
             done.astype(jnp.float32),
-            metrics,
+            slot_log(info),
         )
-        return (p, env_state), tr
+        return (w, env_state, stats.add(rew.mu, rew.uav, done)), tr
 
     def losses(
-        p: dict, batch: Transition, adv_mu: Array, adv_uav: Array, tgt_mu: Array, tgt_uav: Array
+        w: dict, hyper: dict, batch: Transition, adv_mu, adv_uav, tgt_mu, tgt_uav
     ) -> tuple[Array, dict]:
-        mu = mu_policy(cfg, nets.actor_mu.apply(p["actor_mu"], batch.mu_obs), None, batch.mu_raw)
-        served = served_mask(batch.uav_obs, params)
-        uav = uav_policy(
-            cfg, nets.actor_uav.apply(p["actor_uav"], batch.uav_obs), served, None, batch.uav_raw
-        )
-        v_mu, v_uav = critic_values(nets, cfg, p, batch.mu_obs, batch.uav_lag, batch.uav_obs)
+        out_mu = nets.actor_mu.apply(w["actor_mu"], *mu_inputs(cfg, batch.mu_obs))
+        mu = mu_policy(cfg, out_mu, None, batch.mu_raw)
+        out_uav = nets.actor_uav.apply(w["actor_uav"], *uav_inputs(cfg, batch.uav_obs))
+        uav = uav_policy(cfg, out_uav, batch.uav_obs.mus.served, None, batch.uav_raw)
+        v_mu, v_uav = critic_values(nets, cfg, w, batch.mu_obs, batch.uav_lag, batch.uav_obs)
+        clip = hyper["clip"]
 
-        def ppo(logp: Array, old: Array, adv: Array) -> Array:
-            ratio = jnp.exp(logp - old)
-            clipped = jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip)
-            return -jnp.mean(jnp.minimum(ratio * adv, clipped * adv))
+        def ppo(logp: Array, old: Array, adv: Array) -> tuple[Array, dict]:
+            log_ratio = logp - old
+            ratio = jnp.exp(log_ratio)
+            clipped = jnp.clip(ratio, 1 - clip, 1 + clip)
+            loss = -jnp.mean(jnp.minimum(ratio * adv, clipped * adv))
+            return loss, {
+                "approx_kl": jnp.mean((ratio - 1.0) - log_ratio),
+                "clip_frac": jnp.mean((jnp.abs(ratio - 1.0) > clip).astype(jnp.float32)),
+            }
 
         def value_loss(v: Array, old: Array, tgt: Array) -> Array:
-            v_clip = old + jnp.clip(v - old, -cfg.clip, cfg.clip)
-            l1 = optax.huber_loss(v, tgt, delta=cfg.huber_delta)
-            l2 = optax.huber_loss(v_clip, tgt, delta=cfg.huber_delta)
-            return jnp.mean(jnp.maximum(l1, l2))
+            l1 = optax.huber_loss(v, tgt, delta=hyper["huber_delta"])
+            vc = hyper["value_clip"]
+            v_clip = old + jnp.clip(v - old, -vc, vc)
+            l2 = optax.huber_loss(v_clip, tgt, delta=hyper["huber_delta"])
+            return jnp.mean(jnp.where(vc > 0, jnp.maximum(l1, l2), l1))
 
-        pi_mu = ppo(mu.logp, batch.logp_mu, adv_mu)
-        pi_uav = ppo(uav.logp, batch.logp_uav, adv_uav)
+        pi_mu, d_mu = ppo(mu.logp, batch.logp_mu, adv_mu)
+        pi_uav, d_uav = ppo(uav.logp, batch.logp_uav, adv_uav)
         ent_mu, ent_uav = jnp.mean(mu.entropy), jnp.mean(uav.entropy)
         vl_mu = value_loss(v_mu, batch.value_mu, tgt_mu)
         vl_uav = value_loss(v_uav, batch.value_uav, tgt_uav)
-        total = pi_mu + pi_uav - cfg.ent_coef * (ent_mu + ent_uav) + vl_mu + vl_uav
-        return total, {
+        total = pi_mu + pi_uav - hyper["ent_coef"] * (ent_mu + ent_uav) + vl_mu + vl_uav
+        aux = {
             "losses/policy_mu": pi_mu,
             "losses/policy_uav": pi_uav,
             "losses/value_mu": vl_mu,
@@ -436,46 +559,54 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             "losses/entropy_mu": ent_mu,
             "losses/entropy_uav": ent_uav,
         }
+        for typ, d in (("mu", d_mu), ("uav", d_uav)):
+            aux.update({f"diagnostics/{k}_{typ}": v for k, v in d.items()})
+        return total, aux
+
+    def advantages(runner: RunnerState, traj: Transition, last: tuple[Array, Array], typ: str):
+        """(normalised advantages, value targets, log) of one agent type."""
+        vn = runner.vnorm_mu if typ == "mu" else runner.vnorm_uav
+        den = vn.denormalize if cfg.value_norm else (lambda v: v)
+        values = den(getattr(traj, f"value_{typ}"))
+        dones = jnp.broadcast_to(traj.done[..., None], values.shape)
+        nxt = next_values(values, den(last), den(getattr(traj, f"boot_{typ}")), dones)
+        h = runner.hyper
+        adv, ret = gae(
+            getattr(traj, f"reward_{typ}"), values, nxt, dones, h[f"gamma_{typ}"],
+            h[f"gae_lambda_{typ}"],
+        )  # fmt: skip
+        log = {f"diagnostics/explained_variance_{typ}": explained_variance(values, ret)}
+        if cfg.value_norm:
+            vn = vn.update(ret)
+            tgt = vn.normalize(ret)
+        else:
+            tgt = ret
+        if cfg.adv_norm:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        return adv, tgt, vn, log
+
+    def rollout(runner: RunnerState) -> tuple[Transition, env.EnvState, EpisodeStats, tuple]:
+        """The update's T slots of the N envs: (trajectory [T, N, ...], env states and
+        episode stats after them, the update's remaining keys (runner, PPO, last value))."""
+        key, k_roll, k_perm, k_last = jax.random.split(runner.key, 4)
+        (_, env_state, stats), traj = jax.lax.scan(
+            rollout_step,
+            (runner.weights, runner.env_state, runner.stats),
+            jax.random.split(k_roll, T),
+        )
+        return traj, env_state, stats, (key, k_perm, k_last)
 
     def update(runner: RunnerState) -> tuple[RunnerState, dict]:
-        key, k_roll, k_perm = jax.random.split(runner.key, 3)
-        (_, env_state), traj = jax.lax.scan(
-            rollout_step, (runner.params, runner.env_state), jax.random.split(k_roll, T)
-        )
-        # Bootstrap values after the last slot.
-        last_mu = v_mu_obs(env_state, params)
-        last_lag = v_uav_obs(env_state, env_state.last_mu_action, params)
-        lv_mu, lv_uav = critic_values(nets, cfg, runner.params, last_mu, last_lag, last_lag)
-        vn_mu, vn_uav = runner.vnorm_mu, runner.vnorm_uav
-        den = (lambda vn, v: vn.denormalize(v)) if cfg.value_norm else (lambda vn, v: v)
-        adv_mu, ret_mu = gae(
-            traj.reward_mu,
-            den(vn_mu, traj.value_mu),
-            traj.done[..., None],
-            den(vn_mu, lv_mu),
-            cfg.gamma,
-            cfg.gae_lambda,
-        )
-        adv_uav, ret_uav = gae(
-            traj.reward_uav,
-            den(vn_uav, traj.value_uav),
-            traj.done[..., None],
-            den(vn_uav, lv_uav),
-            cfg.gamma,
-            cfg.gae_lambda,
-        )
-        if cfg.value_norm:
-            vn_mu, vn_uav = vn_mu.update(ret_mu), vn_uav.update(ret_uav)
-            tgt_mu, tgt_uav = vn_mu.normalize(ret_mu), vn_uav.normalize(ret_uav)
-        else:
-            tgt_mu, tgt_uav = ret_mu, ret_uav
-        if cfg.adv_norm:
-            adv_mu = (adv_mu - adv_mu.mean()) / (adv_mu.std() + 1e-8)
-            adv_uav = (adv_uav - adv_uav.mean()) / (adv_uav.std() + 1e-8)
+        w, h = runner.weights, runner.hyper
+        traj, env_state, stats, (key, k_perm, k_last) = rollout(runner)
+        last_mu, last_uav = values_at(w, env_state, k_last)  # after the rollout's last slot
+        adv_mu, tgt_mu, vn_mu, log_mu = advantages(runner, traj, last_mu, "mu")
+        adv_uav, tgt_uav, vn_uav, log_uav = advantages(runner, traj, last_uav, "uav")
 
         data = (traj._replace(metrics={}), adv_mu, adv_uav, tgt_mu, tgt_uav)
         flat = jax.tree_util.tree_map(lambda x: x.reshape(T * N, *x.shape[2:]), data)
         n_mb = cfg.num_minibatches
+        tx = optimizer(h)
 
         def epoch(carry: tuple, k: Array) -> tuple[tuple, dict]:
             perm = jax.random.permutation(k, T * N)
@@ -484,26 +615,28 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             )
 
             def minibatch(carry: tuple, mb: tuple) -> tuple[tuple, dict]:
-                p, opt = carry
-                (_, aux), grads = jax.value_and_grad(losses, has_aux=True)(p, *mb)
-                upd, opt = tx.update(grads, opt, p)
-                return (optax.apply_updates(p, upd), opt), aux
+                w, opt = carry
+                (_, aux), grads = jax.value_and_grad(losses, has_aux=True)(w, h, *mb)
+                for name, g in grads.items():
+                    aux[f"diagnostics/grad_norm_{name}"] = _norm(g)
+                upd, opt = tx.update(grads, opt, w)
+                return (optax.apply_updates(w, upd), opt), aux
 
             return jax.lax.scan(minibatch, carry, mbs)
 
-        (p, opt), aux = jax.lax.scan(
-            epoch, (runner.params, runner.opt_state), jax.random.split(k_perm, cfg.epochs)
+        (w, opt), aux = jax.lax.scan(
+            epoch, (w, runner.opt_state), jax.random.split(k_perm, cfg.epochs)
         )
+        stats, episode_log = stats.flush()
         metrics = {f"env/{k}": jnp.mean(v) for k, v in traj.metrics.items()}
         metrics.update({k: jnp.mean(v) for k, v in aux.items()})
+        metrics.update({**log_mu, **log_uav, **episode_log})
         metrics["charts/reward_mu"] = jnp.mean(traj.reward_mu)
         metrics["charts/reward_uav"] = jnp.mean(traj.reward_uav)
-        metrics["charts/episode_return_mu"] = jnp.mean(traj.reward_mu) * params.episode_length
-        metrics["charts/episode_return_uav"] = jnp.mean(traj.reward_uav) * params.episode_length
-        new = RunnerState(p, opt, vn_mu, vn_uav, env_state, key, runner.update + 1)
+        new = RunnerState(w, opt, vn_mu, vn_uav, env_state, stats, h, key, runner.update + 1)
         return new, metrics
 
-    return Trainer(cfg, params, nets, init, update)
+    return Trainer(cfg, params, nets, init, update, rollout)
 
 
 def make_train(cfg: MAPPOConfig, params: EnvParams):
@@ -519,32 +652,36 @@ def make_train(cfg: MAPPOConfig, params: EnvParams):
     return train
 
 
-def greedy_policy(cfg: MAPPOConfig, params: EnvParams, p: dict) -> Policy:
-    """The deterministic policy (Beta/Gaussian mean, most likely association) as a Policy."""
+def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool) -> Policy:
     nets = make_nets(cfg, params)
 
     def mu(key: Array, state: env.EnvState, prm: EnvParams) -> env.MUAction:
-        out = nets.actor_mu.apply(p["actor_mu"], env.mu_observation(state, prm))
-        return mu_action(cfg, (Categorical(out["logits"]).mode(), _continuous(out, cfg).mean()))
-
-    def uav(key: Array, state: env.EnvState, m: env.MUAction, prm: EnvParams) -> env.UAVAction:
-        out = nets.actor_uav.apply(p["actor_uav"], env.uav_observation(state, m, prm))
-        return uav_action(cfg, _continuous(out, cfg).mean(), prm)
-
-    return Policy(mu, uav)
-
-
-def sampling_policy(cfg: MAPPOConfig, params: EnvParams, p: dict) -> Policy:
-    """The trained stochastic policy (the distributions the rollouts sample) as a Policy."""
-    nets = make_nets(cfg, params)
-
-    def mu(key: Array, state: env.EnvState, prm: EnvParams) -> env.MUAction:
-        out = nets.actor_mu.apply(p["actor_mu"], env.mu_observation(state, prm))
-        return mu_action(cfg, mu_policy(cfg, out, key).raw)
+        obs = env.mu_observation(state, prm)
+        out = nets.actor_mu.apply(weights["actor_mu"], *mu_inputs(cfg, obs))
+        if stochastic:
+            return mu_action(cfg, mu_policy(cfg, out, key).raw)
+        assoc = Categorical(out["logits"]).mode()
+        chosen = _at_choice(out, assoc) if _per_choice(out) else out
+        return mu_action(cfg, (assoc, _continuous(chosen, cfg).mean()))
 
     def uav(key: Array, state: env.EnvState, m: env.MUAction, prm: EnvParams) -> env.UAVAction:
         obs = env.uav_observation(state, m, prm)
-        out = nets.actor_uav.apply(p["actor_uav"], obs)
-        return uav_action(cfg, uav_policy(cfg, out, served_mask(obs, prm), key).raw, prm)
+        out = nets.actor_uav.apply(weights["actor_uav"], *uav_inputs(cfg, obs))
+        if stochastic:
+            raw = uav_policy(cfg, out, obs.mus.served, key).raw
+        else:
+            raw = _continuous(out, cfg).mean()
+        return uav_action(cfg, raw, obs, prm)
 
     return Policy(mu, uav)
+
+
+def deterministic_policy(cfg: MAPPOConfig, params: EnvParams, weights: dict) -> Policy:
+    """The checkpoint's deterministic policy: the Beta/Gaussian mean, the most likely
+    association (with a per-choice head, that choice's mean)."""
+    return _policy(cfg, params, weights, stochastic=False)
+
+
+def sampling_policy(cfg: MAPPOConfig, params: EnvParams, weights: dict) -> Policy:
+    """The trained stochastic policy (the distributions the rollouts sample) as a Policy."""
+    return _policy(cfg, params, weights, stochastic=True)

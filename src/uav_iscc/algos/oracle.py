@@ -36,7 +36,7 @@ y_k eats into the time left after offloading) against the edge energy. The solve
 2. keeps as many MUs feasible as possible (sorting by least needed edge frequency, which
    maximises the count exactly for the grid); the rest are "late";
 3. solves the coupling sum_k f_k <= cap by Lagrangian bisection on a price per Hz, over
-   each MU's lower convex hull of (f_k, cost) points;
+   each MU's Pareto front of (f_k, cost) points;
 4. polishes each UAV's solution with SLSQP in (rho, eta, f) from that point and keeps the
    polished point only if it is feasible and better in the model;
 5. late MUs minimise their latency with what frequency is left (at least `LATE_FLOOR`).
@@ -62,20 +62,22 @@ from scipy import optimize
 
 from uav_iscc import env
 from uav_iscc.algos import heuristics
+from uav_iscc.algos.policy import Policy
+from uav_iscc.metrics import summarize
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import compute, energy
 from uav_iscc.physics.compute import Task
 
 RHO_MIN: float = 1e-4  # least rho of an associated MU (rho = 0 would change the transmit set)
-RHO_GRID_N: int = 100  # rho grid 0.01, 0.02, ..., 1
-ETA_GRID_N: int = 51  # eta grid 0, 0.02, ..., 1
+RHO_GRID_N: int = 50  # rho grid 0.02, 0.04, ..., 1
+ETA_GRID_N: int = 26  # eta grid 0, 0.04, ..., 1
 # Fractions of the time left after offloading that the edge work gets (the rest is the
 # MU's compression time; item 12), besides the least-energy fraction of each (rho, eta).
 EDGE_TIME_GRID: tuple[float, ...] = (1.0, 0.95, 0.85, 0.7, 0.5, 0.3, 0.15)
 TIME_MARGIN: float = 1e-5  # relative time kept in hand for float32 rounding in the env
 LATE_FLOOR: float = 0.01  # least share of f_max given to a late MU (keeps latency finite)
 BISECTION_STEPS: int = 60
-POLISH: bool = True
+POLISH: bool = False
 
 
 # --------------------------------------------------------------------------- BLAS threads
@@ -117,9 +119,7 @@ def _one_blas_thread() -> Iterator[None]:
 
 @jax.jit
 def _metrics(key: Array, state: env.EnvState, actions: env.Actions, params: EnvParams) -> dict:
-    m = env.slot_metrics(key, state, actions, params)
-    m.pop("_flight")
-    return m
+    return env.slot_metrics(key, state, actions, params)[0]
 
 
 def effective_assoc(mu: env.MUAction, params: EnvParams) -> np.ndarray:
@@ -249,34 +249,23 @@ def _grid() -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- per-UAV solver
 
 
-def _lower_hull(fe: np.ndarray, cost: np.ndarray) -> np.ndarray:
-    """Indices of the lower-left convex hull of the points (fe, cost) with finite cost:
-    the only points argmin_g cost_g + lam fe_g can pick for some lam >= 0."""
+def _pareto(fe: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """Indices of the points (fe, cost) with finite cost that no other point beats in both
+    (fewer Hz and less energy): the only points argmin_g cost_g + lam fe_g can pick for
+    some lam >= 0."""
     idx = np.flatnonzero(np.isfinite(cost))
-    if idx.size == 0:
-        return idx
     order = idx[np.lexsort((cost[idx], fe[idx]))]
-    keep = order[cost[order] < np.minimum.accumulate(np.concatenate([[np.inf], cost[order]]))[:-1]]
-    hull: list[int] = []
-    for g in keep:  # monotone chain: fe increasing, cost decreasing
-        while len(hull) >= 2:
-            a, b = hull[-2], hull[-1]
-            cross = (fe[b] - fe[a]) * (cost[g] - cost[a]) - (cost[b] - cost[a]) * (fe[g] - fe[a])
-            if cross <= 0:
-                hull.pop()
-            else:
-                break
-        hull.append(int(g))
-    return np.asarray(hull, dtype=np.int64)
+    best_before = np.minimum.accumulate(np.concatenate([[np.inf], cost[order]]))[:-1]
+    return order[cost[order] < best_before]
 
 
 def _dual(cost: np.ndarray, fe: np.ndarray, cap: float) -> tuple[np.ndarray, float]:
     """argmin_g cost + lam fe per MU (rows), least lam >= 0 with sum fe <= cap.
 
-    Each row is first reduced to its lower convex hull (`_lower_hull`), on which the
-    minimiser for a price lam lies; the price is then found by bisection.
+    Each row is first reduced to its Pareto front (`_pareto`), where the minimiser for a
+    price lam lies; the price is then found by bisection.
     """
-    hulls = [_lower_hull(fe[i], cost[i]) for i in range(cost.shape[0])]
+    hulls = [_pareto(fe[i], cost[i]) for i in range(cost.shape[0])]
     n_h = max(len(h) for h in hulls)
     H = np.array([np.pad(h, (0, n_h - len(h)), mode="edge") for h in hulls])
     rows = np.arange(cost.shape[0])[:, None]
@@ -511,7 +500,7 @@ def slot_key(k_env: Array) -> Array:
 
 
 @functools.partial(jax.jit, static_argnums=2)
-def _base_actions(k: Array, state: env.EnvState, policy: heuristics.Policy, params: EnvParams):
+def _base_actions(k: Array, state: env.EnvState, policy: Policy, params: EnvParams):
     k_mu, k_uav, k_env = jax.random.split(k, 3)
     mu = policy.mu(k_mu, state, params)
     uav = policy.uav(k_uav, state, mu, params)
@@ -527,12 +516,12 @@ def _step(k_env: Array, state: env.EnvState, actions: env.Actions, params: EnvPa
 _reset = jax.jit(env.reset)
 
 
-def oracle_policy(base: str = "energy-min") -> heuristics.Policy:
+def oracle_policy(base: str = "energy-min") -> Policy:
     """The base heuristic whose association and UAV motion the oracle keeps."""
     return heuristics.get(base)
 
 
-def run_episode(
+def run_oracle_episode(
     key: Array, params: EnvParams, base: str = "energy-min", polish: bool = POLISH
 ) -> tuple[dict, dict]:
     """One episode of the oracle policy, host-side, slot by slot; like
@@ -560,18 +549,16 @@ def run_episode(
     return stacked, traj
 
 
-def evaluate(
+def evaluate_oracle(
     params: EnvParams, episodes: int, seed: int, base: str = "energy-min", polish: bool = POLISH
 ) -> tuple[dict, dict]:
     """`evaluation.evaluate` for the oracle policy: (summary, first trajectory), same seeds.
 
-    The summary has `evaluation.summarize`'s keys plus "oracle_solve_s_median".
+    The summary has `metrics.summarize`'s keys plus "oracle_solve_s_median".
     """
-    from uav_iscc import evaluation
-
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    runs = [run_episode(k, params, base, polish) for k in keys]
+    runs = [run_oracle_episode(k, params, base, polish) for k in keys]
     infos = {k: np.stack([r[0][k] for r in runs]) for k in runs[0][0]}
-    summary = evaluation.summarize(infos, params)
+    summary = summarize(infos)
     summary["oracle_solve_s_median"] = float(np.median(infos["solve_s"]))
     return summary, runs[0][1]

@@ -1,8 +1,8 @@
 """The trainable algorithms by name: MAPPO variants (mappo.py) and MADDPG (maddpg.py).
 
-Every trainer has the `mappo.Trainer(config, params, nets, init, update)` interface, a
-runner state with `.params` and `.update`, and a deterministic `greedy_policy`; the
-functions here dispatch on the config's type.
+Every trainer has the `common.Trainer(config, params, nets, init, update)` interface, a
+runner state with `.weights`, `.hyper` and `.update`, a `deterministic_policy` and a
+`sampling_policy`; the functions here dispatch on the config's type.
 """
 
 from __future__ import annotations
@@ -10,7 +10,8 @@ from __future__ import annotations
 from typing import Any
 
 from uav_iscc.algos import maddpg, mappo
-from uav_iscc.algos.heuristics import Policy
+from uav_iscc.algos.common import Trainer
+from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 
 ALGOS = (*mappo.ALGOS, *maddpg.ALGOS)  # atb-mappo, beta-mappo, pure-mappo, maddpg
@@ -40,7 +41,7 @@ def _module(cfg: Config):
     raise TypeError(f"not a trainer config: {type(cfg).__name__}")
 
 
-def make_trainer(cfg: Config, params: EnvParams) -> mappo.Trainer:
+def make_trainer(cfg: Config, params: EnvParams) -> Trainer:
     """The algorithm's `Trainer` (init / update); `params` may be traced."""
     return _module(cfg).make_trainer(cfg, params)
 
@@ -50,11 +51,21 @@ def make_train(cfg: Config, params: EnvParams):
     return _module(cfg).make_train(cfg, params)
 
 
-def greedy_policy(cfg: Config, params: EnvParams, p: dict) -> Policy:
-    """The trained deterministic policy of `cfg`'s algorithm as a heuristics.Policy."""
-    return _module(cfg).greedy_policy(cfg, params, p)
+def deterministic_policy(cfg: Config, params: EnvParams, weights: dict) -> Policy:
+    """The trained deterministic policy of `cfg`'s algorithm (a checkpoint's mean or mode)."""
+    return _module(cfg).deterministic_policy(cfg, params, weights)
 
 
-def sampling_policy(cfg: Config, params: EnvParams, p: dict) -> Policy:
-    """The trained stochastic policy (MADDPG's actors are deterministic: its greedy one)."""
-    return _module(cfg).sampling_policy(cfg, params, p)
+def sampling_policy(cfg: Config, params: EnvParams, weights: dict) -> Policy:
+    """The trained stochastic policy (MADDPG's actors are deterministic: its deterministic one)."""
+    return _module(cfg).sampling_policy(cfg, params, weights)
+
+
+def is_learned(method: str) -> bool:
+    """Whether `method` names a trainable algorithm (else a heuristic policy)."""
+    return method in ALGOS
+
+
+def uses_replay(algo: str) -> bool:
+    """Whether `algo` is an off-policy trainer with a replay buffer (its budget differs)."""
+    return algo in maddpg.ALGOS

@@ -41,14 +41,16 @@ def reproduce(
     out: str | Path = "runs/reproduce",
     workers: int = 2,
     retries: int = 1,
+    preset: str = "paper",
 ) -> int:
     """Run (or resume) every trial of the selected figures, then tabulate, plot, report.
 
     Returns the number of failed trials (0 on success).
     """
     figs = specs.select(figure)
-    seeds = seeds or specs.BUDGETS.get(budget, specs.BUDGETS["quick"]).seeds
-    trials = specs.plan(figs, budget, seeds)
+    if seeds is None:
+        seeds = specs.BUDGETS.get(budget, specs.BUDGETS["quick"]).seeds
+    trials = specs.plan(figs, budget, seeds, preset)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -62,7 +64,8 @@ def reproduce(
             trajs = _trajectories(out, trials, f) if f.kind == "trajectories" else {}
             images[f.id] = figures.draw(f, results, curves, out, trajs)
     header = (
-        f"Budget `{budget}`, {seeds} seed(s), backend `{backend}`: {len(trials)} trials "
+        f"Preset `{preset}`, budget `{budget}`, {seeds} seed(s), backend `{backend}`: "
+        f"{len(trials)} trials "
         f"({res.skipped} done before), {elapsed:.0f} s. Table: `{results_csv.name}`, "
         f"curves: `{curves_csv.name}`."
     )

@@ -38,7 +38,7 @@ def _read_curve(path: Path) -> dict[str, list[float]]:
 
 def _setup_jax() -> None:
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from uav_iscc.cli import enable_compile_cache
+    from uav_iscc.runtime import enable_compile_cache
 
     enable_compile_cache()
 
@@ -67,6 +67,7 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         "scenario": trial.scenario,
         "seed": trial.seed,
         "budget": trial.budget,
+        "preset": trial.preset,
         "env_overrides": json.dumps(dict(trial.env), sort_keys=True),
         "num_uavs": params.num_uavs,
         "num_mus": params.num_mus,
@@ -81,18 +82,18 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         resume = (run_dir / training.CHECKPOINT).exists()
         runner = training.train_run(
             cfg, params, run_dir, trial.seed, trial.scenario, resume=resume,
-            checkpoint_every=5, progress=False,
+            checkpoint_every=5, progress=False, preset=trial.preset,
         )  # fmt: skip
         row["train_s"] = time.perf_counter() - t0
         row["env_steps"] = int(runner.update) * int(cfg.num_envs * cfg.rollout_steps)
         row["resumed"] = resume
         t1 = time.perf_counter()
         summary, traj = evaluation.evaluate_learned(
-            cfg, params, runner.params, budget.eval_episodes, EVAL_SEED + trial.seed
+            cfg, params, runner.weights, budget.eval_episodes, EVAL_SEED + trial.seed
         )
         curve = _read_curve(run_dir / "metrics.csv")
         if measure_cost:
-            row.update(evaluation.decision_cost(cfg, params, runner.params))
+            row.update(evaluation.decision_cost(cfg, params, runner.weights))
     else:
         policy = heuristics.get(trial.method)
         prm = heuristics.policy_params(trial.method, params)

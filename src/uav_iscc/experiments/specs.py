@@ -19,10 +19,11 @@ import hashlib
 import json
 from typing import Any
 
-from uav_iscc import algos, scenarios
+from uav_iscc import algos, presets, scenarios
+from uav_iscc.algos import registry
 from uav_iscc.params import EnvParams
 
-LEARNED = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
+LEARNED = registry.ALGOS  # atb-mappo, beta-mappo, pure-mappo, maddpg
 EVAL_SEED = 10_000  # seed s of every method is evaluated on episodes seeded EVAL_SEED + s
 
 
@@ -35,14 +36,22 @@ class Budget:
     maddpg: dict[str, Any]  # MADDPGConfig overrides
     eval_episodes: int
     seeds: int  # default number of seeds
+    own_length_presets: tuple[str, ...] = ()  # presets whose own total_steps this keeps
 
-    def train_overrides(self, algo: str) -> dict[str, Any]:
-        return dict(self.maddpg if algo == "maddpg" else self.mappo)
+    def train_overrides(self, algo: str, preset: str = "paper") -> dict[str, Any]:
+        """The preset's trainer overrides, then this budget's (on-policy or replay)."""
+        mine = dict(self.maddpg if registry.uses_replay(algo) else self.mappo)
+        if preset in self.own_length_presets:
+            mine.pop("total_steps", None)
+        return {**presets.train_overrides(preset, algo), **mine}
 
 
 BUDGETS: dict[str, Budget] = {
-    # Table III: Mte = 300 episodes x Epl = 200 slots = 60,000 env steps.
-    "paper": Budget("paper", {"total_steps": 60_000}, {"total_steps": 60_000}, 5, 3),
+    # Table III: Mte = 300 episodes x Epl = 200 slots = 60,000 env steps; the tuned preset
+    # keeps its own length (docs/learning.md).
+    "paper": Budget(
+        "paper", {"total_steps": 60_000}, {"total_steps": 60_000}, 5, 3, ("tuned",)
+    ),
     # Pipeline check: ~10 short updates; the learned policies are far from converged.
     "quick": Budget(
         "quick",
@@ -75,16 +84,19 @@ class Trial:
     env: tuple[tuple[str, Any], ...]  # EnvParams overrides, sorted by name
     seed: int
     budget: str
+    preset: str = "paper"
 
     @property
     def learned(self) -> bool:
-        return self.method in LEARNED
+        return registry.is_learned(self.method)
 
     def env_params(self) -> EnvParams:
-        return scenarios.get(self.scenario, **dict(self.env))
+        env = {**presets.env_overrides(self.preset), **dict(self.env)}
+        return scenarios.get(self.scenario, **env)
 
     def train_config(self) -> Any:
-        return algos.make_config(self.method, **BUDGETS[self.budget].train_overrides(self.method))
+        overrides = BUDGETS[self.budget].train_overrides(self.method, self.preset)
+        return algos.make_config(self.method, **overrides)
 
     def spec(self) -> dict[str, Any]:
         """Everything that determines the result, except the seed."""
@@ -93,6 +105,7 @@ class Trial:
             "method": self.method,
             "scenario": self.scenario,
             "env": dict(self.env),
+            **({"preset": self.preset} if self.preset != "paper" else {}),
             "eval_episodes": b.eval_episodes,
             "eval_seed": EVAL_SEED,  # plus the trial's seed (runner.run_trial)
         }
@@ -113,7 +126,15 @@ class Trial:
     def shape_key(self) -> tuple:
         """Trials with the same key share compiled code (static params, method, budget)."""
         p = self.env_params()
-        return (self.method, self.budget, p.num_uavs, p.num_mus, p.mu_layout, p.uav_start)
+        return (
+            self.method,
+            self.budget,
+            self.preset,
+            p.num_uavs,
+            p.num_mus,
+            p.mu_layout,
+            p.uav_start,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,7 +178,7 @@ class Figure:
         """The methods run under `budget` (a budget may run a subset to save compiles)."""
         return self.budget_methods.get(budget, self.methods)
 
-    def trials(self, budget: str, seeds: int) -> list[Trial]:
+    def trials(self, budget: str, seeds: int, preset: str = "paper") -> list[Trial]:
         n = min(seeds, self.max_seeds) if self.max_seeds else seeds
         out = []
         for scenario in self.scenarios:
@@ -167,7 +188,7 @@ class Figure:
                 same = x is None or getattr(base, self.x) == x
                 env = () if same else ((self.x, x),)
                 for method in self.methods_for(budget):
-                    out += [Trial(method, scenario, env, s, budget) for s in range(n)]
+                    out += [Trial(method, scenario, env, s, budget, preset) for s in range(n)]
         return out
 
 
@@ -376,14 +397,15 @@ def select(figures: str) -> list[Figure]:
     return out
 
 
-def plan(figures: list[Figure], budget: str, seeds: int) -> list[Trial]:
+def plan(figures: list[Figure], budget: str, seeds: int, preset: str = "paper") -> list[Trial]:
     """The distinct trials of `figures`, grouped so trials sharing compiled code are adjacent."""
     if budget not in BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; allowed: {', '.join(BUDGETS)}")
     if seeds < 1:
         raise ValueError(f"seeds = {seeds}; allowed: an integer >= 1")
+    presets.env_overrides(preset)  # ValueError naming the presets
     seen: dict[str, Trial] = {}
     for f in figures:
-        for t in f.trials(budget, seeds):
+        for t in f.trials(budget, seeds, preset):
             seen.setdefault(t.trial_id, t)
     return sorted(seen.values(), key=lambda t: (str(t.shape_key), t.trial_id))

@@ -13,62 +13,16 @@ from pettingzoo import ParallelEnv
 from uav_iscc import env as fenv
 from uav_iscc import scenarios
 from uav_iscc.params import EnvParams
+from uav_iscc.spaces import to_gymnasium
 
 # Module-level jits: compiled once per shape (static params fields), shared by instances.
 _reset = jax.jit(fenv.reset)
 _step_env = jax.jit(fenv.step_env)
 _split = jax.jit(jax.random.split)
+_flat = jax.jit(lambda obs: (fenv.flat(obs.mu), fenv.flat(obs.uav)))
 
 MU_INFO_KEYS = ("e_mu", "latency", "latency_violation", "offloads")
 UAV_INFO_KEYS = ("e_uav", "r_rad", "radar_violation", "collision", "boundary_violation")
-
-
-def _task_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds of `env._task_features` (bits, cycles/bit, compress cycles, ratio, deadline)."""
-    p = params
-    low = [
-        p.task_bits_min / p.task_bits_max,
-        p.cycles_per_bit_min / p.cycles_per_bit_max,
-        p.compress_cycles_min / p.compress_cycles_max,
-        p.compress_ratio_min,
-        p.deadline_min_s / p.slot_s,
-    ]
-    high = [1.0, 1.0, 1.0, p.compress_ratio_max, p.deadline_max_s / p.slot_s]
-    return np.array(low, np.float64), np.array(high, np.float64)
-
-
-def mu_observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of one MU observation row, following `env.mu_observation`.
-
-    Layout: index in [0, 1]; task features (scaled by their maxima, deadline by slot_s);
-    own position / X in [0, 1]; every UAV's position / X in [0, 1].
-    """
-    M = params.num_uavs
-    t_lo, t_hi = _task_bounds(params)
-    low = np.concatenate([[0.0], t_lo, np.zeros(2), np.zeros(2 * M)])
-    high = np.concatenate([[1.0], t_hi, np.ones(2), np.ones(2 * M)])
-    assert low.shape == (fenv.mu_obs_size(params),)
-    return low.astype(np.float32), high.astype(np.float32)
-
-
-def uav_observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of one UAV observation row, following `env.uav_observation`.
-
-    Layout: index, position / X, velocity / v_max (each component in [-1, 1], since
-    ||v|| <= v_max), target / X, other UAVs' positions / X; then per MU a slot
-    (mask, position / X, task features, rho, eta), all zero when the MU is not paired,
-    so each slot feature's lower bound is 0.
-    """
-    M, K = params.num_uavs, params.num_mus
-    _, t_hi = _task_bounds(params)  # masked slots are all zero, so each low is 0
-    own_lo = np.array([0.0, 0.0, 0.0, -1.0, -1.0, 0.0, 0.0])
-    own_hi = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
-    slot_lo = np.zeros(fenv.UAV_OBS_PER_MU)
-    slot_hi = np.concatenate([[1.0, 1.0, 1.0], t_hi, [1.0, 1.0]])
-    low = np.concatenate([own_lo, np.zeros(2 * (M - 1)), np.tile(slot_lo, K)])
-    high = np.concatenate([own_hi, np.ones(2 * (M - 1)), np.tile(slot_hi, K)])
-    assert low.shape == (fenv.uav_obs_size(params),)
-    return low.astype(np.float32), high.astype(np.float32)
 
 
 def _check_seed(seed: Any) -> int:
@@ -125,32 +79,21 @@ class UavIsccParallelEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.mu_agents)}
         self._index.update({a: i for i, a in enumerate(self.uav_agents)})
 
-        mu_lo, mu_hi = mu_observation_bounds(p)
-        uav_lo, uav_hi = uav_observation_bounds(p)
-        self._mu_bounds, self._uav_bounds = (mu_lo, mu_hi), (uav_lo, uav_hi)
-        a_max = np.float32(p.a_max_mps2)
+        # Every space comes from the env (`env.flat_observation_space`, `env.action_space`).
+        mu_box, uav_box = fenv.flat_observation_space(p)
+        self._mu_bounds, self._uav_bounds = (mu_box.low, mu_box.high), (uav_box.low, uav_box.high)
+        mu_act, uav_act = fenv.action_space(p)
         self.observation_spaces: dict[str, spaces.Space] = {}
         self.action_spaces: dict[str, spaces.Space] = {}
-        for a in self.mu_agents:
-            self.observation_spaces[a] = spaces.Box(mu_lo, mu_hi, dtype=np.float32)
-            self.action_spaces[a] = spaces.Dict(
-                {
-                    "assoc": spaces.Discrete(M + 1),
-                    "rho": spaces.Box(0.0, 1.0, (1,), np.float32),
-                    "eta": spaces.Box(0.0, 1.0, (1,), np.float32),
-                }
-            )
-        for a in self.uav_agents:
-            self.observation_spaces[a] = spaces.Box(uav_lo, uav_hi, dtype=np.float32)
-            self.action_spaces[a] = spaces.Dict(
-                {
-                    "accel": spaces.Box(-a_max, a_max, (2,), np.float32),
-                    "cpu": spaces.Box(0.0, 1.0, (K,), np.float32),
-                }
-            )
+        for i, a in enumerate(self.mu_agents):
+            self.observation_spaces[a] = to_gymnasium(mu_box, i)
+            self.action_spaces[a] = to_gymnasium(mu_act, i)
+        for i, a in enumerate(self.uav_agents):
+            self.observation_spaces[a] = to_gymnasium(uav_box, i)
+            self.action_spaces[a] = to_gymnasium(uav_act, i)
         self.state_space = spaces.Box(
-            np.concatenate([np.tile(mu_lo, K), np.tile(uav_lo, M)]),
-            np.concatenate([np.tile(mu_hi, K), np.tile(uav_hi, M)]),
+            np.concatenate([mu_box.low.reshape(-1), uav_box.low.reshape(-1)]),
+            np.concatenate([mu_box.high.reshape(-1), uav_box.high.reshape(-1)]),
             dtype=np.float32,
         )
 
@@ -243,7 +186,7 @@ class UavIsccParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------ helpers
 
     def _obs_dict(self, obs: fenv.Observations) -> dict[str, np.ndarray]:
-        mu, uav = jax.device_get((obs.mu, obs.uav))
+        mu, uav = jax.device_get(_flat(obs))
         mu = np.clip(np.asarray(mu, np.float32), *self._mu_bounds)
         uav = np.clip(np.asarray(uav, np.float32), *self._uav_bounds)
         self._obs = (mu, uav)

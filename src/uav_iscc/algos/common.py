@@ -1,0 +1,120 @@
+"""What every trainer shares: the `Trainer` and `Nets` interfaces, the start of a run, the
+logged slot metrics and the episode statistics.
+
+MAPPO (`mappo.py`) and MADDPG (`maddpg.py`) both build a `Trainer(config, params, nets,
+init, update)`: `init(key, hyper)` gives the runner state, `update(runner)` plays one chunk
+of environment slots and learns from it. Runner states have `.weights` (the network
+weights), `.hyper` (the traced hyperparameters), `.update` (the count) and `.stats`
+(`EpisodeStats`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from uav_iscc import env
+from uav_iscc.params import EnvParams
+
+
+class Nets(NamedTuple):
+    """One actor and one critic per agent type."""
+
+    actor_mu: Any
+    actor_uav: Any
+    critic_mu: Any
+    critic_uav: Any
+
+
+class Trainer(NamedTuple):
+    config: Any
+    params: EnvParams
+    nets: Nets
+    init: Any  # (key, hyper) -> runner state
+    update: Any  # runner state -> (runner state, metrics)
+    rollout: Any = None  # on-policy trainers: runner state -> the update's rollout
+
+
+LOGGED_INFO = (
+    "objective",
+    "e_mu",
+    "e_uav",
+    "e_fly",
+    "e_con",
+    "e_dd",
+    "e_rad",
+    "e_loc",
+    "e_dc",
+    "e_off",
+    "latency_violation",
+    "radar_violation",
+    "collision",
+    "boundary_violation",
+    "r_rad",
+    "offloads",
+)
+
+
+def slot_log(info: dict[str, Array]) -> dict[str, Array]:
+    """The logged means of one vectorised slot's info: per-agent means, except the energies
+    e_mu and e_uav, which are summed over the agents (J per slot)."""
+    out = {k: jnp.mean(info[k].astype(jnp.float32)) for k in LOGGED_INFO}
+    out["e_mu"] = jnp.mean(jnp.sum(info["e_mu"], -1))
+    out["e_uav"] = jnp.mean(jnp.sum(info["e_uav"], -1))
+    return out
+
+
+def init_envs(
+    key: Array, params: EnvParams, n: int
+) -> tuple[tuple[Array, ...], env.EnvState, env.Observations]:
+    """Trainer start: (4 network-init keys + the runner key), n reset environments, and one
+    environment's observations (the UAV's lagged) to size the networks with."""
+    k_env, k_a1, k_a2, k_c1, k_c2, key = jax.random.split(key, 6)
+    _, env_state = env.batch_reset(k_env, params, n)
+    obs0, _ = env.reset(k_env, params)
+    return (k_a1, k_a2, k_c1, k_c2, key), env_state, obs0
+
+
+class EpisodeStats(NamedTuple):
+    """Running returns of the current episode of every env (PureJaxRL's LogWrapper), and
+    the sums over the episodes that finished in this update."""
+
+    ret_mu: Array  # [N] running return, mean over the MUs
+    ret_uav: Array  # [N] running return, mean over the UAVs
+    done_sum_mu: Array  # [] sum of finished episodes' returns
+    done_sum_uav: Array
+    done_count: Array  # [] finished episodes
+
+    @staticmethod
+    def init(n: int) -> EpisodeStats:
+        z = jnp.zeros(())
+        return EpisodeStats(jnp.zeros(n), jnp.zeros(n), z, z, z)
+
+    def add(self, reward_mu: Array, reward_uav: Array, done: Array) -> EpisodeStats:
+        """One slot: rewards [N, K], [N, M], done [N]."""
+        r_mu = self.ret_mu + jnp.mean(reward_mu, -1)
+        r_uav = self.ret_uav + jnp.mean(reward_uav, -1)
+        d = done.astype(jnp.float32)
+        return EpisodeStats(
+            r_mu * (1 - d),
+            r_uav * (1 - d),
+            self.done_sum_mu + jnp.sum(r_mu * d),
+            self.done_sum_uav + jnp.sum(r_uav * d),
+            self.done_count + jnp.sum(d),
+        )
+
+    def flush(self) -> tuple[EpisodeStats, dict[str, Array]]:
+        """(stats with the finished sums cleared, the mean finished-episode returns, NaN if
+        no episode finished)."""
+        n = self.done_count
+        mean = lambda s: jnp.where(n > 0, s / jnp.maximum(n, 1.0), jnp.nan)  # noqa: E731
+        logs = {
+            "charts/episode_return_mu": mean(self.done_sum_mu),
+            "charts/episode_return_uav": mean(self.done_sum_uav),
+            "charts/episodes": n,
+        }
+        z = jnp.zeros(())
+        return self._replace(done_sum_mu=z, done_sum_uav=z, done_count=z), logs

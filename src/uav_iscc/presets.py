@@ -1,0 +1,57 @@
+"""Training presets: `paper` (Tables II-III and eqs. (38)-(48) as written) and `tuned`
+(this project's recommendation, docs/learning.md).
+
+A preset is a set of `EnvParams` overrides and trainer-config overrides per algorithm
+family. Each of its changes is an ordinary field, so it can be switched on alone with
+`--env.X` / `--train.X` (the ablation of docs/learning.md does exactly that). The other
+MAPPO variants and MADDPG take the same environment options, so comparisons stay fair.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from uav_iscc.algos import registry
+
+NAMES = ("paper", "tuned")
+
+# The environment side of `tuned` (EnvParams fields).
+TUNED_ENV: dict[str, Any] = {
+    "obs_relative": True,  # offsets to UAVs, MUs and the target in the observations
+    "obs_load": True,  # each UAV's last-slot load in the MU observations
+    "reward": "tuned",  # additive penalties that bind, credit by control (env.tuned_rewards)
+}
+
+# The trainer side of `tuned`: MAPPO variants, and what MADDPG shares of it.
+TUNED_MAPPO: dict[str, Any] = {
+    "arch": "structured",  # association head shared over UAVs, per-MU CPU head
+    "uav_motion": "velocity",  # the UAV commands a velocity
+    "gamma_mu": 0.0,  # an MU's action decides its own slot only: a contextual bandit
+    "gae_lambda_uav": 0.9,
+    "value_clip": 0.0,
+    "num_envs": 16,
+    "rollout_steps": 100,
+    "epochs": 4,
+    "num_minibatches": 4,
+    "total_steps": 400_000,
+}
+TUNED_MADDPG: dict[str, Any] = {"uav_motion": "velocity"}
+
+
+def env_overrides(preset: str) -> dict[str, Any]:
+    """The EnvParams overrides of `preset`."""
+    _check(preset)
+    return dict(TUNED_ENV) if preset == "tuned" else {}
+
+
+def train_overrides(preset: str, algo: str) -> dict[str, Any]:
+    """The trainer-config overrides of `preset` for `algo`."""
+    _check(preset)
+    if preset == "paper":
+        return {}
+    return dict(TUNED_MADDPG if registry.uses_replay(algo) else TUNED_MAPPO)
+
+
+def _check(preset: str) -> None:
+    if preset not in NAMES:
+        raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(NAMES)}")
