@@ -611,16 +611,19 @@ def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewa
     split by who controls what, with additive penalties in joules that bind.
 
     MU k: r_k = -(e_k + omega e^edge_k) - c_T [late_k], its own energy and the edge energy
-    it causes (29)-(30). UAV m: r_m = -(omega e_m + sum_{k in K_m} (e_k + c_T [late_k]))
+    it causes (29)-(30). UAV m: r_m = -(omega e_m + (1/M) sum_k (e_k + c_T [late_k]))
     - c_R (R_min - R_rad)^+ / R_min - c_O overshoot / v_max - c_C (P_C - 1): its own
-    weighted energy and its MUs' energy and lateness, which its position (rates) and CPU
-    shares (deadlines) decide, and the sensing, boundary and collision penalties.
+    weighted energy, an equal share of every MU's energy and lateness (its position sets
+    rates, its CPU shares deadlines; charging only its own MUs would pay a UAV to fly away
+    from them), and the sensing, boundary and collision penalties.
     """
     late = info["latency_violation"].astype(jnp.float32)
-    mu_cost = info["e_mu"] + params.penalty_latency_j * late
+    mu_cost = jnp.mean(info["e_mu"] + params.penalty_latency_j * late) * (
+        params.num_mus / params.num_uavs
+    )
     r_mu = -(info["e_mu"] + params.omega * info["e_edge_mu"]) - params.penalty_latency_j * late
     shortfall = jnp.maximum(params.r_rad_min_bps - info["r_rad"], 0.0) / params.r_rad_min_bps
-    r_uav = -(params.omega * info["e_uav"] + info["alpha"] @ mu_cost)
+    r_uav = -(params.omega * info["e_uav"] + mu_cost)
     r_uav = r_uav - params.penalty_radar_j * shortfall
     r_uav = r_uav - params.penalty_boundary_j * info["overshoot"] / params.v_max_mps
     r_uav = r_uav - params.penalty_collision_j * (p_c - 1.0)

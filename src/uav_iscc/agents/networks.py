@@ -115,60 +115,64 @@ class PairwiseMUActor(nn.Module):
     """The MU policy with an association head shared over UAVs (docs/learning.md).
 
     own [.., K, D] and pair [.., K, M, F] (`env.mu_parts`): h_k = MLP(own_k); the score of
-    UAV m is a shared MLP of [h_k, pair_km], and "local" has its own linear score, so the
-    head is equivariant to UAV indices and can express "nearest, least loaded". The
-    (rho, eta) Beta parameters are given for every choice c in 0..M ([.., K, M+1, 2]),
-    from h_k and the chosen UAV's pair embedding; the policy uses the sampled choice's.
+    UAV m is a shared MLP of [h_k, pair_km] (width `embed`), and "local" has its own linear
+    score, so the head is equivariant to UAV indices and can express "nearest, least
+    loaded". The (rho, eta) parameters are given for every choice c in 0..M
+    ([.., K, M+1, 2]), from the chosen UAV's pair embedding (h_k's for local); the policy
+    uses the sampled choice's.
     """
 
     hidden: Sequence[int]
+    embed: int = 32
     dist: str = "beta"  # or "gaussian": mean and a state-independent log-std
     log_std_init: float = -0.5
 
     @nn.compact
     def __call__(self, own: Array, pair: Array) -> dict[str, Array]:
         init = nn.initializers.orthogonal(jnp.sqrt(2.0))
-        H = self.hidden[-1]
-        h = MLP(self.hidden[:-1], H, out_scale=jnp.sqrt(2.0), name="own")(own)
-        h = nn.relu(h)
-        e = nn.Dense(H, kernel_init=init, name="pair_in")(pair) + h[..., None, :]
-        e = nn.relu(nn.Dense(H, kernel_init=init, name="pair_hidden")(nn.relu(e)))
-        score = nn.Dense(1, kernel_init=nn.initializers.orthogonal(0.01), name="score")(e)
-        local = nn.Dense(1, kernel_init=nn.initializers.orthogonal(0.01), name="local")(h)
-        logits = jnp.concatenate([local, score[..., 0]], axis=-1)  # [.., K, M+1]
-        choice = jnp.concatenate([h[..., None, :], e], axis=-2)  # [.., K, M+1, H]
-        c = nn.Dense(4, kernel_init=nn.initializers.orthogonal(0.01), name="cont")(choice)
-        return {"logits": logits, **_heads(self, c[..., :2], c[..., 2:])}
+        small = nn.initializers.orthogonal(0.01)
+        E = self.embed
+        h = nn.relu(MLP(self.hidden[:-1], self.hidden[-1], jnp.sqrt(2.0), name="own")(own))
+        g = nn.Dense(E, kernel_init=init, name="own_embed")(h)
+        e = nn.relu(nn.Dense(E, kernel_init=init, name="pair_in")(pair) + g[..., None, :])
+        e = nn.relu(nn.Dense(E, kernel_init=init, name="pair_hidden")(e))
+        score = nn.Dense(1, kernel_init=small, name="score")(e)[..., 0]  # [.., K, M]
+        local = nn.Dense(1, kernel_init=small, name="local")(h)
+        choice = jnp.concatenate([nn.relu(g)[..., None, :], e], axis=-2)  # [.., K, M+1, E]
+        c = nn.Dense(4, kernel_init=small, name="cont")(choice)
+        return {"logits": jnp.concatenate([local, score], -1), **_heads(self, c[..., :2], c[..., 2:])}
 
 
 class SlotUAVActor(nn.Module):
     """The UAV policy over its MU slots (docs/learning.md).
 
     own [.., M, D], slots [.., M, K, F] and served [.., M, K] (`env.uav_parts`): every
-    slot is embedded by a shared MLP, the served ones are averaged (a deep set over the
-    UAV's MUs), and a trunk on [MLP(own), mean] gives the motion's Beta parameters. The CPU
-    share of MU k comes from a shared head on [trunk, slot_k]: one Beta per MU, the same
-    function for every MU. Output as `Actor`'s: raw_alpha, raw_beta [.., M, 2 + K].
+    slot is embedded by a shared MLP (width `embed`), the served ones are averaged (a deep
+    set over the UAV's MUs), and a trunk on [MLP(own), mean, |K_m|/K] gives the motion's
+    parameters. The CPU share of MU k comes from a shared head on [trunk, slot_k]: one
+    distribution per MU, the same function for every MU. Output as `Actor`'s:
+    raw_alpha, raw_beta (or mean, log_std) [.., M, 2 + K].
     """
 
     hidden: Sequence[int]
+    embed: int = 32
     dist: str = "beta"  # or "gaussian": mean and a state-independent log-std
     log_std_init: float = -0.5
 
     @nn.compact
     def __call__(self, own: Array, slots: Array, served: Array) -> dict[str, Array]:
         init = nn.initializers.orthogonal(jnp.sqrt(2.0))
-        H = self.hidden[-1]
-        phi = nn.relu(MLP(self.hidden[:-1], H, out_scale=jnp.sqrt(2.0), name="slot")(slots))
+        small = nn.initializers.orthogonal(0.01)
+        E, H = self.embed, self.hidden[-1]
+        phi = nn.relu(MLP((E,), E, jnp.sqrt(2.0), name="slot")(slots))  # [.., M, K, E]
         n = jnp.sum(served, axis=-1, keepdims=True)
         pooled = jnp.sum(served[..., None] * phi, axis=-2) / jnp.maximum(n, 1.0)
-        g = nn.relu(MLP(self.hidden[:-1], H, out_scale=jnp.sqrt(2.0), name="own")(own))
-        trunk = nn.relu(nn.Dense(H, kernel_init=init, name="trunk")(
-            jnp.concatenate([g, pooled, n / served.shape[-1]], axis=-1)
-        ))  # fmt: skip
-        small = nn.initializers.orthogonal(0.01)
+        g = nn.relu(MLP(self.hidden[:-1], H, jnp.sqrt(2.0), name="own")(own))
+        trunk_in = jnp.concatenate([g, pooled, n / served.shape[-1]], axis=-1)
+        trunk = nn.relu(nn.Dense(H, kernel_init=init, name="trunk")(trunk_in))
         motion = nn.Dense(4, kernel_init=small, name="motion")(trunk)  # [.., M, 4]
-        z = nn.relu(nn.Dense(H, kernel_init=init, name="cpu_hidden")(phi + trunk[..., None, :]))
+        t = nn.Dense(E, kernel_init=init, name="cpu_trunk")(trunk)
+        z = nn.relu(nn.Dense(E, kernel_init=init, name="cpu_slot")(phi) + t[..., None, :])
         cpu = nn.Dense(2, kernel_init=small, name="cpu")(z)  # [.., M, K, 2]
         first = jnp.concatenate([motion[..., :2], cpu[..., 0]], axis=-1)
         second = jnp.concatenate([motion[..., 2:], cpu[..., 1]], axis=-1)

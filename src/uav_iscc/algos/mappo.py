@@ -98,6 +98,7 @@ class MAPPOConfig:
     huber_delta: float = 10.0
     gaussian_log_std: float = -1.0  # initial log-std of Pure-MAPPO in [0, 1] action units
     arch: str = "paper"  # "paper" (Table III MLP actors) or "structured" (docs/learning.md)
+    embed: int = 32  # width of the structured actors' per-pair and per-slot layers
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
 
     def __post_init__(self) -> None:
@@ -106,7 +107,9 @@ class MAPPOConfig:
                 raise ValueError(
                     f"MAPPOConfig.{name} = {getattr(self, name)!r}; allowed: {', '.join(allowed)}"
                 )
-        for name in ("num_envs", "rollout_steps", "total_steps", "epochs", "num_minibatches"):
+        for name in (
+            "num_envs", "rollout_steps", "total_steps", "epochs", "num_minibatches", "embed",
+        ):  # fmt: skip
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"MAPPOConfig.{name} = {v!r}; allowed: an integer >= 1")
@@ -158,8 +161,8 @@ def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
     """MU actor: association (M+1 choices) + (rho, eta); UAV actor: 2-D motion + K shares."""
     M, K = params.num_uavs, params.num_mus
     if cfg.arch == "structured":
-        a_mu = PairwiseMUActor(cfg.hidden, cfg.dist, cfg.gaussian_log_std)
-        a_uav = SlotUAVActor(cfg.hidden, cfg.dist, cfg.gaussian_log_std)
+        a_mu = PairwiseMUActor(cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std)
+        a_uav = SlotUAVActor(cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std)
     else:
         a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std)
         a_uav = Actor(cfg.hidden, 0, 2 + K, cfg.dist, cfg.gaussian_log_std)
