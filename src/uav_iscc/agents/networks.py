@@ -140,7 +140,8 @@ class PairwiseMUActor(nn.Module):
         local = nn.Dense(1, kernel_init=small, name="local")(h)
         choice = jnp.concatenate([nn.relu(g)[..., None, :], e], axis=-2)  # [.., K, M+1, E]
         c = nn.Dense(4, kernel_init=small, name="cont")(choice)
-        return {"logits": jnp.concatenate([local, score], -1), **_heads(self, c[..., :2], c[..., 2:])}
+        logits = jnp.concatenate([local, score], -1)
+        return {"logits": logits, **_heads(self, c[..., :2], c[..., 2:])}
 
 
 class SlotUAVActor(nn.Module):
