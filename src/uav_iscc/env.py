@@ -476,6 +476,27 @@ def penalty(x: Array, zeta: Array | float, eta: Array | float) -> Array:
     return 2.0 - jnp.exp(-jnp.maximum((x - zeta) / eta, 0.0))
 
 
+def edge_frequencies(
+    cpu: Array, alpha: Array, task: Task, rho: Array, eta: Array, j_uav: Array, params: EnvParams
+) -> Array:
+    """Each MU's edge frequency f^e_k [K] from its UAV's CPU action cpu [M, K] (item 14).
+
+    `cpu_shares = "request"` (the paper's reading): the numbers are requests in units of
+    f_m^max, scaled down together only when they oversubscribe it. `cpu_shares = "demand"`
+    (ours, the `tuned` preset): the whole f_m^max is always used, split in proportion to
+    cpu_k times the MU's edge cycles rho D (C + eta J_m), so equal numbers give every MU of
+    a UAV the same edge time. Entries of MUs a UAV does not serve are ignored either way.
+    """
+    request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
+    if params.cpu_shares == "demand":
+        load = rho * task.bits * (task.cycles_per_bit + eta * j_uav)  # [K]
+        w = request * load[None, :]
+        share = w / jnp.maximum(jnp.sum(w, axis=1, keepdims=True), 1e-30)
+        return params.uav_cpu_max_hz * jnp.sum(share, axis=0)
+    scale = 1.0 / jnp.maximum(1.0, jnp.sum(request, axis=1, keepdims=True))
+    return params.uav_cpu_max_hz * jnp.sum(request * scale, axis=0)
+
+
 def slot_metrics(
     key: Array, state: EnvState, actions: Actions, params: EnvParams
 ) -> tuple[dict[str, Array], kinematics.Flight]:
@@ -503,10 +524,8 @@ def slot_metrics(
     rate = comm.shannon_rate(sinr, params)
 
     # Edge CPU: requested shares, scaled so each UAV gives at most f_m^max (item 14).
-    request = jnp.clip(actions.uav.cpu, 0.0, 1.0) * alpha  # [M, K]
-    scale = 1.0 / jnp.maximum(1.0, jnp.sum(request, axis=1, keepdims=True))
-    f_edge = params.uav_cpu_max_hz * jnp.sum(request * scale, axis=0)  # [K]
     j_uav = state.uav_decompress_cycles[serving]
+    f_edge = edge_frequencies(actions.uav.cpu, alpha, task, rho, eta, j_uav, params)
 
     # Latencies, eqs. (19)-(24): the offloaded branch first, then the MU's DVFS meets the
     # deadline on both branches (item 12).

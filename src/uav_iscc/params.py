@@ -75,6 +75,9 @@ class EnvParams:
     reward: str = _f(
         "paper", "-", "ours", static=True, doc="'paper' (eqs. (40)-(48)) or 'tuned' rewards"
     )
+    cpu_shares: str = _f(
+        "request", "-", "ours", static=True, doc="UAV CPU action: 'request' or 'demand' weights"
+    )
 
     # ---- geometry and time ----
     area_side_m: float = _f(1000.0, "m", "paper", doc="side X = D of the square area")
@@ -271,6 +274,8 @@ def validate(p: EnvParams) -> None:
         raise _bad("uav_start", p.uav_start, "'random' or 'fixed'")
     if p.reward not in ("paper", "tuned"):
         raise _bad("reward", p.reward, "'paper' or 'tuned'")
+    if p.cpu_shares not in ("request", "demand"):
+        raise _bad("cpu_shares", p.cpu_shares, "'request' or 'demand'")
     for name in _POSITIVE:
         v = getattr(p, name)
         if not (math.isfinite(v) and v > 0):

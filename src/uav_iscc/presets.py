@@ -20,12 +20,14 @@ TUNED_ENV: dict[str, Any] = {
     "obs_relative": True,  # offsets to UAVs, MUs and the target in the observations
     "obs_load": True,  # each UAV's last-slot load in the MU observations
     "reward": "tuned",  # additive penalties that bind, credit by control (env.tuned_rewards)
+    "cpu_shares": "demand",  # the UAV weights its MUs' edge cycles; all of f_m^max is used
 }
 
 # The trainer side of `tuned`: MAPPO variants, and what MADDPG shares of it.
 TUNED_MAPPO: dict[str, Any] = {
     "arch": "structured",  # association head shared over UAVs, per-MU CPU head
     "uav_motion": "velocity",  # the UAV commands a velocity
+    "beta_param": "mean",  # Beta heads by mean and concentration
     "gamma_mu": 0.0,  # an MU's action decides its own slot only: a contextual bandit
     "gae_lambda_uav": 0.9,
     "value_clip": 0.0,

@@ -51,6 +51,16 @@ class Beta(NamedTuple):
         """alpha, beta = softplus(.) + 1 (Sec. III-C: only the concave, unimodal case)."""
         return Beta(jax.nn.softplus(raw_alpha) + 1.0, jax.nn.softplus(raw_beta) + 1.0)
 
+    @staticmethod
+    def from_mean(raw_mean: Array, raw_conc: Array) -> Beta:
+        """alpha = 1 + m k, beta = 1 + (1 - m) k with m = sigmoid(raw_mean) and
+        k = softplus(raw_conc): still unimodal (alpha, beta >= 1), but the mean
+        (1 + m k)/(2 + k) -> m moves with raw_mean alone, not through both shape
+        parameters at once (docs/learning.md). Raw outputs 0 give alpha = beta = 1.35."""
+        m = jax.nn.sigmoid(raw_mean)
+        k = jax.nn.softplus(raw_conc)
+        return Beta(1.0 + m * k, 1.0 + (1.0 - m) * k)
+
     def sample(self, key: Array) -> Array:
         """x in [EPS, 1 - EPS]."""
         k_a, k_b = jax.random.split(key)

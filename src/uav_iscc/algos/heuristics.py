@@ -485,12 +485,13 @@ POLICIES: dict[str, Policy] = {
 
 
 def accuracy_max_params(params: EnvParams) -> EnvParams:
-    """Accuracy maximisation's environment: radar always at P_rad^max."""
-    return params.replace(radar_full_power=True)
+    """Accuracy maximisation's environment: radar always at P_rad^max (CPU requests)."""
+    return params.replace(radar_full_power=True, cpu_shares="request")
 
 
 def _identity(params: EnvParams) -> EnvParams:
-    return params
+    """The schemes set CPU requests in units of f_m^max (`cpu_shares = "request"`)."""
+    return params.replace(cpu_shares="request")
 
 
 # Params transform each scheme must be evaluated with (identity unless listed).

@@ -99,10 +99,14 @@ class MAPPOConfig:
     gaussian_log_std: float = -1.0  # initial log-std of Pure-MAPPO in [0, 1] action units
     arch: str = "paper"  # "paper" (Table III MLP actors) or "structured" (docs/learning.md)
     embed: int = 32  # width of the structured actors' per-pair and per-slot layers
+    beta_param: str = "softplus"  # Beta heads: "softplus" (alpha, beta = softplus + 1) or "mean"
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
 
     def __post_init__(self) -> None:
-        for name, allowed in (("algo", ALGOS), ("arch", ARCHS), ("uav_motion", MOTIONS)):
+        for name, allowed in (
+            ("algo", ALGOS), ("arch", ARCHS), ("uav_motion", MOTIONS),
+            ("beta_param", ("softplus", "mean")),
+        ):  # fmt: skip
             if getattr(self, name) not in allowed:
                 raise ValueError(
                     f"MAPPOConfig.{name} = {getattr(self, name)!r}; allowed: {', '.join(allowed)}"
@@ -214,7 +218,8 @@ def critic_values(
 
 def _continuous(out: dict, cfg: MAPPOConfig) -> Beta | Gaussian:
     if cfg.dist == "beta":
-        return Beta.from_raw(out["raw_alpha"], out["raw_beta"])
+        make = Beta.from_mean if cfg.beta_param == "mean" else Beta.from_raw
+        return make(out["raw_alpha"], out["raw_beta"])
     return Gaussian(0.5 + out["mean"], out["log_std"])
 
 

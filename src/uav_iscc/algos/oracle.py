@@ -449,6 +449,7 @@ def solve_slot(
     CPU price of each UAV, info["solve_s"] the wall time.
     """
     t0 = time.perf_counter()
+    params = params.replace(cpu_shares="request")  # it returns frequencies as requests
     K, M = params.num_mus, params.num_uavs
     a = _as_assoc(assoc, params)
     accel = jnp.zeros((M, 2)) if accel is None else jnp.asarray(accel)
@@ -530,6 +531,7 @@ def run_oracle_episode(
     with numpy arrays and a leading time axis; infos also hold "solve_s" [T] and
     "oracle_late" [T, K] (the MUs `solve_slot` could not fit on time)."""
     policy = oracle_policy(base)
+    params = heuristics.policy_params(base, params)  # CPU requests, as the solver returns
     k_reset, k_run = jax.random.split(key)
     _, state = _reset(k_reset, params)
     start = {"uav_pos": np.asarray(state.uav_pos)[None], "mu_pos": np.asarray(state.mu_pos)[None]}
