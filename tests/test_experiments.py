@@ -1,7 +1,13 @@
 """Experiment specs, the trial runner (local and Ray), the tidy table, plots and report."""
 
+import contextlib
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -283,3 +289,55 @@ def test_failed_trials_are_retried_and_reported(local_run, tmp_path, monkeypatch
     assert len(res.rows) == 1  # the good trial still ran
     assert any("FAILED" in line for line in calls)
     assert attempts.count(bad.trial_id) == 3  # the first try and 2 retries
+
+
+def _children(pid: int) -> list[int]:
+    """PIDs whose parent is `pid` (from /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def test_killed_worker_then_rerun_completes(local_run, tmp_path):
+    """The process pool with 2 workers in a real process; once a trial is written, every
+    worker is killed with SIGKILL mid-run. The pool breaks, the unfinished trials are
+    reported as failed and the finished ones kept; a rerun completes the rest and
+    rewrites no finished trial."""
+    _, trials, _ = local_run
+    out = tmp_path / "out"
+    script = (
+        f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+        "from test_experiments import TINY\n"
+        "from uav_iscc.experiments import runner, specs\n"
+        f"res = runner.execute(specs.plan([TINY], 'smoke', 1), {str(out)!r}, 'local', workers=2)\n"
+        "print('FAILED', len(res.failed), 'ROWS', len(res.rows))\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        env={**os.environ, "JAX_PLATFORMS": "cpu"},
+    )  # fmt: skip
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if len(list((out / "trials").glob("*.json"))) >= 1:
+            break
+        time.sleep(0.05)
+    for pid in _children(proc.pid):
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr.decode()[-2000:]
+    n_failed = int(stdout.split()[1])
+    done_before = _mtimes(out)
+    assert len(done_before) >= 1
+    assert n_failed + len(done_before) == len(trials)
+    res = runner.execute(trials, out, "local", workers=1, log=lambda s: None)
+    assert not res.failed and len(res.rows) == len(trials)
+    assert res.skipped == len(done_before)
+    after = _mtimes(out)
+    assert {k: after[k] for k in done_before} == done_before  # no finished trial redone

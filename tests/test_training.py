@@ -9,6 +9,10 @@ import dataclasses
 import json
 import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import jax
@@ -243,3 +247,132 @@ def test_cli_invalid_value_names_the_field(tmp_path, capsys):
     assert cli.main([*CLI_TRAIN, "--train.num_minibatches", "3", "--out", out]) == 2
     assert "num_minibatches" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+# ----------------------------------------------------------------------------- faults
+
+
+def _copy(run_dir: Path, tmp_path: Path) -> Path:
+    d = tmp_path / "copy"
+    shutil.copytree(run_dir, d)
+    return d
+
+
+@pytest.mark.parametrize("fault", ["truncated", "flipped", "not-a-checkpoint"])
+def test_damaged_checkpoint_is_refused_naming_the_file(reference, tmp_path, capsys, fault):
+    d = _copy(reference[0], tmp_path)
+    path = d / training.CHECKPOINT
+    data = path.read_bytes()
+    if fault == "truncated":  # a crash mid-copy, or a full disk
+        path.write_bytes(data[: len(data) // 2])
+    elif fault == "flipped":  # one corrupted byte in the payload
+        i = len(data) - 100
+        path.write_bytes(data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1 :])
+    else:
+        path.write_bytes(b"\x80\x04pickle?")
+    with pytest.raises(ValueError, match=r"checkpoint\.msgpack"):
+        training.load_run(d)
+    for argv in (["evaluate", str(d)], ["train", "--resume", str(d), "--quiet"]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert "checkpoint.msgpack" in err and "Traceback" not in err
+
+
+def test_checkpoint_of_another_config_is_refused(reference, tmp_path):
+    """config.json edited to another shape (K = 5 MUs): the checkpoint's arrays no longer fit."""
+    d = _copy(reference[0], tmp_path)
+    doc = json.loads((d / "config.json").read_text())
+    doc["env"]["num_mus"] = 5
+    (d / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="does not match its config"):
+        training.load_run(d)
+
+
+def test_run_dir_without_checkpoint(reference, tmp_path, capsys):
+    d = _copy(reference[0], tmp_path)
+    (d / training.CHECKPOINT).unlink()
+    assert cli.main(["evaluate", str(d)]) == 2
+    assert "has no checkpoint" in capsys.readouterr().err
+
+
+def _cli_env() -> dict[str, str]:
+    return {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONUNBUFFERED": "1"}
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_writes_a_checkpoint_and_resume_is_bit_exact(reference, tmp_path, sig):
+    """A real signal to a real `uav-iscc train` process mid-run: it writes a checkpoint of
+    its last finished update and exits (130 / 143); `--resume` then ends bit-identical to
+    the uninterrupted reference run (same seed, same config, N_FULL updates)."""
+    d = tmp_path / "run"
+    updates = 400  # long enough to be caught mid-run; the reference is its first N_FULL
+    argv = [*CLI_TRAIN, "--train.total_steps", str(40 * updates), "--out", str(d)]
+    argv += ["--checkpoint-every", "1000"]  # only the signal writes a checkpoint
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uav_iscc.cli", *argv],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_cli_env(),
+    )  # fmt: skip
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if (d / "metrics.csv").exists() and len(_rows(d)) >= N_FULL + 2:
+            break
+        time.sleep(0.02)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == (130 if sig == signal.SIGINT else 143), err.decode()[-2000:]
+    assert b"checkpoint at update" in err
+    stopped = training.check_checkpoint(d)
+    # The row of an update may be logged before the update counts as done (the signal can
+    # land between the two): then the checkpoint is one behind and resume drops that row.
+    assert N_FULL + 1 <= stopped < updates
+    assert [int(r["update"]) for r in _rows(d)][-1] >= stopped
+    # Resume to N_FULL... past the reference: compare with a fresh run of `stopped + 1`.
+    doc = json.loads((d / "config.json").read_text())
+    doc["train"]["total_steps"] = 40 * (stopped + 1)
+    (d / "config.json").write_text(json.dumps(doc))
+    assert cli.main(["train", "--resume", str(d), "--quiet"]) == 0
+    assert [int(r["update"]) for r in _rows(d)] == list(range(1, stopped + 2))
+    straight = training.train_run(
+        dataclasses.replace(CFG, total_steps=40 * (stopped + 1)), PARAMS, tmp_path / "straight",
+        SEED, "tiny", progress=False,
+    )  # fmt: skip
+    resumed = training.load_run(d)[2]
+    assert _leaves_equal(resumed, straight)
+    # ... and the first N_FULL updates were the reference's.
+    assert _rows(d)[N_FULL - 1]["env/objective"] == _rows(reference[0])[-1]["env/objective"]
+    _no_tmp_files(d)
+
+
+# ----------------------------------------------------------------------------- paths
+
+
+def test_pure_mappo_and_two_minibatches_train_through_make_train():
+    """Pure-MAPPO (Gaussian actor) with num_minibatches = 2 through `make_train`, the one
+    jittable call: finite metrics every update, weights moved, the log-std learned."""
+    cfg = mappo.MAPPOConfig(
+        algo="pure-mappo", num_envs=2, rollout_steps=20, total_steps=120, epochs=2,
+        num_minibatches=2,
+    )  # fmt: skip
+    init_w = mappo.make_trainer(cfg, PARAMS).init(jax.random.PRNGKey(0)).weights
+    final, m = jax.jit(mappo.make_train(cfg, PARAMS))(jax.random.PRNGKey(0))
+    assert int(final.update) == cfg.num_updates == 3
+    for k, v in m.items():
+        assert v.shape == (3,) and np.all(np.isfinite(np.asarray(v)) | (k.endswith("return_mu"))), k
+    ls0 = init_w["actor_mu"]["params"]["log_std"]
+    assert not np.allclose(np.asarray(final.weights["actor_mu"]["params"]["log_std"]), ls0)
+
+
+def test_demo_command_end_to_end(tmp_path, capsys):
+    """`uav-iscc demo` (the README's main job) on the tests' trainer shape: trains, plots
+    the curves, evaluates beside energy-min, greedy and random."""
+    d = tmp_path / "demo"
+    argv = ["demo", "--algo", "beta-mappo", "--preset", "paper", "--scenario", "tiny"]
+    argv += ["--steps", "40", "--episodes", "1", "--out", str(d), "--quiet"]
+    argv += CLI_TRAIN[CLI_TRAIN.index("--train.num_envs") :]
+    assert cli.main(argv) == 0
+    with open(d / "evaluation.csv") as fh:
+        rows = {r["policy"]: r for r in csv.DictReader(fh)}
+    assert set(rows) == {"beta-mappo:demo", "energy-min", "greedy", "random"}
+    for name in ("learning_curves.png", "eval_trajectory.png"):
+        assert (d / name).read_bytes().startswith(b"\x89PNG")
+    assert "energy-min" in capsys.readouterr().out

@@ -166,15 +166,15 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _demo(args: argparse.Namespace) -> int:
+def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     """The main job: a short training run of the tuned preset, its curves, and an
-    evaluation beside energy-min, greedy and random."""
+    evaluation beside energy-min, greedy and random (--env.X / --train.X apply too)."""
     from uav_iscc import evaluation, plots, training
 
     _at_least("--steps", args.steps, 1)
     _at_least("--episodes", args.episodes, 1)
     cfg, params = build_config(
-        args.algo, args.scenario, args.preset, ["--train.total_steps", str(args.steps)]
+        args.algo, args.scenario, args.preset, [*extra, "--train.total_steps", str(args.steps)]
     )
     run_dir = Path(args.out)
     print(
@@ -228,7 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = p.add_subparsers(dest="cmd", required=True)
 
-    d = sub.add_parser("demo", help="the main job: short training run, curves, evaluation")
+    d = sub.add_parser(
+        "demo", help="the main job: short training run, curves, evaluation (--env.X, --train.X)"
+    )
     d.add_argument("--algo", default="atb-mappo", choices=ALGOS, help=algos_help)
     d.add_argument("--preset", default="tuned", choices=presets.NAMES, help="training preset")
     d.add_argument("--scenario", default="default", choices=scenarios.names(), help="network")
@@ -300,9 +302,11 @@ def main(argv: list[str] | None = None) -> int:
         runtime.enable_compile_cache()
         if args.cmd == "train":
             return _train(args, extra)
+        if args.cmd == "demo":
+            return _demo(args, extra)
         if extra:
             raise UsageError(f"unrecognized arguments: {' '.join(extra)}")
-        return {"demo": _demo, "evaluate": _evaluate, "reproduce": _reproduce}[args.cmd](args)
+        return {"evaluate": _evaluate, "reproduce": _reproduce}[args.cmd](args)
     except (ValueError, FileNotFoundError, NotADirectoryError, json.JSONDecodeError) as e:
         if debug:
             raise

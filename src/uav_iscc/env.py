@@ -476,32 +476,103 @@ def penalty(x: Array, zeta: Array | float, eta: Array | float) -> Array:
     return 2.0 - jnp.exp(-jnp.maximum((x - zeta) / eta, 0.0))
 
 
+def sanitize_actions(actions: Actions, params: EnvParams) -> tuple[Actions, Array, Array]:
+    """The functional API's answer to actions outside `action_space` (docs/model.md):
+    NaN entries become 0, an association is clipped into 0..M, rho, eta and the CPU
+    numbers into [0, 1]; a non-finite acceleration becomes 0 (a finite one keeps its
+    direction: the kinematics scale its norm to a_max, eq. (33)). Returns (repaired
+    actions, MUs [K] and UAVs [M] whose action was outside its space), which
+    `slot_metrics` reports as info["invalid_action_mu"] / info["invalid_action_uav"]. The
+    PettingZoo wrapper rejects such actions with an error instead."""
+    mu, uav = actions
+    a_max = params.a_max_mps2
+
+    def fix(x: Array, lo: float, hi: float) -> tuple[Array, Array]:
+        x = jnp.asarray(x, jnp.float32)
+        bad = ~jnp.isfinite(x) | (x < lo) | (x > hi)
+        return jnp.clip(jnp.where(jnp.isnan(x), 0.0, x), lo, hi), bad
+
+    assoc = jnp.asarray(mu.assoc)
+    bad_assoc = (assoc < 0) | (assoc > params.num_uavs)
+    rho, bad_rho = fix(mu.rho, 0.0, 1.0)
+    eta, bad_eta = fix(mu.eta, 0.0, 1.0)
+    accel = jnp.asarray(uav.accel, jnp.float32)
+    bad_acc = ~jnp.isfinite(accel) | (jnp.abs(accel) > a_max)
+    accel = jnp.where(jnp.isfinite(accel), accel, 0.0)
+    cpu, bad_cpu = fix(uav.cpu, 0.0, 1.0)
+    repaired = Actions(
+        MUAction(jnp.clip(assoc, 0, params.num_uavs).astype(jnp.int32), rho, eta),
+        UAVAction(accel, cpu),
+    )
+    bad_mu = bad_assoc | bad_rho | bad_eta
+    bad_uav = jnp.any(bad_acc, axis=-1) | jnp.any(bad_cpu, axis=-1)
+    return repaired, bad_mu, bad_uav
+
+
 def edge_frequencies(
-    cpu: Array, alpha: Array, task: Task, rho: Array, eta: Array, j_uav: Array, params: EnvParams
+    cpu: Array,
+    alpha: Array,
+    task: Task,
+    rho: Array,
+    eta: Array,
+    j_uav: Array,
+    t_off: Array,
+    params: EnvParams,
 ) -> Array:
     """Each MU's edge frequency f^e_k [K] from its UAV's CPU action cpu [M, K] (item 14).
 
     `cpu_shares = "request"` (the paper's reading): the numbers are requests in units of
-    f_m^max, scaled down together only when they oversubscribe it. `cpu_shares = "demand"`
-    (ours, the `tuned` preset): the whole f_m^max is always used, split in proportion to
-    cpu_k times the MU's edge cycles rho D (C + eta J_m), so equal numbers give every MU of
-    a UAV the same edge time. Entries of MUs a UAV does not serve are ignored either way.
+    f_m^max, scaled down together only when they oversubscribe it.
+    `cpu_shares = "least_energy"` (ours, the `tuned` preset): the number r_k raises the MU's
+    least-energy edge frequency L_k / y_k (its edge cycles over the edge time of
+    `compute.least_energy_edge_time`, which meets the deadline): f_k = (1 + r_k) L_k / y_k,
+    from just that frequency (r = 0) to twice it (r = 1, a faster edge and more time for the
+    MU's compression). When they exceed f_m^max, `admit` keeps the most MUs on time.
+    Entries of MUs a UAV does not serve are ignored either way.
     """
     request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
-    if params.cpu_shares == "demand":
+    f_max = params.uav_cpu_max_hz
+    if params.cpu_shares == "least_energy":
         load = rho * task.bits * (task.cycles_per_bit + eta * j_uav)  # [K]
-        w = request * load[None, :]
-        share = w / jnp.maximum(jnp.sum(w, axis=1, keepdims=True), 1e-30)
-        return params.uav_cpu_max_hz * jnp.sum(share, axis=0)
+        budget = task.deadline * (1.0 - 1e-4) - t_off
+        y = compute.least_energy_edge_time(task, rho, eta, load, budget, params)
+        # No edge work, or none that can finish (no time left after offloading): no CPU.
+        need = jnp.where((load > 0) & (y > 0), load / jnp.where(y > 0, y, 1.0), 0.0)
+        want = alpha * (1.0 + request) * jnp.minimum(need, f_max)[None, :]  # [M, K]
+        return admit(want, alpha * need[None, :] * (load > 0)[None, :], f_max)
     scale = 1.0 / jnp.maximum(1.0, jnp.sum(request, axis=1, keepdims=True))
-    return params.uav_cpu_max_hz * jnp.sum(request * scale, axis=0)
+    return f_max * jnp.sum(request * scale, axis=0)
+
+
+def admit(want: Array, need: Array, f_max: Array | float) -> Array:
+    """Frequencies [K] from each UAV's wanted frequencies want [M, K] (0 off its MUs) when
+    they may exceed f_max: MUs are admitted in order of least need (which keeps the most
+    MUs on time), each getting its wanted frequency, or at least its need, while it fits;
+    the rest share what is left in proportion to their need (they will be late).
+    Without oversubscription every MU gets what it wanted."""
+    order = jnp.argsort(jnp.where(need > 0, need, jnp.inf), axis=1)  # [M, K]
+    need_s = jnp.take_along_axis(need, order, axis=1)
+    want_s = jnp.take_along_axis(want, order, axis=1)
+    fits = jnp.cumsum(need_s, axis=1) <= f_max * (1.0 + 1e-6)  # admitted at their need
+    base = jnp.where(fits, need_s, 0.0)
+    left = jnp.maximum(f_max - jnp.sum(base, axis=1, keepdims=True), 0.0)
+    extra_want = jnp.where(fits, want_s - need_s, 0.0)  # admitted MUs' extra (1 + r) x
+    grant = jnp.minimum(1.0, left / jnp.maximum(jnp.sum(extra_want, axis=1, keepdims=True), 1e-9))
+    given = base + grant * extra_want
+    left = jnp.maximum(f_max - jnp.sum(given, axis=1, keepdims=True), 0.0)
+    late = jnp.where(~fits, need_s, 0.0)
+    given = given + left * late / jnp.maximum(jnp.sum(late, axis=1, keepdims=True), 1e-9)
+    f = jnp.zeros_like(want).at[jnp.arange(want.shape[0])[:, None], order].set(given)
+    return jnp.sum(f, axis=0)
 
 
 def slot_metrics(
     key: Array, state: EnvState, actions: Actions, params: EnvParams
 ) -> tuple[dict[str, Array], kinematics.Flight]:
     """Play one slot's physics: (info, flight). info holds every rate, latency, energy and
-    violation of the slot as a flat dict; flight is the UAVs' motion (`kinematics.fly`)."""
+    violation of the slot as a flat dict; flight is the UAVs' motion (`kinematics.fly`).
+    Actions outside their space are repaired first and flagged (`sanitize_actions`)."""
+    actions, bad_mu, bad_uav = sanitize_actions(actions, params)
     task = state.task
     serving, offloads = association(actions.mu, params)
     alpha = membership(serving, offloads, params)  # [M, K]
@@ -525,11 +596,11 @@ def slot_metrics(
 
     # Edge CPU: requested shares, scaled so each UAV gives at most f_m^max (item 14).
     j_uav = state.uav_decompress_cycles[serving]
-    f_edge = edge_frequencies(actions.uav.cpu, alpha, task, rho, eta, j_uav, params)
 
     # Latencies, eqs. (19)-(24): the offloaded branch first, then the MU's DVFS meets the
     # deadline on both branches (item 12).
     t_off = compute.offload_latency(task, rho, eta, rate)
+    f_edge = edge_frequencies(actions.uav.cpu, alpha, task, rho, eta, j_uav, t_off, params)
     t_dd = compute.decompression_latency(task, rho, eta, j_uav, f_edge)
     t_com = compute.edge_latency(task, rho, f_edge)
     t_edge = compute.edge_branch_latency(t_off, t_dd, t_com)
@@ -589,6 +660,8 @@ def slot_metrics(
         "collision": jnp.min(dist, axis=1) < params.d_min_m,
         "boundary_violation": flight.overshoot > 0,
         "objective": params.omega * jnp.sum(e_uav) + jnp.sum(e_mu),
+        "invalid_action_mu": bad_mu,
+        "invalid_action_uav": bad_uav,
     }, flight
 
 
@@ -655,16 +728,13 @@ def _next_state(
     """One slot without reset: (next state, rewards, done, info)."""
     k_ch, k_mob, k_task = jax.random.split(key, 3)
     info, flight = slot_metrics(k_ch, state, actions, params)
+    actions, _, _ = sanitize_actions(actions, params)
     rew = rewards(state, info, flight, params)
     mu_pos, mu_speed, mu_dir, mu_mean_dir = mobility.move(
         k_mob, state.mu_pos, state.mu_speed, state.mu_dir, state.mu_mean_dir, params
     )
     task, j_uav = draw_task(k_task, params)
-    last = MUAction(
-        jnp.asarray(actions.mu.assoc, jnp.int32),
-        jnp.clip(actions.mu.rho, 0.0, 1.0),
-        jnp.clip(actions.mu.eta, 0.0, 1.0),
-    )
+    last = actions.mu
     nxt = EnvState(
         t=state.t + 1,
         uav_pos=flight.pos,

@@ -20,6 +20,7 @@ import dataclasses
 import math
 from typing import Any
 
+import numpy as np
 from flax import struct
 
 
@@ -76,7 +77,7 @@ class EnvParams:
         "paper", "-", "ours", static=True, doc="'paper' (eqs. (40)-(48)) or 'tuned' rewards"
     )
     cpu_shares: str = _f(
-        "request", "-", "ours", static=True, doc="UAV CPU action: 'request' or 'demand' weights"
+        "request", "-", "ours", static=True, doc="UAV CPU action: 'request' or 'least_energy'"
     )
 
     # ---- geometry and time ----
@@ -153,9 +154,10 @@ class EnvParams:
     penalty_collision_j: float = _f(1.0, "J", "ours", doc="tuned reward: per (P_C - 1)")
 
     def __post_init__(self) -> None:
-        # Only validate concrete Python values: inside jit the leaves are tracers and
-        # flax rebuilds the dataclass on every unflatten.
-        if all(isinstance(getattr(self, n), int | float | str | bool) for n in _CHECKED):
+        # Validate concrete values (Python or numpy scalars, 0-d arrays). Inside jit the
+        # leaves are tracers, and vmapped params are arrays: flax rebuilds the dataclass
+        # on every unflatten, so those are skipped.
+        if all(_is_scalar(getattr(self, f.name)) for f in dataclasses.fields(self)):
             validate(self)
 
     # ---- unit conversions, done once ----
@@ -249,22 +251,54 @@ _RANGES = (
     ("compress_ratio_min", "compress_ratio_max"),
     ("deadline_min_s", "deadline_max_s"),
 )
-_CHECKED = (*_POSITIVE, *_NONNEG, *_UNIT, "num_uavs", "num_mus", "clutter_suppression_db")
+
+
+def _is_scalar(v: Any) -> bool:
+    import jax
+
+    if isinstance(v, jax.core.Tracer):
+        return False
+    return isinstance(v, str | bool | int | float | np.generic) or np.ndim(v) == 0
 
 
 def _bad(name: str, value: Any, allowed: str) -> ValueError:
     return ValueError(f"EnvParams.{name} = {value!r} is invalid; allowed: {allowed}")
 
 
+def _check_types(p: EnvParams) -> None:
+    """Every field holds a value of its declared kind: an integer field an integer (not a
+    bool, not 2.7), a bool field a bool, a string field a string, a float field a finite
+    real number (NaN and inf are refused everywhere)."""
+    for f in dataclasses.fields(p):
+        v = getattr(p, f.name)
+        kind = type(f.default)
+        if kind is bool:
+            if not isinstance(v, bool | np.bool_):
+                raise _bad(f.name, v, "true or false")
+        elif kind is int:
+            if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer):
+                raise _bad(f.name, v, "an integer")
+        elif kind is str:
+            if not isinstance(v, str):
+                raise _bad(f.name, v, "a string")
+        else:
+            ok = isinstance(v, int | float | np.integer | np.floating) and not isinstance(
+                v, bool | np.bool_
+            )
+            if not ok or not math.isfinite(float(v)):
+                raise _bad(f.name, v, "a finite number")
+
+
 def validate(p: EnvParams) -> None:
     """Raise ValueError naming the field, its value and the allowed range."""
+    _check_types(p)
     for name in ("num_uavs", "num_mus", "uav_antennas", "mu_antennas", "episode_length"):
         v = getattr(p, name)
-        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+        if v < 1:
             raise _bad(name, v, "an integer >= 1")
     for name in ("power_iterations", "radar_power_iterations", "max_mus_per_uav"):
         v = getattr(p, name)
-        if not isinstance(v, int) or v < 0:
+        if v < 0:
             raise _bad(name, v, "an integer >= 0")
     if p.num_clusters < 1:
         raise _bad("num_clusters", p.num_clusters, "an integer >= 1")
@@ -274,15 +308,15 @@ def validate(p: EnvParams) -> None:
         raise _bad("uav_start", p.uav_start, "'random' or 'fixed'")
     if p.reward not in ("paper", "tuned"):
         raise _bad("reward", p.reward, "'paper' or 'tuned'")
-    if p.cpu_shares not in ("request", "demand"):
-        raise _bad("cpu_shares", p.cpu_shares, "'request' or 'demand'")
+    if p.cpu_shares not in ("request", "least_energy"):
+        raise _bad("cpu_shares", p.cpu_shares, "'request' or 'least_energy'")
     for name in _POSITIVE:
         v = getattr(p, name)
-        if not (math.isfinite(v) and v > 0):
+        if not v > 0:
             raise _bad(name, v, "a finite value > 0")
     for name in _NONNEG:
         v = getattr(p, name)
-        if not (math.isfinite(v) and v >= 0):
+        if not v >= 0:
             raise _bad(name, v, "a finite value >= 0")
     for name in _UNIT:
         v = getattr(p, name)

@@ -20,7 +20,7 @@ TUNED_ENV: dict[str, Any] = {
     "obs_relative": True,  # offsets to UAVs, MUs and the target in the observations
     "obs_load": True,  # each UAV's last-slot load in the MU observations
     "reward": "tuned",  # additive penalties that bind, credit by control (env.tuned_rewards)
-    "cpu_shares": "demand",  # the UAV weights its MUs' edge cycles; all of f_m^max is used
+    "cpu_shares": "least_energy",  # the UAV scales each MU's least-energy edge frequency
 }
 
 # The trainer side of `tuned`: MAPPO variants, and what MADDPG shares of it.

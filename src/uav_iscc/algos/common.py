@@ -10,10 +10,12 @@ weights), `.hyper` (the traced hyperparameters), `.update` (the count) and `.sta
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from uav_iscc import env
@@ -118,3 +120,51 @@ class EpisodeStats(NamedTuple):
         }
         z = jnp.zeros(())
         return self._replace(done_sum_mu=z, done_sum_uav=z, done_count=z), logs
+
+
+# --------------------------------------------------------------------------- config checks
+
+
+def check_choice(cfg: Any, name: str, allowed: tuple[str, ...]) -> None:
+    """ValueError unless `cfg.name` is one of `allowed`."""
+    v = getattr(cfg, name)
+    if v not in allowed:
+        raise ValueError(f"{type(cfg).__name__}.{name} = {v!r}; allowed: {', '.join(allowed)}")
+
+
+def check_int(cfg: Any, name: str, low: int) -> None:
+    """ValueError unless `cfg.name` is an integer (Python or numpy, not a bool) >= low."""
+    v = getattr(cfg, name)
+    if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer) or v < low:
+        raise ValueError(f"{type(cfg).__name__}.{name} = {v!r}; allowed: an integer >= {low}")
+
+
+def check_real(cfg: Any, name: str, low: float, high: float = math.inf, open_low: bool = False):
+    """ValueError unless `cfg.name` is a finite real number in [low, high] ((low, high] with
+    `open_low`); NaN and inf are refused."""
+    v = getattr(cfg, name)
+    real = isinstance(v, int | float | np.integer | np.floating) and not isinstance(
+        v, bool | np.bool_
+    )
+    ok = real and math.isfinite(float(v)) and (v > low if open_low else v >= low) and v <= high
+    if not ok:
+        lo = f"({low:g}" if open_low else f"[{low:g}"
+        rng = (
+            f"{lo}, {high:g}]"
+            if math.isfinite(high)
+            else ("> " if open_low else ">= ") + f"{low:g}"
+        )
+        raise ValueError(f"{type(cfg).__name__}.{name} = {v!r}; allowed: a finite value {rng}")
+
+
+def check_hidden(cfg: Any) -> None:
+    """ValueError unless `cfg.hidden` is a non-empty tuple of integers >= 1."""
+    h = cfg.hidden
+    if (
+        not isinstance(h, tuple)
+        or not h
+        or any(isinstance(x, bool) or not isinstance(x, int | np.integer) or x < 1 for x in h)
+    ):
+        raise ValueError(
+            f"{type(cfg).__name__}.hidden = {h!r}; allowed: a non-empty tuple of ints >= 1"
+        )

@@ -29,7 +29,6 @@ One `update` plays `rollout_steps` slots of all `num_envs` environments, one gra
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, NamedTuple
 
 import jax
@@ -39,7 +38,17 @@ from jax import Array
 
 from uav_iscc import env
 from uav_iscc.agents.networks import DeterministicActor, QCritic
-from uav_iscc.algos.common import EpisodeStats, Nets, Trainer, init_envs, slot_log
+from uav_iscc.algos.common import (
+    EpisodeStats,
+    Nets,
+    Trainer,
+    check_choice,
+    check_hidden,
+    check_int,
+    check_real,
+    init_envs,
+    slot_log,
+)
 from uav_iscc.algos.mappo import mu_action, uav_action
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
@@ -85,27 +94,14 @@ class MADDPGConfig:
     uav_motion: str = "acceleration"  # what the UAV actor commands (as `MAPPOConfig`)
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
-            raise ValueError(f"MADDPGConfig.algo = {self.algo!r}; allowed: {', '.join(ALGOS)}")
-        if self.uav_motion not in ("acceleration", "velocity"):
-            raise ValueError(
-                f"MADDPGConfig.uav_motion = {self.uav_motion!r}; allowed: acceleration, velocity"
-            )
+        check_choice(self, "algo", ALGOS)
+        check_choice(self, "uav_motion", ("acceleration", "velocity"))
         for name in (
-            "num_envs",
-            "rollout_steps",
-            "total_steps",
-            "buffer_size",
-            "batch_size",
-            "train_every",
-        ):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"MADDPGConfig.{name} = {v!r}; allowed: an integer >= 1")
+            "num_envs", "rollout_steps", "total_steps", "buffer_size", "batch_size", "train_every",
+        ):  # fmt: skip
+            check_int(self, name, 1)
         for name in ("warmup_steps", "noise_decay_steps"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"MADDPGConfig.{name} = {v!r}; allowed: an integer >= 0")
+            check_int(self, name, 0)
         if self.rollout_steps % self.train_every:
             raise ValueError(
                 f"MADDPGConfig.train_every = {self.train_every} must divide "
@@ -116,23 +112,13 @@ class MADDPGConfig:
                 f"MADDPGConfig.buffer_size = {self.buffer_size}; allowed: >= num_envs = "
                 f"{self.num_envs}"
             )
-        finite = lambda v: isinstance(v, int | float) and math.isfinite(v)  # noqa: E731
-        if not (finite(self.gamma) and 0.0 <= self.gamma <= 1.0):
-            raise ValueError(f"MADDPGConfig.gamma = {self.gamma!r}; allowed: [0, 1]")
-        if not (finite(self.tau) and 0.0 < self.tau <= 1.0):
-            raise ValueError(f"MADDPGConfig.tau = {self.tau!r}; allowed: (0, 1]")
+        check_real(self, "gamma", 0.0, 1.0)
+        check_real(self, "tau", 0.0, 1.0, open_low=True)
         for name in ("noise_std", "noise_std_final", "logit_reg"):
-            v = getattr(self, name)
-            if not (finite(v) and v >= 0):
-                raise ValueError(f"MADDPGConfig.{name} = {v!r}; allowed: a finite value >= 0")
+            check_real(self, name, 0.0)
         for name in ("actor_lr", "critic_lr", "max_grad_norm", "gumbel_tau"):
-            v = getattr(self, name)
-            if not (finite(v) and v > 0):
-                raise ValueError(f"MADDPGConfig.{name} = {v!r}; allowed: a finite value > 0")
-        if not self.hidden or any(not isinstance(h, int) or h < 1 for h in self.hidden):
-            raise ValueError(
-                f"MADDPGConfig.hidden = {self.hidden!r}; allowed: a non-empty tuple of ints >= 1"
-            )
+            check_real(self, name, 0.0, open_low=True)
+        check_hidden(self)
 
     @property
     def num_updates(self) -> int:

@@ -45,7 +45,17 @@ from uav_iscc.agents.networks import (
     PairwiseMUActor,
     SlotUAVActor,
 )
-from uav_iscc.algos.common import EpisodeStats, Nets, Trainer, init_envs, slot_log
+from uav_iscc.algos.common import (
+    EpisodeStats,
+    Nets,
+    Trainer,
+    check_choice,
+    check_hidden,
+    check_int,
+    check_real,
+    init_envs,
+    slot_log,
+)
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import kinematics
@@ -103,41 +113,29 @@ class MAPPOConfig:
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
 
     def __post_init__(self) -> None:
-        for name, allowed in (
-            ("algo", ALGOS), ("arch", ARCHS), ("uav_motion", MOTIONS),
-            ("beta_param", ("softplus", "mean")),
-        ):  # fmt: skip
-            if getattr(self, name) not in allowed:
-                raise ValueError(
-                    f"MAPPOConfig.{name} = {getattr(self, name)!r}; allowed: {', '.join(allowed)}"
-                )
+        check_choice(self, "algo", ALGOS)
+        check_choice(self, "arch", ARCHS)
+        check_choice(self, "uav_motion", MOTIONS)
+        check_choice(self, "beta_param", ("softplus", "mean"))
         for name in (
             "num_envs", "rollout_steps", "total_steps", "epochs", "num_minibatches", "embed",
         ):  # fmt: skip
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"MAPPOConfig.{name} = {v!r}; allowed: an integer >= 1")
+            check_int(self, name, 1)
         if (self.num_envs * self.rollout_steps) % self.num_minibatches:
             raise ValueError(
                 f"MAPPOConfig.num_minibatches = {self.num_minibatches} must divide "
                 f"num_envs * rollout_steps = {self.num_envs * self.rollout_steps}"
             )
-        if not self.hidden or any(not isinstance(h, int) or h < 1 for h in self.hidden):
-            raise ValueError(
-                f"MAPPOConfig.hidden = {self.hidden!r}; allowed: a non-empty tuple of ints >= 1"
-            )
+        check_hidden(self)
+        for name in ("features", "heads"):
+            check_int(self, name, 1)
         for name in ("gamma_mu", "gamma_uav", "gae_lambda_mu", "gae_lambda_uav"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
-                raise ValueError(f"MAPPOConfig.{name} = {v!r}; allowed: [0, 1]")
+            check_real(self, name, 0.0, 1.0)
         for name in ("clip", "actor_lr", "critic_lr", "max_grad_norm", "huber_delta"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"MAPPOConfig.{name} = {v!r}; allowed: a finite value > 0")
+            check_real(self, name, 0.0, open_low=True)
         for name in ("value_clip", "ent_coef"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"MAPPOConfig.{name} = {v!r}; allowed: a finite value >= 0")
+            check_real(self, name, 0.0)
+        check_real(self, "gaussian_log_std", -math.inf)
 
     @property
     def num_updates(self) -> int:

@@ -153,6 +153,10 @@ def _chunks(trials: list[Trial]) -> list[list[Trial]]:
     return sorted(groups.values(), key=cost, reverse=True)
 
 
+def _trial_of(chunk: list[Trial], tid: str) -> Trial:
+    return next(t for t in chunk if t.trial_id == tid)
+
+
 def _run_chunk(trials: list[Trial], out: str, retries: int) -> list[tuple[str, dict | None, str]]:
     return [(t.trial_id, *_attempt(t, out, retries)) for t in trials]
 
@@ -177,9 +181,17 @@ def _local(
     try:
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            futs = [pool.submit(_run_chunk, c, str(out), retries) for c in _chunks(trials)]
+            futs = {pool.submit(_run_chunk, c, str(out), retries): c for c in _chunks(trials)}
             for f in as_completed(futs):
-                for tid, row, err in f.result():
+                try:
+                    done = f.result()
+                except Exception as e:  # a worker died (e.g. killed): its chunk failed
+                    err = f"{type(e).__name__}: {e}"
+                    done = [(t.trial_id, None, err) for t in futs[f]]
+                for tid, row, err in done:
+                    if row is None and trial_path(out, _trial_of(futs[f], tid)).exists():
+                        row = json.loads(trial_path(out, _trial_of(futs[f], tid)).read_text())
+                        err = ""  # it finished before its worker died
                     results[tid] = (row, err)
                     report(tid, row, err)
     finally:

@@ -1,0 +1,137 @@
+"""Bad input through the CLI: one error path (`error: ...` on stderr, exit status 2, no
+traceback unless --debug), every value checked before anything is compiled or written.
+
+Each case is a defect found by trying the CLI as a new user would (docs/reliability.md).
+Nothing here trains: every command must fail before its first compilation.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uav_iscc import cli
+from uav_iscc.algos import mappo
+from uav_iscc.params import EnvParams
+
+TINY = ["--scenario", "tiny", "--quiet"]
+
+
+def _fails(argv: list[str], capsys, *parts: str) -> str:
+    """cli.main(argv) exits 2 with `error: ...` naming every part, and no traceback."""
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: "), err
+    assert "Traceback" not in err
+    for part in parts:
+        assert part in err, (part, err)
+    return err
+
+
+@pytest.mark.parametrize(
+    ("extra", "parts"),
+    [
+        (["--env.num_mus", "2.7"], ("num_mus", "2.7", "an integer")),  # was: K = 2, silently
+        (["--env.num_mus", "-3"], ("num_mus", "-3", ">= 1")),
+        (["--env.deadline_max_s", "nan"], ("deadline_max_s", "nan", "finite")),  # was: exit 0
+        (["--env.omega", "inf"], ("omega", "inf", "finite")),
+        (["--env.radar_energy", "flase"], ("radar_energy", "flase", "true, false")),  # was False
+        (["--train.epochs", "2.5"], ("epochs", "2.5", "an integer")),
+        (["--train.clip", "nan"], ("clip", "nan")),
+        (["--train.hidden", "64,x"], ("hidden", "comma-separated")),
+        (["--env.reward", "best"], ("reward", "best", "'paper' or 'tuned'")),
+        (["--checkpoint-every", "0"], ("--checkpoint-every", ">= 1")),  # was: ZeroDivisionError
+        (["--env.nope", "1"], ("nope", "allowed")),
+    ],
+)
+def test_train_rejects_bad_values_before_anything_runs(extra, parts, capsys, tmp_path):
+    out = tmp_path / "run"
+    _fails(["train", *TINY, "--out", str(out), *extra], capsys, *parts)
+    assert not out.exists()  # nothing written, nothing compiled
+
+
+def test_booleans_accept_only_true_false_one_zero():
+    cast = cli.cast_overrides
+    assert cast(EnvParams, {"radar_energy": "False", "obs_load": "1"}) == {
+        "radar_energy": False,
+        "obs_load": True,
+    }
+    for bad in ("yes", "flase", "", "2"):
+        with pytest.raises(cli.UsageError, match="true, false, 1 or 0"):
+            cast(EnvParams, {"radar_energy": bad})
+    assert cast(mappo.MAPPOConfig, {"hidden": "32,16", "epochs": "3"}) == {
+        "hidden": (32, 16),
+        "epochs": 3,
+    }
+
+
+@pytest.mark.parametrize(
+    ("argv", "parts"),
+    [
+        (["reproduce", "--figure", "99"], ("unknown figure '99'", "allowed")),
+        (["reproduce", "--seeds", "0"], ("--seeds", ">= 1")),  # was: the default seeds
+        (["reproduce", "--workers", "0"], ("--workers", ">= 1")),
+        (["reproduce", "--preset", "best"], ("invalid choice",)),
+        (["evaluate", "--oracle-every", "-1"], ("--oracle-every", ">= 0")),  # was: IndexError
+        (["evaluate", "--episodes", "0"], ("--episodes", ">= 1")),
+        (["evaluate", "--policy", "nope"], ("unknown policy 'nope'", "energy-min")),
+        (["demo", "--steps", "0"], ("--steps", ">= 1")),
+    ],
+)
+def test_other_commands_reject_bad_values(argv, parts, capsys, tmp_path):
+    if parts[0] == "invalid choice":  # argparse's own usage error: exit status 2 too
+        with pytest.raises(SystemExit) as e:
+            cli.main(argv)
+        assert e.value.code == 2 and "invalid choice" in capsys.readouterr().err
+        return
+    _fails([*argv, "--out", str(tmp_path / "o")] if argv[0] != "demo" else argv, capsys, *parts)
+
+
+def test_evaluate_names_a_bad_run_directory(capsys, tmp_path):
+    _fails(["evaluate", str(tmp_path)], capsys, str(tmp_path), "not a run directory")
+    (tmp_path / "config.json").write_text("{not json")
+    _fails(["evaluate", str(tmp_path)], capsys, "config.json", "not valid JSON")
+
+
+def test_resume_names_a_missing_checkpoint(capsys, tmp_path):
+    _fails(["train", "--resume", str(tmp_path), "--quiet"], capsys, "not a run directory")
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    with pytest.raises(ValueError, match="num_mus"):
+        cli.main(["--debug", "train", *TINY, "--out", str(tmp_path / "r"), "--env.num_mus", "0"])
+
+
+def test_a_real_process_exits_2_without_a_traceback(tmp_path):
+    """The installed entry point, as a user runs it."""
+    exe = Path(sys.executable).with_name("uav-iscc")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "uav_iscc.cli"]
+    res = subprocess.run(
+        [*cmd, "train", *TINY, "--out", str(tmp_path / "r"), "--env.num_mus", "2.7"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "JAX_PLATFORMS": "cpu"},
+    )
+    assert res.returncode == 2
+    assert res.stderr.startswith("error: ") and "Traceback" not in res.stderr
+    assert "num_mus" in res.stderr
+
+
+def test_params_reject_numpy_nan_and_accept_numpy_scalars():
+    """Validation used to be skipped for numpy scalars, and NaN passed the *_max checks."""
+    assert EnvParams(num_mus=np.int64(7), omega=np.float32(0.002)).num_mus == 7
+    for kw in (
+        {"task_bits_max": np.float32("nan")},
+        {"deadline_max_s": float("nan")},
+        {"cycles_per_bit_max": float("inf")},
+        {"num_mus": np.float64(2.0)},
+        {"radar_full_power": 1},
+    ):
+        with pytest.raises(ValueError, match=next(iter(kw))):
+            EnvParams(**kw)

@@ -1,0 +1,201 @@
+"""The environment options of the `tuned` preset (docs/learning.md) and the functional
+API's handling of invalid actions (docs/reliability.md), by hand on the tiny 2-UAV, 4-MU
+shape of test_env.py.
+
+Each option is an `EnvParams` field, off in the paper's setting: `obs_relative` and
+`obs_load` (extra observation parts), `cpu_shares = "least_energy"` (the UAV's CPU numbers
+scale each MU's least-energy edge frequency) and `reward = "tuned"` (additive penalties).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_env import MUS, P, f32, make_actions, make_state, to_np
+
+from uav_iscc import env
+from uav_iscc.physics import compute
+from uav_iscc.physics.compute import Task
+
+TUNED = P.replace(obs_relative=True, obs_load=True, cpu_shares="least_energy", reward="tuned")
+KEY = jax.random.PRNGKey(7)
+K, M, X = P.num_mus, P.num_uavs, P.area_side_m
+_STEP = jax.jit(env.step_env)
+_OBS = jax.jit(env.observe)
+
+
+def test_optional_observation_parts_by_hand():
+    """UAV 0 at (250, 220), UAV 1 at (600, 400), targets at (300, 100) and (600, 400); MUs on
+    the 200 m square of test_env; last slot MUs 0, 2 offloaded to UAV 1, MU 1 to UAV 0.
+    MU 0 at (100, 100) sees UAV 0 at offset (150, 120)/1000 = (0.15, 0.12) and 3-D distance
+    sqrt(22500 + 14400 + 40000)/1000 = 0.27731; the load of UAV 1 is 2/4 = 0.5, of UAV 0
+    1/4. UAV 0's target offset (50, -120)/1000; with this slot's association MU 1 -> UAV 0
+    UAV 0 sees MU 1 at (300 - 250, 100 - 220)/1000 = (0.05, -0.12). With the options off
+    the parts are empty and the flat vector is the paper's."""
+    last = env.MUAction(jnp.array([2, 1, 2, 0], jnp.int32), f32(0.5, (K,)), f32(0.0, (K,)))
+    state = make_state(
+        [(250.0, 220.0), (600.0, 400.0)], target_pos=[(300.0, 100.0), (600.0, 400.0)], last=last
+    )
+    obs = to_np(_OBS(state, TUNED))
+    np.testing.assert_allclose(obs.mu.uav_offset[0, 0], [0.15, 0.12, 0.277308], rtol=1e-5)
+    np.testing.assert_allclose(obs.mu.uav_load[:, :, 0], [[0.25, 0.5]] * K, rtol=1e-6)
+    np.testing.assert_allclose(obs.uav.own.target_offset[0], [0.05, -0.12], rtol=1e-5)
+    mu = env.MUAction(jnp.array([0, 1, 2, 0], jnp.int32), f32(0.5, (K,)), f32(0.0, (K,)))
+    slots = to_np(jax.jit(env.uav_observation)(state, mu, TUNED).mus)
+    np.testing.assert_allclose(slots.offset[0, 1], [0.05, -0.12], rtol=1e-5)
+    np.testing.assert_array_equal(slots.offset[0, [0, 2, 3]], 0.0)  # not served by UAV 0
+    plain = to_np(_OBS(state, P))
+    assert plain.mu.uav_offset.shape == (K, M, 0) and plain.uav.own.target_offset.shape == (M, 0)
+    # The paper's parts are the same with the options on; the flat vector only grows.
+    assert env.flat(obs.mu).shape[-1] == env.flat(plain.mu).shape[-1] + 4 * M
+    np.testing.assert_array_equal(env.flat(obs.mu)[:, :12], env.flat(plain.mu))
+    sizes = env.obs_sizes(TUNED)
+    assert sizes == (12 + 8, 49 + 2 + 2 * K)
+    mu_box, uav_box = env.flat_observation_space(TUNED)
+    assert mu_box.contains(env.flat(obs.mu)) and uav_box.contains(env.flat(obs.uav))
+
+
+def test_least_energy_cpu_shares_by_hand():
+    """MU 0 alone on UAV 0 (right below it), rho = 1, eta = 0, D = 1e6, C = 1000, J_m = 100,
+    T = 1 s: load L = 1e9 cycles; no compression, so the least-energy edge time is the whole
+    budget y = T (1 - 1e-4) - t_off and the frequency L / y. With r = 0 the edge finishes
+    exactly then: latency = t_off + y < T, on time. With r = 1 twice that frequency. The
+    paper's "request" reading of r = 0 would give no CPU at all (t_com saturated)."""
+    state = make_state([(100.0, 100.0), (900.0, 900.0)])
+    for r, factor in ((0.0, 1.0), (1.0, 2.0)):
+        acts = make_actions([1, 0, 0, 0], rho=[1.0, 0, 0, 0], eta=0.0, cpu=r)
+        _, _, _, _, i = to_np(_STEP(KEY, state, acts, TUNED))
+        t_off = 1e6 / i["rate"][0]
+        y = 1.0 * (1 - 1e-4) - t_off
+        np.testing.assert_allclose(i["f_edge"][0], factor * 1e9 / y, rtol=1e-5)
+        assert not i["latency_violation"][0]
+        if r == 0.0:
+            np.testing.assert_allclose(i["latency"][0], t_off + y, rtol=1e-5)
+    acts = make_actions([1, 0, 0, 0], rho=[1.0, 0, 0, 0], eta=0.0, cpu=0.0)
+    _, _, _, _, i = to_np(_STEP(KEY, state, acts, P))
+    assert i["f_edge"][0] == 0.0 and i["latency_violation"][0]
+
+
+def test_least_energy_shares_admit_the_most_mus_when_oversubscribed():
+    """Four heavy MUs (D = 1.5e6, C = 1500: 2.25e9 cycles each) on UAV 0 with T = 0.7 s need
+    3.3-4.0 GHz each (2.25e9 / (0.7 - t_off)), 14.5 GHz in all, more than f_max = 10 GHz.
+    `env.admit` admits them in order of least need while the sum fits (two here), each at
+    its need, and the others share what is left: those on time, the rest late, f_max used
+    in all (37g). Proportional scaling would have made all four late."""
+    state = make_state([(200.0, 200.0), (900.0, 900.0)], bits=1.5e6, cpb=1500.0, deadline=0.7)
+    acts = make_actions([1, 1, 1, 1], rho=1.0, eta=0.0, cpu=0.0)
+    _, _, _, _, i = to_np(_STEP(KEY, state, acts, TUNED))
+    t_off = 1.5e6 / i["rate"]
+    need = 2.25e9 / (0.7 * (1 - 1e-4) - t_off)
+    n_fit = int(np.sum(np.cumsum(np.sort(need)) <= P.uav_cpu_max_hz))
+    assert need.sum() > P.uav_cpu_max_hz and n_fit == 2
+    assert i["f_edge"].sum() == pytest.approx(P.uav_cpu_max_hz, rel=1e-5)
+    admitted = np.argsort(need)[:n_fit]
+    np.testing.assert_allclose(i["f_edge"][admitted], need[admitted], rtol=1e-4)
+    assert not i["latency_violation"][admitted].any()
+    assert i["latency_violation"].sum() == K - n_fit
+
+
+def test_admit_by_hand():
+    """want (2, 3, 6) GHz, need (1, 2, 5) GHz, f_max = 8: sorted by need all three needs
+    (8 GHz) fit exactly, no room for extras: (1, 2, 5). With f_max = 10 the extras (1, 1, 1)
+    share the 2 GHz left: (1 + 2/3, 2 + 2/3, 5 + 2/3). With f_max = 6: MUs 0, 1 admitted
+    (3 GHz), their extras (1 + 1) fit in the 3 left (2 used), the late MU 2 gets the last 1."""
+    want = jnp.array([[2.0, 3.0, 6.0]])
+    need = jnp.array([[1.0, 2.0, 5.0]])
+    np.testing.assert_allclose(env.admit(want, need, 8.0), [1.0, 2.0, 5.0], rtol=1e-6)
+    np.testing.assert_allclose(env.admit(want, need, 10.0), [5 / 3, 8 / 3, 17 / 3], rtol=1e-6)
+    np.testing.assert_allclose(env.admit(want, need, 6.0), [2.0, 3.0, 1.0], rtol=1e-6)
+
+
+def test_tuned_rewards_by_hand():
+    """reward = "tuned" (env.tuned_rewards): MU k gets -(e_k + omega e^edge_k) - c_T [late];
+    UAV m gets -(omega e_m + (K/M) mean_k (e_k + c_T [late_k])) - c_R shortfall/R_min
+    - c_O overshoot/v_max - c_C (P_C - 1), recomputed here from the slot's info with
+    c = 1 J. UAV 1 is 700 m from its target (no R_min) and flies into the wall (overshoot)."""
+    state = make_state(
+        [(200.0, 200.0), (990.0, 500.0)],
+        target_pos=[(200.0, 200.0), (300.0, 500.0)],
+        uav_vel=[(0.0, 0.0), (20.0, 0.0)],
+    )
+    acts = make_actions([1, 1, 0, 2], rho=[1.0, 0.6, 0.0, 1.0], eta=0.2, cpu=0.5, accel=(5.0, 0))
+    _, _, rew, _, i = to_np(_STEP(KEY, state, acts, TUNED))
+    late = i["latency_violation"].astype(np.float64)
+    want_mu = -(i["e_mu"] + TUNED.omega * i["e_edge_mu"]) - late
+    np.testing.assert_allclose(rew.mu, want_mu, rtol=1e-5)
+    team = np.mean(i["e_mu"] + late) * K / M
+    short = np.maximum(TUNED.r_rad_min_bps - i["r_rad"], 0) / TUNED.r_rad_min_bps
+    want_uav = -(TUNED.omega * i["e_uav"] + team) - short - i["overshoot"] / TUNED.v_max_mps
+    np.testing.assert_allclose(rew.uav, want_uav, rtol=1e-5)  # no pair closer than d_min
+    assert short[1] > 0.5 and short[0] < 1e-6 and i["overshoot"][1] > 0
+    # e^edge_k is MU k's part of (29) + (30): summed over a UAV's MUs it is e_con + e_dd.
+    np.testing.assert_allclose(i["alpha"] @ i["e_edge_mu"], i["e_con"] + i["e_dd"], rtol=1e-5)
+
+
+def test_invalid_actions_are_repaired_and_flagged():
+    """NaN rho, eta 1.5, assoc 7 (M = 2), NaN acceleration, CPU -0.5: the slot's values stay
+    finite, the actions are repaired (NaN -> 0, clipped into the space), and the agents are
+    flagged in info; valid agents are not flagged, and a finite acceleration outside the
+    box keeps its direction (only its norm is limited, eq. (33))."""
+    state = make_state([(200.0, 200.0), (800.0, 800.0)])
+    acts = env.Actions(
+        env.MUAction(
+            jnp.array([1, 7, 2, 0], jnp.int32),
+            jnp.array([jnp.nan, 0.5, 0.3, 0.2]),
+            jnp.array([0.1, 1.5, 0.2, 0.0]),
+        ),
+        env.UAVAction(
+            jnp.array([[jnp.nan, 1.0], [30.0, 40.0]]),
+            jnp.array([[0.5, 0.5, 0.5, -0.5], [0.5, 0.5, 0.5, 0.5]]),
+        ),
+    )
+    _, nxt, rew, _, i = to_np(_STEP(KEY, state, acts, P))
+    for name, v in i.items():
+        assert np.all(np.isfinite(v)), name
+    assert np.all(np.isfinite(rew.mu)) and np.all(np.isfinite(rew.uav))
+    np.testing.assert_array_equal(i["invalid_action_mu"], [True, True, False, False])
+    np.testing.assert_array_equal(i["invalid_action_uav"], [True, True])
+    assert i["rho"][0] == 0.0 and nxt.last_mu_action.eta[1] == 1.0
+    assert nxt.last_mu_action.assoc[1] == M  # 7 clipped to the last UAV
+    np.testing.assert_allclose(nxt.uav_vel[0], [0.0, 1.0], atol=1e-5)  # NaN x -> 0
+    v = nxt.uav_vel[1]  # (30, 40) scaled to a_max = 5: (3, 4) m/s after 1 s
+    np.testing.assert_allclose(v, [3.0, 4.0], rtol=1e-5)
+    ok = make_actions([1, 2, 0, 0], rho=0.5, eta=0.5)
+    _, _, _, _, i = to_np(_STEP(KEY, state, ok, P))
+    assert not i["invalid_action_mu"].any() and not i["invalid_action_uav"].any()
+
+
+def test_least_energy_edge_time_by_hand():
+    """compute.least_energy_edge_time: with no compression (eta = 0) the edge takes the whole
+    budget b; with compression the minimum of k1 W c_dc^2/(b - y)^2 + omega k2 L^3/y^2 is
+    y* = b / (1 + (k1 W c_dc^2 / (omega k2 L^3))^(1/3)). Here rho = 1, eta = 1, D = 1e6,
+    J = 200 (c_dc = W = 2e8), L = 1e6 (1000 + 100) = 1.1e9, b = 0.8:
+    (1e-27 * 2e8 * 4e16 / (1e-3 * 1e-27 * 1.331e27))^(1/3) = (8e-3 / 1.331e-3)^(1/3)
+    = 1.81853, y* = 0.8 / 2.81853 = 0.28384 s, inside [L / f_m^max, b - c_dc / f_k^max]
+    = [0.11, 0.6]; a central difference of the cost there is 0 (a minimum)."""
+    task = Task(*(jnp.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 1.0)))
+    one = jnp.ones(1)
+    y0 = compute.least_energy_edge_time(task, one, 0 * one, jnp.array([1e9]), 0.8 * one, P)
+    assert float(y0[0]) == pytest.approx(0.8, rel=1e-6)
+    y1 = float(compute.least_energy_edge_time(task, one, one, jnp.array([1.1e9]), 0.8 * one, P)[0])
+    assert y1 == pytest.approx(0.28384, rel=3e-4)  # float32
+
+    def cost(y: float) -> float:
+        return 1e-27 * 2e8 * 4e16 / (0.8 - y) ** 2 + 1e-3 * 1e-27 * 1.1e9**3 / y**2
+
+    h = 1e-4
+    assert abs(cost(y1 + h) - cost(y1 - h)) / (2 * h) < 1e-3 * cost(y1)
+    assert cost(y1) < min(cost(y1 - 0.05), cost(y1 + 0.05))
+    # Compression that cannot finish: c_dc = 2e8 at f_k^max = 2.5e8 Hz takes the whole 0.8 s,
+    # so no edge time is left (the caller then treats the option as infeasible).
+    slow = P.replace(mu_cpu_max_hz=2.5e8)
+    y2 = compute.least_energy_edge_time(task, one, one, jnp.array([1.1e9]), 0.8 * one, slow)
+    assert float(y2[0]) <= 1e-6 and math.isfinite(float(y2[0]))
+
+
+def test_mu_positions_used_are_the_test_envs():  # guards the hand values above
+    assert MUS[0] == (100.0, 100.0) and MUS[1] == (300.0, 100.0)
