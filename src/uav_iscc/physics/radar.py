@@ -10,6 +10,7 @@ its power is the least that meets R_min, capped at P_rad^max (docs/model.md).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -101,18 +102,32 @@ def radar_power(echo: Array, clutter: Array, params: EnvParams) -> Array:
     """Least radar powers meeting R_min, capped at P_rad^max: [M] W.
 
     Fixed-point (Yates) iteration P <- min(P_max, gamma_th / g(P)) from P = 0, where
-    g(P) is the per-watt SINR under the others' clutter. With `radar_full_power` the
-    radar always runs at P_rad^max (the accuracy-maximisation scheme).
+    g(P) is the per-watt SINR under the others' clutter, for at most
+    `radar_power_iterations` + 1 updates. It stops as soon as an update changes no power:
+    the map is deterministic, so every later update would return the same powers, and the
+    result is the same as running all of them. With `radar_full_power` the radar always
+    runs at P_rad^max (the accuracy-maximisation scheme).
     """
     p_max = params.radar_power_max_w * jnp.ones(params.num_uavs)
     if params.radar_full_power:
         return p_max
     target = params.radar_snr_threshold
-    power = jnp.zeros(params.num_uavs)
-    for _ in range(params.radar_power_iterations + 1):
+
+    def update(power: Array) -> Array:
         per_watt = _per_watt_sinr(power, echo, clutter, params)
-        power = jnp.minimum(p_max, target / jnp.maximum(per_watt, 1e-30))
-    return power
+        return jnp.minimum(p_max, target / jnp.maximum(per_watt, 1e-30))
+
+    def running(carry: tuple[Array, Array, Array]) -> Array:
+        i, _, changed = carry
+        return (i < params.radar_power_iterations + 1) & changed
+
+    def body(carry: tuple[Array, Array, Array]) -> tuple[Array, Array, Array]:
+        i, power, _ = carry
+        new = update(power)
+        return i + 1, new, jnp.any(new != power)
+
+    start = (jnp.zeros((), jnp.int32), jnp.zeros(params.num_uavs), jnp.ones((), bool))
+    return jax.lax.while_loop(running, body, start)[1]
 
 
 def received_radar_signals(power: Array, echo: Array, clutter: Array) -> Array:
