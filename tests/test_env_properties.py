@@ -9,6 +9,10 @@ output finite, energies, latencies and rates >= 0, ||v|| <= v_max, everything in
 
 One jitted `step` for one fixed tiny shape (M = 2, K = 3, 2x2 antennas); hypothesis feeds
 it numpy arrays of fixed dtype, so it compiles once.
+
+Then the reset layouts (fixed UAV starts by hand, clustered MUs against a Gaussian's mean
+distance) and every scenario preset: a reset and a few random slots per preset, one jitted
+scan each (one compile per preset shape; `slow`: ~70 s on a cold JAX cache, ~8 s warm).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uav_iscc import env
+from uav_iscc import env, scenarios
 from uav_iscc.params import EnvParams
 from uav_iscc.physics.compute import Task
 
@@ -310,3 +314,142 @@ def test_rollout_keeps_invariants(seed):
         dones += bool(out[3])
         state = out[1]
     assert dones == 1
+
+
+# --------------------------------------------------------------------------- reset layouts
+
+
+_BATCH_RESET = jax.jit(env.batch_reset, static_argnums=2)
+
+
+def _reset_states(params: EnvParams, n: int, seed: int = 0) -> env.EnvState:
+    """n reset states (numpy) of `params`, one compile per (shape, n)."""
+    return jax.tree_util.tree_map(np.asarray, _BATCH_RESET(jax.random.PRNGKey(seed), params, n)[1])
+
+
+def _pairwise_min(pos: np.ndarray) -> np.ndarray:
+    """Smallest UAV-UAV distance of each state, pos [N, M, 2] -> [N]."""
+    d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1)
+    d[:, np.arange(pos.shape[1]), np.arange(pos.shape[1])] = np.inf
+    return d.min(axis=(1, 2))
+
+
+# Fig. 11's fixed start: UAV i at ((i mod n) + 1/2, (i div n) + 1/2) * spacing with
+# n = ceil(sqrt(M)) and spacing 20 m (docs/model.md): M = 5 -> n = 3, M = 3 -> n = 2,
+# M = 10 -> n = 4.
+FIXED_STARTS = {
+    "default": [(10, 10), (30, 10), (50, 10), (10, 30), (30, 30)],
+    "s2-fixed": [(10, 10), (30, 10), (10, 30)],
+    "s4-fixed": [(10, 10), (30, 10), (50, 10), (70, 10), (10, 30), (30, 30), (50, 30),
+                 (70, 30), (10, 50), (30, 50)],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(FIXED_STARTS))
+def test_reset_fixed_uav_start_is_the_corner_grid(name: str) -> None:
+    """`uav_start = "fixed"`: every reset puts the UAVs on the same lower-left grid (hand
+    values above, whatever the key), at rest, >= spacing = 20 m >= d_min = 3 m apart; the
+    MUs are still drawn inside the area and differ between resets."""
+    p = scenarios.get(name, uav_start="fixed")
+    assert p.fixed_start_spacing_m == 20.0
+    s = _reset_states(p, 3)
+    for i in range(3):
+        np.testing.assert_allclose(s.uav_pos[i], FIXED_STARTS[name], atol=1e-5)
+    np.testing.assert_array_equal(s.uav_vel, 0.0)
+    assert np.all(_pairwise_min(s.uav_pos) >= 20.0 - 1e-4)
+    assert np.all((s.mu_pos >= 0) & (s.mu_pos <= p.area_side_m))
+    assert not np.allclose(s.mu_pos[0], s.mu_pos[1])
+
+
+def _spread_around_group_means(mu_pos: np.ndarray, groups: int) -> float:
+    """Mean distance of each MU from the mean of its group (MU k in group k mod `groups`,
+    the cluster assignment of docs/model.md), over resets: mu_pos [N, K, 2]."""
+    K = mu_pos.shape[1]
+    out = []
+    for c in range(groups):
+        members = mu_pos[:, np.arange(K) % groups == c]  # [N, n_c, 2]
+        out.append(np.linalg.norm(members - members.mean(axis=1, keepdims=True), axis=-1))
+    return float(np.mean(np.concatenate(out, axis=1)))
+
+
+@pytest.mark.parametrize(
+    ("name", "clusters", "std"), [("s1-random", 1, 80.0), ("s3-random", 4, 100.0)]
+)
+def test_reset_clustered_mus_are_clustered(name: str, clusters: int, std: float) -> None:
+    """`mu_layout = "clustered"` (64 resets): MUs inside the area and, around their cluster's
+    sample mean, at the mean distance of a 2-D Gaussian of std s with n members per cluster:
+    s sqrt(pi/2) sqrt(1 - 1/n) (x - mean is Gaussian with variance s^2 (1 - 1/n) per axis):
+    s1: 80 * 1.25331 * sqrt(14/15) = 96.87 m; s3 (4 clusters of 15): 100 * ... = 121.08 m
+    (centres in [200, 800]^2, >= 2 s from the edges, so the clip changes little).
+    The same preset with uniform MUs is ~4x more spread: a uniform point of the 1 km square
+    is on average (sqrt 2 + ln(1 + sqrt 2))/6 X = 382.6 m from the centre (~370 m from a
+    15-point sample mean)."""
+    p = scenarios.get(name)
+    assert (p.mu_layout, p.num_clusters, p.cluster_std_m) == ("clustered", clusters, std)
+    X = p.area_side_m
+    clustered = _reset_states(p, 64).mu_pos
+    uniform = _reset_states(p.replace(mu_layout="uniform"), 64).mu_pos
+    for pos in (clustered, uniform):
+        assert np.all((pos >= 0) & (pos <= X))
+    n = p.num_mus // clusters
+    expected = std * math.sqrt(math.pi / 2) * math.sqrt(1 - 1 / n)
+    got = _spread_around_group_means(clustered, clusters)
+    assert got == pytest.approx(expected, rel=0.05)  # measured within 2 % (seeds 0-2)
+    spread_uniform = _spread_around_group_means(uniform, clusters)
+    assert 340.0 < spread_uniform < 400.0  # measured 367-371 m
+    assert spread_uniform > 3 * got
+
+
+# --------------------------------------------------------------------------- every preset
+
+
+def _preset_rollout(key: jax.Array, params: EnvParams, slots: int = 4):
+    """Reset, then `slots` auto-reset steps with `env.random_actions`: (reset state, per-slot
+    (observation, next state, rewards, info)), one jitted scan."""
+    k0, k1 = jax.random.split(key)
+    _, s0 = env.reset(k0, params)
+
+    def body(s, k):
+        k_act, k_step = jax.random.split(k)
+        obs, nxt, rew, _, info = env.step(k_step, s, env.random_actions(k_act, params), params)
+        return nxt, (obs, nxt, rew, info)
+
+    _, out = jax.lax.scan(body, s0, jax.random.split(k1, slots))
+    return s0, out
+
+
+_PRESET_ROLLOUT = jax.jit(_preset_rollout)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", scenarios.names())
+def test_every_preset_rollout_keeps_invariants(name: str) -> None:
+    """Every scenario preset, 4 slots of random actions from a reset: reset UAVs >= d_min
+    apart and inside the area; every info value and reward finite; energies, latencies,
+    rates >= 0; radar power <= P_max; each UAV grants <= f_max; ||v|| <= v_max; UAVs and
+    MUs inside [0, X]^2; the next observations finite; rewards <= 0 (the paper's rewards,
+    which every preset uses)."""
+    p = scenarios.get(name)
+    X, v_max = p.area_side_m, p.v_max_mps
+    out = _PRESET_ROLLOUT(jax.random.PRNGKey(11), p)
+    s0, (obs, nxt, rew, info) = jax.tree_util.tree_map(np.asarray, out)
+    assert _pairwise_min(s0.uav_pos[None])[0] >= p.d_min_m
+    for s in (s0, nxt):
+        assert np.all((s.uav_pos >= 0) & (s.uav_pos <= X))
+        assert np.all((s.mu_pos >= 0) & (s.mu_pos <= X))
+        assert np.all(np.linalg.norm(s.uav_vel, axis=-1) <= v_max + 1e-4)
+    for k, v in info.items():
+        assert np.all(np.isfinite(v)), k
+    assert np.all(np.isfinite(rew.mu)) and np.all(np.isfinite(rew.uav))
+    assert p.reward == "paper" and np.all(rew.mu <= 0) and np.all(rew.uav <= 0)
+    for leaf in jax.tree_util.tree_leaves(obs):
+        assert np.all(np.isfinite(leaf))
+    for k in (*ENERGIES, *LATENCIES, "rate", "r_rad", "p_rad", "f_mu", "f_edge"):
+        assert np.all(info[k] >= 0), k
+    assert np.all(info["p_rad"] <= p.radar_power_max_w * (1 + 1e-6))
+    granted = np.einsum("tmk,tk->tm", info["alpha"], info["f_edge"])
+    assert np.all(granted <= p.uav_cpu_max_hz * (1 + 1e-5))
+    assert np.all(info["uav_speed"] <= v_max + 1e-4)
+    assert info["e_mu"].shape == (4, p.num_mus) and info["e_uav"].shape == (4, p.num_uavs)
+    # Random actions offload: some MU of some slot sent data at a positive rate.
+    assert np.any(info["rate"] > 0)

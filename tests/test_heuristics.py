@@ -7,6 +7,7 @@ the same MU trajectories and task draws.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -14,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uav_iscc import env, evaluation, scenarios
+from uav_iscc import env, evaluation, presets, scenarios
 from uav_iscc.algos import heuristics
 from uav_iscc.algos.policy import Policy
 
@@ -38,18 +39,36 @@ def target_distance(traj: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def test_registry_and_params_transforms() -> None:
-    for name in ["greedy", "random", *NEW]:
-        assert isinstance(heuristics.get(name), Policy)
-    assert set(heuristics.POLICY_PARAMS) == set(heuristics.POLICIES)
-    with pytest.raises(ValueError, match="unknown policy"):
-        heuristics.get("nope")
-    with pytest.raises(ValueError, match="unknown policy"):
-        heuristics.policy_params("nope", PARAMS)
-    assert heuristics.accuracy_max_params(PARAMS).radar_full_power
-    assert heuristics.policy_params("accuracy-max", PARAMS).radar_full_power
+    """The registry holds exactly the seven schemes (greedy, random, NEW); each is evaluated
+    with CPU requests (`cpu_shares = "request"`), accuracy-max also with the radar at
+    P_rad^max, and nothing else of the params changes. Checked from the `tuned` preset's
+    params (CPU action not "request", other rewards and observations) with more changes."""
+    assert set(heuristics.POLICIES) == {"greedy", "random", *NEW}
     for name in heuristics.POLICIES:
-        if name != "accuracy-max":
-            assert heuristics.policy_params(name, PARAMS) == PARAMS
+        assert isinstance(heuristics.get(name), Policy)
+    tuned = presets.env_overrides("tuned")
+    p = PARAMS.replace(**tuned, omega=0.004, radar_power_max_w=6.0, num_mus=5)
+    assert p.cpu_shares != "request" and not p.radar_full_power
+    fields = [f.name for f in dataclasses.fields(p)]
+    acc = heuristics.policy_params("accuracy-max", p)
+    assert acc.radar_full_power is True and acc.cpu_shares == "request"
+    for f in fields:
+        if f not in ("radar_full_power", "cpu_shares"):
+            assert getattr(acc, f) == getattr(p, f), f
+    assert heuristics.accuracy_max_params(p) == acc
+    for name in heuristics.POLICIES:
+        if name == "accuracy-max":
+            continue
+        q = heuristics.policy_params(name, p)
+        assert q.cpu_shares == "request" and not q.radar_full_power, name
+        assert [getattr(q, f) for f in fields if f != "cpu_shares"] == [
+            getattr(p, f) for f in fields if f != "cpu_shares"
+        ], name
+    for bad in (lambda: heuristics.get("nope"), lambda: heuristics.policy_params("nope", p)):
+        with pytest.raises(ValueError, match="unknown policy 'nope'; allowed: ") as err:
+            bad()
+        allowed = str(err.value).split("allowed: ")[1].split(", ")
+        assert sorted(allowed) == sorted(heuristics.POLICIES)
 
 
 @pytest.mark.parametrize("name", list(heuristics.POLICIES))

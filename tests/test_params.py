@@ -284,3 +284,14 @@ def test_scenario_unknown_name() -> None:
 
 def test_scenario_names() -> None:
     assert {"default", "s1-random", "s2-fixed", "s3-random", "s4-fixed"} <= set(scenarios.names())
+
+
+def test_params_on_a_device_or_out_of_jit_are_not_revalidated(p: EnvParams) -> None:
+    """Leaves that became jax arrays (device_put, a jitted identity, tree_map) rebuild the
+    dataclass without re-validation: validation is for what a user passes."""
+    on_device = jax.device_put(p)
+    assert float(on_device.omega) == pytest.approx(p.omega)
+    back = jax.jit(lambda q: q)(p)
+    assert float(back.noise_dbm) == pytest.approx(p.noise_dbm)
+    jax.tree_util.tree_map(jax.numpy.asarray, p)
+    jax.jit(lambda q: q.omega).lower(p)

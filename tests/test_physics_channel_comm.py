@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from uav_iscc import scenarios
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import channel, comm
 from uav_iscc.physics.linalg import inverse_quadratic_form
@@ -442,26 +443,164 @@ def test_sic_radar_covariance_adds_to_n() -> None:
     assert sinr_b[0] == pytest.approx(_mmse(g[0, 1], [], extra[1]), rel=1e-4)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known limitation (docs/model.md): float32 covariances lose the noise floor when "
-    "interference is > ~60 dB above it, i.e. UAVs within ~10 m of each other",
-)
+# ------------------------------------------------- MMSE-SIC in the `default` regime, vs float64
+
+
+def _sic_reference(
+    g: np.ndarray,
+    serving: np.ndarray,
+    active: np.ndarray,
+    extra: np.ndarray,
+    power: float,
+    noise: float,
+) -> np.ndarray:
+    """Eqs. (12)-(13) with MMSE-SIC, one MU at a time in float64, straight from the model.
+
+    UAV m decodes its active MUs strongest ||g_{k,m}||^2 first (ties: lower index first).
+    MU k (served by m) sees: the active MUs of m decoded after it, every active MU of the
+    other UAVs through its channel g_{i,m} to UAV m, the radar covariance extra[m] and
+    noise * I. SINR_k = P g^H N^{-1} g (at most P ||g||^2 / noise); 0 if k is inactive.
+    """
+    K, _, W = g.shape
+    strength = [float(np.vdot(g[k, serving[k]], g[k, serving[k]]).real) for k in range(K)]
+    out = np.zeros(K)
+    for k in range(K):
+        if not active[k]:
+            continue
+        m = serving[k]
+        N = noise * np.eye(W, dtype=complex) + extra[m]
+        for i in range(K):
+            if i == k or not active[i]:
+                continue
+            decoded_later = strength[i] < strength[k] or (strength[i] == strength[k] and i > k)
+            if serving[i] != m or decoded_later:
+                N = N + power * np.outer(g[i, m], np.conj(g[i, m]))
+        own = g[k, m]
+        sinr = power * float(np.vdot(own, np.linalg.solve(N, own)).real)
+        out[k] = min(sinr, power * strength[k] / noise)
+    return out
+
+
+def _default_regime_case(seed: int, M: int, K: int, W: int = 4) -> dict[str, np.ndarray]:
+    """Random inputs like the `default` scenario's: g_{k,m} ~ CN(0, (rho/d^2) I) with d drawn
+    in [200, 700] m per pair (mean SNR P ||g||^2 / sigma^2 = 0.5 * 4 rho/d^2 / sigma^2 from
+    158 at 200 m to 13 at 700 m),
+    every UAV serving >= 2 active MUs, >= 1 inactive MU, and a Hermitian PSD radar covariance
+    per UAV of random rank 1..W, 0 to 30 dB above the noise. MUs 0 and 1 share UAV 0 and an
+    identical channel to it (an exact strength tie, decoded in index order).
+    Inputs are rounded to complex64 so that the reference sees exactly what the code sees."""
+    rng = np.random.default_rng(1000 * M + seed)
+    d2 = rng.uniform(200.0, 700.0, (K, M)) ** 2
+    g = _cn(rng, K, M, W) * np.sqrt(1e-3 / d2)[..., None]
+    # MUs 0, 1 on UAV 0; the others spread evenly, so every UAV has >= 2 MUs (K >= 2M + 2).
+    serving = np.concatenate([[0, 0], rng.permutation(np.arange(K - 2) % M)])
+    g[1, 0] = g[0, 0]
+    active = rng.uniform(size=K) < 0.7
+    active[[0, 1]] = True
+    for m in range(M):  # re-activate until each UAV decodes >= 2 streams
+        members = np.flatnonzero(serving == m)
+        while active[members].sum() < 2:
+            active[rng.choice(members[~active[members]])] = True
+    if active.all():  # UAV 0 keeps MUs 0 and 1
+        active[rng.choice(np.flatnonzero(serving == 0)[2:])] = False
+    assert np.all(np.bincount(serving[active], minlength=M) >= 2) and not active.all()
+    extra = np.zeros((M, W, W), dtype=complex)
+    for m in range(M):
+        A = _cn(rng, W, int(rng.integers(1, W + 1)))
+        R = A @ np.conj(A.T)
+        extra[m] = SIGMA2 * 10 ** rng.uniform(0.0, 3.0) * W * R / np.trace(R).real
+    g = np.asarray(_c64(g)).astype(complex)
+    extra = np.asarray(_c64(extra)).astype(complex)
+    extra = 0.5 * (extra + np.conj(np.swapaxes(extra, -1, -2)))  # exactly Hermitian
+    return {"g": g, "serving": serving, "active": active, "extra": extra}
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_sic_strong_radar_interference(seed: int) -> None:
-    """Eq. (13) with a radar interferer ~71 dB above the noise (another UAV's radar a few metres
-    away, as the env produces when UAVs close in to d_min = 3 m). extra_cov = s 1 1^H with
-    s = 2^-10 W is exactly representable in float32 and exactly rank one, so the float64
-    reference P g^H (sigma^2 I + s 1 1^H)^{-1} g is the exact answer for these inputs.
-    Invariant: interference can only lower the SINR below P ||g||^2 / sigma^2."""
-    p = _sic_params(1, 1, 4)
+@pytest.mark.parametrize(("M", "K"), [(3, 8), (4, 10), (5, 12)])
+def test_sic_sinr_vs_float64_reference_default_regime(M: int, K: int, seed: int) -> None:
+    """`comm.sic_sinr` against the per-MU float64 MMSE-SIC of `_sic_reference` in the
+    `default` scenario's regime (M = 3-5, K = 8-12, W_R = 4, radar interference 0-30 dB
+    above the noise): every SINR within 1e-4 (measured <= 2.2e-6 over the 9 cases).
+    Inactive MUs get exactly 0; the tied pair is decoded in index order (MU 0 sees MU 1,
+    MU 1 does not see MU 0, so SINR_0 < SINR_1); and interference matters: most active
+    SINRs are below half their interference-free value."""
+    p = scenarios.get("default", num_uavs=M, num_mus=K)
+    assert (p.uav_antennas, p.noise_w, p.mu_power_w) == (4, pytest.approx(SIGMA2), P_MU)
+    c = _default_regime_case(seed, M, K)
+    got = np.asarray(
+        _SIC(
+            _c64(c["g"]),
+            jnp.asarray(c["serving"], jnp.int32),
+            jnp.asarray(c["active"]),
+            p,
+            _c64(c["extra"]),
+        ),
+        np.float64,
+    )
+    ref = _sic_reference(c["g"], c["serving"], c["active"], c["extra"], P_MU, SIGMA2)
+    np.testing.assert_allclose(got, ref, rtol=1e-4)
+    inactive = ~c["active"]
+    assert inactive.any() and np.all(got[inactive] == 0.0)
+    assert np.all(ref[c["active"]] > 0)
+    assert ref[0] < 0.99 * ref[1]  # the tie: MU 0 decoded first, interfered by MU 1
+    own = c["g"][np.arange(K), c["serving"]]
+    free = P_MU * np.sum(np.abs(own) ** 2, -1) / SIGMA2
+    assert np.mean(ref[c["active"]] < 0.5 * free[c["active"]]) > 0.5
+
+
+# Radar interference > ~60 dB above the noise (another UAV's radar a few metres away, as the
+# env produces when UAVs close in to d_min = 3 m): extra_cov = s 1 1^H with s a power of two,
+# exactly representable in float32 and exactly rank one, so the float64 reference
+# P g^H (sigma^2 I + s 1 1^H)^{-1} g is the exact answer for these inputs.
+_STRONG_SEEDS = [0, 1, 2]
+S_71DB = 2.0**-10  # 10 log10(4 s / sigma^2) = 70.9 dB
+S_83DB = 2.0**-6  # 82.9 dB
+
+
+def _strong_case(seed: int, s: float) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+    """(g, extra_cov, float32 SINR, float64 reference, interference-free P ||g||^2 / sigma^2)."""
     rng = np.random.default_rng(seed)
     g = np.asarray(_c64(1e-5 * _cn(rng, 1, 1, 4))).astype(complex)
-    s = 2.0**-10  # 10 log10(4 s / sigma^2) = 70.9 dB
     extra = np.full((1, 4, 4), s, dtype=complex)
-    sinr = _sinr(g, [0], [True], p, extra)
+    sinr = _sinr(g, [0], [True], _sic_params(1, 1, 4), extra)[0]
     ref = _mmse(g[0, 0], [], extra[0])
-    assert ref < P_MU * np.linalg.norm(g[0, 0]) ** 2 / SIGMA2
-    assert np.isfinite(sinr[0])
-    assert sinr[0] <= P_MU * np.linalg.norm(g[0, 0]) ** 2 / SIGMA2 * (1 + 1e-4)
-    assert sinr[0] == pytest.approx(ref, rel=1e-2)
+    free = P_MU * np.linalg.norm(g[0, 0]) ** 2 / SIGMA2
+    return g, extra, float(sinr), ref, float(free)
+
+
+@pytest.mark.parametrize("seed", _STRONG_SEEDS)
+def test_sic_strong_radar_interference_clamp_and_finite(seed: int) -> None:
+    """Invariants of eq. (13) under radar interference the float32 solve cannot resolve:
+    every SINR finite and never above the interference-free P ||g||^2 / sigma^2.
+
+    At 71 dB the float32 SINR is 9.5 % below the exact value (measured; docs/model.md, Known
+    limitations) but still a real SINR: between 0.85 x the reference and the free value, which
+    is itself well above the reference (ref / free = 0.65, 0.88, 0.54 for seeds 0-2).
+    At 83 dB the raw float32 quadratic form g^H N^{-1} g loses the noise floor entirely and
+    comes out ~1e20 x the free value (or inf); the clamp then returns exactly the free value.
+    """
+    _, _, sinr, ref, free = _strong_case(seed, S_71DB)
+    assert np.isfinite(sinr)
+    assert ref < 0.95 * free  # the interference is real: the clamp bound is not the answer
+    assert 0.85 * ref <= sinr <= free * (1 + 1e-6)
+
+    g, extra, sinr, ref, free = _strong_case(seed, S_83DB)
+    N = SIGMA2 * np.eye(4) + extra[0]
+    raw = P_MU * float(inverse_quadratic_form(_c64(N), _c64(g[0, 0])))
+    assert raw > 10 * free  # unclamped, float32 is far above the bound (1e20 x, or inf)
+    assert np.isfinite(sinr)
+    assert sinr == pytest.approx(free, rel=1e-5)  # the clamp is what produced the value
+    assert ref < free
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="known limitation (docs/model.md): float32 covariances lose the noise floor when "
+    "interference is > ~60 dB above it, i.e. UAVs within ~10 m of each other (9.5 % here)",
+)
+@pytest.mark.parametrize("seed", _STRONG_SEEDS)
+def test_sic_strong_radar_interference_accuracy(seed: int) -> None:
+    """The 71 dB case within 1 % of the exact float64 value (fails: -9.5 % on every seed)."""
+    _, _, sinr, ref, _ = _strong_case(seed, S_71DB)
+    assert sinr == pytest.approx(ref, rel=1e-2)

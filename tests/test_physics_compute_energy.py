@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from uav_iscc import env
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import compute, energy
 from uav_iscc.physics.compute import MAX_LATENCY_S, Task
@@ -259,10 +261,66 @@ def test_decompression_energy_eq30(r: dict[str, np.ndarray]) -> None:
     np.testing.assert_allclose(r["e_dd"], [0.1, 0.0, 0.0], rtol=1e-5)
 
 
-def test_mu_energy_eq28(r: dict[str, np.ndarray]) -> None:
-    """Eq. (28) e_k = e_loc + e_dc + e_off: MU0 0.236328 + 0.0236328 + 0.0175 = 0.277461 J."""
-    total = r["e_loc"] + r["e_dc"] + r["e_off"]
-    assert total[0] == pytest.approx(0.2774609375, rel=1e-5)
+def _f32(x: object) -> jnp.ndarray:
+    return jnp.asarray(np.asarray(x, np.float32))
+
+
+def test_mu_energy_eq28_through_the_env() -> None:
+    """Eq. (28) e_k = e_loc + e_dc + e_off as the env assembles it (`env.slot_metrics`), for
+    a hand-built slot whose every term is worked by hand, the uplink rate included.
+
+    M = 2, K = 3, W_R = W_T = 4; pure LOS (epsilon = 1e10) and the radar capped at 1e-12 W
+    (its interference, ~1e-24 W, is nothing next to sigma^2 = 3.16228e-10 W), so the rate is
+    deterministic. MU0 sits right below UAV0 (d = H = 200 m) and is the only transmitter:
+    rho/d^2 = 1e-3/4e4 = 2.5e-8, the matched precoder gives ||g||^2 = W_R W_T rho/d^2 = 4e-7,
+    SINR = 0.5 * 4e-7 / 3.16228e-10 = 632.456, R = 1e7 log2(633.456) = 9.30710e7 bit/s.
+    MU0: D = 1e6, C = 1000, J = 200, beta = 0.5, T = 1, rho = eta = 0.5, J_m = 100, and UAV0
+    grants it its whole f^e = 1e10 Hz (the other MUs' requests do not count).
+      tau = 0.5 (0.5*0.5 + 0.5) = 0.375, t_off = 0.375e6 / 9.30710e7 = 4.02919e-3 s,
+      e_off = 0.5 W * t_off = 2.01459e-3 J;
+      t_e = t_off + 0.25e6*100/1e10 + 0.5e9/1e10 = 0.0565 s + t_off < T, so DVFS gives
+      f = max(5.5e8/1, 5e7/(1 - t_e)) = 5.5e8 Hz: e_loc = 1e-27 * 5e8 * 3.025e17 = 0.15125 J,
+      e_dc = 1e-27 * 5e7 * 3.025e17 = 0.015125 J; e_0 = 0.1683896 J.
+    MU1 asks rho = 0.7 but picks no UAV: all local, D C = 8e8 at f = 8e8 Hz -> 0.512 J.
+    MU2 local and late: D C = 2.25e9 cycles in 0.7 s needs 3.2e9 Hz > f_max = 1e9 -> 2.25 J.
+    """
+    p = EnvParams(num_uavs=2, num_mus=3, rician_k=1e10, radar_power_max_w=1e-12)
+    uav = [[300.0, 400.0], [800.0, 800.0]]
+    state = env.EnvState(
+        t=jnp.asarray(0, jnp.int32),
+        uav_pos=_f32(uav),
+        uav_vel=_f32(np.zeros((2, 2))),
+        target_pos=_f32(uav),
+        mu_pos=_f32([[300.0, 400.0], [100.0, 100.0], [900.0, 100.0]]),
+        mu_speed=_f32([2.0] * 3),
+        mu_dir=_f32([0.0] * 3),
+        mu_mean_dir=_f32([0.0] * 3),
+        task=_task(
+            bits=[1e6, 1e6, 1.5e6],
+            cycles_per_bit=[1000.0, 800.0, 1500.0],
+            compress_cycles=[200.0, 150.0, 100.0],
+            ratio=[0.5, 0.3, 0.2],
+            deadline=[1.0, 1.0, 0.7],
+        ),
+        uav_decompress_cycles=_f32([100.0, 100.0]),
+        last_mu_action=env.idle_mu_action(p),
+    )
+    actions = env.Actions(
+        env.MUAction(jnp.asarray([1, 0, 0], jnp.int32), _f32([0.5, 0.7, 0.0]), _f32([0.5] * 3)),
+        env.UAVAction(_f32(np.zeros((2, 2))), _f32(np.ones((2, 3)))),
+    )
+    info, _ = jax.jit(env.slot_metrics)(jax.random.PRNGKey(3), state, actions, p)
+    info = {k: np.asarray(v, np.float64) for k, v in info.items()}
+    rate = 1e7 * math.log2(1 + 0.5 * 4e-7 / 10**-9.5)
+    assert rate == pytest.approx(9.30710e7, rel=1e-6)
+    assert info["rate"][0] == pytest.approx(rate, rel=1e-4)
+    e_off = 0.5 * 0.375e6 / rate
+    assert e_off == pytest.approx(2.01459e-3, rel=1e-5)
+    np.testing.assert_allclose(info["e_off"], [e_off, 0.0, 0.0], rtol=1e-4)
+    np.testing.assert_allclose(info["e_loc"], [0.15125, 0.512, 2.25], rtol=1e-5)
+    np.testing.assert_allclose(info["e_dc"], [0.015125, 0.0, 0.0], rtol=1e-5)
+    np.testing.assert_allclose(info["e_mu"], [0.15125 + 0.015125 + e_off, 0.512, 2.25], rtol=1e-5)
+    assert info["e_mu"][0] == pytest.approx(0.1683896, rel=1e-5)
 
 
 def test_rho_zero_is_all_local() -> None:

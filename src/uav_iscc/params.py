@@ -254,11 +254,11 @@ _RANGES = (
 
 
 def _is_scalar(v: Any) -> bool:
-    import jax
-
-    if isinstance(v, jax.core.Tracer):
-        return False
-    return isinstance(v, str | bool | int | float | np.generic) or np.ndim(v) == 0
+    """A Python or numpy scalar: what a user passes. Tracers, jax arrays (params moved to
+    a device or returned by jit) and lowering placeholders are not re-validated."""
+    return isinstance(v, str | bool | int | float | np.generic) or (
+        isinstance(v, np.ndarray) and v.ndim == 0
+    )
 
 
 def _bad(name: str, value: Any, allowed: str) -> ValueError:

@@ -94,7 +94,7 @@ def sic_sinr(g: Array, serving: Array, active: Array, params: EnvParams, extra_c
     Q = jnp.sum(foreign[:, :, None, None] * outer(g, g), axis=0)
     # Same-UAV streams decoded after k: a suffix sum in decoding order (by UAV, then
     # strongest first), which is O(K W^2) instead of O(K^2 W^2).
-    order = jnp.lexsort((-strength, serving))
+    order = jnp.lexsort((jnp.arange(g.shape[0]), -strength, serving))  # ties: by index
     own_cov = power[:, None, None] * outer(g_own, g_own)
     sorted_cov = own_cov[order]
     from_here = jnp.cumsum(sorted_cov[::-1], axis=0)[::-1]  # sum over sorted j >= i
