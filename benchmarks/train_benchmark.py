@@ -4,7 +4,8 @@
     python benchmarks/train_benchmark.py budget  [--algo atb-mappo]
     python benchmarks/train_benchmark.py quality [--seeds 3] [--algos ...] [--out DIR]
 
-speed:   env steps/s with PPO updates included (median over updates after the first);
+speed:   env steps/s with PPO updates included (median over updates after the first), for
+         each --num-envs and the --preset's trainer and environment;
          for --algo maddpg, with its gradient steps included (warmup_steps = 0, so every
          timed update does its rollout_steps / train_every gradient steps).
 budget:  wall time of Table III's budget (300 episodes x 200 slots) on `default`,
@@ -31,10 +32,14 @@ from uav_iscc.algos import heuristics, mappo
 
 
 def speed(args: argparse.Namespace) -> None:
-    for sc in args.scenarios:
-        p = scenarios.get(sc)
+    from uav_iscc import presets
+
+    for sc, n_envs in ((sc, n) for sc in args.scenarios for n in args.num_envs):
+        p = scenarios.get(sc, **presets.env_overrides(args.preset))
         extra = {"warmup_steps": 0} if args.algo == "maddpg" else {}
-        cfg = algos.make_config(args.algo, num_envs=args.num_envs, total_steps=10**9, **extra)
+        over = {**presets.train_overrides(args.preset, args.algo), **extra}
+        over.update(num_envs=n_envs, total_steps=10**9)
+        cfg = algos.make_config(args.algo, **over)
         tr = algos.make_trainer(cfg, p)
         runner = jax.jit(tr.init)(jax.random.PRNGKey(0))
         upd = jax.jit(tr.update)
@@ -53,6 +58,7 @@ def speed(args: argparse.Namespace) -> None:
             json.dumps(
                 {
                     "scenario": sc,
+                    "preset": args.preset,
                     "algo": args.algo,
                     "num_envs": cfg.num_envs,
                     "steps_per_update": steps,
@@ -68,7 +74,7 @@ def speed(args: argparse.Namespace) -> None:
 
 def budget(args: argparse.Namespace) -> None:
     p = scenarios.get("default")
-    cfg = algos.make_config(args.algo, num_envs=args.num_envs)
+    cfg = algos.make_config(args.algo, num_envs=args.num_envs[0])
     t0 = time.perf_counter()
     train = jax.jit(algos.make_train(cfg, p))
     _, metrics = train(jax.random.PRNGKey(0))
@@ -96,7 +102,7 @@ def quality(args: argparse.Namespace) -> None:
     p = scenarios.get("default")
     rows, curves = {}, []
     for algo in args.algos:
-        cfg = algos.make_config(algo, num_envs=args.num_envs, total_steps=args.total_steps)
+        cfg = algos.make_config(algo, num_envs=args.num_envs[0], total_steps=args.total_steps)
         t0 = time.perf_counter()
         train = jax.jit(jax.vmap(algos.make_train(cfg, p)))
         runners, metrics = train(jax.random.split(jax.random.PRNGKey(args.seed), args.seeds))
@@ -148,7 +154,8 @@ def main() -> None:
     ap.add_argument("--algo", default="atb-mappo", choices=algos.ALGOS)
     ap.add_argument("--algos", nargs="+", default=list(mappo.ALGOS), choices=algos.ALGOS)
     ap.add_argument("--scenarios", nargs="+", default=["default", "s4-fixed"])
-    ap.add_argument("--num-envs", type=int, default=10)
+    ap.add_argument("--num-envs", type=int, nargs="+", default=[10])
+    ap.add_argument("--preset", default="paper", choices=["paper", "tuned"])
     ap.add_argument("--updates", type=int, default=5)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)

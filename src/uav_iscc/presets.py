@@ -35,9 +35,12 @@ TUNED_MAPPO: dict[str, Any] = {
     "rollout_steps": 100,
     "epochs": 4,
     "num_minibatches": 4,
-    "total_steps": 400_000,
+    "total_steps": 352_000,
 }
-TUNED_MADDPG: dict[str, Any] = {"uav_motion": "velocity"}
+TUNED_MADDPG: dict[str, Any] = {
+    "uav_motion": "velocity",
+    "train_every": 4,  # a gradient step per 4 vectorised slots: about MAPPO's cost per env step
+}
 
 
 def env_overrides(preset: str) -> dict[str, Any]:

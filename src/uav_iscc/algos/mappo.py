@@ -419,17 +419,19 @@ class Transition(NamedTuple):
 
 
 def optimizer(hyper: dict) -> optax.GradientTransformation:
-    """Adam (eps 1e-5) with a global-norm clip, one learning rate for the actors and one
-    for the critics; the numbers come from the (possibly traced) `hyper`."""
+    """Adam (eps 1e-5) per network, each with its own global-norm clip (one network's
+    large gradients must not shrink another's step), one learning rate for the actors
+    and one for the critics; the numbers come from the (possibly traced) `hyper`."""
 
-    def group(lr: Array) -> optax.GradientTransformation:
+    def net(lr: Array) -> optax.GradientTransformation:
         return optax.chain(
             optax.clip_by_global_norm(hyper["max_grad_norm"]), optax.adam(lr, eps=1e-5)
         )
 
+    names = ("actor_mu", "actor_uav", "critic_mu", "critic_uav")
     return optax.multi_transform(
-        {"actor": group(hyper["actor_lr"]), "critic": group(hyper["critic_lr"])},
-        {"actor_mu": "actor", "actor_uav": "actor", "critic_mu": "critic", "critic_uav": "critic"},
+        {n: net(hyper["actor_lr" if n.startswith("actor") else "critic_lr"]) for n in names},
+        {n: n for n in names},
     )
 
 

@@ -1,0 +1,170 @@
+"""The ablation of docs/learning.md: from the `paper` preset to `tuned`, one change at a time.
+
+    python -m uav_iscc.experiments.ablation --seeds 3 --steps 160000 --out runs/ablation
+    python -m uav_iscc.experiments.ablation --rows ranking --seeds 3 --out runs/ranking
+
+Each row is the previous one plus one group of the `tuned` preset's fields
+(`presets.TUNED_ENV`, `presets.TUNED_MAPPO`). Every row trains `--seeds` seeds of
+ATB-MAPPO on `default` for the same number of env steps and evaluates each seed's
+deterministic policy on held-out episodes (seed `EVAL_SEED`, used by no training run).
+`--rows ranking` trains ATB-, Beta-, Pure-MAPPO and MADDPG under `tuned` instead. A run
+that is already finished is reused (its checkpoint), so an interrupted ablation resumes.
+Writes `ablation.csv` (one row per run), `ablation.md` (mean +- std per row) and
+`curves.png` into `--out`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uav_iscc import presets, scenarios
+
+EVAL_SEED = 1000
+EVAL_EPISODES = 10
+
+# (name, EnvParams overrides, trainer overrides): cumulative, in this order.
+STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
+    ("paper", {}, {}),
+    ("+ tuned reward", {"reward": "tuned"}, {}),
+    ("+ least-energy CPU shares", {"cpu_shares": "least_energy"}, {}),
+    ("+ relative geometry and load", {"obs_relative": True, "obs_load": True}, {}),
+    ("+ structured actors", {}, {"arch": "structured"}),
+    ("+ velocity command", {}, {"uav_motion": "velocity"}),
+    (
+        "+ trainer settings (= tuned)",
+        {},
+        {k: v for k, v in presets.TUNED_MAPPO.items() if k not in ("arch", "uav_motion")},
+    ),
+)
+RANKING = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
+METRICS = (
+    "weighted_energy_per_slot",
+    "latency_violation_pct",
+    "radar_violation_pct",
+    "mu_reward_per_slot",
+    "uav_reward_per_slot",
+)
+
+
+def variants(rows: str) -> list[tuple[str, str, dict[str, Any], dict[str, Any]]]:
+    """(name, algo, env overrides, train overrides) of every row."""
+    if rows == "ranking":
+        out = []
+        for algo in RANKING:
+            out.append((algo, algo, presets.env_overrides("tuned"),
+                        presets.train_overrides("tuned", algo)))  # fmt: skip
+        return out
+    env: dict[str, Any] = {}
+    train: dict[str, Any] = {}
+    out = []
+    for name, e, t in STEPS:
+        env, train = {**env, **e}, {**train, **t}
+        out.append((name, "atb-mappo", dict(env), dict(train)))
+    return out
+
+
+def run(rows: str, seeds: int, steps: int, out: Path, scenario: str = "default") -> list[dict]:
+    """Train (or reuse) and evaluate every (row, seed); returns the result rows."""
+    from uav_iscc import algos, evaluation, training
+
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    for i, (name, algo, env_o, train_o) in enumerate(variants(rows)):
+        params = scenarios.get(scenario, **env_o)
+        train_o = {**train_o}
+        train_o.pop("total_steps", None)
+        cfg = algos.make_config(algo, **train_o, total_steps=steps)
+        for seed in range(seeds):
+            run_dir = out / f"row{i}-{algo}-s{seed}"
+            done = (run_dir / training.CHECKPOINT).exists() and training.check_checkpoint(
+                run_dir
+            ) >= cfg.num_updates
+            if not done:
+                resume = (run_dir / training.CHECKPOINT).exists()
+                training.train_run(
+                    cfg, params, run_dir, seed, scenario, resume=resume, progress=False,
+                    preset=f"ablation:{name}",
+                )  # fmt: skip
+            _, _, runner, _, _ = training.load_run(run_dir)
+            summary, _ = evaluation.evaluate_learned(
+                cfg, params, runner.weights, EVAL_EPISODES, EVAL_SEED
+            )
+            row = {"row": i, "name": name, "algo": algo, "seed": seed, "env_steps": steps}
+            row.update({k: summary[k] for k in METRICS})
+            row["run_dir"] = str(run_dir)
+            results.append(row)
+            print(json.dumps(row), flush=True)
+    with open(out / "ablation.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(results[0]))
+        w.writeheader()
+        w.writerows(results)
+    (out / "ablation.md").write_text(markdown(results))
+    curves(results, out / "curves.png")
+    return results
+
+
+def markdown(results: list[dict]) -> str:
+    """mean +- std over seeds per row."""
+    head = "| row | " + " | ".join(METRICS) + " |\n|---|" + "---:|" * len(METRICS) + "\n"
+    lines = []
+    for name in dict.fromkeys(r["name"] for r in results):
+        rs = [r for r in results if r["name"] == name]
+        cells = []
+        for k in METRICS:
+            v = np.array([r[k] for r in rs], float)
+            cells.append(f"{v.mean():.3f} ± {v.std():.3f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return head + "\n".join(lines) + "\n"
+
+
+def curves(results: list[dict], path: Path) -> None:
+    """Training objective and latency violations against env steps, mean over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    keys = ("env/objective", "env/latency_violation", "env/radar_violation")
+    for name in dict.fromkeys(r["name"] for r in results):
+        runs = [Path(r["run_dir"]) for r in results if r["name"] == name]
+        data = []
+        for d in runs:
+            with open(d / "metrics.csv") as fh:
+                data.append(list(csv.DictReader(fh)))
+        n = min(len(x) for x in data)
+        x = [float(data[0][j]["env_steps"]) for j in range(n)]
+        for ax, k in zip(axes, keys, strict=True):
+            y = np.array([[float(d[j][k]) for j in range(n)] for d in data])
+            ax.plot(x, y.mean(0), label=name)
+            ax.fill_between(x, y.mean(0) - y.std(0), y.mean(0) + y.std(0), alpha=0.15)
+    for ax, k in zip(axes, keys, strict=True):
+        ax.set(xlabel="env steps", title=k)
+    axes[0].set_yscale("log")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rows", default="ablation", choices=["ablation", "ranking"])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=160_000)
+    ap.add_argument("--out", default="runs/ablation")
+    args = ap.parse_args()
+    from uav_iscc import runtime
+
+    runtime.enable_compile_cache()
+    run(args.rows, args.seeds, args.steps, Path(args.out))
+
+
+if __name__ == "__main__":
+    main()
