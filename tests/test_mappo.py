@@ -343,7 +343,7 @@ def test_ppo_loss_decreases_on_fixed_batch(trainer, trained):
     losses = _closure(trainer.update, "losses")
     nets, cfg = trainer.nets, trainer.config
     runner = trained[0]  # before any update
-    tx = mappo.optimizer(runner.hyper)
+    tx = mappo.optimizer(runner.hyper, eps=mappo.ADAM_EPS)
     B = CFG.num_envs
     v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))

@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 from jax import Array
 
 from uav_iscc import env
@@ -78,6 +79,24 @@ def init_envs(
     _, env_state = env.batch_reset(k_env, params, n)
     obs0, _ = env.reset(k_env, params)
     return (k_a1, k_a2, k_c1, k_c2, key), env_state, obs0
+
+
+def optimizer(hyper: dict, eps: float = 1e-8) -> optax.GradientTransformation:
+    """Adam per network (actor_mu, actor_uav, critic_mu, critic_uav), each with its own
+    global-norm clip, so that one network's large gradients do not shrink another's step;
+    one learning rate for the actors and one for the critics. The numbers come from the
+    (possibly traced) `hyper`: max_grad_norm, actor_lr, critic_lr."""
+
+    def net(lr: Array) -> optax.GradientTransformation:
+        return optax.chain(
+            optax.clip_by_global_norm(hyper["max_grad_norm"]), optax.adam(lr, eps=eps)
+        )
+
+    names = ("actor_mu", "actor_uav", "critic_mu", "critic_uav")
+    return optax.multi_transform(
+        {n: net(hyper["actor_lr" if n.startswith("actor") else "critic_lr"]) for n in names},
+        {n: n for n in names},
+    )
 
 
 class EpisodeStats(NamedTuple):

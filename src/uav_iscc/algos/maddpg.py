@@ -47,6 +47,7 @@ from uav_iscc.algos.common import (
     check_int,
     check_real,
     init_envs,
+    optimizer,
     slot_log,
 )
 from uav_iscc.algos.mappo import mu_action, uav_action
@@ -367,21 +368,6 @@ LOSS_KEYS = (
     "charts/q_mean_mu",
     "charts/q_mean_uav",
 )
-
-
-def optimizer(hyper: dict) -> optax.GradientTransformation:
-    """Adam per network, each with its own global-norm clip (one network's
-    large gradients must not shrink another's step), one learning rate for the actors
-    and one for the critics; the numbers come from the (possibly traced) `hyper`."""
-
-    def net(lr: Array) -> optax.GradientTransformation:
-        return optax.chain(optax.clip_by_global_norm(hyper["max_grad_norm"]), optax.adam(lr))
-
-    names = ("actor_mu", "actor_uav", "critic_mu", "critic_uav")
-    return optax.multi_transform(
-        {n: net(hyper["actor_lr" if n.startswith("actor") else "critic_lr"]) for n in names},
-        {n: n for n in names},
-    )
 
 
 # ----------------------------------------------------------------------------- trainer

@@ -54,6 +54,7 @@ from uav_iscc.algos.common import (
     check_int,
     check_real,
     init_envs,
+    optimizer,
     slot_log,
 )
 from uav_iscc.algos.policy import Policy
@@ -63,6 +64,7 @@ from uav_iscc.physics import kinematics
 ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
 ARCHS = ("paper", "structured")
 MOTIONS = ("acceleration", "velocity")
+ADAM_EPS = 1e-5  # MAPPO's usual Adam epsilon
 
 # Fields that only enter as numbers (traced in `RunnerState.hyper`, not compiled in).
 HYPER = (
@@ -418,23 +420,6 @@ class Transition(NamedTuple):
     metrics: dict
 
 
-def optimizer(hyper: dict) -> optax.GradientTransformation:
-    """Adam (eps 1e-5) per network, each with its own global-norm clip (one network's
-    large gradients must not shrink another's step), one learning rate for the actors
-    and one for the critics; the numbers come from the (possibly traced) `hyper`."""
-
-    def net(lr: Array) -> optax.GradientTransformation:
-        return optax.chain(
-            optax.clip_by_global_norm(hyper["max_grad_norm"]), optax.adam(lr, eps=1e-5)
-        )
-
-    names = ("actor_mu", "actor_uav", "critic_mu", "critic_uav")
-    return optax.multi_transform(
-        {n: net(hyper["actor_lr" if n.startswith("actor") else "critic_lr"]) for n in names},
-        {n: n for n in names},
-    )
-
-
 def _norm(tree: Any) -> Array:
     """Global L2 norm of a pytree (a gradient, before clipping)."""
     return jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree_util.tree_leaves(tree)))
@@ -464,7 +449,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             w["critic_uav"] = nets.critic_uav.init(k_c2, g, uav0)
         return RunnerState(
             w,
-            optimizer(hyper).init(w),
+            optimizer(hyper, eps=ADAM_EPS).init(w),
             ValueNorm.init(),
             ValueNorm.init(),
             env_state,
@@ -614,7 +599,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         data = (traj._replace(metrics={}), adv_mu, adv_uav, tgt_mu, tgt_uav)
         flat = jax.tree_util.tree_map(lambda x: x.reshape(T * N, *x.shape[2:]), data)
         n_mb = cfg.num_minibatches
-        tx = optimizer(h)
+        tx = optimizer(h, eps=ADAM_EPS)
 
         def epoch(carry: tuple, k: Array) -> tuple[tuple, dict]:
             perm = jax.random.permutation(k, T * N)
