@@ -283,13 +283,13 @@ def evaluate_table(
         if name != "oracle":
             heuristics.get(name)  # ValueError naming the allowed schemes
     loaded = [training.load_run(d) for d in run_dirs]
-    for d, (_, prm, *_rest) in zip(run_dirs, loaded, strict=True):
-        if params is not None and prm != params:
+    for d, (_, run_params, *_rest) in zip(run_dirs, loaded, strict=True):
+        if params is not None and run_params != params:
             raise ValueError(
                 f"{d} was trained on other environment params than {run_dirs[0]}; "
                 "evaluate them separately"
             )
-        params = prm
+        params = run_params
     if params is None:
         raise ValueError("nothing to evaluate: give run directories and/or policy names")
     out.mkdir(parents=True, exist_ok=True)
@@ -311,9 +311,9 @@ def evaluate_table(
             rows[name], _ = oracle.evaluate_oracle(params, episodes_n, seed)
             rows[name]["gap_to_oracle_pct"] = 0.0
             continue
-        prm = heuristics.policy_params(name, params)  # accuracy-max: radar at full power
-        rec = episodes(heuristics.get(name), prm, episodes_n, seed)
-        rows[name] = _with_gap(summarize(rec["info"]), rec, prm, oracle_every)
+        scheme_params = heuristics.policy_params(name, params)  # e.g. accuracy-max's radar
+        rec = episodes(heuristics.get(name), scheme_params, episodes_n, seed)
+        rows[name] = _with_gap(summarize(rec["info"]), rec, scheme_params, oracle_every)
     with open(out / "evaluation.csv", "w", newline="") as fh:
         cols = list(dict.fromkeys(c for r in rows.values() for c in r))
         w = csv.writer(fh)

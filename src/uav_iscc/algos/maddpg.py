@@ -557,14 +557,14 @@ def deterministic_policy(cfg: MADDPGConfig, params: EnvParams, weights: dict) ->
     outputs, no exploration noise."""
     nets = make_nets(cfg, params)
 
-    def mu(key: Array, state: env.EnvState, prm: EnvParams) -> env.MUAction:
-        out = nets.actor_mu.apply(weights["actor_mu"], env.flat(env.mu_observation(state, prm)))
+    def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+        out = nets.actor_mu.apply(weights["actor_mu"], env.flat(env.mu_observation(state, params)))
         return mu_action(cfg, (jnp.argmax(out["logits"], axis=-1), out["x"]))
 
-    def uav(key: Array, state: env.EnvState, m: env.MUAction, prm: EnvParams) -> env.UAVAction:
-        obs = env.uav_observation(state, m, prm)
+    def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvParams) -> env.UAVAction:
+        obs = env.uav_observation(state, m, params)
         out = nets.actor_uav.apply(weights["actor_uav"], env.flat(obs))
-        return uav_action(cfg, out["x"], obs, prm)
+        return uav_action(cfg, out["x"], obs, params)
 
     return Policy(mu, uav)
 

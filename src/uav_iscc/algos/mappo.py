@@ -648,8 +648,8 @@ def make_train(cfg: MAPPOConfig, params: EnvParams):
 def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool) -> Policy:
     nets = make_nets(cfg, params)
 
-    def mu(key: Array, state: env.EnvState, prm: EnvParams) -> env.MUAction:
-        obs = env.mu_observation(state, prm)
+    def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+        obs = env.mu_observation(state, params)
         out = nets.actor_mu.apply(weights["actor_mu"], *mu_inputs(cfg, obs))
         if stochastic:
             return mu_action(cfg, mu_policy(cfg, out, key).raw)
@@ -657,14 +657,14 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
         chosen = _at_choice(out, assoc) if _per_choice(out) else out
         return mu_action(cfg, (assoc, _continuous(chosen, cfg).mean()))
 
-    def uav(key: Array, state: env.EnvState, m: env.MUAction, prm: EnvParams) -> env.UAVAction:
-        obs = env.uav_observation(state, m, prm)
+    def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvParams) -> env.UAVAction:
+        obs = env.uav_observation(state, m, params)
         out = nets.actor_uav.apply(weights["actor_uav"], *uav_inputs(cfg, obs))
         if stochastic:
             raw = uav_policy(cfg, out, obs.mus.served, key).raw
         else:
             raw = _continuous(out, cfg).mean()
-        return uav_action(cfg, raw, obs, prm)
+        return uav_action(cfg, raw, obs, params)
 
     return Policy(mu, uav)
 

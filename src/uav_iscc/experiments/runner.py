@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from uav_iscc.algos import registry
 from uav_iscc.experiments.specs import BUDGETS, EVAL_SEED, Trial
 
 CURVE_COLUMNS = ("env_steps", "charts/reward_mu", "charts/reward_uav", "env/objective")
@@ -96,11 +97,11 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
             row.update(evaluation.decision_cost(cfg, params, runner.weights))
     else:
         policy = heuristics.get(trial.method)
-        prm = heuristics.policy_params(trial.method, params)
+        scheme_params = heuristics.policy_params(trial.method, params)
         t1 = time.perf_counter()
         # Seed s of every method sees the same episodes; a heuristic's seeds differ only there.
         summary, traj = evaluation.evaluate(
-            policy, prm, budget.eval_episodes, EVAL_SEED + trial.seed
+            policy, scheme_params, budget.eval_episodes, EVAL_SEED + trial.seed
         )
         curve = {}
     row["eval_s"] = time.perf_counter() - t1
@@ -146,7 +147,8 @@ def _chunks(trials: list[Trial]) -> list[list[Trial]]:
     # Longest first, so the pool does not end on one long chunk (MADDPG's gradient steps
     # make it about 2.5x a MAPPO run of the same length; heuristics are nearly free).
     def cost(chunk: list[Trial]) -> float:
-        w = {"maddpg": 2.5}.get(chunk[0].method, 1.0 if chunk[0].learned else 0.1)
+        replay = chunk[0].learned and registry.uses_replay(chunk[0].method)
+        w = 2.5 if replay else (1.0 if chunk[0].learned else 0.1)
         p = chunk[0].env_params()
         return w * len(chunk) * (p.num_uavs + p.num_mus)
 
