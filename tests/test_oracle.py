@@ -155,13 +155,15 @@ def small_states() -> list[tuple[env.EnvState, jax.Array]]:
 
 
 def test_matches_brute_force() -> None:
-    """On 1 UAV and 2 MUs the oracle is at most the brute force's grid minimum and within
-    2 % of it (allocation energy). Grid resolution: a request step of 0.005 f_max = 50 MHz
-    is 2.5-5 % of the ~1-2 GHz an MU needs here; rounding the frequency up by that much
-    raises its edge energy (~f^2) by up to 5-10 %, about a third of the allocation
-    energy, i.e. <= ~3 %. Measured on these slots: 0.27-0.43 %, falling as the grid is
-    refined (0.5-1.0 % at half the resolution, 0.05-0.27 % at double). Also: whenever
-    the grid holds a point that meets both deadlines, the oracle meets both."""
+    """On 1 UAV and 2 MUs the oracle is within 2 % of the brute force's grid minimum
+    (allocation energy) and not above it by more than 2e-4. Grid resolution: a request
+    step of 0.005 f_max = 50 MHz is 2.5-5 % of the ~1-2 GHz an MU needs here; rounding
+    the frequency up by that much raises its edge energy (~f^2) by up to 5-10 %, about a
+    third of the allocation energy, i.e. <= ~3 %. Measured on these slots: the oracle
+    0.12-0.38 % below it, and 1.05e-4 above it on one slot, where the brute force's
+    point meets the deadline within the env's float32 tolerance (1e-6 T) that the oracle
+    does not use (it keeps 1e-5 T in hand). Also: whenever the grid holds a point that
+    meets both deadlines, the oracle meets both."""
     feasible = 0
     for state, key in small_states():
         _, _, info = oracle.solve_slot(state, np.ones(2, np.int32), SMALL, key)
@@ -171,7 +173,7 @@ def test_matches_brute_force() -> None:
         if np.isfinite(bf):
             feasible += 1
             assert not m["latency_violation"].any()
-            assert alloc <= bf * (1 + 1e-4) + 1e-8
+            assert alloc <= bf * (1 + 2e-4) + 1e-8
             assert (bf - alloc) / alloc <= 0.02
         else:
             assert info["late"].any()

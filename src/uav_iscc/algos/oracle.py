@@ -69,8 +69,8 @@ from uav_iscc.physics import compute, energy
 from uav_iscc.physics.compute import Task
 
 RHO_MIN: float = 1e-4  # least rho of an associated MU (rho = 0 would change the transmit set)
-RHO_GRID_N: int = 50  # rho grid 0.02, 0.04, ..., 1
-ETA_GRID_N: int = 26  # eta grid 0, 0.04, ..., 1
+RHO_GRID_N: int = 100  # rho grid 0.01, 0.02, ..., 1
+ETA_GRID_N: int = 21  # eta grid 0, 0.05, ..., 1
 # Fractions of the time left after offloading that the edge work gets (the rest is the
 # MU's compression time; item 12), besides the least-energy fraction of each (rho, eta).
 EDGE_TIME_GRID: tuple[float, ...] = (1.0, 0.95, 0.85, 0.7, 0.5, 0.3, 0.15)

@@ -19,10 +19,16 @@ MIN_DISTANCE_M = 1.0  # reference distance of rho: closer pairs are treated as 1
 def steering_vector(u: Array, n: int) -> Array:
     """Eq. (10): a(xi) = [1, e^{j pi u}, ..., e^{j pi u (n-1)}], spacing lambda/2.
 
-    u: [...] direction cosine -> [..., n] complex.
+    u: [...] direction cosine -> [..., n] complex. The powers of e^{j pi u} are built by
+    complex multiplication (one cos and one sin per path instead of n of each).
     """
-    phase = jnp.pi * u[..., None] * jnp.arange(n)
-    return lax.complex(jnp.cos(phase), jnp.sin(phase))
+    theta = jnp.pi * u
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    re, im = [jnp.ones_like(c)], [jnp.zeros_like(c)]
+    for _ in range(n - 1):
+        re.append(re[-1] * c - im[-1] * s)
+        im.append(re[-2] * s + im[-1] * c)
+    return lax.complex(jnp.stack(re, axis=-1), jnp.stack(im, axis=-1))
 
 
 def path_gain(dist2: Array, params: EnvParams) -> Array:

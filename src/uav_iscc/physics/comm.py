@@ -41,22 +41,24 @@ def effective_channels(
     silent MU). Only the serving pair needs its full W_R x W_T fading; for j != serving
     the NLOS part H_tilde_{i,j} v_i is CN(0, I) because v_i is a unit vector independent
     of H_tilde_{i,j}. Drawing W_R instead of W_R*W_T normals there is exact in
-    distribution and ~2.5x cheaper (docs/model.md).
+    distribution and ~2.5x cheaper (docs/model.md). All of a slot's normals come from one
+    draw: [K, W_R W_T + M W_R] (the serving pair's column of the second part is unused,
+    which is cheaper than gathering the other M - 1).
     """
     K, M, WR, WT = params.num_mus, params.num_uavs, params.uav_antennas, params.mu_antennas
     eps = params.rician_k
     c_los, c_nlos = jnp.sqrt(eps / (eps + 1)), jnp.sqrt(1 / (eps + 1))
     d2, u_uav, u_mu = channel.mu_uav_geometry(mu_pos, uav_pos, params)
     amp = jnp.sqrt(channel.path_gain(d2, params))  # [K, M]
-    a_r = channel.steering_vector(u_uav, WR)  # [K, M, WR]
-    a_t = channel.steering_vector(u_mu, WT)  # [K, M, WT]
-    k_serv, k_other = jax.random.split(key)
+    a_t = channel.steering_vector(u_mu, max(WR, WT))  # [K, M, max(W)]
+    a_r = jnp.conj(a_t[..., :WR])  # u_uav = -u_mu, and a(-u) = conj(a(u))
+    a_t = a_t[..., :WT]
+    z = channel.complex_normal(key, (K, WR * WT + M * WR))
     idx = jnp.arange(K)
     # Full channel to the serving UAV, eq. (7).
     a_rs, a_ts = a_r[idx, serving], a_t[idx, serving]
     h_s = scale(
-        scale(outer(a_rs, a_ts), c_los)
-        + scale(channel.complex_normal(k_serv, (K, WR, WT)), c_nlos),
+        scale(outer(a_rs, a_ts), c_los) + scale(z[:, : WR * WT].reshape(K, WR, WT), c_nlos),
         amp[idx, serving][:, None, None],
     )
     v = dominant_right_singular_vector(h_s, a_ts, params.power_iterations)
@@ -64,14 +66,11 @@ def effective_channels(
     if M == 1:
         return g_serv[:, None, :]
     # Other pairs through v_i: the LOS part is rank one, a_R (a_T^H v); the NLOS part is
-    # a fresh CN(0, I) vector, drawn only for the M - 1 non-serving UAVs.
+    # a fresh CN(0, I) vector.
     los = a_r * jnp.sum(jnp.conj(a_t) * v[:, None, :], axis=-1)[..., None]
-    fresh = channel.complex_normal(k_other, (K, M - 1, WR))
-    j = jnp.arange(M)[None, :]
-    slot = jnp.clip(j - (j > serving[:, None]), 0, M - 2)  # pair (i, j) -> column of `fresh`
-    nlos = jnp.take_along_axis(fresh, slot[..., None], axis=1)
+    nlos = z[:, WR * WT :].reshape(K, M, WR)
     g = scale(scale(los, c_los) + scale(nlos, c_nlos), amp[..., None])
-    is_serving = (j == serving[:, None])[..., None]
+    is_serving = (jnp.arange(M)[None, :] == serving[:, None])[..., None]
     return jnp.where(is_serving, g_serv[:, None, :], g)
 
 

@@ -56,7 +56,7 @@ def clutter_signatures(uav_pos: Array, beams: Array, params: EnvParams) -> Array
     d = jnp.sqrt(jnp.maximum(d2, channel.MIN_DISTANCE_M**2))
     u_m = dxy[..., 0] / d  # direction of i seen at m
     a_rx = channel.steering_vector(u_m, W)  # [m, i, W]
-    a_tx = channel.steering_vector(-u_m, W)  # direction of m seen at i
+    a_tx = jnp.conj(a_rx)  # direction of m seen at i: a(-u) = conj(a(u))
     gain_tx = jnp.sum(jnp.conj(a_tx) * beams[None, :, :], axis=-1)  # a_T^H w_i
     amp = jnp.sqrt(channel.path_gain(d2, params)) * (1.0 - jnp.eye(M))
     return (amp * gain_tx)[..., None] * a_rx  # complex gain times steering
