@@ -9,7 +9,6 @@ echoes at the UAV, and noise. All MUs share the bandwidth B.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jax import Array
 
