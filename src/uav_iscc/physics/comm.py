@@ -47,7 +47,7 @@ def effective_channels(
     K, M, WR, WT = params.num_mus, params.num_uavs, params.uav_antennas, params.mu_antennas
     eps = params.rician_k
     c_los, c_nlos = jnp.sqrt(eps / (eps + 1)), jnp.sqrt(1 / (eps + 1))
-    d2, u_uav, u_mu = channel.mu_uav_geometry(mu_pos, uav_pos, params)
+    d2, _, u_mu = channel.mu_uav_geometry(mu_pos, uav_pos, params)
     amp = jnp.sqrt(channel.path_gain(d2, params))  # [K, M]
     a_t = channel.steering_vector(u_mu, max(WR, WT))  # [K, M, max(W)]
     a_r = jnp.conj(a_t[..., :WR])  # u_uav = -u_mu, and a(-u) = conj(a(u))
