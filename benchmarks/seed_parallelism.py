@@ -2,10 +2,18 @@
 
     python benchmarks/seed_parallelism.py [--algo atb-mappo] [--scenario default] [--updates 10]
 
+    python benchmarks/seed_parallelism.py --qr [--copies 16]
+
 Each mode trains `--updates` updates of the `quick` budget's MAPPO shape (4 envs x 50 slots,
 2 epochs) for seeds 0 and 1, compile included, with an empty compilation cache, and prints
-the wall time. The vmapped mode runs in a subprocess with a timeout, since an earlier
-session saw a vmapped `make_train` hang.
+the wall time. Each mode runs in subprocesses with a timeout.
+
+`--qr` is the minimal reproduction of the hang that a vmapped `make_train` had before
+`common.seedwise_init`: `--copies` independent batched (batch 2) QR factorisations in one
+jitted function. On XLA:CPU (jax 0.10.2, 2 cores) 8 copies finish and 16 never return:
+each batched LAPACK call waits on intra-op pool threads the others hold.
+`--xla_cpu_multi_thread_eigen=false` does not help. Network init (orthogonal initialisers)
+was where a vmapped training met it.
 """
 
 from __future__ import annotations
@@ -46,6 +54,18 @@ def train_seeds(algo: str, scenario: str, updates: int, seeds: list[int], vmap: 
     return time.perf_counter() - t0
 
 
+def qr_deadlock(copies: int) -> None:
+    import jax
+    import jax.numpy as jnp
+
+    keys = jax.random.split(jax.random.PRNGKey(0), copies)
+
+    def f(k):
+        return sum(jnp.linalg.qr(jax.random.normal(kk + k, (2, 64, 64)))[0].sum() for kk in keys)
+
+    print(float(jax.jit(f)(keys[0])), flush=True)
+
+
 def _child(args: argparse.Namespace, seeds: list[int], vmap: bool, env: dict) -> float:
     cmd = [sys.executable, __file__, "--child", json.dumps([args.algo, args.scenario,
            args.updates, seeds, vmap])]  # fmt: skip
@@ -60,7 +80,18 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=10)
     ap.add_argument("--timeout", type=int, default=600)
     ap.add_argument("--child", default="")
+    ap.add_argument("--qr", action="store_true", help="run the batched-QR reproduction")
+    ap.add_argument("--copies", type=int, default=16)
     args = ap.parse_args()
+    if args.qr:
+        cmd = [sys.executable, "-c", f"import sys; sys.path.insert(0, {os.path.dirname(__file__)!r}); "
+               f"import seed_parallelism as s; s.qr_deadlock({args.copies})"]  # fmt: skip
+        try:
+            subprocess.run(cmd, timeout=args.timeout, check=True)
+            print(f"{args.copies} batched QRs: finished")
+        except subprocess.TimeoutExpired:
+            print(f"{args.copies} batched QRs: no result after {args.timeout} s (deadlock)")
+        return
     if args.child:
         algo, scenario, updates, seeds, vmap = json.loads(args.child)
         print(train_seeds(algo, scenario, updates, seeds, vmap))

@@ -14,7 +14,7 @@ import pytest
 
 from uav_iscc import env, evaluation, scenarios
 from uav_iscc.agents.distributions import EPS, Beta
-from uav_iscc.algos import heuristics, mappo
+from uav_iscc.algos import common, heuristics, mappo
 
 PARAMS = scenarios.get("tiny")  # M = 2 UAVs, K = 4 MUs, 20-slot episodes
 K, M = PARAMS.num_mus, PARAMS.num_uavs
@@ -297,6 +297,20 @@ def trained(trainer):
         runner, m = update(runner)
         history.append({k: float(v) for k, v in jax.device_get(m).items()})
     return runner0, runner, history
+
+
+def test_seeds_initialise_one_by_one_under_vmap(trainer, trained):
+    """`make_train` vmapped over keys initialises each seed as `trainer.init` does alone
+    (bit-exact). A batched init (plain `jax.vmap(trainer.init)`) deadlocks XLA:CPU in the
+    orthogonal initialisers' batched QR, so this call never returned before the fix."""
+    runner0 = trained[0]
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(7)])
+    batched = jax.jit(jax.vmap(common.seedwise_init(trainer)))(keys)
+    first = jax.tree_util.tree_map(lambda x: x[0], batched)
+    for a, b in zip(jax.tree_util.tree_leaves(first), jax.tree_util.tree_leaves(runner0)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    leaves = jax.tree_util.tree_leaves(batched.weights)
+    assert any(not np.allclose(x[0], x[1]) for x in leaves)  # the two seeds differ
 
 
 def test_update_runs_and_counts(trained):

@@ -41,6 +41,30 @@ class Trainer(NamedTuple):
     rollout: Any = None  # on-policy trainers: runner state -> the update's rollout
 
 
+def make_train(tr: Trainer, num_updates: int):
+    """PureJaxRL-style `train(key) -> (final runner, metrics [num_updates])`, one jittable
+    call; `jax.vmap` it over keys to train several seeds in one program.
+
+    Under `vmap` the initialisation runs seed by seed (`sequential_vmap`): batching it
+    turns the orthogonal initialisers' QR factorisations into batched LAPACK calls, and on
+    XLA:CPU (jax 0.10.2) about 16 of those scheduled at once deadlock the intra-op thread
+    pool (each waits for pool threads that the others hold; `benchmarks/seed_parallelism.py`
+    has the minimal reproduction). The updates batch normally.
+    """
+    init = seedwise_init(tr)
+
+    def train(key: Array) -> tuple[Any, dict]:
+        return jax.lax.scan(lambda r, _: tr.update(r), init(key), None, num_updates)
+
+    return train
+
+
+def seedwise_init(tr: Trainer):
+    """`tr.init(key)` with the config's hyperparameters, run one key at a time under `vmap`
+    (a `lax.map` over the keys) instead of batched; see `make_train` for why."""
+    return jax.custom_batching.sequential_vmap(lambda key: tr.init(key))
+
+
 LOGGED_INFO = (
     "objective",
     "e_mu",

@@ -57,6 +57,7 @@ from uav_iscc.algos.common import (
     optimizer,
     slot_log,
 )
+from uav_iscc.algos.common import make_train as common_make_train
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import kinematics
@@ -633,16 +634,9 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
 
 
 def make_train(cfg: MAPPOConfig, params: EnvParams):
-    """PureJaxRL-style: `train(key) -> (final RunnerState, metrics [num_updates])`, jitted once.
-
-    vmap it over keys to train several seeds in one call.
-    """
-    tr = make_trainer(cfg, params)
-
-    def train(key: Array) -> tuple[RunnerState, dict]:
-        return jax.lax.scan(lambda r, _: tr.update(r), tr.init(key), None, cfg.num_updates)
-
-    return train
+    """`train(key) -> (final RunnerState, metrics [num_updates])` in one jitted call;
+    vmap it over keys for several seeds (`common.make_train`)."""
+    return common_make_train(make_trainer(cfg, params), cfg.num_updates)
 
 
 def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool) -> Policy:
