@@ -84,8 +84,9 @@ def main() -> None:
     ap.add_argument("--copies", type=int, default=16)
     args = ap.parse_args()
     if args.qr:
-        cmd = [sys.executable, "-c", f"import sys; sys.path.insert(0, {os.path.dirname(__file__)!r}); "
-               f"import seed_parallelism as s; s.qr_deadlock({args.copies})"]  # fmt: skip
+        here = os.path.dirname(__file__)
+        code = f"import sys; sys.path.insert(0, {here!r}); import seed_parallelism as s; "
+        cmd = [sys.executable, "-c", code + f"s.qr_deadlock({args.copies})"]
         try:
             subprocess.run(cmd, timeout=args.timeout, check=True)
             print(f"{args.copies} batched QRs: finished")

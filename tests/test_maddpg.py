@@ -48,7 +48,8 @@ def _leaves_equal(a, b) -> bool:
 def test_config_validation_names_field_value_and_range():
     with pytest.raises(ValueError, match=r"MADDPGConfig.batch_size = 0; allowed: an integer >= 1"):
         maddpg.MADDPGConfig(batch_size=0)
-    with pytest.raises(ValueError, match=r"MADDPGConfig.tau = 1.5; allowed: a finite value \(0, 1\]"):
+    tau_msg = r"MADDPGConfig.tau = 1.5; allowed: a finite value \(0, 1\]"
+    with pytest.raises(ValueError, match=tau_msg):
         maddpg.MADDPGConfig(tau=1.5)
     with pytest.raises(ValueError, match=r"train_every = 3 must divide rollout_steps = 200"):
         maddpg.MADDPGConfig(train_every=3)

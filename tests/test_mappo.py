@@ -307,7 +307,8 @@ def test_seeds_initialise_one_by_one_under_vmap(trainer, trained):
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(7)])
     batched = jax.jit(jax.vmap(common.seedwise_init(trainer)))(keys)
     first = jax.tree_util.tree_map(lambda x: x[0], batched)
-    for a, b in zip(jax.tree_util.tree_leaves(first), jax.tree_util.tree_leaves(runner0)):
+    leaves0 = jax.tree_util.tree_leaves(runner0)
+    for a, b in zip(jax.tree_util.tree_leaves(first), leaves0, strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     leaves = jax.tree_util.tree_leaves(batched.weights)
     assert any(not np.allclose(x[0], x[1]) for x in leaves)  # the two seeds differ
