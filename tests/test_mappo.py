@@ -300,9 +300,10 @@ def trained(trainer):
 
 
 def test_seeds_initialise_one_by_one_under_vmap(trainer, trained):
-    """`make_train` vmapped over keys initialises each seed as `trainer.init` does alone
-    (bit-exact). A batched init (plain `jax.vmap(trainer.init)`) deadlocks XLA:CPU in the
-    orthogonal initialisers' batched QR, so this call never returned before the fix."""
+    """`common.seedwise_init` (the init of `make_train`) vmapped over keys initialises each
+    seed as `trainer.init` does alone (bit-exact). A batched init (plain
+    `jax.vmap(trainer.init)`) deadlocks XLA:CPU in the orthogonal initialisers' batched QR,
+    so this call never returned before the fix."""
     runner0 = trained[0]
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(7)])
     batched = jax.jit(jax.vmap(common.seedwise_init(trainer)))(keys)

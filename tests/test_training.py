@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from uav_iscc import cli, scenarios, training
+from uav_iscc import algos, cli, scenarios, training
 from uav_iscc.algos import mappo
 
 PARAMS = scenarios.get("tiny")
@@ -354,7 +354,7 @@ def test_pure_mappo_and_two_minibatches_train_through_make_train():
         num_minibatches=2,
     )  # fmt: skip
     init_w = mappo.make_trainer(cfg, PARAMS).init(jax.random.PRNGKey(0)).weights
-    final, m = jax.jit(mappo.make_train(cfg, PARAMS))(jax.random.PRNGKey(0))
+    final, m = jax.jit(algos.make_train(cfg, PARAMS))(jax.random.PRNGKey(0))
     assert int(final.update) == cfg.num_updates == 3
     for k, v in m.items():
         assert v.shape == (3,) and np.all(np.isfinite(np.asarray(v)) | (k.endswith("return_mu"))), k

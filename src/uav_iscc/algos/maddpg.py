@@ -50,7 +50,6 @@ from uav_iscc.algos.common import (
     optimizer,
     slot_log,
 )
-from uav_iscc.algos.common import make_train as common_make_train
 from uav_iscc.algos.mappo import mu_action, uav_action
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
@@ -541,12 +540,6 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
 
 
 _CHART_KEYS = ("reward_mu", "reward_uav", "noise_std")
-
-
-def make_train(cfg: MADDPGConfig, params: EnvParams):
-    """`train(key) -> (final RunnerState, metrics [num_updates])` in one jitted call;
-    vmap it over keys for several seeds (`common.make_train`)."""
-    return common_make_train(make_trainer(cfg, params), cfg.num_updates)
 
 
 def deterministic_policy(cfg: MADDPGConfig, params: EnvParams, weights: dict) -> Policy:

@@ -13,9 +13,10 @@ configurations of this one trainer:
 (`PairwiseMUActor`, `SlotUAVActor`; docs/learning.md). `uav_motion = "velocity"` makes the
 UAV actor command a velocity, turned into the acceleration that reaches it within (33).
 
-`make_train(config)` returns `train(key)`, jitted once: the rollout is a `lax.scan` over N
-vectorised environments, GAE is a reverse scan, and PPO epochs and minibatches are scans.
-`make_trainer` exposes the same pieces chunk-wise (init / update) for checkpointing.
+`algos.make_train(config, params)` returns `train(key)`, jitted once: the rollout is a
+`lax.scan` over N vectorised environments, GAE is a reverse scan, and PPO epochs and
+minibatches are scans. `make_trainer` exposes the same pieces chunk-wise (init / update)
+for checkpointing.
 Numeric hyperparameters live in the runner state (`hyper`), so configs that differ only
 in them share one compilation (`MAPPOConfig.compile_key`).
 
@@ -57,7 +58,6 @@ from uav_iscc.algos.common import (
     optimizer,
     slot_log,
 )
-from uav_iscc.algos.common import make_train as common_make_train
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import kinematics
@@ -427,7 +427,7 @@ def _norm(tree: Any) -> Array:
 
 
 def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
-    """The pieces of `make_train`: `init(key, hyper)` and one `update(runner)`."""
+    """The pieces of `algos.make_train`: `init(key, hyper)` and one `update(runner)`."""
     nets = make_nets(cfg, params)
     N, T = cfg.num_envs, cfg.rollout_steps
     v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
@@ -631,12 +631,6 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         return new, metrics
 
     return Trainer(cfg, params, nets, init, update, rollout)
-
-
-def make_train(cfg: MAPPOConfig, params: EnvParams):
-    """`train(key) -> (final RunnerState, metrics [num_updates])` in one jitted call;
-    vmap it over keys for several seeds (`common.make_train`)."""
-    return common_make_train(make_trainer(cfg, params), cfg.num_updates)
 
 
 def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool) -> Policy:

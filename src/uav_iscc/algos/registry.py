@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from uav_iscc.algos import maddpg, mappo
+from uav_iscc.algos import common, maddpg, mappo
 from uav_iscc.algos.common import Trainer
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
@@ -47,8 +47,9 @@ def make_trainer(cfg: Config, params: EnvParams) -> Trainer:
 
 
 def make_train(cfg: Config, params: EnvParams):
-    """`train(key) -> (final runner, metrics [num_updates])`, one jittable call."""
-    return _module(cfg).make_train(cfg, params)
+    """`train(key) -> (final runner, metrics [num_updates])`, one jittable call; vmap it
+    over keys for several seeds (`common.make_train`)."""
+    return common.make_train(make_trainer(cfg, params), cfg.num_updates)
 
 
 def deterministic_policy(cfg: Config, params: EnvParams, weights: dict) -> Policy:
