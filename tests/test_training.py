@@ -299,6 +299,17 @@ def _cli_env() -> dict[str, str]:
     return {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONUNBUFFERED": "1"}
 
 
+def test_first_signal_is_deferred_second_raises():
+    """The handler only records the first signal (the loop stops after the running update);
+    a second one, for a user who will not wait, raises at once."""
+    s = training._Signals()
+    s._handler(signal.SIGINT, None)
+    assert s.signum == signal.SIGINT
+    with pytest.raises(training.TrainingInterruptedError) as e:
+        s._handler(signal.SIGTERM, None)
+    assert e.value.signum == signal.SIGTERM
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_writes_a_checkpoint_and_resume_is_bit_exact(reference, tmp_path, sig):
     """A real signal to a real `uav-iscc train` process mid-run: it writes a checkpoint of
@@ -322,10 +333,10 @@ def test_signal_writes_a_checkpoint_and_resume_is_bit_exact(reference, tmp_path,
     assert proc.returncode == (130 if sig == signal.SIGINT else 143), err.decode()[-2000:]
     assert b"checkpoint at update" in err
     stopped = training.check_checkpoint(d)
-    # The row of an update may be logged before the update counts as done (the signal can
-    # land between the two): then the checkpoint is one behind and resume drops that row.
+    # The signal only sets a flag that is read between updates: the checkpoint is the last
+    # update that was logged, none is half done.
     assert N_FULL + 1 <= stopped < updates
-    assert [int(r["update"]) for r in _rows(d)][-1] >= stopped
+    assert [int(r["update"]) for r in _rows(d)][-1] == stopped
     # Resume to N_FULL... past the reference: compare with a fresh run of `stopped + 1`.
     doc = json.loads((d / "config.json").read_text())
     doc["train"]["total_steps"] = 40 * (stopped + 1)

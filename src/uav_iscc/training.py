@@ -296,25 +296,37 @@ class TrainingInterruptedError(Exception):
         self.signum = signum
 
 
-@contextlib.contextmanager
-def _signals_raise() -> Iterator[None]:
-    """SIGINT and SIGTERM raise `TrainingInterruptedError` in the main thread (between
-    updates, since a running XLA call is not interrupted) instead of killing the process."""
+class _Signals:
+    """SIGINT and SIGTERM set a flag that the training loop reads between updates.
 
-    def handler(signum: int, frame: Any) -> None:
-        raise TrainingInterruptedError(signum)
+    The handler never raises: an exception thrown into arbitrary code (the TensorBoard
+    writer's queue, a checkpoint being written, a JAX dispatch) can leave a lock held and
+    hang the clean-up (CI saw `uav-iscc train` stuck after SIGINT). A running XLA call is
+    not interrupted either way, so the flag costs nothing. A second signal while the first
+    is pending raises at once, for a user who does not want to wait for a long update.
+    """
 
-    old = {}
-    try:
-        for s in (signal.SIGINT, signal.SIGTERM):
-            old[s] = signal.signal(s, handler)
-    except ValueError:  # not the main thread (e.g. a worker thread): leave them alone
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            raise TrainingInterruptedError(signum)
+        self.signum = signum
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator["_Signals"]:
         old = {}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        try:
+            for s in (signal.SIGINT, signal.SIGTERM):
+                old[s] = signal.signal(s, self._handler)
+        except ValueError:  # not the main thread (e.g. a worker thread): leave them alone
+            old = {}
+        try:
+            yield self
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
 
 
 # Progress-bar fields: (label, metric, format); the ones a trainer does not log are skipped.
@@ -381,8 +393,10 @@ def train_run(
     )
     t_last = time.perf_counter()
     try:
-        with _signals_raise():
+        with _Signals().installed() as signals:
             for _ in range(start, cfg.num_updates):
+                if signals.signum is not None:
+                    raise TrainingInterruptedError(signals.signum)
                 nxt, metrics = update(runner, params)
                 metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
                 now = time.perf_counter()
@@ -393,11 +407,13 @@ def train_run(
                 logger.log(u * steps_per_update, {**row, **metrics})
                 if u % checkpoint_every == 0 or u == cfg.num_updates:
                     save_checkpoint(run_dir, nxt)
-                # Only now is update u done: an interrupt before this line resumes from u - 1
-                # (the rows logged after the checkpoint are dropped on resume).
+                # Only now is update u done: an interrupt (a second signal) before this line
+                # resumes from u - 1 (the rows logged after the checkpoint are dropped).
                 runner = nxt
                 bar.set_postfix(progress_fields(metrics, sps))
                 bar.update(1)
+            if signals.signum is not None:  # a signal during the last update
+                raise TrainingInterruptedError(signals.signum)
     except TrainingInterruptedError as e:
         save_checkpoint(run_dir, runner)
         raise TrainingInterruptedError(
