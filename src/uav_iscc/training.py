@@ -315,7 +315,7 @@ class _Signals:
         self.signum = signum
 
     @contextlib.contextmanager
-    def installed(self) -> Iterator["_Signals"]:
+    def installed(self) -> Iterator[_Signals]:
         old = {}
         try:
             for s in (signal.SIGINT, signal.SIGTERM):
