@@ -166,6 +166,30 @@ def test_config_validation_and_num_updates():
     assert mappo.MAPPOConfig(algo="beta-mappo").dist == "beta"
 
 
+def test_annealed_tail_schedule_by_hand():
+    """5 updates, anneal over the last 2: the scale is min(1, (5 - u)/2) for update u, so
+    1, 1, 1, 1, 0.5; only the learning rates and the entropy bonus move."""
+    cfg = mappo.MAPPOConfig(num_envs=2, rollout_steps=10, total_steps=100, anneal_steps=40)
+    h = cfg.hyper()
+    for u, f in enumerate([1.0, 1.0, 1.0, 1.0, 0.5]):
+        a = mappo.annealed(cfg, h, jnp.int32(u))
+        for k in h:
+            want = h[k] * f if k in ("actor_lr", "critic_lr", "ent_coef") else h[k]
+            assert float(a[k]) == pytest.approx(float(want), rel=1e-6), (u, k)
+    # A run shorter than the anneal (e.g. the demo's) anneals over all of it from the base.
+    short = dataclasses.replace(cfg, anneal_steps=1000)
+    got = [float(mappo.annealed(short, h, jnp.int32(u))["ent_coef"]) for u in range(5)]
+    assert got == pytest.approx([float(h["ent_coef"]) * f for f in (1, 0.8, 0.6, 0.4, 0.2)])
+    off = dataclasses.replace(cfg, anneal_steps=0)
+    assert mappo.annealed(off, h, jnp.int32(4)) is h  # the paper: constant
+    # The schedule depends on the number of updates, so total_steps enters the compile key
+    # exactly when annealing is on.
+    assert cfg.compile_key().total_steps == 100
+    assert off.compile_key().total_steps == mappo.MAPPOConfig.total_steps
+    with pytest.raises(ValueError, match=r"anneal_steps = -1.*allowed"):
+        mappo.MAPPOConfig(anneal_steps=-1)
+
+
 def _mu_out(dist: str, B: int = 3):
     k = jax.random.split(jax.random.PRNGKey(0), 3)
     out = {"logits": jax.random.normal(k[0], (B, K, M + 1))}

@@ -36,6 +36,7 @@ TUNED_MAPPO: dict[str, Any] = {
     "epochs": 4,
     "num_minibatches": 4,
     "total_steps": 352_000,
+    "anneal_steps": 128_000,  # the last 80 of 220 updates: learning rates and entropy -> 0
 }
 TUNED_MADDPG: dict[str, Any] = {
     "uav_motion": "velocity",

@@ -109,6 +109,9 @@ class MAPPOConfig:
     value_norm: bool = True
     adv_norm: bool = True
     huber_delta: float = 10.0
+    # Over the last `anneal_steps` env steps the learning rates and the entropy bonus fall
+    # linearly towards 0 (`annealed`); 0 = constant, as in the paper.
+    anneal_steps: int = 0
     gaussian_log_std: float = -1.0  # initial log-std of Pure-MAPPO in [0, 1] action units
     arch: str = "paper"  # "paper" (Table III MLP actors) or "structured" (docs/learning.md)
     embed: int = 32  # width of the structured actors' per-pair and per-slot layers
@@ -138,6 +141,7 @@ class MAPPOConfig:
             check_real(self, name, 0.0, open_low=True)
         for name in ("value_clip", "ent_coef"):
             check_real(self, name, 0.0)
+        check_int(self, "anneal_steps", 0)
         check_real(self, "gaussian_log_std", -math.inf)
 
     @property
@@ -156,7 +160,27 @@ class MAPPOConfig:
         """This config with every traced or host-only field at its default: configs with the
         same key run the same compiled program."""
         d = {f.name: f.default for f in dataclasses.fields(self) if f.name in HYPER}
-        return dataclasses.replace(self, total_steps=MAPPOConfig.total_steps, **d)
+        # The anneal schedule is compiled in and depends on the number of updates.
+        steps = self.total_steps if self.anneal_steps else MAPPOConfig.total_steps
+        return dataclasses.replace(self, total_steps=steps, **d)
+
+
+# What `anneal_steps` anneals.
+ANNEALED = ("actor_lr", "critic_lr", "ent_coef")
+
+
+def annealed(cfg: MAPPOConfig, hyper: dict, update: Array) -> dict:
+    """The hyperparameters of update `update` (0-based): over the last A = anneal_steps /
+    (num_envs * rollout_steps) updates of N, `ANNEALED` are scaled by
+    min(1, (N - update) / A), so the last update runs at 1/A of the base values and every
+    update before the last A runs at exactly the base (PureJaxRL's `anneal_lr`, applied
+    to the tail of training only). A run shorter than anneal_steps anneals over all of its
+    N updates from the base values. Off (the paper) when anneal_steps = 0."""
+    if not cfg.anneal_steps:
+        return hyper
+    a = min(max(1, cfg.anneal_steps // (cfg.num_envs * cfg.rollout_steps)), cfg.num_updates)
+    f = jnp.clip((cfg.num_updates - update).astype(jnp.float32) / a, 0.0, 1.0)
+    return {k: v * f if k in ANNEALED else v for k, v in hyper.items()}
 
 
 # ----------------------------------------------------------------------------- networks
@@ -591,7 +615,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         return traj, env_state, stats, (key, k_perm, k_last)
 
     def update(runner: RunnerState) -> tuple[RunnerState, dict]:
-        w, h = runner.weights, runner.hyper
+        w, h = runner.weights, annealed(cfg, runner.hyper, runner.update)
         traj, env_state, stats, (key, k_perm, k_last) = rollout(runner)
         last_mu, last_uav = values_at(w, env_state, k_last)  # after the rollout's last slot
         adv_mu, tgt_mu, vn_mu, log_mu = advantages(runner, traj, last_mu, "mu")
@@ -627,7 +651,9 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         metrics.update({**log_mu, **log_uav, **episode_log})
         metrics["charts/reward_mu"] = jnp.mean(traj.reward_mu)
         metrics["charts/reward_uav"] = jnp.mean(traj.reward_uav)
-        new = RunnerState(w, opt, vn_mu, vn_uav, env_state, stats, h, key, runner.update + 1)
+        new = RunnerState(
+            w, opt, vn_mu, vn_uav, env_state, stats, runner.hyper, key, runner.update + 1
+        )
         return new, metrics
 
     return Trainer(cfg, params, nets, init, update, rollout)
