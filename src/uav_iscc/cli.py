@@ -166,6 +166,19 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _curves(args: argparse.Namespace) -> int:
+    from uav_iscc import plots
+
+    _at_least("--smooth", args.smooth, 1)
+    csvs = [Path(d) / "metrics.csv" for d in args.run_dir]
+    for f in csvs:
+        if not f.is_file():
+            raise FileNotFoundError(f"{f.parent}: no metrics.csv (not a run directory?)")
+    png = plots.learning_curves(csvs, Path(args.out), args.title, smooth=args.smooth)
+    print(f"wrote {png}")
+    return 0
+
+
 def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     """The main job: a short training run of the tuned preset, its curves, and an
     evaluation beside energy-min, greedy and random (--env.X / --train.X apply too)."""
@@ -279,6 +292,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="solve the oracle at every N-th slot for each policy's gap column (>= 0; 0: off)",
     )  # fmt: skip
 
+    c = sub.add_parser("curves", help="learning curves of runs: mean +- std over them")
+    c.add_argument("run_dir", nargs="+", help="run directories (their metrics.csv)")
+    c.add_argument("--out", default="runs/curves.png", help="PNG file to write")
+    c.add_argument("--smooth", type=int, default=1, help="moving average over N updates (>= 1)")
+    c.add_argument("--title", default="", help="figure title")
+
     r = sub.add_parser("reproduce", help="run the declared experiments of Sec. IV and report")
     r.add_argument("--figure", default="all", help=f"all, or ids among: {', '.join(specs.FIGURES)}")
     r.add_argument("--seeds", type=int, default=None, help="seeds per point (>= 1; budget default)")
@@ -306,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
             return _demo(args, extra)
         if extra:
             raise UsageError(f"unrecognized arguments: {' '.join(extra)}")
-        return {"evaluate": _evaluate, "reproduce": _reproduce}[args.cmd](args)
+        return {"evaluate": _evaluate, "reproduce": _reproduce, "curves": _curves}[args.cmd](args)
     except (ValueError, FileNotFoundError, NotADirectoryError, json.JSONDecodeError) as e:
         if debug:
             raise

@@ -1,7 +1,8 @@
-"""Figures: UAV trajectories in the style of Fig. 11."""
+"""Figures: UAV trajectories in the style of Fig. 11, and learning curves over runs."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -46,21 +47,50 @@ def trajectory_plot(traj: dict[str, Any], params: EnvParams, path: Path, title: 
     return path
 
 
-def learning_curves(csv_path: Path, path: Path, title: str = "") -> Path:
-    """MU and UAV reward per slot against env steps, from a run's metrics.csv."""
+# Panels of `learning_curves`: (metrics.csv column, axis label).
+CURVE_PANELS = (
+    ("charts/reward_mu", "MU reward / slot"),
+    ("charts/reward_uav", "UAV reward / slot"),
+    ("env/objective", "weighted energy / slot (J)"),
+    ("env/latency_violation", "late tasks (share)"),
+    ("env/radar_violation", "radar misses (share)"),
+)
+
+
+def curve_stats(
+    tables: Sequence[Sequence[dict[str, str]]], key: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(env steps, mean, std) of column `key` over runs, row by row (update by update),
+    cut to the shortest run; std is the population std over runs (0 for one run)."""
+    n = min(len(t) for t in tables)
+    x = np.array([float(r["env_steps"]) for r in tables[0][:n]])
+    y = np.array([[float(r[key]) for r in t[:n]] for t in tables])
+    return x, y.mean(axis=0), y.std(axis=0)
+
+
+def learning_curves(
+    csv_paths: Path | Sequence[Path], path: Path, title: str = "", smooth: int = 1
+) -> Path:
+    """`CURVE_PANELS` against env steps from one or several runs' metrics.csv: the mean
+    over runs with a +-1 std band; `smooth` > 1 averages each curve over that many updates
+    (a trailing moving average) first. Columns a run did not log are skipped."""
     import csv
 
-    with open(csv_path) as fh:
-        rows = list(csv.DictReader(fh))
-    x = np.array([float(r["env_steps"]) for r in rows])
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
-    panels = [
-        ("charts/reward_mu", "MU reward / slot"),
-        ("charts/reward_uav", "UAV reward / slot"),
-        ("env/objective", "weighted energy / slot"),
-    ]
-    for ax, (key, label) in zip(axes, panels, strict=True):
-        ax.plot(x, [float(r[key]) for r in rows], lw=1.5)
+    paths = [csv_paths] if isinstance(csv_paths, str | Path) else list(csv_paths)
+    tables = []
+    for p in paths:
+        with open(p) as fh:
+            tables.append(list(csv.DictReader(fh)))
+    panels = [(k, lab) for k, lab in CURVE_PANELS if all(k in t[0] for t in tables)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.4), squeeze=False)
+    w = np.ones(max(1, smooth)) / max(1, smooth)
+    for ax, (key, label) in zip(axes[0], panels, strict=True):
+        x, mean, std = curve_stats(tables, key)
+        if smooth > 1 and len(x) >= smooth:
+            x, mean, std = (np.convolve(v, w, "valid") for v in (x, mean, std))
+        ax.plot(x, mean, lw=1.5)
+        if len(tables) > 1:
+            ax.fill_between(x, mean - std, mean + std, alpha=0.25)
         ax.set(xlabel="env steps", ylabel=label)
         ax.grid(alpha=0.3)
     fig.suptitle(title)
