@@ -57,6 +57,14 @@ CURVE_PANELS = (
 )
 
 
+def read_metrics(csv_path: Path) -> list[dict[str, str]]:
+    """The rows of a run's metrics.csv (one per update), as strings."""
+    import csv
+
+    with open(csv_path) as fh:
+        return list(csv.DictReader(fh))
+
+
 def curve_stats(
     tables: Sequence[Sequence[dict[str, str]]], key: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -72,21 +80,17 @@ def learning_curves(
     csv_paths: Path | Sequence[Path], path: Path, title: str = "", smooth: int = 1
 ) -> Path:
     """`CURVE_PANELS` against env steps from one or several runs' metrics.csv: the mean
-    over runs with a +-1 std band; `smooth` > 1 averages each curve over that many updates
-    (a trailing moving average) first. Columns a run did not log are skipped."""
-    import csv
-
+    over runs with a +-1 std band; with `smooth` > 1 each point is the mean over a window
+    of that many updates, drawn at the window's mean env step. Columns a run did not log
+    are skipped."""
     paths = [csv_paths] if isinstance(csv_paths, str | Path) else list(csv_paths)
-    tables = []
-    for p in paths:
-        with open(p) as fh:
-            tables.append(list(csv.DictReader(fh)))
+    tables = [read_metrics(p) for p in paths]
     panels = [(k, lab) for k, lab in CURVE_PANELS if all(k in t[0] for t in tables)]
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.4), squeeze=False)
-    w = np.ones(max(1, smooth)) / max(1, smooth)
     for ax, (key, label) in zip(axes[0], panels, strict=True):
         x, mean, std = curve_stats(tables, key)
         if smooth > 1 and len(x) >= smooth:
+            w = np.ones(smooth) / smooth
             x, mean, std = (np.convolve(v, w, "valid") for v in (x, mean, std))
         ax.plot(x, mean, lw=1.5)
         if len(tables) > 1:

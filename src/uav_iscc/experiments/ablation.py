@@ -125,25 +125,19 @@ def markdown(results: list[dict]) -> str:
 
 def curves(results: list[dict], path: Path) -> None:
     """Training objective and latency violations against env steps, mean over seeds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from uav_iscc import plots  # selects the Agg backend
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     keys = ("env/objective", "env/latency_violation", "env/radar_violation")
     for name in dict.fromkeys(r["name"] for r in results):
         runs = [Path(r["run_dir"]) for r in results if r["name"] == name]
-        data = []
-        for d in runs:
-            with open(d / "metrics.csv") as fh:
-                data.append(list(csv.DictReader(fh)))
-        n = min(len(x) for x in data)
-        x = [float(data[0][j]["env_steps"]) for j in range(n)]
+        data = [plots.read_metrics(d / "metrics.csv") for d in runs]
         for ax, k in zip(axes, keys, strict=True):
-            y = np.array([[float(d[j][k]) for j in range(n)] for d in data])
-            ax.plot(x, y.mean(0), label=name)
-            ax.fill_between(x, y.mean(0) - y.std(0), y.mean(0) + y.std(0), alpha=0.15)
+            x, mean, std = plots.curve_stats(data, k)
+            ax.plot(x, mean, label=name)
+            ax.fill_between(x, mean - std, mean + std, alpha=0.15)
     for ax, k in zip(axes, keys, strict=True):
         ax.set(xlabel="env steps", title=k)
     axes[0].set_yscale("log")
