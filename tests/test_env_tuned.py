@@ -199,3 +199,37 @@ def test_least_energy_edge_time_by_hand():
 
 def test_mu_positions_used_are_the_test_envs():  # guards the hand values above
     assert MUS[0] == (100.0, 100.0) and MUS[1] == (300.0, 100.0)
+
+
+def test_committed_load_by_hand():
+    """The association round's view (env.committed_load), K = 4 MUs and M = 2 UAVs choosing
+    assoc = [2, 0, 2, 1] (UAV 1, local, UAV 1, UAV 0) with rho = [0.5, 1, 0.25, 1] and edge
+    work [0.2, 0.4, 0.1, 0.3]. MU k sees the MUs j < k: counts x M/K = x 0.5 and
+    sum rho_j work_j per UAV.
+      k = 0: nothing;  k = 1: UAV 1 has MU 0: count 0.5, work 0.5 * 0.2 = 0.1
+      k = 2: the same (MU 1 is local);  k = 3: UAV 1 has MUs 0, 2: 1.0, 0.1 + 0.025."""
+    p = P.replace(num_mus=4, num_uavs=2)
+    got = env.committed_load(
+        jnp.array([2, 0, 2, 1]), jnp.array([0.5, 1.0, 0.25, 1.0]),
+        jnp.array([0.2, 0.4, 0.1, 0.3]), p,
+    )  # fmt: skip
+    want = [
+        [[0.0, 0.0], [0.0, 0.0]],
+        [[0.0, 0.0], [0.5, 0.1]],
+        [[0.0, 0.0], [0.5, 0.1]],
+        [[0.0, 0.0], [1.0, 0.125]],
+    ]  # [k][m] = (count x M/K, work)
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+
+
+def test_edge_work_by_hand():
+    """D = 1 Mbit, C = 1000 cycles/bit, T = 0.5 s: D C / (T f_max) = 1e9 / (0.5 x 10 GHz)
+    = 0.2 of a UAV's CPU, from the scaled task features an MU observes."""
+    task = Task(
+        bits=jnp.array([1e6]), cycles_per_bit=jnp.array([1000.0]),
+        compress_cycles=jnp.array([100.0]), ratio=jnp.array([0.3]), deadline=jnp.array([0.5]),
+    )  # fmt: skip
+    got = env.edge_work(env.task_features(task, P), P)
+    want = 1e6 * 1000.0 / (0.5 * P.uav_cpu_max_hz)
+    np.testing.assert_allclose(got, [want], rtol=1e-6)
+    assert P.uav_cpu_max_hz == 10e9 and want == pytest.approx(0.2)

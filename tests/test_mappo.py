@@ -160,6 +160,10 @@ def test_config_validation_and_num_updates():
         mappo.MAPPOConfig(arch="transformer")
     with pytest.raises(ValueError, match="clip"):
         mappo.MAPPOConfig(clip=float("nan"))
+    with pytest.raises(ValueError, match="assoc"):
+        mappo.MAPPOConfig(assoc="greedy")
+    with pytest.raises(ValueError, match=r"assoc = 'sequential' needs arch = 'structured'"):
+        mappo.MAPPOConfig(assoc="sequential")
     assert CFG.num_updates == N_UPDATES
     assert mappo.MAPPOConfig(num_envs=2, rollout_steps=20, total_steps=10).num_updates == 1
     assert mappo.MAPPOConfig(algo="pure-mappo").dist == "gaussian"
@@ -556,3 +560,51 @@ def test_sampling_policy_draws_from_the_actor_distributions(trained):
         keys[:50]
     )
     assert (jnp.abs(uav.accel) <= PARAMS.a_max_mps2 + 1e-6).all()
+
+
+def test_sequential_association_against_a_loop_over_mus():
+    """assoc = "sequential": MU k chooses after MUs 0..k-1 and sees what they committed
+    (env.committed_load). Reference: a Python loop that runs the whole actor once per MU on
+    the loads of the choices made so far and keeps MU k's output. The scan's deterministic
+    choice must equal the loop's, and the log-prob of a sequential sample, evaluated for
+    all MUs at once (teacher-forced, as the PPO loss does), must equal each MU's log-prob
+    under the loads it saw, so the first PPO ratio is exactly 1."""
+    params = PARAMS.replace(obs_relative=True, obs_load=True)
+    cfg = mappo.MAPPOConfig(arch="structured", assoc="sequential", beta_param="mean")
+    nets = mappo.make_nets(cfg, params)
+    states = jax.vmap(lambda k: env.reset(k, params)[1])(jax.random.split(jax.random.PRNGKey(3), 6))
+    obs = jax.vmap(env.mu_observation, in_axes=(0, None))(states, params)
+    w = nets.actor_mu.init(jax.random.PRNGKey(4), *env.mu_parts(obs))
+    # Scale the (small-initialised) scores up and the loads' layer too, so that the loads
+    # visibly change the choices.
+    w = {"params": dict(w["params"])}
+    for name, f in (("score", 300.0), ("local", 300.0), ("load_in", 10.0)):
+        w["params"][name] = jax.tree_util.tree_map(lambda x, f=f: f * x, w["params"][name])
+    work = env.edge_work(obs.task, params)
+
+    def at_loads(assoc, x):  # the full actor under the loads of (assoc, x)
+        load = env.committed_load(assoc, x[..., 0], work, params)
+        return nets.actor_mu.apply(w, *env.mu_parts(obs), load)
+
+    assoc, x = jax.jit(lambda: mappo.sequential_choice(cfg, nets, w, obs, params, None))()
+    ref_a, ref_x = jnp.zeros_like(assoc), jnp.zeros_like(x)
+    for k in range(K):
+        out = at_loads(ref_a, ref_x)
+        a_k = jnp.argmax(out["logits"][:, k], axis=-1)
+        chosen = mappo._at_choice({key: v[:, k] for key, v in out.items()}, a_k)
+        ref_a = ref_a.at[:, k].set(a_k)
+        ref_x = ref_x.at[:, k].set(mappo._continuous(chosen, cfg).mean())
+    np.testing.assert_array_equal(assoc, ref_a)
+    np.testing.assert_allclose(x, ref_x, rtol=1e-4, atol=1e-5)
+    # Someone sees a non-zero load, and it changes what some MU would have chosen alone.
+    alone = jnp.argmax(at_loads(jnp.zeros_like(assoc), x)["logits"], axis=-1)
+    assert np.any(np.asarray(alone) != np.asarray(assoc))
+
+    s = jax.jit(lambda key: mappo.mu_sample(cfg, nets, w, obs, params, key))(jax.random.PRNGKey(5))
+    loop = []
+    a_s, x_s = s.raw
+    for k in range(K):  # MU k's log-prob with only the choices before it committed
+        before = jnp.arange(K) < k
+        out = at_loads(jnp.where(before, a_s, 0), jnp.where(before[:, None], x_s, 0.0))
+        loop.append(mappo.mu_policy(cfg, out, None, s.raw).logp[:, k])
+    np.testing.assert_allclose(s.logp, jnp.stack(loop, -1), rtol=1e-5, atol=1e-5)

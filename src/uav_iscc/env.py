@@ -364,6 +364,38 @@ def mu_parts(obs: MUObservation) -> tuple[Array, Array]:
     return own, jnp.concatenate([obs.uav_position, obs.uav_offset, obs.uav_load], axis=-1)
 
 
+# The association round (MAPPO's `assoc = "sequential"`, docs/learning.md): MUs choose
+# their UAV one after another in index order, and UAV m broadcasts what the MUs before k
+# have committed to it.
+COMMITTED_FEATURES = 2  # per (MU k, UAV m): MUs so far x M / K, their edge work / f_m^max
+
+
+def edge_work(task: Array, params: EnvParams) -> Array:
+    """D_k C_k / (T_k f_max) [..., K] from the scaled task features [..., K, 5]
+    (`task_features`): the share of a UAV's CPU that MU k's whole task would need if its
+    edge part could use the whole deadline, a lower bound on what offloading it costs m."""
+    bits = task[..., 0] * params.task_bits_max
+    cycles = task[..., 1] * params.cycles_per_bit_max
+    deadline = task[..., 4] * params.slot_s
+    return bits * cycles / (deadline * params.uav_cpu_max_hz)
+
+
+def load_features(count: Array, work: Array, params: EnvParams) -> Array:
+    """[..., M, 2] from the MUs committed to each UAV [..., M] and their committed edge
+    work (sum of rho_j `edge_work`_j) [..., M]."""
+    scale = params.num_uavs / params.num_mus
+    return jnp.stack([count * scale, work], axis=-1)
+
+
+def committed_load(assoc: Array, rho: Array, work: Array, params: EnvParams) -> Array:
+    """What each MU sees in the association round [..., K, M, 2], from every MU's choice
+    assoc [..., K] (0 local, m + 1 UAV m), offload ratio rho [..., K] and `edge_work`
+    [..., K]: for MU k, the `load_features` of the MUs j < k."""
+    hot = (assoc[..., None] == jnp.arange(1, params.num_uavs + 1)).astype(jnp.float32)
+    before = lambda x: jnp.cumsum(x, axis=-2) - x  # noqa: E731  # exclusive prefix over k
+    return load_features(before(hot), before(hot * (rho * work)[..., None]), params)
+
+
 def uav_parts(obs: UAVObservation) -> tuple[Array, Array, Array]:
     """(own [..., M, D], slots [..., M, K, F], served [..., M, K]): UAV m's own parts with
     the other UAVs' positions, and one feature row per MU slot, for actors shared over MUs."""

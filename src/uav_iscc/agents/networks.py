@@ -120,28 +120,61 @@ class PairwiseMUActor(nn.Module):
     loaded". The (rho, eta) parameters are given for every choice c in 0..M
     ([.., K, M+1, 2]), from the chosen UAV's pair embedding (h_k's for local); the policy
     uses the sampled choice's.
+
+    With `committed` > 0 (MAPPO's `assoc = "sequential"`) the pair's second layer also
+    takes `committed` features of what the MUs before k committed to UAV m (load
+    [.., K, M, committed], `env.committed_load`). `embed` computes everything that does
+    not depend on them once, so a sampler that lets the MUs choose one after another
+    runs only `head` per MU.
     """
 
     hidden: Sequence[int]
-    embed: int = 32
+    embed_dim: int = 32
     dist: str = "beta"  # or "gaussian": mean and a state-independent log-std
     log_std_init: float = -0.5
+    committed: int = 0
 
-    @nn.compact
-    def __call__(self, own: Array, pair: Array) -> dict[str, Array]:
+    def setup(self) -> None:
         init = nn.initializers.orthogonal(jnp.sqrt(2.0))
         small = nn.initializers.orthogonal(0.01)
-        E = self.embed
-        h = nn.relu(MLP(self.hidden[:-1], self.hidden[-1], jnp.sqrt(2.0), name="own")(own))
-        g = nn.Dense(E, kernel_init=init, name="own_embed")(h)
-        e = nn.relu(nn.Dense(E, kernel_init=init, name="pair_in")(pair) + g[..., None, :])
-        e = nn.relu(nn.Dense(E, kernel_init=init, name="pair_hidden")(e))
-        score = nn.Dense(1, kernel_init=small, name="score")(e)[..., 0]  # [.., K, M]
-        local = nn.Dense(1, kernel_init=small, name="local")(h)
-        choice = jnp.concatenate([nn.relu(g)[..., None, :], e], axis=-2)  # [.., K, M+1, E]
-        c = nn.Dense(4, kernel_init=small, name="cont")(choice)
-        logits = jnp.concatenate([local, score], -1)
-        return {"logits": logits, **_heads(self, c[..., :2], c[..., 2:])}
+        E = self.embed_dim
+        self.own = MLP(self.hidden[:-1], self.hidden[-1], jnp.sqrt(2.0))
+        self.own_embed = nn.Dense(E, kernel_init=init)
+        self.pair_in = nn.Dense(E, kernel_init=init)
+        self.pair_hidden = nn.Dense(E, kernel_init=init)
+        if self.committed:
+            self.load_in = nn.Dense(E, kernel_init=init)
+        self.score = nn.Dense(1, kernel_init=small)
+        self.local = nn.Dense(1, kernel_init=small)
+        self.cont = nn.Dense(4, kernel_init=small)
+        if self.dist != "beta":
+            self.log_std = self.param("log_std", nn.initializers.constant(self.log_std_init), (2,))
+
+    def embed(self, own: Array, pair: Array) -> tuple[Array, Array, Array]:
+        """(h [.., K, H], g [.., K, E], the pair's first layer [.., K, M, E])."""
+        h = nn.relu(self.own(own))
+        g = self.own_embed(h)
+        return h, g, nn.relu(self.pair_in(pair) + g[..., None, :])
+
+    def head(self, h: Array, g: Array, e: Array, load: Array | None = None) -> dict[str, Array]:
+        """The policy's parameters from `embed`'s parts (any leading axes); no load is
+        nothing committed yet."""
+        z = self.pair_hidden(e)
+        if self.committed:
+            load = jnp.zeros((*e.shape[:-1], self.committed)) if load is None else load
+            z = z + self.load_in(load)
+        z = nn.relu(z)
+        score = self.score(z)[..., 0]  # [.., M]
+        choice = jnp.concatenate([nn.relu(g)[..., None, :], z], axis=-2)  # [.., M+1, E]
+        c = self.cont(choice)
+        logits = jnp.concatenate([self.local(h), score], -1)
+        if self.dist == "beta":
+            return {"logits": logits, "raw_alpha": c[..., :2], "raw_beta": c[..., 2:]}
+        log_std = jnp.broadcast_to(self.log_std, c[..., :2].shape)
+        return {"logits": logits, "mean": c[..., :2], "log_std": log_std}
+
+    def __call__(self, own: Array, pair: Array, load: Array | None = None) -> dict[str, Array]:
+        return self.head(*self.embed(own, pair), load)
 
 
 class SlotUAVActor(nn.Module):

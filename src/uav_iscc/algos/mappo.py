@@ -65,6 +65,7 @@ from uav_iscc.physics import kinematics
 ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
 ARCHS = ("paper", "structured")
 MOTIONS = ("acceleration", "velocity")
+ASSOCS = ("parallel", "sequential")
 ADAM_EPS = 1e-5  # MAPPO's usual Adam epsilon
 
 # Fields that only enter as numbers (traced in `RunnerState.hyper`, not compiled in).
@@ -117,12 +118,22 @@ class MAPPOConfig:
     embed: int = 32  # width of the structured actors' per-pair and per-slot layers
     beta_param: str = "softplus"  # Beta heads: "softplus" (alpha, beta = softplus + 1) or "mean"
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
+    # "parallel": every MU chooses its UAV at once (the paper); "sequential": one after
+    # another in index order, each seeing what those before it committed to every UAV
+    # (`env.committed_load`, `sequential_choice`; needs arch = "structured").
+    assoc: str = "parallel"
 
     def __post_init__(self) -> None:
         check_choice(self, "algo", ALGOS)
         check_choice(self, "arch", ARCHS)
         check_choice(self, "uav_motion", MOTIONS)
         check_choice(self, "beta_param", ("softplus", "mean"))
+        check_choice(self, "assoc", ASSOCS)
+        if self.assoc == "sequential" and self.arch != "structured":
+            raise ValueError(
+                f"MAPPOConfig.assoc = 'sequential' needs arch = 'structured' (the pairwise MU "
+                f"actor), not arch = {self.arch!r}"
+            )
         for name in (
             "num_envs", "rollout_steps", "total_steps", "epochs", "num_minibatches", "embed",
         ):  # fmt: skip
@@ -190,7 +201,8 @@ def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
     """MU actor: association (M+1 choices) + (rho, eta); UAV actor: 2-D motion + K shares."""
     M, K = params.num_uavs, params.num_mus
     if cfg.arch == "structured":
-        a_mu = PairwiseMUActor(cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std)
+        committed = env.COMMITTED_FEATURES if cfg.assoc == "sequential" else 0
+        a_mu = PairwiseMUActor(cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std, committed)
         a_uav = SlotUAVActor(cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std)
     else:
         a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std)
@@ -298,6 +310,68 @@ def mu_policy(cfg: MAPPOConfig, out: dict, key: Array | None, raw: Any = None) -
     else:
         ent_cont = (1.0 - probs[..., 0]) * jnp.sum(_continuous(out, cfg).entropy(), axis=-1)
     return Sampled(raw, logp, cat.entropy() + ent_cont)
+
+
+def mu_outputs(
+    cfg: MAPPOConfig, nets: Nets, w_mu: dict, obs: env.MUObservation, params: EnvParams,
+    raw: Any = None,
+) -> dict:  # fmt: skip
+    """The MU actor's outputs on a batch of observations. With `assoc = "sequential"`
+    every MU's are conditioned on what the MUs before it committed in `raw` = (assoc, x)
+    (`env.committed_load`): the log-prob of a sequential sample, all MUs at once."""
+    if cfg.assoc == "parallel":
+        return nets.actor_mu.apply(w_mu, *mu_inputs(cfg, obs))
+    assoc, x = raw
+    work = env.edge_work(obs.task, params)
+    load = env.committed_load(assoc, _unit(x, cfg)[..., 0], work, params)
+    return nets.actor_mu.apply(w_mu, *env.mu_parts(obs), load)
+
+
+def sequential_choice(
+    cfg: MAPPOConfig, nets: Nets, w_mu: dict, obs: env.MUObservation, params: EnvParams,
+    key: Array | None,
+) -> tuple[Array, Array]:  # fmt: skip
+    """The association round: MUs choose (assoc, x) one after another in index order, MU k
+    seeing `env.load_features` of the choices of MUs 0..k-1 (a `lax.scan` over k, running
+    only the actor's `head` per MU). Samples with key; the mode and mean without."""
+    own, pair = env.mu_parts(obs)
+    h, g, e = nets.actor_mu.apply(w_mu, own, pair, method="embed")
+    work = env.edge_work(obs.task, params)
+    M, K = params.num_uavs, params.num_mus
+    keys = jax.random.split(jax.random.PRNGKey(0) if key is None else key, K)
+
+    def choose(carry: tuple[Array, Array], xs: tuple) -> tuple[tuple[Array, Array], tuple]:
+        count, committed = carry
+        h_k, g_k, e_k, work_k, key_k = xs
+        load = env.load_features(count, committed, params)
+        out = nets.actor_mu.apply(w_mu, h_k, g_k, e_k, load, method="head")
+        if key is None:
+            assoc = Categorical(out["logits"]).mode()
+            x = _continuous(_at_choice(out, assoc), cfg).mean()
+        else:
+            k1, k2 = jax.random.split(key_k)
+            assoc = Categorical(out["logits"]).sample(k1)
+            x = _continuous(_at_choice(out, assoc), cfg).sample(k2)
+        hot = (assoc[..., None] == jnp.arange(1, M + 1)).astype(jnp.float32)
+        rho = _unit(x, cfg)[..., 0]
+        return (count + hot, committed + hot * (rho * work_k)[..., None]), (assoc, x)
+
+    zeros = jnp.zeros((*work.shape[:-1], M))
+    by_mu = lambda a, axis: jnp.moveaxis(a, axis, 0)  # noqa: E731
+    xs = (by_mu(h, -2), by_mu(g, -2), by_mu(e, -3), by_mu(work, -1), keys)
+    _, (assoc, x) = jax.lax.scan(choose, (zeros, zeros), xs)
+    return jnp.moveaxis(assoc, 0, -1), jnp.moveaxis(x, 0, -2)
+
+
+def mu_sample(
+    cfg: MAPPOConfig, nets: Nets, w_mu: dict, obs: env.MUObservation, params: EnvParams,
+    key: Array,
+) -> Sampled:  # fmt: skip
+    """A sample of the MU policy with its log-prob and entropy, in either association mode."""
+    if cfg.assoc == "parallel":
+        return mu_policy(cfg, mu_outputs(cfg, nets, w_mu, obs, params), key)
+    raw = sequential_choice(cfg, nets, w_mu, obs, params, key)
+    return mu_policy(cfg, mu_outputs(cfg, nets, w_mu, obs, params, raw), None, raw)
 
 
 def uav_policy(
@@ -490,7 +564,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         k_mu, k_uav = jax.random.split(key)
         mu_obs = v_mu_obs(state, params)
         uav_lag = v_uav_obs(state, state.last_mu_action, params)
-        mu = mu_policy(cfg, nets.actor_mu.apply(w["actor_mu"], *mu_inputs(cfg, mu_obs)), k_mu)
+        mu = mu_sample(cfg, nets, w["actor_mu"], mu_obs, params, k_mu)
         mu_act = mu_action(cfg, mu.raw)
         uav_obs = v_uav_obs(state, mu_act, params)
         out = nets.actor_uav.apply(w["actor_uav"], *uav_inputs(cfg, uav_obs))
@@ -539,7 +613,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
     def losses(
         w: dict, hyper: dict, batch: Transition, adv_mu, adv_uav, tgt_mu, tgt_uav
     ) -> tuple[Array, dict]:
-        out_mu = nets.actor_mu.apply(w["actor_mu"], *mu_inputs(cfg, batch.mu_obs))
+        out_mu = mu_outputs(cfg, nets, w["actor_mu"], batch.mu_obs, params, batch.mu_raw)
         mu = mu_policy(cfg, out_mu, None, batch.mu_raw)
         out_uav = nets.actor_uav.apply(w["actor_uav"], *uav_inputs(cfg, batch.uav_obs))
         uav = uav_policy(cfg, out_uav, batch.uav_obs.mus.served, None, batch.uav_raw)
@@ -664,9 +738,12 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
 
     def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
         obs = env.mu_observation(state, params)
-        out = nets.actor_mu.apply(weights["actor_mu"], *mu_inputs(cfg, obs))
         if stochastic:
-            return mu_action(cfg, mu_policy(cfg, out, key).raw)
+            return mu_action(cfg, mu_sample(cfg, nets, weights["actor_mu"], obs, params, key).raw)
+        if cfg.assoc == "sequential":
+            raw = sequential_choice(cfg, nets, weights["actor_mu"], obs, params, None)
+            return mu_action(cfg, raw)
+        out = nets.actor_mu.apply(weights["actor_mu"], *mu_inputs(cfg, obs))
         assoc = Categorical(out["logits"]).mode()
         chosen = _at_choice(out, assoc) if _per_choice(out) else out
         return mu_action(cfg, (assoc, _continuous(chosen, cfg).mean()))
