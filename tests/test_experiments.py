@@ -1,6 +1,7 @@
 """Experiment specs, the trial runner (local and Ray), the tidy table, plots and report."""
 
 import contextlib
+import itertools
 import json
 import os
 import signal
@@ -17,6 +18,25 @@ from uav_iscc.experiments import figures, report, runner, specs, table
 from uav_iscc.experiments.specs import Figure, Trend, Trial
 
 # --------------------------------------------------------------------------- specs
+
+
+def test_ablation_rows_add_one_group_each_and_end_at_the_tuned_preset():
+    """docs/learning.md's ablation: row 0 is `paper` (no overrides), each later row adds
+    its own fields to the previous one's, and the last row is exactly the `tuned` preset."""
+    from uav_iscc import presets
+    from uav_iscc.experiments import ablation
+
+    rows = ablation.variants("ablation")
+    assert [r[0] for r in rows] == [s[0] for s in ablation.STEPS]
+    assert rows[0][2:] == ({}, {})
+    for (_, _, env0, tr0), (_, _, env1, tr1) in itertools.pairwise(rows):
+        assert env0.items() <= env1.items() and tr0.items() <= tr1.items()
+        assert len(env1) + len(tr1) > len(env0) + len(tr0)  # every row changes something
+    assert rows[-1][2] == presets.env_overrides("tuned")
+    assert rows[-1][3] == presets.train_overrides("tuned", "atb-mappo")
+    ranking = ablation.variants("ranking")
+    assert [r[1] for r in ranking] == list(ablation.RANKING)
+    assert ranking[3][3] == presets.train_overrides("tuned", "maddpg")
 
 
 def test_every_paper_figure_is_declared():

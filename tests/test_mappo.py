@@ -582,6 +582,7 @@ def test_sequential_association_against_a_loop_over_mus():
         w["params"][name] = jax.tree_util.tree_map(lambda x, f=f: f * x, w["params"][name])
     work = env.edge_work(obs.task, params)
 
+    @jax.jit
     def at_loads(assoc, x):  # the full actor under the loads of (assoc, x)
         load = env.committed_load(assoc, x[..., 0], work, params)
         return nets.actor_mu.apply(w, *env.mu_parts(obs), load)

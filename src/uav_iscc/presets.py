@@ -27,6 +27,7 @@ TUNED_ENV: dict[str, Any] = {
 TUNED_MAPPO: dict[str, Any] = {
     "arch": "structured",  # association head shared over UAVs, per-MU CPU head
     "uav_motion": "velocity",  # the UAV commands a velocity
+    "assoc": "sequential",  # MUs choose one after another, seeing what is committed
     "beta_param": "mean",  # Beta heads by mean and concentration
     "gamma_mu": 0.0,  # an MU's action decides its own slot only: a contextual bandit
     "gae_lambda_uav": 0.9,

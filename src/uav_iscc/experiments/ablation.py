@@ -36,10 +36,11 @@ STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ("+ relative geometry and load", {"obs_relative": True, "obs_load": True}, {}),
     ("+ structured actors", {}, {"arch": "structured"}),
     ("+ velocity command", {}, {"uav_motion": "velocity"}),
+    ("+ sequential association", {}, {"assoc": "sequential"}),
     (
         "+ trainer settings (= tuned)",
         {},
-        {k: v for k, v in presets.TUNED_MAPPO.items() if k not in ("arch", "uav_motion")},
+        {k: v for k, v in presets.TUNED_MAPPO.items() if k not in ("arch", "uav_motion", "assoc")},
     ),
 )
 RANKING = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
