@@ -387,13 +387,21 @@ def load_features(count: Array, work: Array, params: EnvParams) -> Array:
     return jnp.stack([count * scale, work], axis=-1)
 
 
+def commitment(assoc: Array, rho: Array, work: Array, params: EnvParams) -> tuple[Array, Array]:
+    """What MUs commit to each UAV by their choices assoc [...] (0 local, m + 1 UAV m),
+    offload ratios rho [...] and `edge_work` [...]: (one MU per chosen UAV [..., M], its
+    rho x edge work there [..., M]); `load_features` of their sums is what later MUs see."""
+    hot = (assoc[..., None] == jnp.arange(1, params.num_uavs + 1)).astype(jnp.float32)
+    return hot, hot * (rho * work)[..., None]
+
+
 def committed_load(assoc: Array, rho: Array, work: Array, params: EnvParams) -> Array:
     """What each MU sees in the association round [..., K, M, 2], from every MU's choice
-    assoc [..., K] (0 local, m + 1 UAV m), offload ratio rho [..., K] and `edge_work`
-    [..., K]: for MU k, the `load_features` of the MUs j < k."""
-    hot = (assoc[..., None] == jnp.arange(1, params.num_uavs + 1)).astype(jnp.float32)
+    assoc [..., K], offload ratio rho [..., K] and `edge_work` [..., K]: for MU k, the
+    `load_features` of the `commitment` of the MUs j < k."""
     before = lambda x: jnp.cumsum(x, axis=-2) - x  # noqa: E731  # exclusive prefix over k
-    return load_features(before(hot), before(hot * (rho * work)[..., None]), params)
+    count, work_m = commitment(assoc, rho, work, params)
+    return load_features(before(count), before(work_m), params)
 
 
 def uav_parts(obs: UAVObservation) -> tuple[Array, Array, Array]:

@@ -352,9 +352,8 @@ def sequential_choice(
             k1, k2 = jax.random.split(key_k)
             assoc = Categorical(out["logits"]).sample(k1)
             x = _continuous(_at_choice(out, assoc), cfg).sample(k2)
-        hot = (assoc[..., None] == jnp.arange(1, M + 1)).astype(jnp.float32)
-        rho = _unit(x, cfg)[..., 0]
-        return (count + hot, committed + hot * (rho * work_k)[..., None]), (assoc, x)
+        one, work_m = env.commitment(assoc, _unit(x, cfg)[..., 0], work_k, params)
+        return (count + one, committed + work_m), (assoc, x)
 
     zeros = jnp.zeros((*work.shape[:-1], M))
     by_mu = lambda a, axis: jnp.moveaxis(a, axis, 0)  # noqa: E731
