@@ -38,7 +38,7 @@ import optax
 from jax import Array
 
 from uav_iscc import env
-from uav_iscc.agents.distributions import Beta, Categorical, Gaussian, to_box
+from uav_iscc.agents.distributions import Beta, Categorical, Gaussian, from_box, to_box
 from uav_iscc.agents.networks import (
     Actor,
     AttentionCritic,
@@ -67,6 +67,7 @@ ARCHS = ("paper", "structured")
 MOTIONS = ("acceleration", "velocity")
 ASSOCS = ("parallel", "sequential")
 ADAM_EPS = 1e-5  # MAPPO's usual Adam epsilon
+BC_EPS = 1e-2  # a teacher's rho, eta are kept in [BC_EPS, 1 - BC_EPS] (finite Beta log-prob)
 
 # Fields that only enter as numbers (traced in `RunnerState.hyper`, not compiled in).
 HYPER = (
@@ -81,6 +82,7 @@ HYPER = (
     "critic_lr",
     "max_grad_norm",
     "huber_delta",
+    "bc_coef",
 )
 
 
@@ -122,6 +124,13 @@ class MAPPOConfig:
     # another in index order, each seeing what those before it committed to every UAV
     # (`env.committed_load`, `sequential_choice`; needs arch = "structured").
     assoc: str = "parallel"
+    # Kickstarting (Schmitt et al. 2018; docs/learning.md): a heuristic of
+    # `algos.heuristics` labels every state the rollout visits, and the loss adds
+    # bc_coef x -log pi(teacher's action), the weight falling linearly to 0 over the first
+    # `bc_steps` env steps (0: constant). "" = no teacher (the paper).
+    teacher: str = ""
+    bc_coef: float = 0.0
+    bc_steps: int = 0
 
     def __post_init__(self) -> None:
         check_choice(self, "algo", ALGOS)
@@ -154,6 +163,20 @@ class MAPPOConfig:
             check_real(self, name, 0.0)
         check_int(self, "anneal_steps", 0)
         check_real(self, "gaussian_log_std", -math.inf)
+        from uav_iscc.algos import heuristics
+
+        if self.teacher not in ("", *heuristics.POLICIES):
+            raise ValueError(
+                f"MAPPOConfig.teacher = {self.teacher!r}; allowed: '' (none) or one of "
+                f"{', '.join(heuristics.POLICIES)}"
+            )
+        check_real(self, "bc_coef", 0.0)
+        check_int(self, "bc_steps", 0)
+        if self.bc_coef > 0 and not self.teacher:
+            raise ValueError(
+                f"MAPPOConfig.bc_coef = {self.bc_coef!r} needs a teacher, one of "
+                f"{', '.join(heuristics.POLICIES)} (teacher = '')"
+            )
 
     @property
     def num_updates(self) -> int:
@@ -187,11 +210,23 @@ def annealed(cfg: MAPPOConfig, hyper: dict, update: Array) -> dict:
     update before the last A runs at exactly the base (PureJaxRL's `anneal_lr`, applied
     to the tail of training only). A run shorter than anneal_steps anneals over all of its
     N updates from the base values. Off (the paper) when anneal_steps = 0."""
+    hyper = _kickstart_weight(cfg, hyper, update)
     if not cfg.anneal_steps:
         return hyper
     a = min(max(1, cfg.anneal_steps // (cfg.num_envs * cfg.rollout_steps)), cfg.num_updates)
     f = jnp.clip((cfg.num_updates - update).astype(jnp.float32) / a, 0.0, 1.0)
     return {k: v * f if k in ANNEALED else v for k, v in hyper.items()}
+
+
+def _kickstart_weight(cfg: MAPPOConfig, hyper: dict, update: Array) -> dict:
+    """bc_coef at update `update`: falling linearly from its base to 0 over the first
+    B = bc_steps / (num_envs * rollout_steps) updates (update 0 at the full base, update
+    B and later at 0); constant when bc_steps = 0."""
+    if not cfg.bc_steps:
+        return hyper
+    b = max(1, cfg.bc_steps // (cfg.num_envs * cfg.rollout_steps))
+    f = jnp.clip(1.0 - update.astype(jnp.float32) / b, 0.0, 1.0)
+    return {**hyper, "bc_coef": hyper["bc_coef"] * f}
 
 
 # ----------------------------------------------------------------------------- networks
@@ -409,6 +444,58 @@ def uav_action(
     return env.UAVAction(accel, x[..., 2:])
 
 
+def motion_units(cfg: MAPPOConfig, accel: Array, vel: Array, params: EnvParams) -> Array:
+    """The UAV actor's motion sample [.., 2] in [0, 1] units that `uav_action` turns into
+    the acceleration `accel` (velocity `vel` before the slot): with `uav_motion =
+    "velocity"` the command v* = v + a dt (boxed to [-v_max, v_max]^2), else a itself
+    (boxed to [-a_max, a_max]^2). The inverse of `uav_action`'s motion part wherever the box
+    does not bind."""
+    if cfg.uav_motion == "velocity":
+        lim, x = params.v_max_mps, vel + accel * params.slot_s
+    else:
+        lim, x = params.a_max_mps2, accel
+    return from_box(jnp.clip(x, -lim, lim), -lim, lim)
+
+
+def motion_log_prob(cfg: MAPPOConfig, out: dict, motion: Array) -> Array:
+    """log pi of the motion part [.., M, 2] of the UAV actor's outputs alone (per UAV)."""
+    cont = _continuous(out, cfg)
+    cont = jax.tree_util.tree_map(lambda p: p[..., :2], cont)
+    return jnp.sum(cont.log_prob(motion), axis=-1)
+
+
+def _teacher(cfg: MAPPOConfig, params: EnvParams) -> Any:
+    """`teach(states, mu_actions, key, on)`: the teacher's labels of a batch of states, as
+    (MU (assoc, x), UAV motion) in the actors' units; the UAV rule sees the MUs' actual
+    actions (the states the learner visits are labelled, as in DAgger). Computed only
+    while `on` (zeros after the kickstart); () without a teacher."""
+    if not cfg.teacher:
+        return lambda states, mu_actions, key, on: ()
+    from uav_iscc.algos import heuristics
+
+    rule = heuristics.get(cfg.teacher)
+    p_t = heuristics.policy_params(cfg.teacher, params)
+    N = cfg.num_envs
+
+    def label(states: env.EnvState, mu_actions: env.MUAction, key: Array) -> tuple:
+        k_mu, k_uav = jax.random.split(key)
+        mu = jax.vmap(rule.mu, in_axes=(0, 0, None))(jax.random.split(k_mu, N), states, p_t)
+        uav = jax.vmap(rule.uav, in_axes=(0, 0, 0, None))(
+            jax.random.split(k_uav, N), states, mu_actions, p_t
+        )
+        x = jnp.clip(jnp.stack([mu.rho, mu.eta], axis=-1), BC_EPS, 1.0 - BC_EPS)
+        motion = motion_units(cfg, uav.accel, states.uav_vel, params)
+        return (mu.assoc.astype(jnp.int32), x), motion
+
+    def teach(states: env.EnvState, mu_actions: env.MUAction, key: Array, on: Array) -> tuple:
+        zeros = lambda: jax.tree_util.tree_map(  # noqa: E731
+            jnp.zeros_like, jax.eval_shape(label, states, mu_actions, key)
+        )
+        return jax.lax.cond(on, lambda: label(states, mu_actions, key), zeros)
+
+    return teach
+
+
 # ----------------------------------------------------------------------------- value norm
 
 
@@ -516,6 +603,8 @@ class Transition(NamedTuple):
     reward_uav: Array
     done: Array
     metrics: dict
+    teach_mu: Any = None  # the teacher's (assoc, x) per MU, with `cfg.teacher`
+    teach_uav: Any = None  # the teacher's motion [.., M, 2] in [0, 1] units
 
 
 def _norm(tree: Any) -> Array:
@@ -529,6 +618,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
     N, T = cfg.num_envs, cfg.rollout_steps
     v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
+    teach = _teacher(cfg, params)
 
     def init(key: Array, hyper: dict | None = None) -> RunnerState:
         hyper = cfg.hyper() if hyper is None else hyper
@@ -578,9 +668,10 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         return critic_values(nets, cfg, w, mu_obs, uav_lag, uav_obs)
 
     def rollout_step(carry: tuple, key: Array) -> tuple[tuple, Transition]:
-        w, env_state, stats = carry
+        w, env_state, stats, bc_on = carry
         k_act, k_env, k_boot = jax.random.split(key, 3)
         mu_obs, uav_lag, mu, uav_obs, uav, actions = act(w, env_state, k_act)
+        labels = teach(env_state, actions.mu, jax.random.fold_in(k_act, 1), bc_on)
         v_mu, v_uav = critic_values(nets, cfg, w, mu_obs, uav_lag, uav_obs)
         final, env_state, rew, done, info = env.batch_step_states(k_env, env_state, actions, params)
         # A time limit: bootstrap from the state the episode ended in (computed only in
@@ -606,8 +697,9 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             rew.uav,
             done.astype(jnp.float32),
             slot_log(info),
+            *labels,
         )
-        return (w, env_state, stats.add(rew.mu, rew.uav, done)), tr
+        return (w, env_state, stats.add(rew.mu, rew.uav, done), bc_on), tr
 
     def losses(
         w: dict, hyper: dict, batch: Transition, adv_mu, adv_uav, tgt_mu, tgt_uav
@@ -642,7 +734,16 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         vl_mu = value_loss(v_mu, batch.value_mu, tgt_mu)
         vl_uav = value_loss(v_uav, batch.value_uav, tgt_uav)
         total = pi_mu + pi_uav - hyper["ent_coef"] * (ent_mu + ent_uav) + vl_mu + vl_uav
-        aux = {
+        aux = {}
+        if cfg.teacher:  # kickstarting: -log pi of the teacher's actions at these states
+            out_t = mu_outputs(cfg, nets, w["actor_mu"], batch.mu_obs, params, batch.teach_mu)
+            bc_mu = -jnp.mean(mu_policy(cfg, out_t, None, batch.teach_mu).logp)
+            bc_uav = -jnp.mean(motion_log_prob(cfg, out_uav, batch.teach_uav))
+            total = total + hyper["bc_coef"] * (bc_mu + bc_uav)
+            on = hyper["bc_coef"] > 0  # after the kickstart the labels are zeros
+            aux = {"losses/bc_mu": jnp.where(on, bc_mu, jnp.nan)}
+            aux["losses/bc_uav"] = jnp.where(on, bc_uav, jnp.nan)
+        aux |= {
             "losses/policy_mu": pi_mu,
             "losses/policy_uav": pi_uav,
             "losses/value_mu": vl_mu,
@@ -680,9 +781,10 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         """The update's T slots of the N envs: (trajectory [T, N, ...], env states and
         episode stats after them, the update's remaining keys (runner, PPO, last value))."""
         key, k_roll, k_perm, k_last = jax.random.split(runner.key, 4)
-        (_, env_state, stats), traj = jax.lax.scan(
+        bc_on = annealed(cfg, runner.hyper, runner.update)["bc_coef"] > 0
+        (_, env_state, stats, _), traj = jax.lax.scan(
             rollout_step,
-            (runner.weights, runner.env_state, runner.stats),
+            (runner.weights, runner.env_state, runner.stats, bc_on),
             jax.random.split(k_roll, T),
         )
         return traj, env_state, stats, (key, k_perm, k_last)
@@ -724,6 +826,8 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         metrics.update({**log_mu, **log_uav, **episode_log})
         metrics["charts/reward_mu"] = jnp.mean(traj.reward_mu)
         metrics["charts/reward_uav"] = jnp.mean(traj.reward_uav)
+        if cfg.teacher:
+            metrics["charts/bc_coef"] = h["bc_coef"]
         new = RunnerState(
             w, opt, vn_mu, vn_uav, env_state, stats, runner.hyper, key, runner.update + 1
         )

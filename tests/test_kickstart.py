@@ -1,0 +1,131 @@
+"""Kickstarting MAPPO from a heuristic teacher (MAPPOConfig.teacher / bc_coef / bc_steps).
+
+The teacher labels the states the rollout visits; the PPO loss adds bc_coef x -log pi of
+those labels, the weight falling linearly to 0 over the first bc_steps env steps.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uav_iscc import env, presets, scenarios
+from uav_iscc.algos import heuristics, mappo
+
+PARAMS = scenarios.get("tiny", **presets.env_overrides("tuned"))  # M = 2, K = 4
+K, M = PARAMS.num_mus, PARAMS.num_uavs
+N = 3
+
+
+def test_config_needs_a_known_teacher_for_a_positive_weight():
+    with pytest.raises(ValueError, match=r"bc_coef = 0.5 needs a teacher.*energy-min"):
+        mappo.MAPPOConfig(bc_coef=0.5)
+    with pytest.raises(ValueError, match=r"teacher = 'oracle'; allowed: '' \(none\) or one"):
+        mappo.MAPPOConfig(teacher="oracle", bc_coef=1.0)
+    with pytest.raises(ValueError, match=r"bc_steps = -1"):
+        mappo.MAPPOConfig(teacher="energy-min", bc_coef=1.0, bc_steps=-1)
+    cfg = mappo.MAPPOConfig(teacher="energy-min", bc_coef=1.0)
+    # The weight is traced, so the compile key (weight at its default 0) is still valid.
+    assert cfg.compile_key().bc_coef == 0.0 and cfg.compile_key().teacher == "energy-min"
+
+
+def test_kickstart_weight_schedule_by_hand():
+    """num_envs x rollout_steps = 20 env steps per update, bc_steps = 100: B = 5 updates,
+    weight 2 x (1 - u/5) = 2, 1.6, 1.2, 0.8, 0.4, then 0 from update 5 on; bc_steps = 0
+    keeps it constant. The other hyperparameters do not move."""
+    cfg = mappo.MAPPOConfig(
+        num_envs=2, rollout_steps=10, total_steps=200, teacher="energy-min", bc_coef=2.0,
+        bc_steps=100,
+    )  # fmt: skip
+    h = cfg.hyper()
+    got = [float(mappo.annealed(cfg, h, jnp.int32(u))["bc_coef"]) for u in range(8)]
+    assert got == pytest.approx([2.0, 1.6, 1.2, 0.8, 0.4, 0.0, 0.0, 0.0])
+    a = mappo.annealed(cfg, h, jnp.int32(3))
+    assert all(float(a[k]) == float(h[k]) for k in h if k != "bc_coef")
+    const = dataclasses.replace(cfg, bc_steps=0)
+    assert float(mappo.annealed(const, h, jnp.int32(7))["bc_coef"]) == 2.0
+
+
+@pytest.mark.parametrize("motion", mappo.MOTIONS)
+def test_motion_units_invert_the_uav_action(motion):
+    """`motion_units` is the inverse of `uav_action`'s motion part inside the box: every
+    acceleration of norm <= a_max whose command stays in the box comes back exactly."""
+    cfg = mappo.MAPPOConfig(uav_motion=motion)
+    k1, k2 = jax.random.split(jax.random.PRNGKey(0))
+    a_max, v_max = PARAMS.a_max_mps2, PARAMS.v_max_mps
+    accel = jax.random.uniform(k1, (50, M, 2), minval=-0.7, maxval=0.7) * a_max
+    vel = jax.random.uniform(k2, (50, M, 2), minval=-0.7, maxval=0.7) * v_max
+    obs = env.reset(jax.random.PRNGKey(1), PARAMS)[0].uav
+    obs = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (50, *x.shape)), obs)
+    obs = obs._replace(own=obs.own._replace(velocity=vel / v_max))
+    x = mappo.motion_units(cfg, accel, vel, PARAMS)
+    assert float(x.min()) >= 0.0 and float(x.max()) <= 1.0
+    raw = jnp.concatenate([x, jnp.zeros((50, M, K))], axis=-1)
+    np.testing.assert_allclose(mappo.uav_action(cfg, raw, obs, PARAMS).accel, accel, atol=2e-5)
+
+
+def test_teacher_labels_are_the_heuristics_actions():
+    """The labels of a batch of states are energy-min's own actions there: its association,
+    its (rho, eta) kept in [BC_EPS, 1 - BC_EPS], and the motion of its UAV rule given the
+    MUs' actual actions, in the actor's units. With the weight at 0 they are zeros."""
+    cfg = mappo.MAPPOConfig(
+        num_envs=N, arch="structured", uav_motion="velocity", teacher="energy-min", bc_coef=1.0
+    )
+    states = jax.vmap(lambda k: env.reset(k, PARAMS)[1])(jax.random.split(jax.random.PRNGKey(2), N))
+    mu_act = jax.vmap(lambda k: env.random_actions(k, PARAMS).mu)(
+        jax.random.split(jax.random.PRNGKey(3), N)
+    )
+    teach = jax.jit(mappo._teacher(cfg, PARAMS))
+    key = jax.random.PRNGKey(4)
+    (assoc, x), motion = teach(states, mu_act, key, jnp.bool_(True))
+    rule, p_t = heuristics.get("energy-min"), heuristics.policy_params("energy-min", PARAMS)
+    k_mu, k_uav = jax.random.split(key)
+    mu = jax.vmap(rule.mu, in_axes=(0, 0, None))(jax.random.split(k_mu, N), states, p_t)
+    uav = jax.vmap(rule.uav, in_axes=(0, 0, 0, None))(
+        jax.random.split(k_uav, N), states, mu_act, p_t
+    )
+    np.testing.assert_array_equal(assoc, mu.assoc)
+    assert np.any(np.asarray(assoc) > 0)  # somebody offloads: the labels are not trivial
+    want = np.clip(np.stack([mu.rho, mu.eta], -1), mappo.BC_EPS, 1 - mappo.BC_EPS)
+    np.testing.assert_allclose(x, want, rtol=1e-6)
+    v = PARAMS.v_max_mps
+    v_cmd = np.clip(np.asarray(states.uav_vel + uav.accel * PARAMS.slot_s), -v, v)
+    np.testing.assert_allclose(motion, (v_cmd + v) / (2 * v), rtol=1e-5, atol=1e-6)
+    off = teach(states, mu_act, key, jnp.bool_(False))
+    assert all(float(jnp.abs(leaf).max()) == 0.0 for leaf in jax.tree_util.tree_leaves(off))
+
+
+def test_kickstarting_raises_the_teachers_log_prob():
+    """Five updates with bc_coef = 1 make the teacher's actions on a held batch of labelled
+    states more likely than at init, and more likely than five updates of the same compiled
+    program with the weight at 0 (PPO alone): the term moves the actor towards the teacher."""
+    tuned = presets.train_overrides("tuned", "atb-mappo")
+    keep = ("arch", "assoc", "beta_param", "uav_motion")
+    cfg = dataclasses.replace(
+        mappo.MAPPOConfig(**{k: v for k, v in tuned.items() if k in keep}),
+        num_envs=2, rollout_steps=10, total_steps=100, epochs=3, num_minibatches=1,
+        hidden=(32, 32), actor_lr=2e-3, teacher="energy-min", bc_coef=1.0,
+    )  # fmt: skip
+    tr = mappo.make_trainer(cfg, PARAMS)
+    init, update = jax.jit(tr.init), jax.jit(tr.update)
+    key = jax.random.PRNGKey(0)
+    held = jax.jit(tr.rollout)(init(jax.random.PRNGKey(9)))[0]  # labelled: bc_coef > 0
+
+    @jax.jit
+    def bc_loss(w: dict) -> jax.Array:  # -log pi(labels) per MU and per UAV, on `held`
+        out = mappo.mu_outputs(cfg, tr.nets, w["actor_mu"], held.mu_obs, PARAMS, held.teach_mu)
+        mu = -jnp.mean(mappo.mu_policy(cfg, out, None, held.teach_mu).logp)
+        out_uav = tr.nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, held.uav_obs))
+        return mu + -jnp.mean(mappo.motion_log_prob(cfg, out_uav, held.teach_uav))
+
+    def trained(bc_coef: float) -> dict:
+        runner = init(key, {**cfg.hyper(), "bc_coef": jnp.float32(bc_coef)})
+        for _ in range(5):
+            runner, _ = update(runner)
+        return runner.weights
+
+    start = float(bc_loss(init(key).weights))
+    kick, ppo = float(bc_loss(trained(1.0))), float(bc_loss(trained(0.0)))
+    assert kick < start - 0.5 and kick < ppo - 0.5, (start, kick, ppo)
