@@ -100,6 +100,27 @@ def test_beta_samples_in_clamped_support_and_mean():
     assert stats.kstest(s[:, 2], stats.beta(2.0, 2.0).cdf).pvalue > 1e-4
 
 
+def test_beta_mode_by_hand_and_against_scipy():
+    """Mode (a - 1)/(a + b - 2): Beta(3, 2) -> 2/3, Beta(1, 8) -> 0, Beta(5, 1) -> 1, the
+    uniform Beta(1, 1) -> 0.5 (any point is a mode; the centre is used); it maximises
+    scipy's density on a fine grid. With `from_mean` the mode is m = sigmoid(raw_mean) at
+    every concentration, while the mean is pulled towards 0.5 when the concentration is
+    small (m = 0.95, k = 10: mean 10.5/12 = 0.875)."""
+    a = jnp.array([3.0, 1.0, 5.0, 1.0, 2.5])
+    b = jnp.array([2.0, 8.0, 1.0, 1.0, 7.0])
+    mode = np.asarray(Beta(a, b).mode())
+    np.testing.assert_allclose(mode[:4], [2 / 3, 0.0, 1.0, 0.5], atol=1e-6)
+    grid = np.linspace(1e-4, 1 - 1e-4, 200_001)
+    assert abs(grid[np.argmax(stats.beta(2.5, 7.0).pdf(grid))] - mode[4]) < 1e-4
+    m = 0.95
+    raw_mean = jnp.full(4, np.log(m / (1 - m)))
+    raw_conc = jnp.log(jnp.expm1(jnp.array([0.5, 10.0, 40.0, 80.0])))  # k = softplus
+    d = Beta.from_mean(raw_mean, raw_conc)
+    np.testing.assert_allclose(d.mode(), m, rtol=1e-5)
+    np.testing.assert_allclose(d.mean()[1], 10.5 / 12.0, rtol=1e-5)
+    assert float(Gaussian(jnp.array(0.3), jnp.array(-1.0)).mode()) == pytest.approx(0.3)
+
+
 def _samples(d: Beta, n: int) -> np.ndarray:
     """n independent draws of every component: [n, *shape]."""
     shape = (n, *jnp.shape(d.alpha))

@@ -609,3 +609,30 @@ def test_sequential_association_against_a_loop_over_mus():
         out = at_loads(jnp.where(before, a_s, 0), jnp.where(before[:, None], x_s, 0.0))
         loop.append(mappo.mu_policy(cfg, out, None, s.raw).logp[:, k])
     np.testing.assert_allclose(s.logp, jnp.stack(loop, -1), rtol=1e-5, atol=1e-5)
+
+
+def test_deterministic_mode_acts_on_the_heads_m():
+    """deterministic = "mode" with beta_param = "mean": an MU's deterministic (rho, eta) is
+    m = sigmoid(raw_mean) of its most likely UAV's head, the Beta's mode; "mean" gives the
+    Beta mean (1 + m k)/(2 + k) instead, which differs unless the concentration is large."""
+    params = PARAMS.replace(obs_relative=True, obs_load=True)
+    base = mappo.MAPPOConfig(arch="structured", beta_param="mean")
+    nets = mappo.make_nets(base, params)
+    state = env.reset(jax.random.PRNGKey(3), params)[1]
+    obs = env.mu_observation(state, params)
+    w = nets.actor_mu.init(jax.random.PRNGKey(4), *env.mu_parts(obs))
+    w = jax.tree_util.tree_map(lambda x: 6.0 * x, w)  # off the near-uniform initial heads
+    weights = {"actor_mu": w}
+    out = nets.actor_mu.apply(w, *env.mu_parts(obs))
+    assoc = jnp.argmax(out["logits"], axis=-1)
+    chosen = mappo._at_choice(out, assoc)
+    m = jax.nn.sigmoid(chosen["raw_alpha"])
+    key = jax.random.PRNGKey(0)
+    for det, want in (("mode", m), ("mean", mappo._continuous(chosen, base).mean())):
+        cfg = dataclasses.replace(base, deterministic=det)
+        act = mappo.deterministic_policy(cfg, params, weights).mu(key, state, params)
+        np.testing.assert_array_equal(act.assoc, assoc)
+        np.testing.assert_allclose(jnp.stack([act.rho, act.eta], -1), want, rtol=1e-5)
+    assert float(jnp.max(jnp.abs(m - mappo._continuous(chosen, base).mean()))) > 1e-2
+    with pytest.raises(ValueError, match=r"deterministic = 'median'; allowed: mean, mode"):
+        mappo.MAPPOConfig(deterministic="median")

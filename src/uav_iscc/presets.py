@@ -36,8 +36,12 @@ TUNED_MAPPO: dict[str, Any] = {
     "rollout_steps": 100,
     "epochs": 4,
     "num_minibatches": 4,
-    "total_steps": 352_000,
-    "anneal_steps": 128_000,  # the last 80 of 220 updates: learning rates and entropy -> 0
+    "teacher": "energy-min",  # kickstarting: -log pi(energy-min's action) at every state
+    "bc_coef": 1.0,
+    "bc_steps": 0,  # the kickstart weight stays: PPO alone drifted back to a hedge
+    "deterministic": "mode",  # the Beta head's m, not its mean pulled towards 0.5
+    "total_steps": 48_000,
+    "anneal_steps": 16_000,  # the last 10 of 30 updates: learning rates and entropy -> 0
 }
 TUNED_MADDPG: dict[str, Any] = {
     "uav_motion": "velocity",

@@ -92,6 +92,13 @@ class Beta(NamedTuple):
     def mean(self) -> Array:
         return self.alpha / (self.alpha + self.beta)
 
+    def mode(self) -> Array:
+        """(alpha - 1)/(alpha + beta - 2), the density's peak for alpha, beta >= 1 (0.5 for
+        the uniform alpha = beta = 1). With `from_mean` it is m = sigmoid(raw_mean) exactly,
+        whatever the concentration, while the mean (1 + m k)/(2 + k) is pulled to 0.5."""
+        s = self.alpha + self.beta - 2.0
+        return jnp.where(s > 1e-6, (self.alpha - 1.0) / jnp.where(s > 1e-6, s, 1.0), 0.5)
+
 
 class Gaussian(NamedTuple):
     mean_: Array
@@ -108,6 +115,9 @@ class Gaussian(NamedTuple):
         return jnp.broadcast_to(0.5 + 0.5 * jnp.log(2.0 * jnp.pi) + self.log_std, self.mean_.shape)
 
     def mean(self) -> Array:
+        return self.mean_
+
+    def mode(self) -> Array:
         return self.mean_
 
 

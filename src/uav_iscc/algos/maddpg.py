@@ -135,6 +135,10 @@ class MADDPGConfig:
         """Continuous actions are clipped to [0, 1] like Pure-MAPPO's (`mappo._unit`)."""
         return "gaussian"
 
+    def as_spec(self) -> dict[str, Any]:
+        """The fields that decide a run's result (`experiments.specs` hashes them)."""
+        return dataclasses.asdict(self)
+
     def hyper(self) -> dict[str, Array]:
         """The traced hyperparameters of a runner state (the warmup and noise-decay lengths
         in env steps among them)."""

@@ -66,6 +66,7 @@ ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
 ARCHS = ("paper", "structured")
 MOTIONS = ("acceleration", "velocity")
 ASSOCS = ("parallel", "sequential")
+KICKSTART = ("teacher", "bc_coef", "bc_steps")  # inert without a teacher
 ADAM_EPS = 1e-5  # MAPPO's usual Adam epsilon
 BC_EPS = 1e-2  # a teacher's rho, eta are kept in [BC_EPS, 1 - BC_EPS] (finite Beta log-prob)
 
@@ -131,6 +132,10 @@ class MAPPOConfig:
     teacher: str = ""
     bc_coef: float = 0.0
     bc_steps: int = 0
+    # The deterministic policy's continuous actions: the distribution's "mean" (the paper)
+    # or its "mode" (with beta_param = "mean", the head's m itself; docs/learning.md).
+    # Evaluation only: training samples either way.
+    deterministic: str = "mean"
 
     def __post_init__(self) -> None:
         check_choice(self, "algo", ALGOS)
@@ -138,6 +143,7 @@ class MAPPOConfig:
         check_choice(self, "uav_motion", MOTIONS)
         check_choice(self, "beta_param", ("softplus", "mean"))
         check_choice(self, "assoc", ASSOCS)
+        check_choice(self, "deterministic", ("mean", "mode"))
         if self.assoc == "sequential" and self.arch != "structured":
             raise ValueError(
                 f"MAPPOConfig.assoc = 'sequential' needs arch = 'structured' (the pairwise MU "
@@ -181,6 +187,17 @@ class MAPPOConfig:
     @property
     def num_updates(self) -> int:
         return max(1, self.total_steps // (self.num_envs * self.rollout_steps))
+
+    def as_spec(self) -> dict[str, Any]:
+        """The fields that decide a run's result (`experiments.specs` hashes them): all of
+        them, less the kickstart fields when there is no teacher and `deterministic` at
+        "mean", so that a stored trial of such a config keeps the hash it had before those
+        fields existed."""
+        d = dataclasses.asdict(self)
+        drop = (KICKSTART if not self.teacher else ()) + (
+            ("deterministic",) if self.deterministic == "mean" else ()
+        )
+        return {k: v for k, v in d.items() if k not in drop}
 
     @property
     def dist(self) -> str:
@@ -295,6 +312,11 @@ def _continuous(out: dict, cfg: MAPPOConfig) -> Beta | Gaussian:
     return Gaussian(0.5 + out["mean"], out["log_std"])
 
 
+def _point(dist: Beta | Gaussian, cfg: MAPPOConfig) -> Array:
+    """The deterministic policy's continuous action: `cfg.deterministic` of `dist`."""
+    return dist.mode() if cfg.deterministic == "mode" else dist.mean()
+
+
 def _unit(x: Array, cfg: MAPPOConfig) -> Array:
     """A continuous sample in [0, 1] action units (Gaussian samples are clipped)."""
     return x if cfg.dist == "beta" else jnp.clip(x, 0.0, 1.0)
@@ -382,7 +404,7 @@ def sequential_choice(
         out = nets.actor_mu.apply(w_mu, h_k, g_k, e_k, load, method="head")
         if key is None:
             assoc = Categorical(out["logits"]).mode()
-            x = _continuous(_at_choice(out, assoc), cfg).mean()
+            x = _point(_continuous(_at_choice(out, assoc), cfg), cfg)
         else:
             k1, k2 = jax.random.split(key_k)
             assoc = Categorical(out["logits"]).sample(k1)
@@ -849,7 +871,7 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
         out = nets.actor_mu.apply(weights["actor_mu"], *mu_inputs(cfg, obs))
         assoc = Categorical(out["logits"]).mode()
         chosen = _at_choice(out, assoc) if _per_choice(out) else out
-        return mu_action(cfg, (assoc, _continuous(chosen, cfg).mean()))
+        return mu_action(cfg, (assoc, _point(_continuous(chosen, cfg), cfg)))
 
     def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvParams) -> env.UAVAction:
         obs = env.uav_observation(state, m, params)
@@ -857,15 +879,16 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
         if stochastic:
             raw = uav_policy(cfg, out, obs.mus.served, key).raw
         else:
-            raw = _continuous(out, cfg).mean()
+            raw = _point(_continuous(out, cfg), cfg)
         return uav_action(cfg, raw, obs, params)
 
     return Policy(mu, uav)
 
 
 def deterministic_policy(cfg: MAPPOConfig, params: EnvParams, weights: dict) -> Policy:
-    """The checkpoint's deterministic policy: the Beta/Gaussian mean, the most likely
-    association (with a per-choice head, that choice's mean)."""
+    """The checkpoint's deterministic policy: the Beta/Gaussian mean (or mode, with
+    `deterministic = "mode"`), the most likely association (with a per-choice head, that
+    choice's mean or mode)."""
     return _policy(cfg, params, weights, stochastic=False)
 
 

@@ -28,6 +28,8 @@ from uav_iscc import presets, scenarios
 EVAL_SEED = 1000
 EVAL_EPISODES = 10
 
+# Trainer fields of `tuned` that have a row of their own below.
+_OWN_ROWS = ("arch", "uav_motion", "assoc", "deterministic", "teacher", "bc_coef", "bc_steps")
 # (name, EnvParams overrides, trainer overrides): cumulative, in this order.
 STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ("paper", {}, {}),
@@ -38,9 +40,15 @@ STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ("+ velocity command", {}, {"uav_motion": "velocity"}),
     ("+ sequential association", {}, {"assoc": "sequential"}),
     (
-        "+ trainer settings (= tuned)",
+        "+ trainer settings",
         {},
-        {k: v for k, v in presets.TUNED_MAPPO.items() if k not in ("arch", "uav_motion", "assoc")},
+        {k: v for k, v in presets.TUNED_MAPPO.items() if k not in _OWN_ROWS},
+    ),
+    ("+ mode as the deterministic action", {}, {"deterministic": "mode"}),
+    (
+        "+ kickstart from energy-min (= tuned)",
+        {},
+        {k: presets.TUNED_MAPPO[k] for k in ("teacher", "bc_coef", "bc_steps")},
     ),
 )
 RANKING = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")

@@ -110,7 +110,7 @@ class Trial:
             "eval_seed": EVAL_SEED,  # plus the trial's seed (runner.run_trial)
         }
         if self.learned:
-            doc["train"] = dataclasses.asdict(self.train_config())
+            doc["train"] = self.train_config().as_spec()
         return doc
 
     @property
