@@ -247,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--algo", default="atb-mappo", choices=ALGOS, help=algos_help)
     d.add_argument("--preset", default="tuned", choices=presets.NAMES, help="training preset")
     d.add_argument("--scenario", default="default", choices=scenarios.names(), help="network")
-    d.add_argument("--steps", type=int, default=80_000, help="env steps of training (>= 1)")
+    d.add_argument("--steps", type=int, default=16_000, help="env steps of training (>= 1)")
     d.add_argument("--episodes", type=int, default=4, help="evaluation episodes (>= 1)")
     d.add_argument("--seed", type=int, default=0, help="training seed (integer)")
     d.add_argument("--out", default="runs/demo", help="run directory")
