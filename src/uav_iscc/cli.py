@@ -186,9 +186,16 @@ def _demo(args: argparse.Namespace, extra: list[str]) -> int:
 
     _at_least("--steps", args.steps, 1)
     _at_least("--episodes", args.episodes, 1)
+    # No tail anneal by default: a demo this short would anneal from its first update
+    # (an --train.anneal_steps of the user's comes later and wins).
+    from uav_iscc import algos
+
+    fields = {f.name for f in dataclasses.fields(algos.config_class(args.algo))}
+    anneal = ["--train.anneal_steps", "0"] if "anneal_steps" in fields else []
     cfg, params = build_config(
-        args.algo, args.scenario, args.preset, [*extra, "--train.total_steps", str(args.steps)]
-    )
+        args.algo, args.scenario, args.preset,
+        [*anneal, *extra, "--train.total_steps", str(args.steps)],
+    )  # fmt: skip
     run_dir = Path(args.out)
     print(
         f"demo: {cfg.algo} ({args.preset}) on {args.scenario} (M={params.num_uavs}, "
