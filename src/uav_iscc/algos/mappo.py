@@ -226,7 +226,8 @@ def annealed(cfg: MAPPOConfig, hyper: dict, update: Array) -> dict:
     min(1, (N - update) / A), so the last update runs at 1/A of the base values and every
     update before the last A runs at exactly the base (PureJaxRL's `anneal_lr`, applied
     to the tail of training only). A run shorter than anneal_steps anneals over all of its
-    N updates from the base values. Off (the paper) when anneal_steps = 0."""
+    N updates from the base values. Off (the paper) when anneal_steps = 0. The kickstart
+    weight bc_coef follows its own schedule first (`_kickstart_weight`)."""
     hyper = _kickstart_weight(cfg, hyper, update)
     if not cfg.anneal_steps:
         return hyper
@@ -758,7 +759,12 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         total = pi_mu + pi_uav - hyper["ent_coef"] * (ent_mu + ent_uav) + vl_mu + vl_uav
         aux = {}
         if cfg.teacher:  # kickstarting: -log pi of the teacher's actions at these states
-            out_t = mu_outputs(cfg, nets, w["actor_mu"], batch.mu_obs, params, batch.teach_mu)
+            # The parallel head does not depend on the choices: the outputs above serve.
+            out_t = (
+                out_mu
+                if cfg.assoc == "parallel"
+                else mu_outputs(cfg, nets, w["actor_mu"], batch.mu_obs, params, batch.teach_mu)
+            )
             bc_mu = -jnp.mean(mu_policy(cfg, out_t, None, batch.teach_mu).logp)
             bc_uav = -jnp.mean(motion_log_prob(cfg, out_uav, batch.teach_uav))
             total = total + hyper["bc_coef"] * (bc_mu + bc_uav)

@@ -24,12 +24,13 @@ from typing import Any
 import numpy as np
 
 from uav_iscc import presets, scenarios
+from uav_iscc.algos.mappo import KICKSTART
 
 EVAL_SEED = 1000
 EVAL_EPISODES = 10
 
 # Trainer fields of `tuned` that have a row of their own below.
-_OWN_ROWS = ("arch", "uav_motion", "assoc", "deterministic", "teacher", "bc_coef", "bc_steps")
+_OWN_ROWS = ("arch", "uav_motion", "assoc", "deterministic", *KICKSTART)
 # (name, EnvParams overrides, trainer overrides): cumulative, in this order.
 STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ("paper", {}, {}),
@@ -48,7 +49,7 @@ STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     (
         "+ kickstart from energy-min (= tuned)",
         {},
-        {k: presets.TUNED_MAPPO[k] for k in ("teacher", "bc_coef", "bc_steps")},
+        {k: presets.TUNED_MAPPO[k] for k in KICKSTART},
     ),
 )
 RANKING = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
