@@ -128,6 +128,26 @@ def _samples(d: Beta, n: int) -> np.ndarray:
     return np.asarray(big.sample(jax.random.PRNGKey(7)))
 
 
+def test_beta_concentration_floor_by_hand_and_its_gradient():
+    """`Beta.from_mean(raw_mean, raw_conc, min_conc)`: k = min_conc + softplus(raw_conc), so
+    with raw_conc -> -inf and m = sigmoid(0) = 0.5, alpha = beta = 1 + 0.5 min_conc (3 at
+    min_conc = 4; the uniform 1 at 0). Without the floor the log-density at a label then
+    has no gradient in raw_mean (the head's m cannot learn, the collapse the floor is for);
+    with it the gradient is d/dm [4 m log x + 4 (1 - m) log(1 - x)] x dm/draw = 4 log(x /
+    (1 - x)) / 4 at m = 0.5 (the betaln term is symmetric there), -log 4 for x = 0.2."""
+    b = Beta.from_mean(jnp.float32(0.0), jnp.float32(-60.0), 4.0)
+    assert float(b.alpha) == pytest.approx(3.0) and float(b.beta) == pytest.approx(3.0)
+    flat = Beta.from_mean(jnp.float32(0.0), jnp.float32(-60.0))
+    assert float(flat.alpha) == pytest.approx(1.0) and float(flat.beta) == pytest.approx(1.0)
+
+    def grad(min_conc: float) -> float:
+        f = lambda r: Beta.from_mean(r, jnp.float32(-60.0), min_conc).log_prob(0.2)  # noqa: E731
+        return float(jax.grad(f)(jnp.float32(0.0)))
+
+    assert grad(0.0) == pytest.approx(0.0, abs=1e-12)
+    assert grad(4.0) == pytest.approx(-np.log(4.0), rel=1e-5)
+
+
 def test_beta_sample_clamp_hits_bounds():
     # alpha = 1, beta huge: most of the mass is below EPS, so the clamp is active.
     d = Beta(jnp.array(1.0), jnp.array(1e7))

@@ -129,3 +129,62 @@ def test_kickstarting_raises_the_teachers_log_prob():
     start = float(bc_loss(init(key).weights))
     kick, ppo = float(bc_loss(trained(1.0))), float(bc_loss(trained(0.0)))
     assert kick < start - 0.5 and kick < ppo - 0.5, (start, kick, ppo)
+
+
+def _all_on(uav: int, n: int) -> env.MUAction:
+    """Every MU offloads everything (rho = 1, eta = 0) to UAV `uav` (1-based), n states."""
+    one = env.MUAction(jnp.full(K, uav, jnp.int32), jnp.ones(K), jnp.zeros(K))
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), one)
+
+
+_reactive = jax.jit(jax.vmap(heuristics.energy_min_reactive, in_axes=(None, 0, 0, None)))
+
+
+def test_reactive_labels_need_a_teacher_that_has_them():
+    with pytest.raises(ValueError, match=r"teacher_labels = 'reactive' needs .*energy-min"):
+        mappo.MAPPOConfig(teacher="greedy", bc_coef=1.0, teacher_labels="reactive")
+    with pytest.raises(ValueError, match=r"teacher_labels = 'dagger'; allowed"):
+        mappo.MAPPOConfig(teacher="energy-min", bc_coef=1.0, teacher_labels="dagger")
+    # Inert ("joint") it stays out of the spec, so stored trials keep their hashes.
+    assert "teacher_labels" not in mappo.MAPPOConfig(teacher="energy-min").as_spec()
+    assert (
+        "teacher_labels"
+        in mappo.MAPPOConfig(teacher="energy-min", teacher_labels="reactive").as_spec()
+    )
+
+
+def test_reactive_association_answers_only_the_mus_before():
+    """MU k's association label is a best response to the actual choices of MUs 0..k-1
+    (and energy-min's own for the rest): two actual actions that agree on MUs < k give the
+    same labels to MUs 0..k, whatever the later MUs did."""
+    n, k = 6, 2
+    states = jax.vmap(lambda s: env.reset(s, PARAMS)[1])(jax.random.split(jax.random.PRNGKey(5), n))
+    a = jax.vmap(lambda s: env.random_actions(s, PARAMS).mu)(
+        jax.random.split(jax.random.PRNGKey(6), n)
+    )
+    crowd = _all_on(1, n)
+    b = jax.tree_util.tree_map(lambda x, c: x.at[:, k:].set(c[:, k:]), a, crowd)
+    la = _reactive(jax.random.PRNGKey(0), states, a, PARAMS)
+    lb = _reactive(jax.random.PRNGKey(0), states, b, PARAMS)
+    np.testing.assert_array_equal(la.assoc[:, : k + 1], lb.assoc[:, : k + 1])
+    assert np.any(np.asarray(la.assoc) > 0)  # somebody offloads: the labels are not trivial
+
+
+def test_reactive_labels_leave_a_full_uav():
+    """With f_max so low that the MUs before the last one fill UAV 1 (their frequencies
+    under `_as_choice` sum to at least f_max), the last MU's label is not UAV 1, while
+    energy-min's joint action, which ignores the actual choices, does send MUs there."""
+    n = 8
+    low = PARAMS.replace(uav_cpu_max_hz=PARAMS.uav_cpu_max_hz * 0.05)
+    states = jax.vmap(lambda s: env.reset(s, low)[1])(jax.random.split(jax.random.PRNGKey(7), n))
+    crowd = _all_on(1, n)
+    model = jax.vmap(heuristics.uplink_model, in_axes=(0, None))(states, low)
+    act = jax.vmap(heuristics._as_choice, in_axes=(0, 0, 0, None))(states, crowd, model, low)
+    used = np.asarray(act.freq[:, : K - 1]).sum(axis=1)
+    assert np.all(used >= low.uav_cpu_max_hz * (1 - 1e-6)), used  # the premise
+    labels = _reactive(jax.random.PRNGKey(0), states, crowd, low)
+    assert np.all(np.asarray(labels.assoc[:, K - 1]) != 1)
+    joint = jax.vmap(heuristics.get("energy-min").mu, in_axes=(None, 0, None))(
+        jax.random.PRNGKey(0), states, low
+    )
+    assert np.any(np.asarray(joint.assoc) == 1)

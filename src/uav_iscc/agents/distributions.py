@@ -52,13 +52,15 @@ class Beta(NamedTuple):
         return Beta(jax.nn.softplus(raw_alpha) + 1.0, jax.nn.softplus(raw_beta) + 1.0)
 
     @staticmethod
-    def from_mean(raw_mean: Array, raw_conc: Array) -> Beta:
+    def from_mean(raw_mean: Array, raw_conc: Array, min_conc: float = 0.0) -> Beta:
         """alpha = 1 + m k, beta = 1 + (1 - m) k with m = sigmoid(raw_mean) and
-        k = softplus(raw_conc): still unimodal (alpha, beta >= 1), but the mean
+        k = min_conc + softplus(raw_conc): still unimodal (alpha, beta >= 1), but the mean
         (1 + m k)/(2 + k) -> m moves with raw_mean alone, not through both shape
-        parameters at once (docs/learning.md). Raw outputs 0 give alpha = beta = 1.35."""
+        parameters at once (docs/learning.md). Raw outputs 0 give alpha = beta = 1.35
+        (min_conc = 0). A floor min_conc > 0 keeps k from collapsing to 0 on labels that
+        no unimodal Beta fits (then the density is flat and m gets no gradient)."""
         m = jax.nn.sigmoid(raw_mean)
-        k = jax.nn.softplus(raw_conc)
+        k = min_conc + jax.nn.softplus(raw_conc)
         return Beta(1.0 + m * k, 1.0 + (1.0 - m) * k)
 
     def sample(self, key: Array) -> Array:

@@ -332,31 +332,95 @@ def _reallocate(
     return jnp.where((assoc > 0) & use2[own], pick[best[own], jnp.arange(K)], option)
 
 
+def _phase1(state: env.EnvState, model: UplinkModel, params: EnvParams) -> _Choice:
+    """Energy-min's phase 1: `SWEEPS` Gauss-Seidel passes of `_best_response` over the MUs
+    in index order from all-local, with rates from `estimated_rates`."""
+    K = params.num_mus
+
+    def step(choice: _Choice, k: Array) -> tuple[_Choice, None]:
+        rates = estimated_rates(k, model, choice.assoc, choice.assoc > 0, params)
+        return _best_response(k, state, rates, choice, params), None
+
+    zeros = jnp.zeros(K, jnp.int32)
+    final, _ = jax.lax.scan(
+        step, _Choice(zeros, zeros, jnp.zeros(K)), jnp.tile(jnp.arange(K), SWEEPS)
+    )
+    return final
+
+
+def _own_rates(model: UplinkModel, assoc: Array, params: EnvParams) -> Array:
+    """Each MU's `estimated_rates` at its own UAV [K] when the MUs choose `assoc`."""
+    K = params.num_mus
+    rates = jax.vmap(lambda k: estimated_rates(k, model, assoc, assoc > 0, params))(jnp.arange(K))
+    return rates[jnp.arange(K), jnp.clip(assoc - 1, 0, params.num_uavs - 1)]
+
+
+def _action(assoc: Array, option: Array) -> env.MUAction:
+    rho, eta = _option_grid()
+    rho, eta = rho[option], eta[option]
+    return env.MUAction(jnp.where(rho > 0, assoc, 0), rho, eta)
+
+
 def _energy_min_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
     """Least weighted energy e_k + omega e_edge that meets the deadline (docs/baselines.md).
 
-    Phase 1, association: `SWEEPS` Gauss-Seidel passes over the MUs in index order from
-    all-local, each MU taking its `_best_response` to the others' current choices, with
-    rates from `estimated_rates`. Phase 2: `_reallocate` re-picks (rho, eta) per UAV.
+    Phase 1, association: `_phase1`. Phase 2: `_reallocate` re-picks (rho, eta) per UAV.
+    """
+    model = uplink_model(state, params)
+    final = _phase1(state, model, params)
+    own_rate = _own_rates(model, final.assoc, params)
+    return _action(final.assoc, _reallocate(state, final.assoc, final.option, own_rate, params))
+
+
+def _as_choice(
+    state: env.EnvState, mu: env.MUAction, model: UplinkModel, params: EnvParams
+) -> _Choice:
+    """An MU action as a `_Choice`: the nearest offloading option of the grid, and the edge
+    frequency its `_plan` takes (an infeasible plan still occupies its UAV: its
+    just-in-time frequency, at most f_max)."""
+    rho, eta = _option_grid()
+    offl = (mu.assoc > 0) & (mu.rho > 0)
+    assoc = jnp.where(offl, mu.assoc, 0).astype(jnp.int32)
+    dist = (mu.rho[:, None] - rho[None, 1:]) ** 2 + (mu.eta[:, None] - eta[None, 1:]) ** 2
+    option = jnp.where(offl, 1 + jnp.argmin(dist, axis=1), 0)
+    serving = jnp.clip(assoc - 1, 0, params.num_uavs - 1)
+    rate = _own_rates(model, assoc, params)
+    o = _plan(
+        state.task, rho[option], eta[option], state.uav_decompress_cycles[serving], rate, params
+    )
+    late = jnp.minimum(
+        o.load / jnp.maximum(state.task.deadline - o.t_off, 1e-3), params.uav_cpu_max_hz
+    )
+    return _Choice(assoc, option, jnp.where(offl, jnp.where(o.ok, o.freq, late), 0.0))
+
+
+def energy_min_reactive(
+    key: Array, state: env.EnvState, actual: env.MUAction, params: EnvParams
+) -> env.MUAction:
+    """Energy-min's action for each MU given what the MUs actually chose (the labels of
+    `MAPPOConfig.teacher_labels = "reactive"`, docs/learning.md).
+
+    MU k's association is its `_best_response` to the actual choices (`_as_choice`) of the
+    MUs before it in index order and energy-min's own (`_phase1`) of those after it: what
+    an MU of the sequential association round can react to. Where that is the UAV it
+    actually chose, its (rho, eta) are `_reallocate`'s given everyone's actual association,
+    so that a crowded UAV's MUs learn to offload less; elsewhere the best response's.
     """
     K = params.num_mus
     model = uplink_model(state, params)
+    joint = _phase1(state, model, params)
+    act = _as_choice(state, actual, model, params)
 
-    def rates_given(choice: _Choice) -> Callable[[Array], Array]:
-        return lambda k: estimated_rates(k, model, choice.assoc, choice.assoc > 0, params)
+    def respond(k: Array) -> tuple[Array, Array]:
+        before = jnp.arange(K) < k
+        choice = _Choice(*(jnp.where(before, a, j) for a, j in zip(act, joint, strict=True)))
+        rates = estimated_rates(k, model, choice.assoc, choice.assoc > 0, params)
+        r = _best_response(k, state, rates, choice, params)
+        return r.assoc[k], r.option[k]
 
-    def step(choice: _Choice, k: Array) -> tuple[_Choice, None]:
-        return _best_response(k, state, rates_given(choice)(k), choice, params), None
-
-    zeros = jnp.zeros(K, jnp.int32)
-    start = _Choice(zeros, zeros, jnp.zeros(K))
-    final, _ = jax.lax.scan(step, start, jnp.tile(jnp.arange(K), SWEEPS))
-    rates = jax.vmap(rates_given(final))(jnp.arange(K))  # [K, M]
-    own_rate = rates[jnp.arange(K), jnp.clip(final.assoc - 1, 0, params.num_uavs - 1)]
-    option = _reallocate(state, final.assoc, final.option, own_rate, params)
-    rho, eta = _option_grid()
-    rho, eta = rho[option], eta[option]
-    return env.MUAction(jnp.where(rho > 0, final.assoc, 0), rho, eta)
+    assoc, option = jax.vmap(respond)(jnp.arange(K))
+    given = _reallocate(state, act.assoc, act.option, _own_rates(model, act.assoc, params), params)
+    return _action(assoc, jnp.where((assoc == act.assoc) & (assoc > 0), given, option))
 
 
 def deadline_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
@@ -481,6 +545,12 @@ POLICIES: dict[str, Policy] = {
     # Diagnostic bounds: everything local (UAVs hover); everything offloaded to the nearest.
     "local-only": Policy(_local_mu, _hover_uav),
     "nearest-offload": Policy(_full_offload_nearest_mu, _centroid_even_uav),
+}
+
+
+# Teachers' labels given the MUs' actual actions (`energy_min_reactive`), by policy name.
+REACTIVE: dict[str, Callable[[Array, env.EnvState, env.MUAction, EnvParams], env.MUAction]] = {
+    "energy-min": energy_min_reactive,
 }
 
 

@@ -66,7 +66,7 @@ ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
 ARCHS = ("paper", "structured")
 MOTIONS = ("acceleration", "velocity")
 ASSOCS = ("parallel", "sequential")
-KICKSTART = ("teacher", "bc_coef", "bc_steps")  # inert without a teacher
+KICKSTART = ("teacher", "bc_coef", "bc_steps", "teacher_labels")  # inert without a teacher
 ADAM_EPS = 1e-5  # MAPPO's usual Adam epsilon
 BC_EPS = 1e-2  # a teacher's rho, eta are kept in [BC_EPS, 1 - BC_EPS] (finite Beta log-prob)
 
@@ -120,6 +120,8 @@ class MAPPOConfig:
     arch: str = "paper"  # "paper" (Table III MLP actors) or "structured" (docs/learning.md)
     embed: int = 32  # width of the structured actors' per-pair and per-slot layers
     beta_param: str = "softplus"  # Beta heads: "softplus" (alpha, beta = softplus + 1) or "mean"
+    # With beta_param = "mean": least concentration k of every Beta head (`Beta.from_mean`).
+    beta_min_conc: float = 0.0
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
     # "parallel": every MU chooses its UAV at once (the paper); "sequential": one after
     # another in index order, each seeing what those before it committed to every UAV
@@ -132,6 +134,10 @@ class MAPPOConfig:
     teacher: str = ""
     bc_coef: float = 0.0
     bc_steps: int = 0
+    # The MU labels: the teacher's own "joint" action, or its "reactive" one given the MUs'
+    # actual choices (`heuristics.REACTIVE`); with assoc = "sequential" the reactive term
+    # is conditioned on the actual choices of the MUs before (DAgger; docs/learning.md).
+    teacher_labels: str = "joint"
     # The deterministic policy's continuous actions: the distribution's "mean" (the paper)
     # or its "mode" (with beta_param = "mean", the head's m itself; docs/learning.md).
     # Evaluation only: training samples either way.
@@ -142,6 +148,12 @@ class MAPPOConfig:
         check_choice(self, "arch", ARCHS)
         check_choice(self, "uav_motion", MOTIONS)
         check_choice(self, "beta_param", ("softplus", "mean"))
+        check_real(self, "beta_min_conc", 0.0)
+        if self.beta_min_conc > 0 and self.beta_param != "mean":
+            raise ValueError(
+                f"MAPPOConfig.beta_min_conc = {self.beta_min_conc!r} needs beta_param = 'mean' "
+                f"(the concentration parametrisation), not {self.beta_param!r}"
+            )
         check_choice(self, "assoc", ASSOCS)
         check_choice(self, "deterministic", ("mean", "mode"))
         if self.assoc == "sequential" and self.arch != "structured":
@@ -178,6 +190,12 @@ class MAPPOConfig:
             )
         check_real(self, "bc_coef", 0.0)
         check_int(self, "bc_steps", 0)
+        check_choice(self, "teacher_labels", ("joint", "reactive"))
+        if self.teacher_labels == "reactive" and self.teacher not in heuristics.REACTIVE:
+            raise ValueError(
+                f"MAPPOConfig.teacher_labels = 'reactive' needs a teacher with reactive labels, "
+                f"one of {', '.join(heuristics.REACTIVE)} (teacher = {self.teacher!r})"
+            )
         if self.bc_coef > 0 and not self.teacher:
             raise ValueError(
                 f"MAPPOConfig.bc_coef = {self.bc_coef!r} needs a teacher, one of "
@@ -190,12 +208,16 @@ class MAPPOConfig:
 
     def as_spec(self) -> dict[str, Any]:
         """The fields that decide a run's result (`experiments.specs` hashes them): all of
-        them, less the kickstart fields when there is no teacher and `deterministic` at
-        "mean", so that a stored trial of such a config keeps the hash it had before those
-        fields existed."""
+        them, less the fields at a value that makes them inert (the kickstart fields
+        without a teacher, `deterministic` "mean", `teacher_labels` "joint",
+        `beta_min_conc` 0), so that a stored trial of such a config keeps the hash it had
+        before those fields existed."""
         d = dataclasses.asdict(self)
-        drop = (KICKSTART if not self.teacher else ()) + (
-            ("deterministic",) if self.deterministic == "mean" else ()
+        drop = (
+            (KICKSTART if not self.teacher else ())
+            + (("deterministic",) if self.deterministic == "mean" else ())
+            + (("teacher_labels",) if self.teacher_labels == "joint" else ())
+            + (("beta_min_conc",) if self.beta_min_conc == 0 else ())
         )
         return {k: v for k, v in d.items() if k not in drop}
 
@@ -308,8 +330,9 @@ def critic_values(
 
 def _continuous(out: dict, cfg: MAPPOConfig) -> Beta | Gaussian:
     if cfg.dist == "beta":
-        make = Beta.from_mean if cfg.beta_param == "mean" else Beta.from_raw
-        return make(out["raw_alpha"], out["raw_beta"])
+        if cfg.beta_param == "mean":
+            return Beta.from_mean(out["raw_alpha"], out["raw_beta"], cfg.beta_min_conc)
+        return Beta.from_raw(out["raw_alpha"], out["raw_beta"])
     return Gaussian(0.5 + out["mean"], out["log_std"])
 
 
@@ -502,7 +525,12 @@ def _teacher(cfg: MAPPOConfig, params: EnvParams) -> Any:
 
     def label(states: env.EnvState, mu_actions: env.MUAction, key: Array) -> tuple:
         k_mu, k_uav = jax.random.split(key)
-        mu = jax.vmap(rule.mu, in_axes=(0, 0, None))(jax.random.split(k_mu, N), states, p_t)
+        keys = jax.random.split(k_mu, N)
+        if cfg.teacher_labels == "reactive":
+            react = heuristics.REACTIVE[cfg.teacher]
+            mu = jax.vmap(react, in_axes=(0, 0, 0, None))(keys, states, mu_actions, p_t)
+        else:
+            mu = jax.vmap(rule.mu, in_axes=(0, 0, None))(keys, states, p_t)
         uav = jax.vmap(rule.uav, in_axes=(0, 0, 0, None))(
             jax.random.split(k_uav, N), states, mu_actions, p_t
         )
@@ -759,10 +787,11 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         total = pi_mu + pi_uav - hyper["ent_coef"] * (ent_mu + ent_uav) + vl_mu + vl_uav
         aux = {}
         if cfg.teacher:  # kickstarting: -log pi of the teacher's actions at these states
-            # The parallel head does not depend on the choices: the outputs above serve.
+            # The parallel head does not depend on the choices, and reactive labels answer
+            # the actual ones: the outputs above serve. Joint labels are teacher-forced.
             out_t = (
                 out_mu
-                if cfg.assoc == "parallel"
+                if cfg.assoc == "parallel" or cfg.teacher_labels == "reactive"
                 else mu_outputs(cfg, nets, w["actor_mu"], batch.mu_obs, params, batch.teach_mu)
             )
             bc_mu = -jnp.mean(mu_policy(cfg, out_t, None, batch.teach_mu).logp)
