@@ -136,6 +136,28 @@ def test_tuned_rewards_by_hand():
     np.testing.assert_allclose(i["alpha"] @ i["e_edge_mu"], i["e_con"] + i["e_dd"], rtol=1e-5)
 
 
+def test_late_peer_weight_by_hand():
+    """late_peer_weight w: MU k's late term is [late_k] + w x (late MUs of its UAV other
+    than k). MUs 0, 1 at UAV 1, MU 3 at UAV 2, MU 2 local; MUs 0, 1, 2 late; w = 0.5,
+    c_T = 2 J, no energy: MUs 0 and 1 pay 2 (1 + 0.5) = 3 J, MU 2 (local: no peers) 2 J,
+    MU 3 (on time, alone) 0. The UAV rewards do not change with w."""
+    info = {
+        "alpha": jnp.array([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]),
+        "latency_violation": jnp.array([True, True, True, False]),
+        "e_mu": jnp.zeros(K), "e_edge_mu": jnp.zeros(K), "e_uav": jnp.zeros(M),
+        "r_rad": jnp.full(M, TUNED.r_rad_min_bps), "overshoot": jnp.zeros(M),
+    }  # fmt: skip
+    p_c = jnp.ones(M)
+    with_peers = TUNED.replace(late_peer_weight=0.5, penalty_latency_j=2.0)
+    got = env.tuned_rewards(info, p_c, with_peers)
+    np.testing.assert_allclose(got.mu, [-3.0, -3.0, -2.0, 0.0], rtol=1e-6)
+    alone = env.tuned_rewards(info, p_c, with_peers.replace(late_peer_weight=0.0))
+    np.testing.assert_allclose(alone.mu, [-2.0, -2.0, -2.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(got.uav, alone.uav, rtol=1e-6)
+    with pytest.raises(ValueError, match="late_peer_weight"):
+        TUNED.replace(late_peer_weight=1.5)
+
+
 def test_invalid_actions_are_repaired_and_flagged():
     """NaN rho, eta 1.5, assoc 7 (M = 2), NaN acceleration, CPU -0.5: the slot's values stay
     finite, the actions are repaired (NaN -> 0, clipped into the space), and the agents are

@@ -21,7 +21,10 @@ from uav_iscc.algos.policy import Policy
 
 PARAMS = scenarios.get("tiny")
 KEYS = [jax.random.PRNGKey(i) for i in range(3)]
-NEW = ["energy-min", "no-computation", "accuracy-max", "local-only", "nearest-offload"]
+NEW = [
+    "energy-min", "energy-min-nc", "no-computation", "accuracy-max", "local-only",
+    "nearest-offload",
+]  # fmt: skip
 
 
 @functools.cache
@@ -39,7 +42,7 @@ def target_distance(traj: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def test_registry_and_params_transforms() -> None:
-    """The registry holds exactly the seven schemes (greedy, random, NEW); each is evaluated
+    """The registry holds exactly the eight schemes (greedy, random, NEW); each is evaluated
     with CPU requests (`cpu_shares = "request"`), accuracy-max also with the radar at
     P_rad^max, and nothing else of the params changes. Checked from the `tuned` preset's
     params (CPU action not "request", other rewards and observations) with more changes."""
@@ -91,6 +94,15 @@ def test_no_computation_never_computes_at_the_edge() -> None:
     d = target_distance(traj)
     assert np.all(d[:, -1] <= d[:, 0] + 1e-3)
     assert np.all(d[:, -1] < np.maximum(d[:, 0] - 50.0, 5.0))
+
+
+def test_energy_min_nc_offloads_without_compressing() -> None:
+    """energy-min-nc is energy-min with eta = 0: it offloads, but never compresses, so no
+    compression or decompression energy is spent (eqs. (25), (30))."""
+    info, _ = episodes("energy-min-nc")
+    assert info["offloads"].any()
+    assert np.all(info["eta"] == 0)
+    assert np.all(info["e_dc"] == 0) and np.all(info["e_dd"] == 0)
 
 
 def test_local_only_computes_everything_locally() -> None:

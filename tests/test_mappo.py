@@ -641,3 +641,38 @@ def test_deterministic_mode_acts_on_the_heads_m():
     assert float(jnp.max(jnp.abs(m - mappo._continuous(chosen, base).mean()))) > 1e-2
     with pytest.raises(ValueError, match=r"deterministic = 'median'; allowed: mean, mode"):
         mappo.MAPPOConfig(deterministic="median")
+
+
+def test_no_compression_drops_eta_from_the_action_the_log_prob_and_the_entropy():
+    """`compress = False`: the env gets eta = 0 whatever the actor's second output, and
+    log pi = log pi(c) + [c > 0] log Beta(rho), H = H(c) + (1 - pi(local)) H(Beta(rho)),
+    worked from the distributions themselves; with compression eta counts."""
+    off = mappo.MAPPOConfig(beta_param="mean", compress=False)
+    on = dataclasses.replace(off, compress=True)
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(3), 3)
+    out = {
+        "logits": jax.random.normal(k1, (4, 3)),
+        "raw_alpha": jax.random.normal(k2, (4, 2)),
+        "raw_beta": jax.random.normal(k3, (4, 2)),
+    }
+    assoc = jnp.array([1, 2, 1, 0])
+    x1 = jnp.array([[0.3, 0.2], [0.9, 0.6], [0.5, 0.1], [0.4, 0.8]])
+    x2 = x1.at[:, 1].set(jnp.array([0.7, 0.05, 0.95, 0.3]))
+    a = mappo.mu_policy(off, out, None, (assoc, x1))
+    b = mappo.mu_policy(off, out, None, (assoc, x2))
+    np.testing.assert_allclose(a.logp, b.logp, rtol=1e-6)
+    assert not np.allclose(mappo.mu_policy(on, out, None, (assoc, x1)).logp,
+                           mappo.mu_policy(on, out, None, (assoc, x2)).logp)  # fmt: skip
+    rho = Beta.from_mean(out["raw_alpha"][:, 0], out["raw_beta"][:, 0])
+    logits = np.asarray(out["logits"])
+    log_c = logits - np.log(np.exp(logits).sum(-1, keepdims=True))
+    p = np.exp(log_c)
+    want = log_c[np.arange(4), assoc] + (assoc > 0) * np.asarray(rho.log_prob(x1[:, 0]))
+    np.testing.assert_allclose(a.logp, want, rtol=1e-5)
+    h = -(p * log_c).sum(-1) + (1 - p[:, 0]) * np.asarray(rho.entropy())
+    np.testing.assert_allclose(a.entropy, h, rtol=1e-5)
+    act = mappo.mu_action(off, (assoc, x1))
+    assert np.all(np.asarray(act.eta) == 0) and np.allclose(act.rho, x1[:, 0])
+    np.testing.assert_allclose(mappo.mu_action(on, (assoc, x1)).eta, x1[:, 1])
+    with pytest.raises(ValueError, match=r"compress = 'no'; allowed: True or False"):
+        mappo.MAPPOConfig(compress="no")

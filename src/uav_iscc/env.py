@@ -743,7 +743,9 @@ def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewa
     split by who controls what, with additive penalties in joules that bind.
 
     MU k: r_k = -(e_k + omega e^edge_k) - c_T [late_k], its own energy and the edge energy
-    it causes (29)-(30). UAV m: r_m = -(omega e_m + (1/M) sum_k (e_k + c_T [late_k]))
+    it causes (29)-(30); with `late_peer_weight` w the last term is c_T ([late_k] + w n_k),
+    n_k the number of the other MUs of k's UAV that are late.
+    UAV m: r_m = -(omega e_m + (1/M) sum_k (e_k + c_T [late_k]))
     - c_R (R_min - R_rad)^+ / R_min - c_O overshoot / v_max - c_C (P_C - 1): its own
     weighted energy, an equal share of every MU's energy and lateness (its position sets
     rates, its CPU shares deadlines; charging only its own MUs would pay a UAV to fly away
@@ -753,7 +755,12 @@ def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewa
     mu_cost = jnp.mean(info["e_mu"] + params.penalty_latency_j * late) * (
         params.num_mus / params.num_uavs
     )
-    r_mu = -(info["e_mu"] + params.omega * info["e_edge_mu"]) - params.penalty_latency_j * late
+    # MU k's late term: its own lateness plus late_peer_weight x the number of the other
+    # MUs of its UAV that are late (at a full UAV, one MU's load makes another late).
+    alpha = info["alpha"]  # [M, K]
+    peers = alpha.T @ (alpha @ late) - jnp.sum(alpha, axis=0) * late  # [K]
+    late_mu = late + params.late_peer_weight * peers
+    r_mu = -(info["e_mu"] + params.omega * info["e_edge_mu"]) - params.penalty_latency_j * late_mu
     shortfall = jnp.maximum(params.r_rad_min_bps - info["r_rad"], 0.0) / params.r_rad_min_bps
     r_uav = -(params.omega * info["e_uav"] + mu_cost)
     r_uav = r_uav - params.penalty_radar_j * shortfall

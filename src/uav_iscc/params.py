@@ -152,6 +152,9 @@ class EnvParams:
     penalty_radar_j: float = _f(1.0, "J", "ours", doc="tuned reward: cost of R_rad = 0")
     penalty_boundary_j: float = _f(1.0, "J", "ours", doc="tuned reward: per v_max overshoot")
     penalty_collision_j: float = _f(1.0, "J", "ours", doc="tuned reward: per (P_C - 1)")
+    late_peer_weight: float = _f(
+        0.0, "-", "ours", doc="tuned reward: weight of the other late MUs at an MU's UAV"
+    )
 
     def __post_init__(self) -> None:
         # Validate concrete values (Python or numpy scalars, 0-d arrays). Inside jit the
@@ -242,7 +245,10 @@ _NONNEG = [
     "penalty_boundary_j",
     "penalty_collision_j",
 ]
-_UNIT = ["gm_mu_speed", "gm_mu_dir", "compress_ratio_min", "compress_ratio_max", "radar_duty"]
+_UNIT = [
+    "gm_mu_speed", "gm_mu_dir", "compress_ratio_min", "compress_ratio_max", "radar_duty",
+    "late_peer_weight",
+]  # fmt: skip
 _RANGES = (
     ("task_bits_min", "task_bits_max"),
     ("cycles_per_bit_min", "cycles_per_bit_max"),

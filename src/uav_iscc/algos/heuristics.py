@@ -188,11 +188,11 @@ def estimated_rates(
     return comm.shannon_rate(sinr * 10.0 ** (-margin_db / 10.0), params)
 
 
-def _option_grid() -> tuple[Array, Array]:
+def _option_grid(eta_grid: tuple[float, ...] = ETA_GRID) -> tuple[Array, Array]:
     """rho and eta of the C = 1 + R E options: option 0 is local, then the (rho, eta) grid."""
-    R, E = len(RHO_GRID), len(ETA_GRID)
+    R, E = len(RHO_GRID), len(eta_grid)
     rho = jnp.concatenate([jnp.zeros(1), jnp.repeat(jnp.asarray(RHO_GRID), E)])
-    eta = jnp.concatenate([jnp.zeros(1), jnp.tile(jnp.asarray(ETA_GRID), R)])
+    eta = jnp.concatenate([jnp.zeros(1), jnp.tile(jnp.asarray(eta_grid), R)])
     return rho, eta
 
 
@@ -258,7 +258,12 @@ class _Choice(NamedTuple):
 
 
 def _best_response(
-    k: Array, state: env.EnvState, rates: Array, choice: _Choice, params: EnvParams
+    k: Array,
+    state: env.EnvState,
+    rates: Array,
+    choice: _Choice,
+    params: EnvParams,
+    eta_grid: tuple[float, ...] = ETA_GRID,
 ) -> _Choice:
     """Phase 1: MU k's least-cost feasible (UAV m, option) given the others' choices.
 
@@ -266,10 +271,10 @@ def _best_response(
     fits into what the other MUs of m leave of f_max. If nothing is feasible: the
     least latency with the UAV's leftover frequency.
     """
-    M, C = params.num_uavs, len(RHO_GRID) * len(ETA_GRID) + 1
+    M, C = params.num_uavs, len(RHO_GRID) * len(eta_grid) + 1
     f_max = params.uav_cpu_max_hz
     task_k = Task(*(x[k] for x in state.task))
-    rho, eta = _option_grid()
+    rho, eta = _option_grid(eta_grid)
     o = _plan(task_k, rho, eta, state.uav_decompress_cycles[:, None], rates[:, None], params)
 
     others = jnp.arange(params.num_mus) != k
@@ -291,7 +296,12 @@ def _best_response(
 
 
 def _reallocate(
-    state: env.EnvState, assoc: Array, option: Array, rates: Array, params: EnvParams
+    state: env.EnvState,
+    assoc: Array,
+    option: Array,
+    rates: Array,
+    params: EnvParams,
+    eta_grid: tuple[float, ...] = ETA_GRID,
 ) -> Array:
     """Phase 2: per UAV, re-pick its MUs' options jointly; returns the option index [K].
 
@@ -305,7 +315,7 @@ def _reallocate(
     f_max = params.uav_cpu_max_hz
     own = jnp.clip(assoc - 1, 0, M - 1)
     task = Task(*(x[:, None] for x in state.task))
-    rho, eta = _option_grid()
+    rho, eta = _option_grid(eta_grid)
     j_m = state.uav_decompress_cycles[own][:, None]
     o = _plan(task, rho, eta, j_m, rates[:, None], params)  # [K, C]
     A = (assoc[None, :] == jnp.arange(1, M + 1)[:, None]).astype(jnp.float32)  # [M, K]
@@ -332,14 +342,19 @@ def _reallocate(
     return jnp.where((assoc > 0) & use2[own], pick[best[own], jnp.arange(K)], option)
 
 
-def _phase1(state: env.EnvState, model: UplinkModel, params: EnvParams) -> _Choice:
+def _phase1(
+    state: env.EnvState,
+    model: UplinkModel,
+    params: EnvParams,
+    eta_grid: tuple[float, ...] = ETA_GRID,
+) -> _Choice:
     """Energy-min's phase 1: `SWEEPS` Gauss-Seidel passes of `_best_response` over the MUs
     in index order from all-local, with rates from `estimated_rates`."""
     K = params.num_mus
 
     def step(choice: _Choice, k: Array) -> tuple[_Choice, None]:
         rates = estimated_rates(k, model, choice.assoc, choice.assoc > 0, params)
-        return _best_response(k, state, rates, choice, params), None
+        return _best_response(k, state, rates, choice, params, eta_grid), None
 
     zeros = jnp.zeros(K, jnp.int32)
     final, _ = jax.lax.scan(
@@ -355,30 +370,43 @@ def _own_rates(model: UplinkModel, assoc: Array, params: EnvParams) -> Array:
     return rates[jnp.arange(K), jnp.clip(assoc - 1, 0, params.num_uavs - 1)]
 
 
-def _action(assoc: Array, option: Array) -> env.MUAction:
-    rho, eta = _option_grid()
+def _action(assoc: Array, option: Array, eta_grid: tuple[float, ...] = ETA_GRID) -> env.MUAction:
+    rho, eta = _option_grid(eta_grid)
     rho, eta = rho[option], eta[option]
     return env.MUAction(jnp.where(rho > 0, assoc, 0), rho, eta)
 
 
-def _energy_min_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
-    """Least weighted energy e_k + omega e_edge that meets the deadline (docs/baselines.md).
+def _energy_min(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAction]:
+    """Energy-min's MU rule with compression ratios from `eta_grid`."""
 
-    Phase 1, association: `_phase1`. Phase 2: `_reallocate` re-picks (rho, eta) per UAV.
-    """
-    model = uplink_model(state, params)
-    final = _phase1(state, model, params)
-    own_rate = _own_rates(model, final.assoc, params)
-    return _action(final.assoc, _reallocate(state, final.assoc, final.option, own_rate, params))
+    def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+        """Least weighted energy e_k + omega e_edge that meets the deadline
+        (docs/baselines.md). Phase 1, association: `_phase1`. Phase 2: `_reallocate`
+        re-picks (rho, eta) per UAV."""
+        model = uplink_model(state, params)
+        final = _phase1(state, model, params, eta_grid)
+        own_rate = _own_rates(model, final.assoc, params)
+        option = _reallocate(state, final.assoc, final.option, own_rate, params, eta_grid)
+        return _action(final.assoc, option, eta_grid)
+
+    return mu
+
+
+_energy_min_mu = _energy_min(ETA_GRID)
+_energy_min_nc_mu = _energy_min((0.0,))  # no compression: eta = 0 (docs/baselines.md)
 
 
 def _as_choice(
-    state: env.EnvState, mu: env.MUAction, model: UplinkModel, params: EnvParams
+    state: env.EnvState,
+    mu: env.MUAction,
+    model: UplinkModel,
+    params: EnvParams,
+    eta_grid: tuple[float, ...] = ETA_GRID,
 ) -> _Choice:
     """An MU action as a `_Choice`: the nearest offloading option of the grid, and the edge
     frequency its `_plan` takes (an infeasible plan still occupies its UAV: its
     just-in-time frequency, at most f_max)."""
-    rho, eta = _option_grid()
+    rho, eta = _option_grid(eta_grid)
     offl = (mu.assoc > 0) & (mu.rho > 0)
     assoc = jnp.where(offl, mu.assoc, 0).astype(jnp.int32)
     dist = (mu.rho[:, None] - rho[None, 1:]) ** 2 + (mu.eta[:, None] - eta[None, 1:]) ** 2
@@ -394,11 +422,32 @@ def _as_choice(
     return _Choice(assoc, option, jnp.where(offl, jnp.where(o.ok, o.freq, late), 0.0))
 
 
-def energy_min_reactive(
-    key: Array, state: env.EnvState, actual: env.MUAction, params: EnvParams
-) -> env.MUAction:
-    """Energy-min's action for each MU given what the MUs actually chose (the labels of
-    `MAPPOConfig.teacher_labels = "reactive"`, docs/learning.md).
+def _energy_min_reactive(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAction]:
+    """`energy_min_reactive` with compression ratios from `eta_grid`."""
+
+    def reactive(
+        key: Array, state: env.EnvState, actual: env.MUAction, params: EnvParams
+    ) -> env.MUAction:
+        K = params.num_mus
+        model = uplink_model(state, params)
+        joint = _phase1(state, model, params, eta_grid)
+        act = _as_choice(state, actual, model, params, eta_grid)
+
+        def respond(k: Array) -> tuple[Array, Array]:
+            before = jnp.arange(K) < k
+            choice = _Choice(*(jnp.where(before, a, j) for a, j in zip(act, joint, strict=True)))
+            rates = estimated_rates(k, model, choice.assoc, choice.assoc > 0, params)
+            r = _best_response(k, state, rates, choice, params, eta_grid)
+            return r.assoc[k], r.option[k]
+
+        assoc, option = jax.vmap(respond)(jnp.arange(K))
+        own = _own_rates(model, act.assoc, params)
+        given = _reallocate(state, act.assoc, act.option, own, params, eta_grid)
+        keep = (assoc == act.assoc) & (assoc > 0)
+        return _action(assoc, jnp.where(keep, given, option), eta_grid)
+
+    reactive.__doc__ = """Energy-min's action for each MU given what the MUs actually chose
+    (the labels of `MAPPOConfig.teacher_labels = "reactive"`, docs/learning.md).
 
     MU k's association is its `_best_response` to the actual choices (`_as_choice`) of the
     MUs before it in index order and energy-min's own (`_phase1`) of those after it: what
@@ -406,21 +455,10 @@ def energy_min_reactive(
     actually chose, its (rho, eta) are `_reallocate`'s given everyone's actual association,
     so that a crowded UAV's MUs learn to offload less; elsewhere the best response's.
     """
-    K = params.num_mus
-    model = uplink_model(state, params)
-    joint = _phase1(state, model, params)
-    act = _as_choice(state, actual, model, params)
+    return reactive
 
-    def respond(k: Array) -> tuple[Array, Array]:
-        before = jnp.arange(K) < k
-        choice = _Choice(*(jnp.where(before, a, j) for a, j in zip(act, joint, strict=True)))
-        rates = estimated_rates(k, model, choice.assoc, choice.assoc > 0, params)
-        r = _best_response(k, state, rates, choice, params)
-        return r.assoc[k], r.option[k]
 
-    assoc, option = jax.vmap(respond)(jnp.arange(K))
-    given = _reallocate(state, act.assoc, act.option, _own_rates(model, act.assoc, params), params)
-    return _action(assoc, jnp.where((assoc == act.assoc) & (assoc > 0), given, option))
+energy_min_reactive = _energy_min_reactive(ETA_GRID)
 
 
 def deadline_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
@@ -537,6 +575,8 @@ POLICIES: dict[str, Policy] = {
     "random": Policy(_random_mu, _random_uav),
     # Paper, Sec. IV "Energy Minimization": least-energy feasible choices, greedily.
     "energy-min": Policy(_energy_min_mu, _energy_min_uav),
+    # The same without partial compression (eta = 0): what compression is worth.
+    "energy-min-nc": Policy(_energy_min_nc_mu, _energy_min_uav),
     # Paper, Sec. IV "Without Computation": UAVs sense (and relay), never compute.
     "no-computation": Policy(_local_mu, _target_idle_uav),
     # Paper, Sec. IV "Accuracy Maximization": at the targets, full radar power
@@ -551,6 +591,7 @@ POLICIES: dict[str, Policy] = {
 # Teachers' labels given the MUs' actual actions (`energy_min_reactive`), by policy name.
 REACTIVE: dict[str, Callable[[Array, env.EnvState, env.MUAction, EnvParams], env.MUAction]] = {
     "energy-min": energy_min_reactive,
+    "energy-min-nc": _energy_min_reactive((0.0,)),
 }
 
 

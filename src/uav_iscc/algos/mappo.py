@@ -122,6 +122,9 @@ class MAPPOConfig:
     beta_param: str = "softplus"  # Beta heads: "softplus" (alpha, beta = softplus + 1) or "mean"
     # With beta_param = "mean": least concentration k of every Beta head (`Beta.from_mean`).
     beta_min_conc: float = 0.0
+    # False: the MU actor does not choose the compression ratio (eta = 0, left out of the
+    # log-prob, the entropy and the kickstart term; docs/learning.md).
+    compress: bool = True
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
     # "parallel": every MU chooses its UAV at once (the paper); "sequential": one after
     # another in index order, each seeing what those before it committed to every UAV
@@ -149,6 +152,8 @@ class MAPPOConfig:
         check_choice(self, "uav_motion", MOTIONS)
         check_choice(self, "beta_param", ("softplus", "mean"))
         check_real(self, "beta_min_conc", 0.0)
+        if not isinstance(self.compress, bool):
+            raise ValueError(f"MAPPOConfig.compress = {self.compress!r}; allowed: True or False")
         if self.beta_min_conc > 0 and self.beta_param != "mean":
             raise ValueError(
                 f"MAPPOConfig.beta_min_conc = {self.beta_min_conc!r} needs beta_param = 'mean' "
@@ -210,14 +215,15 @@ class MAPPOConfig:
         """The fields that decide a run's result (`experiments.specs` hashes them): all of
         them, less the fields at a value that makes them inert (the kickstart fields
         without a teacher, `deterministic` "mean", `teacher_labels` "joint",
-        `beta_min_conc` 0), so that a stored trial of such a config keeps the hash it had
-        before those fields existed."""
+        `beta_min_conc` 0, `compress` True), so that a stored trial of such a config
+        keeps the hash it had before those fields existed."""
         d = dataclasses.asdict(self)
         drop = (
             (KICKSTART if not self.teacher else ())
             + (("deterministic",) if self.deterministic == "mean" else ())
             + (("teacher_labels",) if self.teacher_labels == "joint" else ())
             + (("beta_min_conc",) if self.beta_min_conc == 0 else ())
+            + (("compress",) if self.compress else ())
         )
         return {k: v for k, v in d.items() if k not in drop}
 
@@ -383,13 +389,14 @@ def mu_policy(cfg: MAPPOConfig, out: dict, key: Array | None, raw: Any = None) -
     assoc, x = raw
     chosen = _at_choice(out, assoc) if per_choice else out
     offl = (assoc > 0).astype(jnp.float32)
-    logp = cat.log_prob(assoc) + offl * jnp.sum(_continuous(chosen, cfg).log_prob(x), axis=-1)
+    used = jnp.asarray([1.0, 1.0 if cfg.compress else 0.0])  # (rho, eta) that act
+    logp = cat.log_prob(assoc) + offl * jnp.sum(used * _continuous(chosen, cfg).log_prob(x), -1)
     probs = jax.nn.softmax(out["logits"])
     if per_choice:  # H(x | c) for every choice c
-        h_cont = jnp.sum(_continuous(out, cfg).entropy(), axis=-1)  # [.., K, M+1]
+        h_cont = jnp.sum(used * _continuous(out, cfg).entropy(), axis=-1)  # [.., K, M+1]
         ent_cont = jnp.sum(probs[..., 1:] * h_cont[..., 1:], axis=-1)
     else:
-        ent_cont = (1.0 - probs[..., 0]) * jnp.sum(_continuous(out, cfg).entropy(), axis=-1)
+        ent_cont = (1.0 - probs[..., 0]) * jnp.sum(used * _continuous(out, cfg).entropy(), -1)
     return Sampled(raw, logp, cat.entropy() + ent_cont)
 
 
@@ -471,7 +478,8 @@ def uav_policy(
 def mu_action(cfg: MAPPOConfig, raw: Any) -> env.MUAction:
     assoc, x = raw
     x = _unit(x, cfg)
-    return env.MUAction(assoc.astype(jnp.int32), x[..., 0], x[..., 1])
+    eta = x[..., 1] if cfg.compress else jnp.zeros_like(x[..., 1])
+    return env.MUAction(assoc.astype(jnp.int32), x[..., 0], eta)
 
 
 def uav_action(

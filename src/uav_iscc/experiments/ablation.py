@@ -49,7 +49,7 @@ STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     (
         "+ kickstart from energy-min (= tuned)",
         {},
-        {k: presets.TUNED_MAPPO[k] for k in KICKSTART},
+        {k: presets.TUNED_MAPPO[k] for k in KICKSTART if k in presets.TUNED_MAPPO},
     ),
 )
 RANKING = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
