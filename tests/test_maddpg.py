@@ -57,6 +57,14 @@ def test_config_validation_names_field_value_and_range():
         maddpg.MADDPGConfig(warmup_steps=-1)
     with pytest.raises(ValueError, match="algo"):
         maddpg.MADDPGConfig(algo="atb-mappo")
+    with pytest.raises(ValueError, match=r"compress = 0; allowed: True or False"):
+        maddpg.MADDPGConfig(compress=0)
+    assert "compress" not in maddpg.MADDPGConfig().as_spec()  # inert: stored hashes stay
+    assert maddpg.MADDPGConfig(compress=False).as_spec()["compress"] is False
+    x = jnp.array([[0.3, 0.7]])
+    np.testing.assert_array_equal(
+        mappo.acting_x(maddpg.MADDPGConfig(compress=False), x), [[0.3, 0]]
+    )
     assert maddpg.MADDPGConfig().num_updates == 30  # 60,000 / (10 x 200)
     assert CFG.gradient_steps == 20
     assert algos.ALGOS == ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")

@@ -21,6 +21,7 @@ TUNED_ENV: dict[str, Any] = {
     "obs_load": True,  # each UAV's last-slot load in the MU observations
     "reward": "tuned",  # additive penalties that bind, credit by control (env.tuned_rewards)
     "cpu_shares": "least_energy",  # the UAV scales each MU's least-energy edge frequency
+    "late_peer_weight": 1.0,  # an MU also pays for the other late MUs of its UAV
 }
 
 # The trainer side of `tuned`: MAPPO variants, and what MADDPG shares of it.
@@ -40,12 +41,14 @@ TUNED_MAPPO: dict[str, Any] = {
     "bc_coef": 1.0,
     "bc_steps": 0,  # the kickstart weight stays: PPO alone drifted back to a hedge
     "deterministic": "mode",  # the Beta head's m, not its mean pulled towards 0.5
+    "compress": False,  # eta = 0: a unimodal Beta cannot copy energy-min's eta (docs/learning.md)
     "total_steps": 48_000,
     "anneal_steps": 16_000,  # the last 10 of 30 updates: learning rates and entropy -> 0
 }
 TUNED_MADDPG: dict[str, Any] = {
     "uav_motion": "velocity",
     "train_every": 4,  # a gradient step per 4 vectorised slots: about MAPPO's cost per env step
+    "compress": False,  # as MAPPO's tuned MUs
 }
 
 

@@ -50,7 +50,7 @@ from uav_iscc.algos.common import (
     optimizer,
     slot_log,
 )
-from uav_iscc.algos.mappo import mu_action, uav_action
+from uav_iscc.algos.mappo import acting_x, mu_action, uav_action
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 
@@ -93,10 +93,13 @@ class MADDPGConfig:
     hidden: tuple[int, ...] = (64, 128)  # Table III
     max_grad_norm: float = 10.0
     uav_motion: str = "acceleration"  # what the UAV actor commands (as `MAPPOConfig`)
+    compress: bool = True  # False: the MUs do not choose eta (eta = 0; as `MAPPOConfig`)
 
     def __post_init__(self) -> None:
         check_choice(self, "algo", ALGOS)
         check_choice(self, "uav_motion", ("acceleration", "velocity"))
+        if not isinstance(self.compress, bool):
+            raise ValueError(f"MADDPGConfig.compress = {self.compress!r}; allowed: True or False")
         for name in (
             "num_envs", "rollout_steps", "total_steps", "buffer_size", "batch_size", "train_every",
         ):  # fmt: skip
@@ -136,8 +139,10 @@ class MADDPGConfig:
         return "gaussian"
 
     def as_spec(self) -> dict[str, Any]:
-        """The fields that decide a run's result (`experiments.specs` hashes them)."""
-        return dataclasses.asdict(self)
+        """The fields that decide a run's result (`experiments.specs` hashes them), less
+        `compress` at True, so that stored trials keep the hash they had before it existed."""
+        d = dataclasses.asdict(self)
+        return {k: v for k, v in d.items() if k != "compress" or not self.compress}
 
     def hyper(self) -> dict[str, Array]:
         """The traced hyperparameters of a runner state (the warmup and noise-decay lengths
@@ -329,7 +334,7 @@ def losses(
     nxt_uav_obs = v_after(b.next_uav_own, b.next_mu_obs, t_mu_act, params)
     nxt_uav_in = env.flat(nxt_uav_obs)
     t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_in)["x"]
-    t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), t_mu["x"])
+    t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), acting_x(cfg, t_mu["x"]))
     t_a_uav = uav_action_vec(t_y, nxt_uav_obs.mus.served)
     ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
     q_next_mu = nets.critic_mu.apply(target["critic_mu"], ts_mu, t_a_mu, nxt_mu_in)
@@ -348,7 +353,7 @@ def losses(
     frozen = jax.lax.stop_gradient({"mu": w["critic_mu"], "uav": w["critic_uav"]})
     out_mu = nets.actor_mu.apply(w["actor_mu"], mu_in)
     onehot = gumbel_softmax(key, out_mu["logits"], hyper["gumbel_tau"])
-    pi_mu = mu_action_vec(onehot, out_mu["x"])
+    pi_mu = mu_action_vec(onehot, acting_x(cfg, out_mu["x"]))
     l_pi_mu = -jnp.mean(nets.critic_mu.apply(frozen["mu"], s_mu, a_mu, mu_in, pi_mu))
     l_pi_mu = l_pi_mu + hyper["logit_reg"] * jnp.mean(out_mu["logits"] ** 2)
     pi_uav = uav_action_vec(nets.actor_uav.apply(w["actor_uav"], uav_in)["x"], served)

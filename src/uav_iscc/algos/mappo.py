@@ -477,9 +477,14 @@ def uav_policy(
 
 def mu_action(cfg: MAPPOConfig, raw: Any) -> env.MUAction:
     assoc, x = raw
-    x = _unit(x, cfg)
-    eta = x[..., 1] if cfg.compress else jnp.zeros_like(x[..., 1])
-    return env.MUAction(assoc.astype(jnp.int32), x[..., 0], eta)
+    x = acting_x(cfg, _unit(x, cfg))
+    return env.MUAction(assoc.astype(jnp.int32), x[..., 0], x[..., 1])
+
+
+def acting_x(cfg: Any, x: Array) -> Array:
+    """The MU actor's (rho, eta) [..., 2] as they act: eta = 0 when `cfg.compress` is
+    False (MAPPO and MADDPG configs both have the field)."""
+    return x if cfg.compress else x.at[..., 1].set(0.0)
 
 
 def uav_action(

@@ -30,7 +30,7 @@ EVAL_SEED = 1000
 EVAL_EPISODES = 10
 
 # Trainer fields of `tuned` that have a row of their own below.
-_OWN_ROWS = ("arch", "uav_motion", "assoc", "deterministic", *KICKSTART)
+_OWN_ROWS = ("arch", "uav_motion", "assoc", "deterministic", "compress", *KICKSTART)
 # (name, EnvParams overrides, trainer overrides): cumulative, in this order.
 STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ("paper", {}, {}),
@@ -47,10 +47,12 @@ STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ),
     ("+ mode as the deterministic action", {}, {"deterministic": "mode"}),
     (
-        "+ kickstart from energy-min (= tuned)",
+        "+ kickstart from energy-min",
         {},
         {k: presets.TUNED_MAPPO[k] for k in KICKSTART if k in presets.TUNED_MAPPO},
     ),
+    ("+ no compression action", {}, {"compress": False}),
+    ("+ the other late MUs in the MU reward (= tuned)", {"late_peer_weight": 1.0}, {}),
 )
 RANKING = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
 METRICS = (
