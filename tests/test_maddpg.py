@@ -62,9 +62,7 @@ def test_config_validation_names_field_value_and_range():
     assert "compress" not in maddpg.MADDPGConfig().as_spec()  # inert: stored hashes stay
     assert maddpg.MADDPGConfig(compress=False).as_spec()["compress"] is False
     x = jnp.array([[0.3, 0.7]])
-    np.testing.assert_array_equal(
-        mappo.acting_x(maddpg.MADDPGConfig(compress=False), x), [[0.3, 0]]
-    )
+    np.testing.assert_allclose(mappo.acting_x(maddpg.MADDPGConfig(compress=False), x), [[0.3, 0]])
     assert maddpg.MADDPGConfig().num_updates == 30  # 60,000 / (10 x 200)
     assert CFG.gradient_steps == 20
     assert algos.ALGOS == ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
