@@ -179,7 +179,7 @@ def test_reactive_labels_leave_a_full_uav():
     states = jax.vmap(lambda s: env.reset(s, low)[1])(jax.random.split(jax.random.PRNGKey(7), n))
     crowd = _all_on(1, n)
     model = jax.vmap(heuristics.uplink_model, in_axes=(0, None))(states, low)
-    act = jax.vmap(heuristics._as_choice, in_axes=(0, 0, 0, None))(states, crowd, model, low)
+    act, _ = jax.vmap(heuristics._as_choice, in_axes=(0, 0, 0, None))(states, crowd, model, low)
     used = np.asarray(act.freq[:, : K - 1]).sum(axis=1)
     assert np.all(used >= low.uav_cpu_max_hz * (1 - 1e-6)), used  # the premise
     labels = _reactive(jax.random.PRNGKey(0), states, crowd, low)

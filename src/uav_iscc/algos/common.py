@@ -175,6 +175,13 @@ def check_choice(cfg: Any, name: str, allowed: tuple[str, ...]) -> None:
         raise ValueError(f"{type(cfg).__name__}.{name} = {v!r}; allowed: {', '.join(allowed)}")
 
 
+def check_bool(cfg: Any, name: str) -> None:
+    """ValueError unless `cfg.name` is a bool."""
+    v = getattr(cfg, name)
+    if not isinstance(v, bool):
+        raise ValueError(f"{type(cfg).__name__}.{name} = {v!r}; allowed: True or False")
+
+
 def check_int(cfg: Any, name: str, low: int) -> None:
     """ValueError unless `cfg.name` is an integer (Python or numpy, not a bool) >= low."""
     v = getattr(cfg, name)

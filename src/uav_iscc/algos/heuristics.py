@@ -392,8 +392,9 @@ def _energy_min(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAction]:
     return mu
 
 
+NO_COMPRESSION: tuple[float, ...] = (0.0,)  # energy-min-nc's eta grid (docs/baselines.md)
 _energy_min_mu = _energy_min(ETA_GRID)
-_energy_min_nc_mu = _energy_min((0.0,))  # no compression: eta = 0 (docs/baselines.md)
+_energy_min_nc_mu = _energy_min(NO_COMPRESSION)
 
 
 def _as_choice(
@@ -402,10 +403,10 @@ def _as_choice(
     model: UplinkModel,
     params: EnvParams,
     eta_grid: tuple[float, ...] = ETA_GRID,
-) -> _Choice:
+) -> tuple[_Choice, Array]:
     """An MU action as a `_Choice`: the nearest offloading option of the grid, and the edge
     frequency its `_plan` takes (an infeasible plan still occupies its UAV: its
-    just-in-time frequency, at most f_max)."""
+    just-in-time frequency, at most f_max). Also returns the `_own_rates` it planned with."""
     rho, eta = _option_grid(eta_grid)
     offl = (mu.assoc > 0) & (mu.rho > 0)
     assoc = jnp.where(offl, mu.assoc, 0).astype(jnp.int32)
@@ -419,7 +420,7 @@ def _as_choice(
     late = jnp.minimum(
         o.load / jnp.maximum(state.task.deadline - o.t_off, 1e-3), params.uav_cpu_max_hz
     )
-    return _Choice(assoc, option, jnp.where(offl, jnp.where(o.ok, o.freq, late), 0.0))
+    return _Choice(assoc, option, jnp.where(offl, jnp.where(o.ok, o.freq, late), 0.0)), rate
 
 
 def _energy_min_reactive(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAction]:
@@ -428,10 +429,20 @@ def _energy_min_reactive(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAct
     def reactive(
         key: Array, state: env.EnvState, actual: env.MUAction, params: EnvParams
     ) -> env.MUAction:
+        """Energy-min's action for each MU given what the MUs actually chose (the labels
+        of `MAPPOConfig.teacher_labels = "reactive"`, docs/learning.md).
+
+        MU k's association is its `_best_response` to the actual choices (`_as_choice`)
+        of the MUs before it in index order and energy-min's own (`_phase1`) of those
+        after it: what an MU of the sequential association round can react to. Where
+        that is the UAV it actually chose, its (rho, eta) are `_reallocate`'s given
+        everyone's actual association, so that a crowded UAV's MUs learn to offload
+        less; elsewhere the best response's.
+        """
         K = params.num_mus
         model = uplink_model(state, params)
         joint = _phase1(state, model, params, eta_grid)
-        act = _as_choice(state, actual, model, params, eta_grid)
+        act, own = _as_choice(state, actual, model, params, eta_grid)
 
         def respond(k: Array) -> tuple[Array, Array]:
             before = jnp.arange(K) < k
@@ -441,20 +452,10 @@ def _energy_min_reactive(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAct
             return r.assoc[k], r.option[k]
 
         assoc, option = jax.vmap(respond)(jnp.arange(K))
-        own = _own_rates(model, act.assoc, params)
         given = _reallocate(state, act.assoc, act.option, own, params, eta_grid)
         keep = (assoc == act.assoc) & (assoc > 0)
         return _action(assoc, jnp.where(keep, given, option), eta_grid)
 
-    reactive.__doc__ = """Energy-min's action for each MU given what the MUs actually chose
-    (the labels of `MAPPOConfig.teacher_labels = "reactive"`, docs/learning.md).
-
-    MU k's association is its `_best_response` to the actual choices (`_as_choice`) of the
-    MUs before it in index order and energy-min's own (`_phase1`) of those after it: what
-    an MU of the sequential association round can react to. Where that is the UAV it
-    actually chose, its (rho, eta) are `_reallocate`'s given everyone's actual association,
-    so that a crowded UAV's MUs learn to offload less; elsewhere the best response's.
-    """
     return reactive
 
 
@@ -591,7 +592,7 @@ POLICIES: dict[str, Policy] = {
 # Teachers' labels given the MUs' actual actions (`energy_min_reactive`), by policy name.
 REACTIVE: dict[str, Callable[[Array, env.EnvState, env.MUAction, EnvParams], env.MUAction]] = {
     "energy-min": energy_min_reactive,
-    "energy-min-nc": _energy_min_reactive((0.0,)),
+    "energy-min-nc": _energy_min_reactive(NO_COMPRESSION),
 }
 
 

@@ -42,6 +42,7 @@ from uav_iscc.algos.common import (
     EpisodeStats,
     Nets,
     Trainer,
+    check_bool,
     check_choice,
     check_hidden,
     check_int,
@@ -98,8 +99,7 @@ class MADDPGConfig:
     def __post_init__(self) -> None:
         check_choice(self, "algo", ALGOS)
         check_choice(self, "uav_motion", ("acceleration", "velocity"))
-        if not isinstance(self.compress, bool):
-            raise ValueError(f"MADDPGConfig.compress = {self.compress!r}; allowed: True or False")
+        check_bool(self, "compress")
         for name in (
             "num_envs", "rollout_steps", "total_steps", "buffer_size", "batch_size", "train_every",
         ):  # fmt: skip

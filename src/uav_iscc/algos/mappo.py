@@ -50,6 +50,7 @@ from uav_iscc.algos.common import (
     EpisodeStats,
     Nets,
     Trainer,
+    check_bool,
     check_choice,
     check_hidden,
     check_int,
@@ -152,8 +153,7 @@ class MAPPOConfig:
         check_choice(self, "uav_motion", MOTIONS)
         check_choice(self, "beta_param", ("softplus", "mean"))
         check_real(self, "beta_min_conc", 0.0)
-        if not isinstance(self.compress, bool):
-            raise ValueError(f"MAPPOConfig.compress = {self.compress!r}; allowed: True or False")
+        check_bool(self, "compress")
         if self.beta_min_conc > 0 and self.beta_param != "mean":
             raise ValueError(
                 f"MAPPOConfig.beta_min_conc = {self.beta_min_conc!r} needs beta_param = 'mean' "
