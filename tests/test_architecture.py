@@ -116,11 +116,12 @@ def test_the_checks_can_fail():
 
 # ----------------------------------------------------------------------------- one owner
 
-EXTRA = scenarios.get("tiny", obs_relative=True, obs_load=True)
+EXTRA = scenarios.get("tiny", obs_relative=True, obs_load=True, obs_uplink=True)
 
 
 def test_adding_observation_parts_leaves_every_consumer_working():
-    """Switch on the optional observation parts (a wider layout) and run every consumer:
+    """Switch on the optional observation parts (a wider layout; `obs_uplink`'s part was
+    added after these consumers were written, touching only env.py) and run every consumer:
     both MAPPO actor architectures and MADDPG through init and one update, the deterministic
     policy, and the PettingZoo wrapper (Gymnasium spaces, the API test). None of them knows
     an offset: each asks env.py for named parts, sizes or spaces."""
@@ -161,7 +162,7 @@ def test_adding_observation_parts_leaves_every_consumer_working():
 def test_spaces_hold_what_reset_and_step_return(name):
     """env.observation_space / action_space are the bounds of everything the env produces:
     observations at reset and after random steps lie in them, sampled actions too."""
-    params = scenarios.get(name, obs_relative=True, obs_load=True)
+    params = scenarios.get(name, obs_relative=True, obs_load=True, obs_uplink=True)
     mu_box, uav_box = env.flat_observation_space(params)
     mu_act, uav_act = env.action_space(params)
     key = jax.random.PRNGKey(0)

@@ -255,3 +255,37 @@ def test_edge_work_by_hand():
     want = 1e6 * 1000.0 / (0.5 * P.uav_cpu_max_hz)
     np.testing.assert_allclose(got, [want], rtol=1e-6)
     assert P.uav_cpu_max_hz == 10e9 and want == pytest.approx(0.2)
+
+
+def test_uplink_observation_by_hand_and_its_sic_order():
+    """`obs_uplink`: MU 0 at (100, 100), UAV 0 at (250, 220), H = 200 m, so d^2 = 150^2 +
+    120^2 + 200^2 = 76,900 m^2. With nobody transmitting last slot and the radar off (1e-12
+    W) its expected SINR there is P rho / (d^2 N0) x eps / (eps + 1) x W_T W_R (the LOS part
+    of eq. (7), matched at both arrays), R = B log2(1 + SINR), and it sees u/(1 + u) with
+    u = D / (R T). An MU that transmitted last slot raises the others' values (interference),
+    except at its own UAV for the MUs it is decoded after (SIC removes the stronger first);
+    an MU's own last action never changes its own values."""
+    quiet = TUNED.replace(obs_uplink=True, radar_power_max_w=1e-12)
+    uavs = [(250.0, 220.0), (600.0, 400.0)]
+    obs = to_np(_OBS(make_state(uavs), quiet)).mu
+    eps = quiet.rician_k
+    snr = quiet.mu_power_w * 10.0 ** (quiet.channel_gain_db / 10.0) / 76_900.0 / quiet.noise_w
+    sinr = snr * eps / (eps + 1.0) * quiet.mu_antennas * quiet.uav_antennas
+    u = 1e6 / (quiet.bandwidth_hz * math.log2(1.0 + sinr) * 1.0)
+    np.testing.assert_allclose(obs.uav_uplink[0, 0, 0], u / (1.0 + u), rtol=1e-4)
+    assert obs.uav_uplink.shape == (K, M, 1) and np.all((obs.uav_uplink > 0) & (obs.uav_uplink < 1))
+
+    def seen(last_assoc):
+        last = env.MUAction(jnp.array(last_assoc, jnp.int32), f32(0.5, (K,)), f32(0.0, (K,)))
+        return to_np(_OBS(make_state(uavs, last=last), quiet)).mu.uav_uplink[..., 0]
+
+    base = seen([0, 0, 0, 0])
+    # At UAV 0 MU 3 at (300, 300) is the nearest (strongest, decoded first), MU 0 the farthest.
+    strong = seen([0, 0, 0, 1])  # MU 3 offloaded to UAV 0
+    weak = seen([1, 0, 0, 0])  # MU 0 offloaded to UAV 0
+    np.testing.assert_allclose(strong[3], base[3], rtol=1e-6)  # its own action: no effect
+    np.testing.assert_allclose(weak[0], base[0], rtol=1e-6)
+    np.testing.assert_allclose(strong[:3, 0], base[:3, 0], rtol=1e-6)  # SIC removed MU 3 first
+    assert np.all(strong[:3, 1] > base[:3, 1])  # but at UAV 1 it interferes with everybody
+    assert np.all(weak[1:] > base[1:])  # MU 0, decoded last at UAV 0, interferes everywhere
+    assert _OBS(make_state(uavs), TUNED).mu.uav_uplink.shape == (K, M, 0)  # off: empty

@@ -23,7 +23,7 @@ from jax import Array
 
 from uav_iscc import spaces
 from uav_iscc.params import EnvParams, start_grid_cells
-from uav_iscc.physics import comm, compute, energy, kinematics, mobility, radar
+from uav_iscc.physics import comm, compute, energy, kinematics, mobility, radar, uplink
 from uav_iscc.physics.compute import Task
 
 
@@ -50,7 +50,7 @@ class Actions(NamedTuple):
 class MUObservation(NamedTuple):
     """Eq. (38) for the K MUs, by part, positions scaled by X; `flat` gives the vector an
     MLP sees. The last two parts are ours and empty (size 0) unless switched on
-    (`obs_relative`, `obs_load`). Shapes without batch axes."""
+    (`obs_relative`, `obs_load`, `obs_uplink`). Shapes without batch axes."""
 
     index: Array  # [K, 1] k / (K - 1)
     task: Array  # [K, 5] Phi_k scaled (`task_features`)
@@ -58,6 +58,7 @@ class MUObservation(NamedTuple):
     uav_position: Array  # [K, M, 2] q_m / X of every UAV
     uav_offset: Array  # [K, M, 3] (q_m - w_k) / X and the 3-D distance / X (obs_relative)
     uav_load: Array  # [K, M, 1] share of the MUs that offloaded to m last slot (obs_load)
+    uav_uplink: Array  # [K, M, 1] expected upload time u/(1 + u), u = D_k/(R_km T_k) (obs_uplink)
 
 
 class UAVOwn(NamedTuple):
@@ -227,7 +228,9 @@ def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
 
     With `obs_relative` each MU also sees every UAV's offset and distance from it, and
     with `obs_load` how many MUs offloaded to each UAV in the last slot (docs/model.md,
-    item 20): what "nearest, least loaded" needs, independent of UAV indices.
+    item 20): what "nearest, least loaded" needs, independent of UAV indices. With
+    `obs_uplink` each MU also sees how long uploading its whole task to each UAV would take,
+    as a share u of its deadline squashed to u/(1 + u) (`uplink_share`).
     """
     K, M, X = params.num_mus, params.num_uavs, params.area_side_m
     uav = jnp.broadcast_to(state.uav_pos / X, (K, M, 2))
@@ -242,7 +245,23 @@ def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
         uav_position=uav,
         uav_offset=_sized(jnp.concatenate([dxy, dist], -1), params.obs_relative),
         uav_load=_sized(jnp.broadcast_to(load[None, :, None], (K, M, 1)), params.obs_load),
+        uav_uplink=_sized(uplink_share(state, params)[..., None], params.obs_uplink),
     )
+
+
+def uplink_share(state: EnvState, params: EnvParams) -> Array:
+    """u/(1 + u) [K, M] with u = D_k / (R_km T_k): MU k's whole-task upload time to UAV m
+    (eq. (21) at tau = 1) over its deadline, at the expected-channel rate proxy R_km
+    (`uplink.estimated_rates`) with last slot's offloading MUs as the interferers and
+    SIC order. What an MU can know of its rate before the slot's channels are drawn."""
+    model = uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
+    serving, offloads = association(state.last_mu_action, params)
+    assoc = jnp.where(offloads, serving + 1, 0)
+    rate = jax.vmap(lambda k: uplink.estimated_rates(k, model, assoc, offloads, params))(
+        jnp.arange(params.num_mus)
+    )  # [K, M]
+    u = state.task.bits[:, None] / (jnp.maximum(rate, 1.0) * state.task.deadline[:, None])
+    return u / (1.0 + u)
 
 
 def association(mu: MUAction, params: EnvParams) -> tuple[Array, Array]:
@@ -338,7 +357,10 @@ def flat(obs: MUObservation | UAVObservation) -> Array:
         lead = obs.index.ndim - 1  # batch axes plus the agent axis
         return jnp.concatenate(
             [obs.index, obs.task, obs.position]
-            + [_rows(x, lead) for x in (obs.uav_position, obs.uav_offset, obs.uav_load)],
+            + [
+                _rows(x, lead)
+                for x in (obs.uav_position, obs.uav_offset, obs.uav_load, obs.uav_uplink)
+            ],
             axis=-1,
         )
     own, mus = obs
@@ -359,9 +381,10 @@ def _slot_rows(mus: MUSlots) -> Array:
 def mu_parts(obs: MUObservation) -> tuple[Array, Array]:
     """(own [..., K, 8], pair [..., K, M, F]): what is about MU k itself (index, task,
     position) and what is about each (MU k, UAV m) pair (q_m, and with the optional parts
-    the offset, distance and load), for actors shared over UAVs."""
+    the offset, distance, load and upload time), for actors shared over UAVs."""
     own = jnp.concatenate([obs.index, obs.task, obs.position], axis=-1)
-    return own, jnp.concatenate([obs.uav_position, obs.uav_offset, obs.uav_load], axis=-1)
+    pair = (obs.uav_position, obs.uav_offset, obs.uav_load, obs.uav_uplink)
+    return own, jnp.concatenate(pair, axis=-1)
 
 
 # The association round (MAPPO's `assoc = "sequential"`, docs/learning.md): MUs choose
@@ -433,7 +456,7 @@ def observation_space(params: EnvParams) -> tuple[spaces.Tuple, spaces.Tuple]:
         p.deadline_min_s / p.slot_s,
     ]
     t_hi = [1.0, 1.0, 1.0, p.compress_ratio_max, p.deadline_max_s / p.slot_s]
-    rel, load = 3 if p.obs_relative else 0, 1 if p.obs_load else 0
+    rel, load, up = 3 if p.obs_relative else 0, 1 if p.obs_load else 0, 1 if p.obs_uplink else 0
     h = p.altitude_m / p.area_side_m
     box = spaces.Box.of
     mu = MUObservation(
@@ -445,6 +468,7 @@ def observation_space(params: EnvParams) -> tuple[spaces.Tuple, spaces.Tuple]:
             [-1.0, -1.0, h][:rel], [1.0, 1.0, math.sqrt(2.0 + h * h)][:rel], (K, M, rel)
         ),
         uav_load=box(0.0, 1.0, (K, M, load)),
+        uav_uplink=box(0.0, 1.0, (K, M, up)),
     )
     r2 = 2 if p.obs_relative else 0
     own = UAVOwn(

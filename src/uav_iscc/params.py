@@ -73,6 +73,10 @@ class EnvParams:
     obs_load: bool = _f(
         False, "-", "ours", static=True, doc="MU observations add each UAV's last-slot load"
     )
+    obs_uplink: bool = _f(
+        False, "-", "ours", static=True,
+        doc="MU observations add the expected upload time to each UAV / deadline",
+    )  # fmt: skip
     reward: str = _f(
         "paper", "-", "ours", static=True, doc="'paper' (eqs. (40)-(48)) or 'tuned' rewards"
     )

@@ -23,9 +23,8 @@ from jax import Array
 from uav_iscc import env
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
-from uav_iscc.physics import channel, comm, compute, energy, kinematics, radar
+from uav_iscc.physics import compute, energy, kinematics, uplink
 from uav_iscc.physics.compute import Task
-from uav_iscc.physics.linalg import abs2, inverse_quadratic_form, outer, scale
 
 
 def nearest_uav(state: env.EnvState) -> Array:
@@ -121,71 +120,16 @@ _DEADLINE_TOL = 1e-6  # the env's latency tolerance (info["latency_violation"])
 _BIG = 1e4  # score per deadline violation in phase 2 (J)
 
 
-class UplinkModel(NamedTuple):
-    """Deterministic expected-channel uplink model of one slot, in noise units.
-
-    MU i served by UAV s sends along its LOS transmit steering vector v = a_T/sqrt(W_T).
-    At UAV j its stream has the expected covariance
-    P rho/d^2 (c_los^2 |a_T,ij^H v|^2 a_R a_R^H + c_nlos^2 I), with c_los^2 = e/(e+1)
-    (the NLOS part H~ v is CN(0, I)); its useful signal at its own UAV is the LOS vector
-    sqrt(P rho/d^2) c_los sqrt(W_T) a_R.
-    """
-
-    cov: Array  # [K, M (serving s), M (receiver j), W_R, W_R]
-    signal: Array  # [K, M, W_R]
-    strength: Array  # [K, M] path gain, the SIC order (strongest decoded first)
-    base: Array  # [M, W_R, W_R] noise (identity) plus the radar signals at each UAV
-
-
-def uplink_model(state: env.EnvState, params: EnvParams) -> UplinkModel:
-    """The slot's `UplinkModel`, with the radar at the env's power rule (`radar.radar_power`)."""
-    WR, WT = params.uav_antennas, params.mu_antennas
-    eps = params.rician_k
-    c_los2, c_nlos2 = eps / (eps + 1.0), 1.0 / (eps + 1.0)
-    d2, u_uav, u_mu = channel.mu_uav_geometry(state.mu_pos, state.uav_pos, params)
-    snr = params.mu_power_w * channel.path_gain(d2, params) / params.noise_w  # [K, M]
-    a_r = channel.steering_vector(u_uav, WR)  # [K, M, WR]
-    a_t = channel.steering_vector(u_mu, WT)  # [K, M, WT]
-    cross = abs2(jnp.sum(jnp.conj(a_t)[:, None, :, :] * a_t[:, :, None, :], axis=-1)) / WT
-    los = outer(a_r, a_r)[:, None]  # [K, 1, M, WR, WR]
-    cov = scale(los, (c_los2 * cross * snr[:, None, :])[..., None, None])
-    cov = cov + (c_nlos2 * snr)[:, None, :, None, None] * jnp.eye(WR)
-    signal = scale(a_r, jnp.sqrt(snr * c_los2 * WT)[..., None])
-
-    echo = radar.echo_signature(state.uav_pos, state.target_pos, params)
-    beams = radar.beam_direction(state.uav_pos, state.target_pos, params)
-    clutter = radar.clutter_signatures(state.uav_pos, beams, params)
-    p_rad = radar.radar_power(echo, clutter, params)
-    radar_cov = radar.covariance(radar.received_radar_signals(p_rad, echo, clutter))
-    base = radar_cov / params.noise_w + jnp.eye(WR)
-    return UplinkModel(cov, signal, snr, base)
+def uplink_model(state: env.EnvState, params: EnvParams) -> uplink.UplinkModel:
+    """The slot's `uplink.UplinkModel` at the state's positions."""
+    return uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
 
 
 def estimated_rates(
-    k: Array,
-    model: UplinkModel,
-    assoc: Array,
-    transmits: Array,
-    params: EnvParams,
-    margin_db: float | None = None,
+    k: Array, model: uplink.UplinkModel, assoc: Array, transmits: Array, params: EnvParams
 ) -> Array:
-    """Expected-SINR rate proxy of MU k at every UAV given the others' choices: [M] bit/s.
-
-    SINR_{k,m} = s^H N^{-1} s (MMSE) with N the noise, the radar signals at UAV m, and the
-    expected covariances of every other transmitting MU, except the MUs of UAV m that are
-    decoded before k (stronger path gain). R = B log2(1 + SINR / margin), with the margin
-    `RATE_MARGIN_DB` unless `margin_db` is given.
-    """
-    margin_db = RATE_MARGIN_DB if margin_db is None else margin_db
-    K, M = params.num_mus, params.num_uavs
-    serving = jnp.clip(assoc - 1, 0, M - 1)
-    c = model.cov[jnp.arange(K), serving]  # [K, M (receiver), W, W]
-    stronger = model.strength > model.strength[k][None, :]  # [K, M]
-    decoded_first = (serving[:, None] == jnp.arange(M)[None, :]) & stronger
-    w = (transmits & (jnp.arange(K) != k))[:, None] & ~decoded_first  # [K, M]
-    N = model.base + jnp.sum(scale(c, w.astype(jnp.float32)[..., None, None]), axis=0)
-    sinr = inverse_quadratic_form(N, model.signal[k])
-    return comm.shannon_rate(sinr * 10.0 ** (-margin_db / 10.0), params)
+    """`uplink.estimated_rates` with the heuristics' margin `RATE_MARGIN_DB`: [M] bit/s."""
+    return uplink.estimated_rates(k, model, assoc, transmits, params, RATE_MARGIN_DB)
 
 
 def _option_grid(eta_grid: tuple[float, ...] = ETA_GRID) -> tuple[Array, Array]:
@@ -344,7 +288,7 @@ def _reallocate(
 
 def _phase1(
     state: env.EnvState,
-    model: UplinkModel,
+    model: uplink.UplinkModel,
     params: EnvParams,
     eta_grid: tuple[float, ...] = ETA_GRID,
 ) -> _Choice:
@@ -363,7 +307,7 @@ def _phase1(
     return final
 
 
-def _own_rates(model: UplinkModel, assoc: Array, params: EnvParams) -> Array:
+def _own_rates(model: uplink.UplinkModel, assoc: Array, params: EnvParams) -> Array:
     """Each MU's `estimated_rates` at its own UAV [K] when the MUs choose `assoc`."""
     K = params.num_mus
     rates = jax.vmap(lambda k: estimated_rates(k, model, assoc, assoc > 0, params))(jnp.arange(K))
@@ -400,7 +344,7 @@ _energy_min_nc_mu = _energy_min(NO_COMPRESSION)
 def _as_choice(
     state: env.EnvState,
     mu: env.MUAction,
-    model: UplinkModel,
+    model: uplink.UplinkModel,
     params: EnvParams,
     eta_grid: tuple[float, ...] = ETA_GRID,
 ) -> tuple[_Choice, Array]:
