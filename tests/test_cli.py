@@ -135,3 +135,28 @@ def test_params_reject_numpy_nan_and_accept_numpy_scalars():
     ):
         with pytest.raises(ValueError, match=next(iter(kw))):
             EnvParams(**kw)
+
+
+def test_every_option_says_what_it_takes():
+    """Every option of every command has a help line; one with a fixed set of values
+    names each of them, and one that takes a number says its range or that it is an
+    integer (issue: "every CLI option has a help line that says its unit or its allowed
+    values")."""
+    import argparse
+    import re
+
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    checked = 0
+    for name, command in sub.choices.items():
+        for action in command._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            where = f"{name} {'/'.join(action.option_strings) or action.dest}"
+            assert action.help, where
+            for value in action.choices or ():
+                assert str(value) in action.help, (where, value)
+            if action.type in (int, float):
+                assert re.search(r">=|integer|N\b|seconds|steps|episodes", action.help), where
+            checked += 1
+    assert checked > 30  # every command's options were seen

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from uav_iscc import env, presets, scenarios
-from uav_iscc.algos import heuristics, mappo
+from uav_iscc.algos import actions, heuristics, mappo
 
 PARAMS = scenarios.get("tiny", **presets.env_overrides("tuned"))  # M = 2, K = 4
 K, M = PARAMS.num_mus, PARAMS.num_uavs
@@ -60,10 +60,10 @@ def test_motion_units_invert_the_uav_action(motion):
     obs = env.reset(jax.random.PRNGKey(1), PARAMS)[0].uav
     obs = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (50, *x.shape)), obs)
     obs = obs._replace(own=obs.own._replace(velocity=vel / v_max))
-    x = mappo.motion_units(cfg, accel, vel, PARAMS)
+    x = actions.motion_units(cfg, accel, vel, PARAMS)
     assert float(x.min()) >= 0.0 and float(x.max()) <= 1.0
     raw = jnp.concatenate([x, jnp.zeros((50, M, K))], axis=-1)
-    np.testing.assert_allclose(mappo.uav_action(cfg, raw, obs, PARAMS).accel, accel, atol=2e-5)
+    np.testing.assert_allclose(actions.uav_action(cfg, raw, obs, PARAMS).accel, accel, atol=2e-5)
 
 
 def test_teacher_labels_are_the_heuristics_actions():

@@ -17,7 +17,7 @@ import pytest
 
 from uav_iscc import algos, cli, env, scenarios, training
 from uav_iscc.agents.networks import QCritic
-from uav_iscc.algos import maddpg, mappo
+from uav_iscc.algos import actions, maddpg, mappo
 
 PARAMS = scenarios.get("tiny")  # M = 2 UAVs, K = 4 MUs, 20-slot episodes
 K, M = PARAMS.num_mus, PARAMS.num_uavs
@@ -62,7 +62,7 @@ def test_config_validation_names_field_value_and_range():
     assert "compress" not in maddpg.MADDPGConfig().as_spec()  # inert: stored hashes stay
     assert maddpg.MADDPGConfig(compress=False).as_spec()["compress"] is False
     x = jnp.array([[0.3, 0.7]])
-    np.testing.assert_allclose(mappo.acting_x(maddpg.MADDPGConfig(compress=False), x), [[0.3, 0]])
+    np.testing.assert_allclose(actions.acting_x(maddpg.MADDPGConfig(compress=False), x), [[0.3, 0]])
     assert maddpg.MADDPGConfig().num_updates == 30  # 60,000 / (10 x 200)
     assert CFG.gradient_steps == 20
     assert algos.ALGOS == ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
@@ -144,16 +144,16 @@ def test_critic_replace_is_each_agents_own_action_swapped():
     o = jax.random.normal(ks[2], (2, n, D))
     new = jax.random.uniform(ks[3], (2, n, A))
     critic = QCritic((16, 8))
-    p = critic.init(ks[4], s, a, o)
-    q = critic.apply(p, s, a, o)
+    w = critic.init(ks[4], s, a, o)
+    q = critic.apply(w, s, a, o)
     assert q.shape == (2, n)
-    fast = critic.apply(p, s, a, o, new)
+    fast = critic.apply(w, s, a, o, new)
     for i in range(n):
         swapped = a.at[:, i].set(new[:, i])
-        np.testing.assert_allclose(fast[:, i], critic.apply(p, s, swapped, o)[:, i], rtol=1e-5)
-    np.testing.assert_allclose(critic.apply(p, s, a, o, a), q, rtol=1e-6)  # no-op replace
+        np.testing.assert_allclose(fast[:, i], critic.apply(w, s, swapped, o)[:, i], rtol=1e-5)
+    np.testing.assert_allclose(critic.apply(w, s, a, o, a), q, rtol=1e-6)  # no-op replace
     # Centralised: Q_0 responds to agent 1's action.
-    dq = jax.grad(lambda x: critic.apply(p, s, x, o)[:, 0].sum())(a)
+    dq = jax.grad(lambda x: critic.apply(w, s, x, o)[:, 0].sum())(a)
     assert float(jnp.abs(dq[:, 1]).sum()) > 0
 
 

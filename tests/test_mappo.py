@@ -14,7 +14,7 @@ import pytest
 
 from uav_iscc import env, evaluation, scenarios
 from uav_iscc.agents.distributions import EPS, Beta
-from uav_iscc.algos import common, heuristics, mappo
+from uav_iscc.algos import actions, common, heuristics, mappo
 
 PARAMS = scenarios.get("tiny")  # M = 2 UAVs, K = 4 MUs, 20-slot episodes
 K, M = PARAMS.num_mus, PARAMS.num_uavs
@@ -219,7 +219,7 @@ def test_mu_policy_sample_then_evaluate(algo):
     def run(out, key):
         s = mappo.mu_policy(cfg, out, key)
         # Evaluating the stored raw action, as the PPO loss does.
-        return s, mappo.mu_policy(cfg, out, None, s.raw), mappo.mu_action(cfg, s.raw)
+        return s, mappo.mu_policy(cfg, out, None, s.raw), actions.mu_action(cfg, s.raw)
 
     s, e, act = run(_mu_out(cfg.dist), jax.random.PRNGKey(1))
     assoc, x = s.raw
@@ -277,7 +277,7 @@ def test_uav_policy_masks_unserved_shares():
         same = mappo.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 1].set(0.9))
         diff = mappo.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 0].set(0.9))
         full = Beta.from_raw(out["raw_alpha"], out["raw_beta"]).entropy()
-        return s, same, diff, full, mappo.uav_action(cfg, s.raw, OBS0.uav, PARAMS)
+        return s, same, diff, full, actions.uav_action(cfg, s.raw, OBS0.uav, PARAMS)
 
     s, same, diff, full, act = run(out, served, k[2])
     np.testing.assert_allclose(same.logp, s.logp, rtol=1e-6)
@@ -300,7 +300,7 @@ def test_velocity_command_by_hand():
         own=OBS0.uav.own._replace(velocity=jnp.array([[0.25, 0.0], [0.0, 0.0]]))
     )
     raw = jnp.concatenate([jnp.array([[0.65, 0.5], [1.0, 0.5]]), jnp.zeros((M, K))], -1)
-    act = mappo.uav_action(cfg, raw, obs, PARAMS)
+    act = actions.uav_action(cfg, raw, obs, PARAMS)
     np.testing.assert_allclose(act.accel, [[1.0, 0.0], [5.0, 0.0]], rtol=1e-5, atol=1e-5)
 
 
@@ -308,8 +308,8 @@ def test_pure_mappo_initial_log_std_from_config():
     cfg = mappo.MAPPOConfig(algo="pure-mappo", gaussian_log_std=-1.0)
     nets = mappo.make_nets(cfg, PARAMS)
     obs = jnp.zeros((K, env.obs_sizes(PARAMS)[0]))
-    p = nets.actor_mu.init(jax.random.PRNGKey(1), obs)
-    np.testing.assert_allclose(p["params"]["log_std"], cfg.gaussian_log_std)
+    w = nets.actor_mu.init(jax.random.PRNGKey(1), obs)
+    np.testing.assert_allclose(w["params"]["log_std"], cfg.gaussian_log_std)
 
 
 # ----------------------------------------------------------------------------- trainer
@@ -413,7 +413,7 @@ def test_ppo_loss_decreases_on_fixed_batch(trainer, trained):
         uav_lag = v_uav_obs(states, states.last_mu_action, PARAMS)
         out_mu = nets.actor_mu.apply(w["actor_mu"], *mappo.mu_inputs(cfg, mu_obs))
         mu = mappo.mu_policy(cfg, out_mu, k[1])
-        uav_obs = v_uav_obs(states, mappo.mu_action(cfg, mu.raw), PARAMS)
+        uav_obs = v_uav_obs(states, actions.mu_action(cfg, mu.raw), PARAMS)
         out_uav = nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, uav_obs))
         uav = mappo.uav_policy(cfg, out_uav, uav_obs.mus.served, k[2])
         v_mu, v_uav = mappo.critic_values(nets, cfg, w, mu_obs, uav_lag, uav_obs)
@@ -671,8 +671,8 @@ def test_no_compression_drops_eta_from_the_action_the_log_prob_and_the_entropy()
     np.testing.assert_allclose(a.logp, want, rtol=1e-5)
     h = -(p * log_c).sum(-1) + (1 - p[:, 0]) * np.asarray(rho.entropy())
     np.testing.assert_allclose(a.entropy, h, rtol=1e-5)
-    act = mappo.mu_action(off, (assoc, x1))
+    act = actions.mu_action(off, (assoc, x1))
     assert np.all(np.asarray(act.eta) == 0) and np.allclose(act.rho, x1[:, 0])
-    np.testing.assert_allclose(mappo.mu_action(on, (assoc, x1)).eta, x1[:, 1])
+    np.testing.assert_allclose(actions.mu_action(on, (assoc, x1)).eta, x1[:, 1])
     with pytest.raises(ValueError, match=r"compress = 'no'; allowed: True or False"):
         mappo.MAPPOConfig(compress="no")

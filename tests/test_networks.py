@@ -29,9 +29,9 @@ def critic(request):
 
     @jax.jit
     def init(key):
-        p = net.init(key, mu, uav)
+        weights = net.init(key, mu, uav)
         # Random (not zero) biases too, so nothing is accidentally symmetric.
-        leaves, tree = jax.tree_util.tree_flatten(p)
+        leaves, tree = jax.tree_util.tree_flatten(weights)
         keys = jax.random.split(key, len(leaves))
         noisy = [x + 0.1 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys, strict=True)]
         return jax.tree_util.tree_unflatten(tree, noisy)
@@ -137,14 +137,14 @@ def test_attention_single_other_agent_ignores_own_keys():
         net = AttentionCritic(HIDDEN, FEATURES, HEADS, own)
         mu = jax.random.normal(jax.random.PRNGKey(0), (1, D_MU))
         uav = jax.random.normal(jax.random.PRNGKey(1), (1, D_UAV))
-        p = net.init(jax.random.PRNGKey(2), mu, uav)
+        w = net.init(jax.random.PRNGKey(2), mu, uav)
         # A batch of two: the original and one with the own agent's observation shifted.
         mus = jnp.stack([mu, mu + 3.0 * (own == "mu")])
         uavs = jnp.stack([uav, uav + 3.0 * (own == "uav")])
-        e = _attention_parts(net, p, mus, uavs)[3]  # [2, 1, F]
+        e = _attention_parts(net, w, mus, uavs)[3]  # [2, 1, F]
         np.testing.assert_allclose(e[0], e[1], atol=ATOL)
         # ... while V does change (through z_own), so the check is not vacuous.
-        v = net.apply(p, mus, uavs)
+        v = net.apply(w, mus, uavs)
         assert abs(float(v[0, 0] - v[1, 0])) > 1e-5
 
 
@@ -155,22 +155,22 @@ def test_mlp_critic_shape_and_inputs():
     net = MLPCritic(HIDDEN)
     g = jax.random.normal(jax.random.PRNGKey(0), (3, 20))
     own = jax.random.normal(jax.random.PRNGKey(1), (3, K, D_MU))
-    p = net.init(jax.random.PRNGKey(2), g[0], own[0])
+    w = net.init(jax.random.PRNGKey(2), g[0], own[0])
     apply = jax.jit(net.apply)
-    v = apply(p, g, own)
+    v = apply(w, g, own)
     assert v.shape == (3, K)
-    np.testing.assert_allclose(v[2], apply(p, g[2], own[2]), atol=ATOL)
+    np.testing.assert_allclose(v[2], apply(w, g[2], own[2]), atol=ATOL)
     # Depends on the global state (every agent) and on the own observation (that agent).
-    dv_g = np.abs(np.asarray(apply(p, g.at[0, 5].add(2.0), own) - v))[0]
+    dv_g = np.abs(np.asarray(apply(w, g.at[0, 5].add(2.0), own) - v))[0]
     assert np.all(dv_g > 1e-6)
-    dv_o = np.abs(np.asarray(apply(p, g, own.at[0, 2].add(2.0)) - v))[0]
+    dv_o = np.abs(np.asarray(apply(w, g, own.at[0, 2].add(2.0)) - v))[0]
     assert dv_o[2] > 1e-6 and np.all(np.delete(dv_o, 2) == 0)
     # Agents with identical observations get identical values; rows permute with the obs.
     same = own.at[:, 1].set(own[:, 3])
-    vs = apply(p, g, same)
+    vs = apply(w, g, same)
     np.testing.assert_array_equal(vs[:, 1], vs[:, 3])
     perm = jnp.array([3, 1, 0, 2])
-    np.testing.assert_allclose(apply(p, g, own[:, perm]), v[:, perm], atol=ATOL)
+    np.testing.assert_allclose(apply(w, g, own[:, perm]), v[:, perm], atol=ATOL)
 
 
 # ----------------------------------------------------------------------------- actor
@@ -180,8 +180,8 @@ def test_mlp_critic_shape_and_inputs():
 def test_actor_heads(dist):
     net = Actor(HIDDEN, 3, 2, dist)
     obs = jax.random.normal(jax.random.PRNGKey(0), (5, K, D_MU))
-    p = net.init(jax.random.PRNGKey(1), obs[0])
-    out = net.apply(p, obs)
+    w = net.init(jax.random.PRNGKey(1), obs[0])
+    out = net.apply(w, obs)
     assert out["logits"].shape == (5, K, 3)
     if dist == "beta":
         assert set(out) == {"logits", "raw_alpha", "raw_beta"}
@@ -190,7 +190,7 @@ def test_actor_heads(dist):
         assert set(out) == {"logits", "mean", "log_std"}
         assert out["mean"].shape == out["log_std"].shape == (5, K, 2)
         # State-independent log-std: one parameter vector shared by all inputs.
-        assert p["params"]["log_std"].shape == (2,)
+        assert w["params"]["log_std"].shape == (2,)
         np.testing.assert_array_equal(out["log_std"][0, 0], out["log_std"][4, 3])
     # Small output init (out_scale 0.01): near-uniform association, near-symmetric Beta.
     assert float(jnp.max(jnp.abs(out["logits"]))) < 0.5

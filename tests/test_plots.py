@@ -28,14 +28,14 @@ def _rows(d: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def test_curve_stats_by_hand_and_cut_to_the_shortest_run(tmp_path):
+def test_runs_mean_std_by_hand_and_cut_to_the_shortest_run(tmp_path):
     a = _run(tmp_path / "a", [-1.0, -0.5, -0.2], [4.0, 3.0, 2.0])
     b = _run(tmp_path / "b", [-3.0, -1.5], [6.0, 5.0])
-    x, mean, std = plots.curve_stats([_rows(a), _rows(b)], "charts/reward_mu")
+    x, mean, std = plots.runs_mean_std([_rows(a), _rows(b)], "charts/reward_mu")
     np.testing.assert_array_equal(x, [100.0, 200.0])
     np.testing.assert_allclose(mean, [-2.0, -1.0])
     np.testing.assert_allclose(std, [1.0, 0.5])  # population std of two values: |a - b| / 2
-    _, m1, s1 = plots.curve_stats([_rows(a)], "env/objective")
+    _, m1, s1 = plots.runs_mean_std([_rows(a)], "env/objective")
     np.testing.assert_allclose(m1, [4.0, 3.0, 2.0])
     np.testing.assert_array_equal(s1, 0.0)
 

@@ -240,10 +240,12 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from uav_iscc.algos import ALGOS
+    from uav_iscc.algos import ALGOS, heuristics
     from uav_iscc.experiments import runner, specs
 
     algos_help = f"trainer: {', '.join(ALGOS)}"
+    preset_help = f"training preset: {', '.join(presets.NAMES)} (docs/learning.md)"
+    scenario_help = f"network: {', '.join(scenarios.names())} (docs/model.md)"
     p = argparse.ArgumentParser(prog="uav-iscc", description=__doc__.split("\n")[0])
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -252,12 +254,12 @@ def build_parser() -> argparse.ArgumentParser:
         "demo", help="the main job: short training run, curves, evaluation (--env.X, --train.X)"
     )
     d.add_argument("--algo", default="atb-mappo", choices=ALGOS, help=algos_help)
-    d.add_argument("--preset", default="tuned", choices=presets.NAMES, help="training preset")
-    d.add_argument("--scenario", default="default", choices=scenarios.names(), help="network")
+    d.add_argument("--preset", default="tuned", choices=presets.NAMES, help=preset_help)
+    d.add_argument("--scenario", default="default", choices=scenarios.names(), help=scenario_help)
     d.add_argument("--steps", type=int, default=16_000, help="env steps of training (>= 1)")
     d.add_argument("--episodes", type=int, default=4, help="evaluation episodes (>= 1)")
     d.add_argument("--seed", type=int, default=0, help="training seed (integer)")
-    d.add_argument("--out", default="runs/demo", help="run directory")
+    d.add_argument("--out", default="runs/demo", help="run directory to create (a folder)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
 
     t = sub.add_parser(
@@ -266,30 +268,45 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--algo", default="atb-mappo", choices=ALGOS, help=algos_help)
     t.add_argument(
         "--preset", default="paper", choices=presets.NAMES,
-        help="paper: Tables II-III as written; tuned: docs/learning.md (overrides apply on top)",
+        help="training preset: paper (Tables II-III as written) or tuned (docs/learning.md); "
+        "--env.X / --train.X apply on top",
     )  # fmt: skip
-    t.add_argument("--scenario", default="default", choices=scenarios.names(), help="network")
+    t.add_argument("--scenario", default="default", choices=scenarios.names(), help=scenario_help)
     t.add_argument("--seed", type=int, default=0, help="training seed (integer)")
-    t.add_argument("--out", default="", help="run directory (default runs/<algo>-...)")
-    t.add_argument("--resume", default="", metavar="RUN_DIR", help="continue this run exactly")
+    t.add_argument(
+        "--out", default="", help="run directory to create, a folder (default runs/<algo>-...)"
+    )
+    t.add_argument(
+        "--resume", default="", metavar="RUN_DIR", help="continue the run in this folder exactly"
+    )
     t.add_argument(
         "--checkpoint-every", type=int, default=10, help="updates between checkpoints (>= 1)"
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
 
     e = sub.add_parser("evaluate", help="evaluate trained runs and/or heuristic policies")
-    e.add_argument("run_dir", nargs="*", default=[], help="run directories (checkpoints)")
+    e.add_argument(
+        "run_dir",
+        nargs="*",
+        default=[],
+        help="run folders, each with config.json and checkpoint.msgpack",
+    )
     e.add_argument(
         "--policy", nargs="*", default=None,
-        help="scheme names (see docs/baselines.md), 'oracle', or 'all' for every one",
+        help=f"schemes among {', '.join(heuristics.POLICIES)}, oracle, or all for every one "
+        "(docs/baselines.md)",
     )  # fmt: skip
     e.add_argument(
         "--scenario", default="default", choices=scenarios.names(),
-        help="network of the schemes when no run directory is given",
+        help=f"network of the schemes when no run folder is given: {', '.join(scenarios.names())}",
     )  # fmt: skip
     e.add_argument("--episodes", type=int, default=5, help="evaluation episodes (>= 1)")
-    e.add_argument("--seed", type=int, default=1000, help="seed of the evaluation episodes")
-    e.add_argument("--out", default="runs/evaluation", help="output dir (unless one run dir)")
+    e.add_argument(
+        "--seed", type=int, default=1000, help="seed of the evaluation episodes (integer)"
+    )
+    e.add_argument(
+        "--out", default="runs/evaluation", help="output folder (with one run folder: that folder)"
+    )
     e.add_argument(
         "--stochastic", action="store_true",
         help="also evaluate each checkpoint's sampled policy (row <algo>:<run>:sampled)",
@@ -300,21 +317,33 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
 
     c = sub.add_parser("curves", help="learning curves of runs: mean +- std over them")
-    c.add_argument("run_dir", nargs="+", help="run directories (their metrics.csv)")
+    c.add_argument("run_dir", nargs="+", help="run folders (their metrics.csv)")
     c.add_argument("--out", default="runs/curves.png", help="PNG file to write")
     c.add_argument("--smooth", type=int, default=1, help="moving average over N updates (>= 1)")
-    c.add_argument("--title", default="", help="figure title")
+    c.add_argument("--title", default="", help="figure title (text; default none)")
 
     r = sub.add_parser("reproduce", help="run the declared experiments of Sec. IV and report")
     r.add_argument("--figure", default="all", help=f"all, or ids among: {', '.join(specs.FIGURES)}")
     r.add_argument("--seeds", type=int, default=None, help="seeds per point (>= 1; budget default)")
-    r.add_argument("--budget", default="quick", choices=list(specs.BUDGETS), help="training length")
-    r.add_argument("--preset", default="paper", choices=presets.NAMES, help="training preset")
-    r.add_argument("--backend", default="local", choices=runner.BACKENDS, help="where trials run")
-    r.add_argument("--address", default="", help="Ray cluster address (default: local Ray)")
+    r.add_argument(
+        "--budget",
+        default="quick",
+        choices=list(specs.BUDGETS),
+        help=f"training length: {', '.join(specs.BUDGETS)}",
+    )
+    r.add_argument("--preset", default="paper", choices=presets.NAMES, help=preset_help)
+    r.add_argument(
+        "--backend",
+        default="local",
+        choices=runner.BACKENDS,
+        help=f"where trials run: {', '.join(runner.BACKENDS)}",
+    )
+    r.add_argument(
+        "--address", default="", help="Ray cluster address, host:port (default: a local Ray)"
+    )
     r.add_argument("--workers", type=int, default=2, help="local processes / Ray CPUs (>= 1)")
     r.add_argument("--retries", type=int, default=1, help="retries of a failed trial (>= 0)")
-    r.add_argument("--out", default="runs/reproduce", help="output directory")
+    r.add_argument("--out", default="runs/reproduce", help="output folder (trials, report.md)")
     return p
 
 

@@ -133,13 +133,10 @@ def decision_cost(cfg: Any, params: EnvParams, weights: dict, reps: int = 30) ->
     Median of `reps` jitted calls after compilation (Table I's per-decision cost).
     """
     from uav_iscc import algos
-    from uav_iscc.algos import mappo
 
     nets = algos.make_trainer(cfg, params).nets
     obs, _ = env.reset(jax.random.PRNGKey(0), params)
-    structured = getattr(cfg, "arch", "paper") == "structured"
-    mu_in = mappo.mu_inputs(cfg, obs.mu) if structured else (env.flat(obs.mu),)
-    uav_in = mappo.uav_inputs(cfg, obs.uav) if structured else (env.flat(obs.uav),)
+    mu_in, uav_in = algos.actor_inputs(cfg, obs)
 
     def decide(w: dict, mu_in: tuple, uav_in: tuple) -> tuple:
         return nets.actor_mu.apply(w["actor_mu"], *mu_in), nets.actor_uav.apply(

@@ -65,11 +65,13 @@ def read_metrics(csv_path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def curve_stats(
+def runs_mean_std(
     tables: Sequence[Sequence[dict[str, str]]], key: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(env steps, mean, std) of column `key` over runs, row by row (update by update),
-    cut to the shortest run; std is the population std over runs (0 for one run)."""
+    cut to the shortest run; std is the population std over runs (0 for one run), as in
+    docs/learning.md's tables (the reproduction report's `table.curve_stats` uses the
+    sample std of pandas instead)."""
     n = min(len(t) for t in tables)
     x = np.array([float(r["env_steps"]) for r in tables[0][:n]])
     y = np.array([[float(r[key]) for r in t[:n]] for t in tables])
@@ -88,7 +90,7 @@ def learning_curves(
     panels = [(k, lab) for k, lab in CURVE_PANELS if all(k in t[0] for t in tables)]
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.4), squeeze=False)
     for ax, (key, label) in zip(axes[0], panels, strict=True):
-        x, mean, std = curve_stats(tables, key)
+        x, mean, std = runs_mean_std(tables, key)
         if smooth > 1 and len(x) >= smooth:
             w = np.ones(smooth) / smooth
             x, mean, std = (np.convolve(v, w, "valid") for v in (x, mean, std))

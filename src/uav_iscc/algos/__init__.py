@@ -2,13 +2,14 @@
 
 The trainer registry (`registry.py`) is re-exported here: `ALGOS`, `config_class(algo)`,
 `make_config(algo, **overrides)`, `make_trainer(cfg, params)`, `make_train(cfg, params)`,
-`deterministic_policy(cfg, params, weights)` and `sampling_policy(cfg, params, weights)`
-dispatch on the algorithm name or the config's type.
+`deterministic_policy(cfg, params, weights)`, `sampling_policy(cfg, params, weights)` and
+`actor_inputs(cfg, obs)` dispatch on the algorithm name or the config's type.
 """
 
 from uav_iscc.algos.registry import (
     ALGOS,
     Config,
+    actor_inputs,
     config_class,
     deterministic_policy,
     make_config,
@@ -20,6 +21,7 @@ from uav_iscc.algos.registry import (
 __all__ = [
     "ALGOS",
     "Config",
+    "actor_inputs",
     "config_class",
     "deterministic_policy",
     "make_config",

@@ -85,6 +85,12 @@ LOGGED_INFO = (
 )
 
 
+def joint_state(*per_agent: Array) -> Array:
+    """A centralised critic's state [..., sum N_i D_i] from per-agent arrays [..., N_i, D_i]:
+    each flattened over its agents, then concatenated (Sec. III-A's S = [O_1, ..., O_U])."""
+    return jnp.concatenate([x.reshape(*x.shape[:-2], -1) for x in per_agent], axis=-1)
+
+
 def slot_log(info: dict[str, Array]) -> dict[str, Array]:
     """The logged means of one vectorised slot's info: per-agent means, except the energies
     e_mu and e_uav, which are summed over the agents (J per slot)."""

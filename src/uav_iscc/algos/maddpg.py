@@ -5,7 +5,7 @@ Multi-agent DDPG with decentralised deterministic actors and centralised Q-criti
 * one deterministic actor mu_theta shared by the agents of each type (as in MAPPO):
   the MU actor maps o_k to association logits over M+1 choices and (rho, eta) through a
   sigmoid; the UAV actor maps o_{K+m} to a 2-D acceleration and K CPU shares (sigmoid,
-  [0, 1] action units, mapped to the bounds by `mappo.uav_action`);
+  [0, 1] action units, mapped to the bounds by `actions.uav_action`);
 * one centralised critic Q_phi per type that sees every observation and every action and
   returns one Q per agent of its type: Q_k(x, a_1..a_K) for the MUs (x = all MU
   observations + the lagged UAV observations; the MUs act first, so the UAVs' response
@@ -38,6 +38,7 @@ from jax import Array
 
 from uav_iscc import env
 from uav_iscc.agents.networks import DeterministicActor, QCritic
+from uav_iscc.algos.actions import acting_x, mu_action, uav_action
 from uav_iscc.algos.common import (
     EpisodeStats,
     Nets,
@@ -48,10 +49,10 @@ from uav_iscc.algos.common import (
     check_int,
     check_real,
     init_envs,
+    joint_state,
     optimizer,
     slot_log,
 )
-from uav_iscc.algos.mappo import acting_x, mu_action, uav_action
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 
@@ -135,7 +136,7 @@ class MADDPGConfig:
 
     @property
     def dist(self) -> str:
-        """Continuous actions are clipped to [0, 1] like Pure-MAPPO's (`mappo._unit`)."""
+        """Continuous actions are clipped to [0, 1] like Pure-MAPPO's (`actions.unit`)."""
         return "gaussian"
 
     def as_spec(self) -> dict[str, Any]:
@@ -280,8 +281,9 @@ def soft_update(online: Any, target: Any, tau: Array | float) -> Any:
 # ----------------------------------------------------------------------------- losses
 
 
-def _flat(x: Array) -> Array:
-    return x.reshape(*x.shape[:-2], -1)
+def actor_inputs(cfg: MADDPGConfig, obs: env.Observations) -> tuple[tuple, tuple]:
+    """(MU actor's inputs, UAV actor's inputs) at observations obs: the flat vectors."""
+    return (env.flat(obs.mu),), (env.flat(obs.uav),)
 
 
 def critic_inputs(
@@ -293,9 +295,7 @@ def critic_inputs(
     """(MU critic state, UAV critic state) of a batch: every MU observation with the lagged
     UAV observations, and every observation after phase 2 with the MU actions."""
     mu = env.flat(mu_obs)
-    s_mu = jnp.concatenate([_flat(mu), _flat(env.flat(uav_lag))], axis=-1)
-    s_uav = jnp.concatenate([_flat(mu), _flat(env.flat(uav_obs)), _flat(a_mu)], axis=-1)
-    return s_mu, s_uav
+    return joint_state(mu, env.flat(uav_lag)), joint_state(mu, env.flat(uav_obs), a_mu)
 
 
 def losses(
@@ -505,7 +505,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         """`train_every` slots of all envs, then one gradient step once warmed up."""
         w, target, opt, h, buffer, env_state, stats, steps = carry
         k_roll, k_grad = jax.random.split(key)
-        (_, _, env_state, buffer, stats, steps), m = jax.lax.scan(
+        (_, _, env_state, buffer, stats, steps), info = jax.lax.scan(
             rollout_step,
             (w, h, env_state, buffer, stats, steps),
             jax.random.split(k_roll, cfg.train_every),
@@ -521,25 +521,25 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
             lambda c: (c, zeros),
             (w, target, opt, h),
         )
-        return (w, target, opt, h, buffer, env_state, stats, steps), (m, aux, ready)
+        return (w, target, opt, h, buffer, env_state, stats, steps), (info, aux, ready)
 
     def update(runner: RunnerState) -> tuple[RunnerState, dict]:
         key, k_upd = jax.random.split(runner.key)
         steps = runner.update * (N * cfg.rollout_steps)
         carry = (runner.weights, runner.target, runner.opt_state, runner.hyper, runner.buffer)
-        (w, target, opt, h, buffer, env_state, stats, _), (m, aux, ready) = jax.lax.scan(
+        (w, target, opt, h, buffer, env_state, stats, _), (info, aux, ready) = jax.lax.scan(
             chunk,
             (*carry, runner.env_state, runner.stats, steps),
             jax.random.split(k_upd, cfg.gradient_steps),
         )
         n_ready = jnp.maximum(jnp.sum(ready), 1)
         stats, episode_log = stats.flush()
-        metrics = {f"env/{k}": jnp.mean(v) for k, v in m.items() if k not in _CHART_KEYS}
+        metrics = {f"env/{k}": jnp.mean(v) for k, v in info.items() if k not in _CHART_KEYS}
         metrics.update({k: jnp.sum(v) / n_ready for k, v in aux.items()})
         metrics.update(episode_log)
-        metrics["charts/reward_mu"] = jnp.mean(m["reward_mu"])
-        metrics["charts/reward_uav"] = jnp.mean(m["reward_uav"])
-        metrics["charts/noise_std"] = jnp.mean(m["noise_std"])
+        metrics["charts/reward_mu"] = jnp.mean(info["reward_mu"])
+        metrics["charts/reward_uav"] = jnp.mean(info["reward_uav"])
+        metrics["charts/noise_std"] = jnp.mean(info["noise_std"])
         metrics["charts/gradient_steps"] = jnp.sum(ready).astype(jnp.float32)
         metrics["charts/buffer_size"] = buffer.size.astype(jnp.float32)
         new = RunnerState(w, target, opt, buffer, env_state, stats, h, key, runner.update + 1)

@@ -38,7 +38,7 @@ import optax
 from jax import Array
 
 from uav_iscc import env
-from uav_iscc.agents.distributions import Beta, Categorical, Gaussian, from_box, to_box
+from uav_iscc.agents.distributions import Beta, Categorical, Gaussian
 from uav_iscc.agents.networks import (
     Actor,
     AttentionCritic,
@@ -46,6 +46,7 @@ from uav_iscc.agents.networks import (
     PairwiseMUActor,
     SlotUAVActor,
 )
+from uav_iscc.algos.actions import motion_units, mu_action, uav_action, unit
 from uav_iscc.algos.common import (
     EpisodeStats,
     Nets,
@@ -56,12 +57,12 @@ from uav_iscc.algos.common import (
     check_int,
     check_real,
     init_envs,
+    joint_state,
     optimizer,
     slot_log,
 )
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
-from uav_iscc.physics import kinematics
 
 ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
 ARCHS = ("paper", "structured")
@@ -306,6 +307,11 @@ def uav_inputs(cfg: MAPPOConfig, obs: env.UAVObservation) -> tuple[Array, ...]:
     return env.uav_parts(obs) if cfg.arch == "structured" else (env.flat(obs),)
 
 
+def actor_inputs(cfg: MAPPOConfig, obs: env.Observations) -> tuple[tuple, tuple]:
+    """(MU actor's inputs, UAV actor's inputs) at observations obs."""
+    return mu_inputs(cfg, obs.mu), uav_inputs(cfg, obs.uav)
+
+
 def critic_values(
     nets: Nets,
     cfg: MAPPOConfig,
@@ -325,12 +331,9 @@ def critic_values(
             nets.critic_mu.apply(w["critic_mu"], mu, lag),
             nets.critic_uav.apply(w["critic_uav"], mu, uav),
         )
-    flat = lambda x: x.reshape(*x.shape[:-2], -1)  # noqa: E731
-    s_mu = jnp.concatenate([flat(mu), flat(lag)], axis=-1)
-    s_uav = jnp.concatenate([flat(mu), flat(uav)], axis=-1)
     return (
-        nets.critic_mu.apply(w["critic_mu"], s_mu, mu),
-        nets.critic_uav.apply(w["critic_uav"], s_uav, uav),
+        nets.critic_mu.apply(w["critic_mu"], joint_state(mu, lag), mu),
+        nets.critic_uav.apply(w["critic_uav"], joint_state(mu, uav), uav),
     )
 
 
@@ -345,11 +348,6 @@ def _continuous(out: dict, cfg: MAPPOConfig) -> Beta | Gaussian:
 def _point(dist: Beta | Gaussian, cfg: MAPPOConfig) -> Array:
     """The deterministic policy's continuous action: `cfg.deterministic` of `dist`."""
     return dist.mode() if cfg.deterministic == "mode" else dist.mean()
-
-
-def _unit(x: Array, cfg: MAPPOConfig) -> Array:
-    """A continuous sample in [0, 1] action units (Gaussian samples are clipped)."""
-    return x if cfg.dist == "beta" else jnp.clip(x, 0.0, 1.0)
 
 
 class Sampled(NamedTuple):
@@ -411,7 +409,7 @@ def mu_outputs(
         return nets.actor_mu.apply(w_mu, *mu_inputs(cfg, obs))
     assoc, x = raw
     work = env.edge_work(obs.task, params)
-    load = env.committed_load(assoc, _unit(x, cfg)[..., 0], work, params)
+    load = env.committed_load(assoc, unit(x, cfg)[..., 0], work, params)
     return nets.actor_mu.apply(w_mu, *env.mu_parts(obs), load)
 
 
@@ -440,7 +438,7 @@ def sequential_choice(
             k1, k2 = jax.random.split(key_k)
             assoc = Categorical(out["logits"]).sample(k1)
             x = _continuous(_at_choice(out, assoc), cfg).sample(k2)
-        one, work_m = env.commitment(assoc, _unit(x, cfg)[..., 0], work_k, params)
+        one, work_m = env.commitment(assoc, unit(x, cfg)[..., 0], work_k, params)
         return (count + one, committed + work_m), (assoc, x)
 
     zeros = jnp.zeros((*work.shape[:-1], M))
@@ -473,47 +471,6 @@ def uav_policy(
     return Sampled(
         raw, jnp.sum(mask * cont.log_prob(raw), axis=-1), jnp.sum(mask * cont.entropy(), axis=-1)
     )
-
-
-def mu_action(cfg: MAPPOConfig, raw: Any) -> env.MUAction:
-    assoc, x = raw
-    x = acting_x(cfg, _unit(x, cfg))
-    return env.MUAction(assoc.astype(jnp.int32), x[..., 0], x[..., 1])
-
-
-def acting_x(cfg: Any, x: Array) -> Array:
-    """The MU actor's (rho, eta) [..., 2] as they act: eta = 0 when `cfg.compress` is
-    False (MAPPO and MADDPG configs both have the field)."""
-    return x if cfg.compress else x.at[..., 1].set(0.0)
-
-
-def uav_action(
-    cfg: MAPPOConfig, raw: Array, obs: env.UAVObservation, params: EnvParams
-) -> env.UAVAction:
-    """The env action of a UAV sample in [0, 1] units: the acceleration (or, with
-    `uav_motion = "velocity"`, a velocity command v* in [-v_max, v_max]^2 turned into
-    a = (v* - v)/dt, which `kinematics.fly` then scales to a_max) and the CPU requests."""
-    x = _unit(raw, cfg)
-    if cfg.uav_motion == "velocity":
-        v_cmd = to_box(x[..., :2], -params.v_max_mps, params.v_max_mps)
-        v = obs.own.velocity * params.v_max_mps
-        accel = kinematics.clip_norm((v_cmd - v) / params.slot_s, params.a_max_mps2)
-    else:
-        accel = to_box(x[..., :2], -params.a_max_mps2, params.a_max_mps2)
-    return env.UAVAction(accel, x[..., 2:])
-
-
-def motion_units(cfg: MAPPOConfig, accel: Array, vel: Array, params: EnvParams) -> Array:
-    """The UAV actor's motion sample [.., 2] in [0, 1] units that `uav_action` turns into
-    the acceleration `accel` (velocity `vel` before the slot): with `uav_motion =
-    "velocity"` the command v* = v + a dt (boxed to [-v_max, v_max]^2), else a itself
-    (boxed to [-a_max, a_max]^2). The inverse of `uav_action`'s motion part wherever the box
-    does not bind."""
-    if cfg.uav_motion == "velocity":
-        lim, x = params.v_max_mps, vel + accel * params.slot_s
-    else:
-        lim, x = params.a_max_mps2, accel
-    return from_box(jnp.clip(x, -lim, lim), -lim, lim)
 
 
 def motion_log_prob(cfg: MAPPOConfig, out: dict, motion: Array) -> Array:
@@ -696,7 +653,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             w["critic_mu"] = nets.critic_mu.init(k_c1, mu0, uav0)
             w["critic_uav"] = nets.critic_uav.init(k_c2, mu0, uav0)
         else:
-            g = jnp.concatenate([mu0.reshape(-1), uav0.reshape(-1)])
+            g = joint_state(mu0, uav0)
             w["critic_mu"] = nets.critic_mu.init(k_c1, g, mu0)
             w["critic_uav"] = nets.critic_uav.init(k_c2, g, uav0)
         return RunnerState(

@@ -316,7 +316,7 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float
              np.clip(x[:, None] - E, lo[:, None], hi[:, None])], axis=1,
         )  # fmt: skip
 
-    def evaluate(x: np.ndarray) -> dict[str, np.ndarray]:
+    def slot_terms(x: np.ndarray) -> dict[str, np.ndarray]:
         X = columns(x)
         r, e, phi = X[:n], X[n : 2 * n], X[2 * n :]
         with np.errstate(all="ignore"):
@@ -351,7 +351,7 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float
         k = x.tobytes()
         if k not in cache:
             cache.clear()
-            cache[k] = evaluate(x)
+            cache[k] = slot_terms(x)
         return cache[k]
 
     x0 = np.clip(np.concatenate([rho, eta, fe / f_max]), lo, hi)

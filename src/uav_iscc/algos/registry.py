@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from uav_iscc import env
 from uav_iscc.algos import common, maddpg, mappo
 from uav_iscc.algos.common import Trainer
 from uav_iscc.algos.policy import Policy
@@ -60,6 +61,12 @@ def deterministic_policy(cfg: Config, params: EnvParams, weights: dict) -> Polic
 def sampling_policy(cfg: Config, params: EnvParams, weights: dict) -> Policy:
     """The trained stochastic policy (MADDPG's actors are deterministic: its deterministic one)."""
     return _module(cfg).sampling_policy(cfg, params, weights)
+
+
+def actor_inputs(cfg: Config, obs: env.Observations) -> tuple[tuple, tuple]:
+    """What `cfg`'s MU and UAV actors are applied to at observations obs (their `apply`'s
+    positional arguments after the weights)."""
+    return _module(cfg).actor_inputs(cfg, obs)
 
 
 def is_learned(method: str) -> bool:

@@ -147,7 +147,7 @@ def curves(results: list[dict], path: Path) -> None:
         runs = [Path(r["run_dir"]) for r in results if r["name"] == name]
         data = [plots.read_metrics(d / "metrics.csv") for d in runs]
         for ax, k in zip(axes, keys, strict=True):
-            x, mean, std = plots.curve_stats(data, k)
+            x, mean, std = plots.runs_mean_std(data, k)
             ax.plot(x, mean, label=name)
             ax.fill_between(x, mean - std, mean + std, alpha=0.15)
     for ax, k in zip(axes, keys, strict=True):

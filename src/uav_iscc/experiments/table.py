@@ -81,7 +81,9 @@ def sweep(df: pd.DataFrame, x: str, metric: str) -> pd.DataFrame:
 
 
 def curve_stats(curves: pd.DataFrame, metric: str) -> pd.DataFrame:
-    """Mean and std over seeds of a training curve, per (method, env_steps)."""
+    """Mean and sample std (ddof 1, 0 for one seed) over seeds of a training curve of the
+    long-format `curves_frame`, per (method, env_steps); `plots.runs_mean_std` is the same
+    for metrics.csv rows of single runs, with the population std."""
     c = curves[curves["metric"] == metric]
     g = c.groupby(["method", "env_steps"])["value"]
     return g.agg(["mean", "std", "count"]).reset_index().fillna({"std": 0.0})
