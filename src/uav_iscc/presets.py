@@ -22,6 +22,8 @@ TUNED_ENV: dict[str, Any] = {
     "reward": "tuned",  # additive penalties that bind, credit by control (env.tuned_rewards)
     "cpu_shares": "least_energy",  # the UAV scales each MU's least-energy edge frequency
     "late_peer_weight": 1.0,  # an MU also pays for the other late MUs of its UAV
+    "obs_uplink": True,  # each MU's expected upload time to each UAV (env.uplink_share)
+    "penalty_latency_j": 2.0,  # c_T = 2 J per late task (1 J: 1.08 % late, docs/learning.md)
 }
 
 # The trainer side of `tuned`: MAPPO variants, and what MADDPG shares of it.

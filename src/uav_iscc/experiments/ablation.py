@@ -52,7 +52,9 @@ STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
         {k: presets.TUNED_MAPPO[k] for k in KICKSTART if k in presets.TUNED_MAPPO},
     ),
     ("+ no compression action", {}, {"compress": False}),
-    ("+ the other late MUs in the MU reward (= tuned)", {"late_peer_weight": 1.0}, {}),
+    ("+ the other late MUs in the MU reward", {"late_peer_weight": 1.0}, {}),
+    ("+ expected upload time in the MU observations", {"obs_uplink": True}, {}),
+    ("+ c_T = 2 J per late task (= tuned)", {"penalty_latency_j": 2.0}, {}),
 )
 RANKING = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
 METRICS = (
