@@ -257,9 +257,7 @@ def uplink_share(state: EnvState, params: EnvParams) -> Array:
     model = uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
     serving, offloads = association(state.last_mu_action, params)
     assoc = jnp.where(offloads, serving + 1, 0)
-    rate = jax.vmap(lambda k: uplink.estimated_rates(k, model, assoc, offloads, params))(
-        jnp.arange(params.num_mus)
-    )  # [K, M]
+    rate = uplink.rate_table(model, assoc, offloads, params)  # [K, M]
     u = state.task.bits[:, None] / (jnp.maximum(rate, 1.0) * state.task.deadline[:, None])
     return u / (1.0 + u)
 

@@ -310,7 +310,7 @@ def _phase1(
 def _own_rates(model: uplink.UplinkModel, assoc: Array, params: EnvParams) -> Array:
     """Each MU's `estimated_rates` at its own UAV [K] when the MUs choose `assoc`."""
     K = params.num_mus
-    rates = jax.vmap(lambda k: estimated_rates(k, model, assoc, assoc > 0, params))(jnp.arange(K))
+    rates = uplink.rate_table(model, assoc, assoc > 0, params, RATE_MARGIN_DB)
     return rates[jnp.arange(K), jnp.clip(assoc - 1, 0, params.num_uavs - 1)]
 
 
@@ -422,8 +422,8 @@ def deadline_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) ->
     rho = jnp.where(offloads, jnp.clip(mu.rho, 0.0, 1.0), 0.0)
     eta = jnp.where(offloads, jnp.clip(mu.eta, 0.0, 1.0), 0.0)
     model = uplink_model(state, params)
-    rates = jax.vmap(lambda k: estimated_rates(k, model, mu.assoc, offloads & (rho > 0), params))
-    rate = rates(jnp.arange(K))[jnp.arange(K), serving]
+    rates = uplink.rate_table(model, mu.assoc, offloads & (rho > 0), params, RATE_MARGIN_DB)
+    rate = rates[jnp.arange(K), serving]
     o = _plan(state.task, rho, eta, state.uav_decompress_cycles[serving], rate, params)
     need = alpha * o.freq  # [M, K]; 0 where infeasible
     need = need * jnp.minimum(1.0, f_max / jnp.maximum(jnp.sum(need, axis=1, keepdims=True), 1.0))

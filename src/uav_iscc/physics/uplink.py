@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -86,3 +87,13 @@ def estimated_rates(
     N = model.base + jnp.sum(scale(c, w.astype(jnp.float32)[..., None, None]), axis=0)
     sinr = inverse_quadratic_form(N, model.signal[k])
     return comm.shannon_rate(sinr * 10.0 ** (-margin_db / 10.0), params)
+
+
+def rate_table(
+    model: UplinkModel, assoc: Array, transmits: Array, params: EnvParams, margin_db: float = 0.0
+) -> Array:
+    """`estimated_rates` of every MU k at every UAV [K, M] given the choices assoc [K]
+    (0 local, m + 1 UAV m) and who transmits [K]."""
+    return jax.vmap(lambda k: estimated_rates(k, model, assoc, transmits, params, margin_db))(
+        jnp.arange(params.num_mus)
+    )
