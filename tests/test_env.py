@@ -713,20 +713,39 @@ def _batch_inputs():
     return states, acts
 
 
-def test_batch_step_and_batch_reset_match_per_env_calls():
-    states, acts = _batch_inputs()
+def _batch_against_per_env(states, acts, key):
+    """_BATCH's outputs, after checking batch_step against `step` per environment."""
     stack = lambda *xs: jnp.stack(xs)  # noqa: E731
     bstate = jax.tree_util.tree_map(stack, *states)
     bact = jax.tree_util.tree_map(stack, *acts)
-    key = jax.random.PRNGKey(21)
-    out, (bobs, breset) = to_np(_BATCH(key, bstate, bact, P))
-    assert out[3].shape == (N_ENVS,)
-    np.testing.assert_array_equal(out[3], [False, True, False])
-    assert env.flat(bobs.mu).shape == (N_ENVS, K, MU_SIZE) and breset.t.shape == (N_ENVS,)
-    # batch_step splits its key into N and runs `step` per environment; batch_reset too.
+    out, reset = to_np(_BATCH(key, bstate, bact, P))
+    # batch_step splits its key into N and runs `step` per environment.
     for j, k in enumerate(jax.random.split(key, N_ENVS)):
         single, _, _ = play(states[j], acts[j], key=k)
         assert_tree_close(jax.tree_util.tree_map(lambda x, j=j: x[j], out), single, rtol=1e-4)
+    return out, reset
+
+
+def test_batch_step_without_a_finished_episode_matches_per_env_calls():
+    """No environment is done: batch_step skips the reset draw (its `lax.cond`), and every
+    environment's next state is its own final state, as `step` gives it."""
+    states, acts = _batch_inputs()
+    states[1] = GEN_STATE.replace(t=jnp.asarray(P.episode_length - 2, jnp.int32))
+    out, _ = _batch_against_per_env(states, acts, jax.random.PRNGKey(22))
+    np.testing.assert_array_equal(out[3], [False, False, False])
+    np.testing.assert_array_equal(out[1].t, [1, P.episode_length - 1, 1])
+
+
+def test_batch_step_and_batch_reset_match_per_env_calls():
+    states, acts = _batch_inputs()
+    key = jax.random.PRNGKey(21)
+    out, (bobs, breset) = _batch_against_per_env(states, acts, key)
+    assert out[3].shape == (N_ENVS,)
+    np.testing.assert_array_equal(out[3], [False, True, False])
+    np.testing.assert_array_equal(out[1].t, [1, 0, 1])  # the finished episode restarts
+    assert env.flat(bobs.mu).shape == (N_ENVS, K, MU_SIZE) and breset.t.shape == (N_ENVS,)
+    # batch_reset splits its key into N and runs `reset` per environment.
+    for j, k in enumerate(jax.random.split(key, N_ENVS)):
         one = to_np(_RESET(k, P))
         assert_tree_close(jax.tree_util.tree_map(lambda x, j=j: x[j], (bobs, breset)), one)
     # The environments are independent draws.

@@ -843,8 +843,12 @@ def step_states(
     k_step, k_reset = jax.random.split(key)
     final, rew, done, info = _next_state(k_step, state, actions, params)
     _, state_r = reset(k_reset, params)
-    nxt = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state_r, final)
-    return final, nxt, rew, done, info
+    return final, _restart(done, state_r, final), rew, done, info
+
+
+def _restart(done: Array, fresh: EnvState, final: EnvState) -> EnvState:
+    """The fresh episode's state where `done`, else the final state."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, final)
 
 
 def step(
@@ -878,21 +882,38 @@ def random_actions(key: Array, params: EnvParams) -> Actions:
 
 def batch_reset(key: Array, params: EnvParams, num_envs: int) -> tuple[Observations, EnvState]:
     """`reset` for num_envs environments at once (leading axis N)."""
-    return jax.vmap(reset, in_axes=(0, None))(jax.random.split(key, num_envs), params)
+    return batch_reset_keys(jax.random.split(key, num_envs), params)
+
+
+def batch_reset_keys(keys: Array, params: EnvParams) -> tuple[Observations, EnvState]:
+    """`reset` with one key per environment: keys [N]."""
+    return jax.vmap(reset, in_axes=(0, None))(keys, params)
 
 
 def batch_step(
     key: Array, state: EnvState, actions: Actions, params: EnvParams
 ) -> tuple[Observations, EnvState, Rewards, Array, dict[str, Any]]:
     """`step` (auto-reset) for a batch of environments: every input has a leading axis N."""
-    n = state.t.shape[0]
-    return jax.vmap(step, in_axes=(0, 0, 0, None))(jax.random.split(key, n), state, actions, params)
+    _, nxt, rew, done, info = batch_step_states(key, state, actions, params)
+    return jax.vmap(observe, in_axes=(0, None))(nxt, params), nxt, rew, done, info
 
 
 def batch_step_states(
     key: Array, state: EnvState, actions: Actions, params: EnvParams
 ) -> tuple[EnvState, EnvState, Rewards, Array, dict[str, Any]]:
-    """`step_states` for a batch of environments (leading axis N)."""
+    """`step_states` for a batch of environments (leading axis N), with the same keys and
+    values. The fresh episodes are drawn only in a slot where some environment is done
+    (`lax.cond`): an episode's other slots skip the reset, which `step_states` draws every
+    slot under `vmap`."""
     n = state.t.shape[0]
-    keys = jax.random.split(key, n)
-    return jax.vmap(step_states, in_axes=(0, 0, 0, None))(keys, state, actions, params)
+    k_step, k_reset = jnp.moveaxis(jax.vmap(jax.random.split)(jax.random.split(key, n)), 1, 0)
+    final, rew, done, info = jax.vmap(_next_state, in_axes=(0, 0, 0, None))(
+        k_step, state, actions, params
+    )
+
+    def restart() -> EnvState:
+        _, fresh = batch_reset_keys(k_reset, params)
+        return jax.vmap(_restart)(done, fresh, final)
+
+    nxt = jax.lax.cond(jnp.any(done), restart, lambda: final)
+    return final, nxt, rew, done, info

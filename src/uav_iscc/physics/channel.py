@@ -12,6 +12,7 @@ import jax.numpy as jnp
 from jax import Array, lax
 
 from uav_iscc.params import EnvParams
+from uav_iscc.physics.linalg import materialize
 
 MIN_DISTANCE_M = 1.0  # reference distance of rho: closer pairs are treated as 1 m apart
 
@@ -50,8 +51,8 @@ def mu_uav_geometry(mu_pos: Array, uav_pos: Array, params: EnvParams) -> tuple[A
 
 
 def complex_normal(key: Array, shape: tuple[int, ...]) -> Array:
-    """i.i.d. CN(0, 1) samples."""
-    re_im = jax.random.normal(key, (2, *shape)) * jnp.sqrt(0.5)
+    """i.i.d. CN(0, 1) samples, stored once (`linalg.materialize`)."""
+    re_im = materialize(jax.random.normal(key, (2, *shape)) * jnp.sqrt(0.5))
     return lax.complex(re_im[0], re_im[1])
 
 

@@ -58,6 +58,19 @@ def inverse_quadratic_form(N: Array, g: Array) -> Array:
     return quad
 
 
+def materialize(x: Array) -> Array:
+    """x, stored once rather than recomputed by each consumer (exact: x + 0 = x).
+
+    XLA:CPU strips `lax.optimization_barrier` before fusion. An expensive elementwise
+    producer, such as the erf_inv that turns random bits into normals, is then fused
+    into every consumer and recomputed once per read: an outer product or a Gram matrix
+    reads each element W times, which made the normals of a slot cost several times their
+    draw. A reduction is never fused into its consumers, so summing x with zeros over a
+    new axis of two makes XLA store it.
+    """
+    return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
+
+
 def outer(a: Array, b: Array) -> Array:
     """a b^H for [..., W] complex vectors -> [..., W, W]."""
     return a[..., :, None] * jnp.conj(b[..., None, :])
