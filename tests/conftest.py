@@ -4,6 +4,14 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# The suite's programs are small and compiled once each, so compiling is most of its time.
+# LLVM at -O1 compiles them about a third faster (XLA's own passes are unchanged; measured:
+# a tiny MAPPO update 14 s against 22 s) for code that runs about 40 % slower, which these
+# short runs do not feel. Benchmarks and real runs keep XLA's default (-O2).
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1"
+    ).strip()
 
 import jax
 

@@ -134,9 +134,14 @@ def test_adding_observation_parts_leaves_every_consumer_working():
     plain, wide = env.obs_sizes(scenarios.get("tiny")), env.obs_sizes(EXTRA)
     assert wide[0] > plain[0] and wide[1] > plain[1]
     small = {"num_envs": 1, "rollout_steps": 20, "epochs": 1, "num_minibatches": 1}
+    # The structured actor differs from the flat one only in how it reads the parts: its
+    # init and update are traced (a wrong offset or size fails there), not compiled.
+    structured = mappo.MAPPOConfig(algo="beta-mappo", total_steps=20, arch="structured", **small)
+    tr = mappo.make_trainer(structured, EXTRA)
+    runner = jax.eval_shape(tr.update, jax.eval_shape(tr.init, jax.random.PRNGKey(0)))[0]
+    assert runner.weights["actor_mu"] is not None
     for cfg in (
         mappo.MAPPOConfig(algo="beta-mappo", total_steps=20, **small),
-        mappo.MAPPOConfig(algo="beta-mappo", total_steps=20, arch="structured", **small),
         maddpg.MADDPGConfig(
             num_envs=1, rollout_steps=20, total_steps=20, warmup_steps=10, buffer_size=40,
             batch_size=8,

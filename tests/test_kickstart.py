@@ -111,7 +111,8 @@ def test_kickstarting_raises_the_teachers_log_prob():
     tr = mappo.make_trainer(cfg, PARAMS)
     init, update = jax.jit(tr.init), jax.jit(tr.update)
     key = jax.random.PRNGKey(0)
-    held = jax.jit(tr.rollout)(init(jax.random.PRNGKey(9)))[0]  # labelled: bc_coef > 0
+    with_bc = {**cfg.hyper(), "bc_coef": jnp.float32(1.0)}  # one init program for all
+    held = jax.jit(tr.rollout)(init(jax.random.PRNGKey(9), with_bc))[0]  # labelled
 
     @jax.jit
     def bc_loss(w: dict) -> jax.Array:  # -log pi(labels) per MU and per UAV, on `held`
@@ -126,7 +127,7 @@ def test_kickstarting_raises_the_teachers_log_prob():
             runner, _ = update(runner)
         return runner.weights
 
-    start = float(bc_loss(init(key).weights))
+    start = float(bc_loss(init(key, with_bc).weights))
     kick, ppo = float(bc_loss(trained(1.0))), float(bc_loss(trained(0.0)))
     assert kick < start - 0.5 and kick < ppo - 0.5, (start, kick, ppo)
 
