@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from uav_iscc.agents import special
 from uav_iscc.agents.distributions import EPS, Beta, Categorical, Gaussian, from_box, to_box
 
 # A grid of shape parameters in the unimodal regime alpha, beta >= 1 (Sec. III-C).
@@ -19,6 +20,34 @@ def _grid():
 
 
 # ----------------------------------------------------------------------------- Beta
+
+
+def test_trigamma_matches_scipy_from_1e_3_to_1e4():
+    from scipy.special import polygamma
+
+    x = np.logspace(-3, 4, 500)
+    got = np.asarray(special.trigamma(jnp.asarray(x, jnp.float32)))
+    np.testing.assert_allclose(got, polygamma(1, x), rtol=2e-6)
+
+
+def test_beta_gradients_use_trigamma_and_match_the_closed_form():
+    """d/da of the entropy is -(a - 1) psi_1(a) + (a + b - 2) psi_1(a + b) (the digamma
+    terms cancel), and d/da log f(x) = log x - psi(a) + psi(a + b); psi_1 from scipy."""
+    from scipy.special import digamma, polygamma
+
+    a, b, x = _grid()
+    grad_h = jax.vmap(jax.grad(lambda a, b: Beta(a, b).entropy(), argnums=(0, 1)))
+    da, db = (np.asarray(g) for g in grad_h(jnp.asarray(a), jnp.asarray(b)))
+    np.testing.assert_allclose(
+        da, -(a - 1) * polygamma(1, a) + (a + b - 2) * polygamma(1, a + b), rtol=1e-4, atol=1e-5
+    )
+    np.testing.assert_allclose(
+        db, -(b - 1) * polygamma(1, b) + (a + b - 2) * polygamma(1, a + b), rtol=1e-4, atol=1e-5
+    )
+    grad_l = jax.vmap(jax.grad(lambda a, b, x: Beta(a, b).log_prob(x)))
+    dl = np.asarray(grad_l(jnp.asarray(a), jnp.asarray(b), jnp.asarray(x)))
+    xc = np.clip(x, EPS, 1 - EPS)
+    np.testing.assert_allclose(dl, np.log(xc) - digamma(a) + digamma(a + b), rtol=1e-4, atol=1e-4)
 
 
 def test_beta_log_prob_matches_scipy():

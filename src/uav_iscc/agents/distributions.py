@@ -15,7 +15,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 from jax import Array
-from jax.scipy.special import betaln, digamma
+from jax.scipy.special import betaln
+
+from uav_iscc.agents.special import digamma
 
 EPS = 1e-6  # shared clamp of Beta samples in (0, 1)
 GAMMA_ROUNDS = 4  # Marsaglia-Tsang proposals per gamma sample
