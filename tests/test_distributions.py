@@ -30,7 +30,7 @@ def test_trigamma_matches_scipy_from_1e_3_to_1e4():
     np.testing.assert_allclose(got, polygamma(1, x), rtol=2e-6)
 
 
-def test_beta_gradients_use_trigamma_and_match_the_closed_form():
+def test_beta_gradients_match_the_closed_form():
     """d/da of the entropy is -(a - 1) psi_1(a) + (a + b - 2) psi_1(a + b) (the digamma
     terms cancel), and d/da log f(x) = log x - psi(a) + psi(a + b); psi_1 from scipy."""
     from scipy.special import digamma, polygamma

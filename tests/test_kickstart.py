@@ -111,8 +111,8 @@ def test_kickstarting_raises_the_teachers_log_prob():
     tr = mappo.make_trainer(cfg, PARAMS)
     init, update = jax.jit(tr.init), jax.jit(tr.update)
     key = jax.random.PRNGKey(0)
-    with_bc = {**cfg.hyper(), "bc_coef": jnp.float32(1.0)}  # one init program for all
-    held = jax.jit(tr.rollout)(init(jax.random.PRNGKey(9), with_bc))[0]  # labelled
+    with_bc = cfg.hyper()  # bc_coef = 1 (labelled rollouts); every init passes hyper: one program
+    held = jax.jit(tr.rollout)(init(jax.random.PRNGKey(9), with_bc))[0]
 
     @jax.jit
     def bc_loss(w: dict) -> jax.Array:  # -log pi(labels) per MU and per UAV, on `held`
