@@ -39,6 +39,55 @@ def test_ablation_rows_add_one_group_each_and_end_at_the_tuned_preset():
     assert ranking[3][3] == presets.train_overrides("tuned", "maddpg")
 
 
+def test_ablation_refuses_unknown_rows_and_a_run_dir_of_another_configuration(tmp_path):
+    """`--only` names rows that exist; a run directory found in place is reused only if its
+    config.json is the row's configuration (a stale one is an error, not a silent reuse)."""
+    from uav_iscc import algos, scenarios, training
+    from uav_iscc.experiments import ablation
+
+    n = len(ablation.STEPS)
+    with pytest.raises(ValueError, match=rf"--only \[{n}\]: allowed row indices are 0..{n - 1}"):
+        ablation.run("ablation", 1, 2000, tmp_path, only=(n,))
+    _, algo, env_o, train_o = ablation.variants("ablation")[1]  # row 1's configuration
+    stale = tmp_path / "row0-atb-mappo-s0"
+    stale.mkdir()
+    cfg = algos.make_config(algo, **train_o, total_steps=2000)
+    training.write_config(stale, cfg, scenarios.get("default", **env_o), 0, "default")
+    (stale / training.CHECKPOINT).write_bytes(b"")
+    with pytest.raises(ValueError, match=r"row0-atb-mappo-s0 holds a run of another config"):
+        ablation.run("ablation", 1, 2000, tmp_path, only=(0,))
+
+
+def test_ablation_evaluates_a_run_once_per_checkpoint(tmp_path, monkeypatch):
+    """The held-out metrics are cached in the run directory, keyed by the evaluation seed,
+    the episode count and the checkpoint's update: a second collection reads the cache,
+    and a run trained further (a later update) is evaluated again."""
+    from types import SimpleNamespace
+
+    from uav_iscc import evaluation, training
+    from uav_iscc.experiments import ablation
+
+    update, calls = [3], []
+
+    def load_run(run_dir):
+        return None, None, SimpleNamespace(update=update[0], weights={}), 0, "default"
+
+    def evaluate_learned(cfg, params, weights, n, seed):
+        calls.append((n, seed))
+        return {k: float(len(calls)) for k in ablation.METRICS}, None
+
+    monkeypatch.setattr(training, "load_run", load_run)
+    monkeypatch.setattr(evaluation, "evaluate_learned", evaluate_learned)
+    first = ablation._evaluation(None, None, tmp_path)
+    assert calls == [(ablation.EVAL_EPISODES, ablation.EVAL_SEED)]
+    assert ablation._evaluation(None, None, tmp_path) == first and len(calls) == 1
+    update[0] = 4
+    again = ablation._evaluation(None, None, tmp_path)
+    assert len(calls) == 2 and again != first
+    key = json.loads((tmp_path / ablation.EVAL_CACHE).read_text())["key"]
+    assert key == {"seed": ablation.EVAL_SEED, "episodes": ablation.EVAL_EPISODES, "update": 4}
+
+
 def test_every_paper_figure_is_declared():
     assert set(specs.FIGURES) == {"3", "4", "5", "6", "7", "8", "9", "10", "11", "table1"}
     for f in specs.FIGURES.values():

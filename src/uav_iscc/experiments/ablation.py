@@ -83,43 +83,92 @@ def variants(rows: str) -> list[tuple[str, str, dict[str, Any], dict[str, Any]]]
     return out
 
 
-def run(rows: str, seeds: int, steps: int, out: Path, scenario: str = "default") -> list[dict]:
-    """Train (or reuse) and evaluate every (row, seed); returns the result rows."""
-    from uav_iscc import algos, evaluation, training
+EVAL_CACHE = "ablation-eval.json"
 
+
+def _evaluation(cfg: Any, params: Any, run_dir: Path) -> dict[str, float]:
+    """The held-out metrics of a finished run, cached in `run_dir/EVAL_CACHE` (keyed by
+    the evaluation seed, the episode count and the checkpoint's update), so that a
+    resumed or re-collected ablation does not evaluate a run twice."""
+    from uav_iscc import evaluation, training
+
+    _, _, runner, _, _ = training.load_run(run_dir)
+    key = {"seed": EVAL_SEED, "episodes": EVAL_EPISODES, "update": int(runner.update)}
+    path = run_dir / EVAL_CACHE
+    if path.is_file():
+        doc = json.loads(path.read_text())
+        if doc.get("key") == key:
+            return doc["metrics"]
+    summary, _ = evaluation.evaluate_learned(cfg, params, runner.weights, EVAL_EPISODES, EVAL_SEED)
+    metrics = {k: float(summary[k]) for k in METRICS}
+    training.atomic_write(path, json.dumps({"key": key, "metrics": metrics}).encode())
+    return metrics
+
+
+def _check_reused(run_dir: Path, cfg: Any, params: Any) -> None:
+    """A run directory found in place must be the row's configuration, not a stale one."""
+    from uav_iscc import training
+
+    got_cfg, got_params, _, _ = training.read_config(run_dir)
+    if got_cfg != cfg or got_params != params:
+        raise ValueError(
+            f"{run_dir} holds a run of another configuration than its row; move it away "
+            "or use another --out"
+        )
+
+
+def run(
+    rows: str,
+    seeds: int,
+    steps: int,
+    out: Path,
+    scenario: str = "default",
+    only: tuple[int, ...] | None = None,
+) -> list[dict]:
+    """Train (or reuse) and evaluate every (row, seed); returns the result rows.
+
+    `only`: the row indices to train and evaluate (default all); the files of `--out`
+    (CSV, table, curves) are written only for a full run, which then reuses every
+    finished run and cached evaluation.
+    """
+    from uav_iscc import algos, training
+
+    table = variants(rows)
+    if only is not None:
+        bad = [i for i in only if not 0 <= i < len(table)]
+        if bad:
+            raise ValueError(f"--only {bad}: allowed row indices are 0..{len(table) - 1}")
     out.mkdir(parents=True, exist_ok=True)
     results = []
-    for i, (name, algo, env_o, train_o) in enumerate(variants(rows)):
+    for i, (name, algo, env_o, train_o) in enumerate(table):
+        if only is not None and i not in only:
+            continue
         params = scenarios.get(scenario, **env_o)
         train_o = {**train_o}
         train_o.pop("total_steps", None)
         cfg = algos.make_config(algo, **train_o, total_steps=steps)
         for seed in range(seeds):
             run_dir = out / f"row{i}-{algo}-s{seed}"
-            done = (run_dir / training.CHECKPOINT).exists() and training.check_checkpoint(
-                run_dir
-            ) >= cfg.num_updates
-            if not done:
-                resume = (run_dir / training.CHECKPOINT).exists()
+            exists = (run_dir / training.CHECKPOINT).exists()
+            if exists:
+                _check_reused(run_dir, cfg, params)
+            if not exists or training.check_checkpoint(run_dir) < cfg.num_updates:
                 training.train_run(
-                    cfg, params, run_dir, seed, scenario, resume=resume, progress=False,
+                    cfg, params, run_dir, seed, scenario, resume=exists, progress=False,
                     preset=f"ablation:{name}",
                 )  # fmt: skip
-            _, _, runner, _, _ = training.load_run(run_dir)
-            summary, _ = evaluation.evaluate_learned(
-                cfg, params, runner.weights, EVAL_EPISODES, EVAL_SEED
-            )
             row = {"row": i, "name": name, "algo": algo, "seed": seed, "env_steps": steps}
-            row.update({k: summary[k] for k in METRICS})
+            row.update(_evaluation(cfg, params, run_dir))
             row["run_dir"] = str(run_dir)
             results.append(row)
             print(json.dumps(row), flush=True)
-    with open(out / "ablation.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(results[0]))
-        w.writeheader()
-        w.writerows(results)
-    (out / "ablation.md").write_text(markdown(results))
-    curves(results, out / "curves.png")
+    if only is None:
+        with open(out / "ablation.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(results[0]))
+            w.writeheader()
+            w.writerows(results)
+        (out / "ablation.md").write_text(markdown(results))
+        curves(results, out / "curves.png")
     return results
 
 
@@ -167,11 +216,16 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--steps", type=int, default=160_000)
     ap.add_argument("--out", default="runs/ablation")
+    ap.add_argument(
+        "--only", type=int, nargs="+", default=None,
+        help="train and evaluate only these row indices (e.g. to split the rows over "
+        "processes); a later run without --only collects everything",
+    )  # fmt: skip
     args = ap.parse_args()
     from uav_iscc import runtime
 
     runtime.enable_compile_cache()
-    run(args.rows, args.seeds, args.steps, Path(args.out))
+    run(args.rows, args.seeds, args.steps, Path(args.out), only=args.only)
 
 
 if __name__ == "__main__":
