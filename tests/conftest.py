@@ -13,7 +13,11 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
         os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1"
     ).strip()
 
-import jax
+from uav_iscc import runtime  # starts no JAX backend
+
+runtime.set_xla_defaults()  # the flags real runs compile with (runtime.XLA_DEFAULTS)
+
+import jax  # noqa: E402
 
 _CACHE = Path(
     os.environ.get("UAV_ISCC_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache")

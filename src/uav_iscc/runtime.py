@@ -11,6 +11,28 @@ def compile_cache_dir() -> str:
     return os.environ.get("UAV_ISCC_JAX_CACHE", str(Path.home() / ".cache" / "uav-iscc" / "jax"))
 
 
+# XLA:CPU options this project sets unless XLA_FLAGS already names them (measured in
+# BENCHMARKS.md, "Compile time"): the MLIR fusion emitters compile the env's and the
+# trainers' programs about 40 % slower than the classic LLVM IR emitters.
+XLA_DEFAULTS = {"xla_cpu_use_fusion_emitters": "false"}
+
+
+def set_xla_defaults() -> None:
+    """Add `XLA_DEFAULTS` to XLA_FLAGS. XLA reads the variable when JAX first starts its
+    backend, so this must run before the first computation (a flag set later is ignored)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    extra = [f"--{k}={v}" for k, v in XLA_DEFAULTS.items() if k not in flags]
+    if extra:
+        os.environ["XLA_FLAGS"] = " ".join([flags, *extra]).strip()
+
+
+def configure() -> None:
+    """The process-wide setup of every entry point: `set_xla_defaults()`, then
+    `enable_compile_cache()`."""
+    set_xla_defaults()
+    enable_compile_cache()
+
+
 def enable_compile_cache() -> None:
     """Persist XLA compilations across runs (in `compile_cache_dir()`)."""
     import jax

@@ -224,7 +224,7 @@ def main() -> None:
     args = ap.parse_args()
     from uav_iscc import runtime
 
-    runtime.enable_compile_cache()
+    runtime.configure()
     run(args.rows, args.seeds, args.steps, Path(args.out), only=args.only)
 
 
