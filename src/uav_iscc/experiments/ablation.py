@@ -192,20 +192,23 @@ def curves(results: list[dict], path: Path) -> None:
 
     from uav_iscc import plots  # selects the Agg backend
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(17, 4.2))
     keys = ("env/objective", "env/latency_violation", "env/radar_violation")
-    for name in dict.fromkeys(r["name"] for r in results):
+    names = list(dict.fromkeys(r["name"] for r in results))
+    colors = plt.get_cmap("turbo")(np.linspace(0.05, 0.95, len(names)))
+    for i, name in enumerate(names):
         runs = [Path(r["run_dir"]) for r in results if r["name"] == name]
         data = [plots.read_metrics(d / "metrics.csv") for d in runs]
+        style = ("-", "--", ":")[i % 3]  # neighbouring rows differ in colour and dash
         for ax, k in zip(axes, keys, strict=True):
             x, mean, std = plots.runs_mean_std(data, k)
-            ax.plot(x, mean, label=name)
-            ax.fill_between(x, mean - std, mean + std, alpha=0.15)
+            ax.plot(x, mean, style, color=colors[i], label=f"{i}. {name}")
+            ax.fill_between(x, mean - std, mean + std, color=colors[i], alpha=0.1)
     for ax, k in zip(axes, keys, strict=True):
         ax.set(xlabel="env steps", title=k)
     axes[0].set_yscale("log")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="center right", fontsize=7)
+    fig.tight_layout(rect=(0, 0, 0.8, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
