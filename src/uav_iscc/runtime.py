@@ -11,9 +11,11 @@ def compile_cache_dir() -> str:
     return os.environ.get("UAV_ISCC_JAX_CACHE", str(Path.home() / ".cache" / "uav-iscc" / "jax"))
 
 
-# XLA:CPU options this project sets unless XLA_FLAGS already names them (measured in
-# BENCHMARKS.md, "Compile time"): the MLIR fusion emitters compile the env's and the
-# trainers' programs about 40 % slower than the classic LLVM IR emitters.
+# XLA:CPU options this project sets unless XLA_FLAGS already names them (BENCHMARKS.md,
+# "Compile time: XLA's fusion emitters"): with the classic LLVM IR emitters instead of the
+# MLIR fusion emitters, a tiny MAPPO update compiles in 35 s instead of 57 s at LLVM -O1
+# (the test suite's level); at the default -O2 neither the compile nor the run time of
+# the env and the trainers changed measurably. One setting for tests and real runs.
 XLA_DEFAULTS = {"xla_cpu_use_fusion_emitters": "false"}
 
 
