@@ -30,7 +30,7 @@ def child(algo: str, preset: str, scenario: str) -> dict:
 
     from uav_iscc import algos, presets, runtime, scenarios, training
 
-    runtime.configure()
+    runtime.enable_compile_cache()
     t_import = time.perf_counter() - T0
     params = scenarios.get(scenario, **presets.env_overrides(preset))
     cfg = algos.make_config(algo, **presets.train_overrides(preset, algo))

@@ -90,9 +90,6 @@ def main() -> None:
     ap.add_argument("--json", default="")
     ap.add_argument("--one", nargs=2, metavar=("SCENARIO", "BATCH"), help=argparse.SUPPRESS)
     args = ap.parse_args()
-    from uav_iscc import runtime
-
-    runtime.set_xla_defaults()  # what users get; an XLA_FLAGS naming a flag wins
     if args.one:
         res = measure_one(args.one[0], int(args.one[1]), args.steps, args.repeats)
         print(json.dumps(res))

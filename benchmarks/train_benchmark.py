@@ -163,9 +163,6 @@ def main() -> None:
     ap.add_argument("--eval-episodes", type=int, default=4)
     ap.add_argument("--out", default="runs/bench_quality")
     args = ap.parse_args()
-    from uav_iscc import runtime
-
-    runtime.set_xla_defaults()  # what users get; an XLA_FLAGS naming a flag wins
     {"speed": speed, "budget": budget, "quality": quality}[args.mode](args)
 
 

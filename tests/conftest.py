@@ -8,16 +8,17 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # LLVM at -O1 compiles them about a third faster (XLA's own passes are unchanged; measured:
 # a tiny MAPPO update 14 s against 22 s) for code that runs about 40 % slower, which these
 # short runs do not feel. Benchmarks and real runs keep XLA's default (-O2).
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1"
-    ).strip()
+# XLA:CPU's classic LLVM IR emitters instead of its MLIR fusion emitters compile a tiny
+# MAPPO update in 35 s instead of 57 s at -O1 (BENCHMARKS.md, "Compile time"). Real runs
+# keep XLA's emitters: with the classic ones energy-min's evaluation on held-out episodes
+# moves by 2 % (float rounding through its discrete choices), so stored results would
+# no longer reproduce, and at -O2 they were not measurably faster.
+_TEST_FLAGS = {"xla_backend_optimization_level": "1", "xla_cpu_use_fusion_emitters": "false"}
+for _name, _value in _TEST_FLAGS.items():
+    if _name not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --{_name}={_value}".strip()
 
-from uav_iscc import runtime  # starts no JAX backend
-
-runtime.set_xla_defaults()  # the flags real runs compile with (runtime.XLA_DEFAULTS)
-
-import jax  # noqa: E402
+import jax  # noqa: E402 (after the flags above)
 
 _CACHE = Path(
     os.environ.get("UAV_ISCC_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache")

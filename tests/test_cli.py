@@ -160,24 +160,3 @@ def test_every_option_says_what_it_takes():
                 assert re.search(r">=|integer|N\b|seconds|steps|episodes", action.help), where
             checked += 1
     assert checked > 30  # every command's options were seen
-
-
-def test_xla_defaults_are_added_unless_the_user_names_them(monkeypatch):
-    """`runtime.set_xla_defaults` appends each default flag to XLA_FLAGS, keeps what the
-    user set, and never overrides a flag the user named (whatever its value)."""
-    from uav_iscc import runtime
-
-    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=1")
-    runtime.set_xla_defaults()
-    flags = os.environ["XLA_FLAGS"].split()
-    assert flags[0] == "--xla_backend_optimization_level=1"
-    assert sorted(flags[1:]) == sorted(f"--{k}={v}" for k, v in runtime.XLA_DEFAULTS.items())
-    runtime.set_xla_defaults()  # idempotent
-    assert os.environ["XLA_FLAGS"].split() == flags
-    mine = " ".join(f"--{k}=mine" for k in runtime.XLA_DEFAULTS)
-    monkeypatch.setenv("XLA_FLAGS", mine)
-    runtime.set_xla_defaults()
-    assert os.environ["XLA_FLAGS"] == mine
-    monkeypatch.delenv("XLA_FLAGS")
-    runtime.set_xla_defaults()
-    assert os.environ["XLA_FLAGS"].split() == flags[1:]

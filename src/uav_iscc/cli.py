@@ -354,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         args, extra = build_parser().parse_known_args(argv)
         from uav_iscc import runtime
 
-        runtime.configure()
+        runtime.enable_compile_cache()
         if args.cmd == "train":
             return _train(args, extra)
         if args.cmd == "demo":

@@ -227,7 +227,7 @@ def main() -> None:
     args = ap.parse_args()
     from uav_iscc import runtime
 
-    runtime.configure()
+    runtime.enable_compile_cache()
     run(args.rows, args.seeds, args.steps, Path(args.out), only=args.only)
 
 

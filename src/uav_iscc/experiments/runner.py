@@ -39,9 +39,9 @@ def _read_curve(path: Path) -> dict[str, list[float]]:
 
 def _setup_jax() -> None:
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from uav_iscc import runtime
+    from uav_iscc.runtime import enable_compile_cache
 
-    runtime.configure()
+    enable_compile_cache()
 
 
 def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -> dict[str, Any]:
