@@ -56,6 +56,11 @@ def test_ablation_refuses_unknown_rows_and_a_run_dir_of_another_configuration(tm
     (stale / training.CHECKPOINT).write_bytes(b"")
     with pytest.raises(ValueError, match=r"row0-atb-mappo-s0 holds a run of another config"):
         ablation.run("ablation", 1, 2000, tmp_path, only=(0,))
+    _, algo, env_o, train_o = ablation.variants("ablation")[0]  # row 0's, but seed 1
+    cfg = algos.make_config(algo, **train_o, total_steps=2000)
+    training.write_config(stale, cfg, scenarios.get("default", **env_o), 1, "default")
+    with pytest.raises(ValueError, match=r"row0-atb-mappo-s0 holds a run of another config"):
+        ablation.run("ablation", 1, 2000, tmp_path, only=(0,))
 
 
 def test_ablation_evaluates_a_run_once_per_checkpoint(tmp_path, monkeypatch):
@@ -67,10 +72,11 @@ def test_ablation_evaluates_a_run_once_per_checkpoint(tmp_path, monkeypatch):
     from uav_iscc import evaluation, training
     from uav_iscc.experiments import ablation
 
-    update, calls = [3], []
+    calls, loads = [], []
 
     def load_run(run_dir):
-        return None, None, SimpleNamespace(update=update[0], weights={}), 0, "default"
+        loads.append(run_dir)
+        return None, None, SimpleNamespace(weights={}), 0, "default"
 
     def evaluate_learned(cfg, params, weights, n, seed):
         calls.append((n, seed))
@@ -78,11 +84,11 @@ def test_ablation_evaluates_a_run_once_per_checkpoint(tmp_path, monkeypatch):
 
     monkeypatch.setattr(training, "load_run", load_run)
     monkeypatch.setattr(evaluation, "evaluate_learned", evaluate_learned)
-    first = ablation._evaluation(None, None, tmp_path)
+    first = ablation._evaluation(None, None, tmp_path, 3)
     assert calls == [(ablation.EVAL_EPISODES, ablation.EVAL_SEED)]
-    assert ablation._evaluation(None, None, tmp_path) == first and len(calls) == 1
-    update[0] = 4
-    again = ablation._evaluation(None, None, tmp_path)
+    assert ablation._evaluation(None, None, tmp_path, 3) == first and len(calls) == 1
+    assert len(loads) == 1  # a cached evaluation does not load the checkpoint
+    again = ablation._evaluation(None, None, tmp_path, 4)
     assert len(calls) == 2 and again != first
     key = json.loads((tmp_path / ablation.EVAL_CACHE).read_text())["key"]
     assert key == {"seed": ablation.EVAL_SEED, "episodes": ablation.EVAL_EPISODES, "update": 4}

@@ -86,33 +86,34 @@ def variants(rows: str) -> list[tuple[str, str, dict[str, Any], dict[str, Any]]]
 EVAL_CACHE = "ablation-eval.json"
 
 
-def _evaluation(cfg: Any, params: Any, run_dir: Path) -> dict[str, float]:
-    """The held-out metrics of a finished run, cached in `run_dir/EVAL_CACHE` (keyed by
-    the evaluation seed, the episode count and the checkpoint's update), so that a
-    resumed or re-collected ablation does not evaluate a run twice."""
+def _evaluation(cfg: Any, params: Any, run_dir: Path, update: int) -> dict[str, float]:
+    """The held-out metrics of a finished run whose checkpoint is at `update`, cached in
+    `run_dir/EVAL_CACHE` (keyed by the evaluation seed, the episode count and the update),
+    so that a resumed or re-collected ablation neither loads nor evaluates a run twice."""
     from uav_iscc import evaluation, training
 
-    _, _, runner, _, _ = training.load_run(run_dir)
-    key = {"seed": EVAL_SEED, "episodes": EVAL_EPISODES, "update": int(runner.update)}
+    key = {"seed": EVAL_SEED, "episodes": EVAL_EPISODES, "update": update}
     path = run_dir / EVAL_CACHE
     if path.is_file():
         doc = json.loads(path.read_text())
         if doc.get("key") == key:
             return doc["metrics"]
+    _, _, runner, _, _ = training.load_run(run_dir)
     summary, _ = evaluation.evaluate_learned(cfg, params, runner.weights, EVAL_EPISODES, EVAL_SEED)
     metrics = {k: float(summary[k]) for k in METRICS}
     training.atomic_write(path, json.dumps({"key": key, "metrics": metrics}).encode())
     return metrics
 
 
-def _check_reused(run_dir: Path, cfg: Any, params: Any) -> None:
-    """A run directory found in place must be the row's configuration, not a stale one."""
+def _check_reused(run_dir: Path, cfg: Any, params: Any, seed: int) -> None:
+    """A run directory found in place must be the row's configuration and seed, not a
+    stale one."""
     from uav_iscc import training
 
-    got_cfg, got_params, _, _ = training.read_config(run_dir)
-    if got_cfg != cfg or got_params != params:
+    got_cfg, got_params, got_seed, _ = training.read_config(run_dir)
+    if got_cfg != cfg or got_params != params or got_seed != seed:
         raise ValueError(
-            f"{run_dir} holds a run of another configuration than its row; move it away "
+            f"{run_dir} holds a run of another configuration or seed than its row; move it away "
             "or use another --out"
         )
 
@@ -151,14 +152,15 @@ def run(
             run_dir = out / f"row{i}-{algo}-s{seed}"
             exists = (run_dir / training.CHECKPOINT).exists()
             if exists:
-                _check_reused(run_dir, cfg, params)
-            if not exists or training.check_checkpoint(run_dir) < cfg.num_updates:
-                training.train_run(
+                _check_reused(run_dir, cfg, params, seed)
+            update = training.check_checkpoint(run_dir) if exists else 0
+            if update < cfg.num_updates:
+                update = int(training.train_run(
                     cfg, params, run_dir, seed, scenario, resume=exists, progress=False,
                     preset=f"ablation:{name}",
-                )  # fmt: skip
+                ).update)  # fmt: skip
             row = {"row": i, "name": name, "algo": algo, "seed": seed, "env_steps": steps}
-            row.update(_evaluation(cfg, params, run_dir))
+            row.update(_evaluation(cfg, params, run_dir, update))
             row["run_dir"] = str(run_dir)
             results.append(row)
             print(json.dumps(row), flush=True)
