@@ -123,8 +123,12 @@ def test_adding_observation_parts_leaves_every_consumer_working():
     """Switch on the optional observation parts (a wider layout; `obs_uplink`'s part was
     added after these consumers were written, touching only env.py) and run every consumer:
     both MAPPO actor architectures and MADDPG through init and one update, the deterministic
-    policy, and the PettingZoo wrapper (Gymnasium spaces, the API test). None of them knows
-    an offset: each asks env.py for named parts, sizes or spaces."""
+    policy's evaluation, and the PettingZoo wrapper (Gymnasium spaces, the API test). None
+    of them knows an offset: each asks env.py for named parts, sizes or spaces.
+
+    The trainers and the evaluation are traced (`jax.eval_shape`), not compiled: a wrong
+    offset or size is a shape error at trace time, and compiling them would only repeat
+    what the training tests run on the plain layout. The wrapper runs for real."""
     from pettingzoo.test import parallel_api_test
 
     from uav_iscc import evaluation
@@ -134,13 +138,8 @@ def test_adding_observation_parts_leaves_every_consumer_working():
     plain, wide = env.obs_sizes(scenarios.get("tiny")), env.obs_sizes(EXTRA)
     assert wide[0] > plain[0] and wide[1] > plain[1]
     small = {"num_envs": 1, "rollout_steps": 20, "epochs": 1, "num_minibatches": 1}
-    # The structured actor differs from the flat one only in how it reads the parts: its
-    # init and update are traced (a wrong offset or size fails there), not compiled.
-    structured = mappo.MAPPOConfig(algo="beta-mappo", total_steps=20, arch="structured", **small)
-    tr = mappo.make_trainer(structured, EXTRA)
-    runner = jax.eval_shape(tr.update, jax.eval_shape(tr.init, jax.random.PRNGKey(0)))[0]
-    assert runner.weights["actor_mu"] is not None
     for cfg in (
+        mappo.MAPPOConfig(algo="beta-mappo", total_steps=20, arch="structured", **small),
         mappo.MAPPOConfig(algo="beta-mappo", total_steps=20, **small),
         maddpg.MADDPGConfig(
             num_envs=1, rollout_steps=20, total_steps=20, warmup_steps=10, buffer_size=40,
@@ -149,12 +148,16 @@ def test_adding_observation_parts_leaves_every_consumer_working():
     ):  # fmt: skip
         module = maddpg if isinstance(cfg, maddpg.MADDPGConfig) else mappo
         tr = module.make_trainer(cfg, EXTRA)
-        runner, m = jax.jit(tr.update)(jax.jit(tr.init)(jax.random.PRNGKey(0)))
-        assert all(np.all(np.isfinite(np.asarray(v)) | np.isnan(np.asarray(v))) for v in m.values())
-        first = jax.tree_util.tree_leaves(runner.weights["actor_mu"])[0]
-        assert np.all(np.isfinite(np.asarray(first)))
-        summary, _ = evaluation.evaluate_learned(cfg, EXTRA, runner.weights, 1, 0)
-        assert np.isfinite(summary["weighted_energy_per_slot"])
+        runner, m = jax.eval_shape(tr.update, jax.eval_shape(tr.init, jax.random.PRNGKey(0)))
+        assert m and all(v.shape == () for v in m.values())
+        assert all(w.dtype == np.float32 for w in jax.tree_util.tree_leaves(runner.weights))
+        keys = jax.random.split(jax.random.PRNGKey(0), 1)
+        record = jax.eval_shape(
+            evaluation._learned_episodes(cfg, False), keys, EXTRA, runner.weights
+        )
+        T = EXTRA.episode_length
+        assert record["info"]["objective"].shape == (1, T)
+        assert record["mu"].assoc.shape == (1, T, EXTRA.num_mus)
     wrapped = UavIsccParallelEnv(params=EXTRA, seed=0)
     assert wrapped.observation_space("mu_0").shape == (wide[0],)
     assert wrapped.observation_space("uav_0").shape == (wide[1],)
