@@ -166,6 +166,10 @@ def test_adding_observation_parts_leaves_every_consumer_working():
         parallel_api_test(wrapped, num_cycles=5)
 
 
+# One program each per scenario instead of some 500 op-by-op compiles (compile log).
+_RESET, _STEP = jax.jit(env.reset), jax.jit(env.step)
+
+
 @pytest.mark.parametrize("name", ["tiny", "default"])
 def test_spaces_hold_what_reset_and_step_return(name):
     """env.observation_space / action_space are the bounds of everything the env produces:
@@ -174,12 +178,12 @@ def test_spaces_hold_what_reset_and_step_return(name):
     mu_box, uav_box = env.flat_observation_space(params)
     mu_act, uav_act = env.action_space(params)
     key = jax.random.PRNGKey(0)
-    obs, state = env.reset(key, params)
+    obs, state = _RESET(key, params)
     for _ in range(3):
         assert mu_box.contains(np.asarray(env.flat(obs.mu)))
         assert uav_box.contains(np.asarray(env.flat(obs.uav)))
         key, k1, k2 = jax.random.split(key, 3)
         a = env.Actions(mu_act.sample(k1), uav_act.sample(k2))
         assert mu_act.contains(a.mu) and uav_act.contains(a.uav)
-        obs, state, _, _, info = env.step(key, state, a, params)
+        obs, state, _, _, info = _STEP(key, state, a, params)
         assert not np.asarray(info["invalid_action_mu"]).any()

@@ -13,6 +13,7 @@ import pytest
 
 from uav_iscc import env, presets, scenarios
 from uav_iscc.algos import actions, heuristics, mappo
+from uav_iscc.params import EnvParams
 
 PARAMS = scenarios.get("tiny", **presets.env_overrides("tuned"))  # M = 2, K = 4
 K, M = PARAMS.num_mus, PARAMS.num_uavs
@@ -66,6 +67,19 @@ def test_motion_units_invert_the_uav_action(motion):
     np.testing.assert_allclose(actions.uav_action(cfg, raw, obs, PARAMS).accel, accel, atol=2e-5)
 
 
+@jax.jit
+def _reset_and_random_mu(keys_s: jax.Array, keys_a: jax.Array, params: EnvParams):
+    states = jax.vmap(lambda k: env.reset(k, params)[1])(keys_s)
+    return states, jax.vmap(lambda k: env.random_actions(k, params).mu)(keys_a)
+
+
+def _states_and_random_mu_actions(n: int, seed: int = 2, params: EnvParams = PARAMS):
+    """n reset states (PRNGKey(seed)) and n random MU actions (PRNGKey(seed + 1)), in one
+    compiled program rather than op by op."""
+    split, key = jax.random.split, jax.random.PRNGKey
+    return _reset_and_random_mu(split(key(seed), n), split(key(seed + 1), n), params)
+
+
 def test_teacher_labels_are_the_heuristics_actions():
     """The labels of a batch of states are energy-min's own actions there: its association,
     its (rho, eta) kept in [BC_EPS, 1 - BC_EPS], and the motion of its UAV rule given the
@@ -73,19 +87,22 @@ def test_teacher_labels_are_the_heuristics_actions():
     cfg = mappo.MAPPOConfig(
         num_envs=N, arch="structured", uav_motion="velocity", teacher="energy-min", bc_coef=1.0
     )
-    states = jax.vmap(lambda k: env.reset(k, PARAMS)[1])(jax.random.split(jax.random.PRNGKey(2), N))
-    mu_act = jax.vmap(lambda k: env.random_actions(k, PARAMS).mu)(
-        jax.random.split(jax.random.PRNGKey(3), N)
-    )
+    states, mu_act = _states_and_random_mu_actions(N)
     teach = jax.jit(mappo._teacher(cfg, PARAMS))
     key = jax.random.PRNGKey(4)
     (assoc, x), motion = teach(states, mu_act, key, jnp.bool_(True))
     rule, p_t = heuristics.get("energy-min"), heuristics.policy_params("energy-min", PARAMS)
-    k_mu, k_uav = jax.random.split(key)
-    mu = jax.vmap(rule.mu, in_axes=(0, 0, None))(jax.random.split(k_mu, N), states, p_t)
-    uav = jax.vmap(rule.uav, in_axes=(0, 0, 0, None))(
-        jax.random.split(k_uav, N), states, mu_act, p_t
-    )
+
+    @jax.jit
+    def reference(key, states, mu_act):  # the rule itself, batched (one program, not op by op)
+        k_mu, k_uav = jax.random.split(key)
+        mu = jax.vmap(rule.mu, in_axes=(0, 0, None))(jax.random.split(k_mu, N), states, p_t)
+        uav = jax.vmap(rule.uav, in_axes=(0, 0, 0, None))(
+            jax.random.split(k_uav, N), states, mu_act, p_t
+        )
+        return mu, uav
+
+    mu, uav = reference(key, states, mu_act)
     np.testing.assert_array_equal(assoc, mu.assoc)
     assert np.any(np.asarray(assoc) > 0)  # somebody offloads: the labels are not trivial
     want = np.clip(np.stack([mu.rho, mu.eta], -1), mappo.BC_EPS, 1 - mappo.BC_EPS)
@@ -159,10 +176,7 @@ def test_reactive_association_answers_only_the_mus_before():
     (and energy-min's own for the rest): two actual actions that agree on MUs < k give the
     same labels to MUs 0..k, whatever the later MUs did."""
     n, k = 6, 2
-    states = jax.vmap(lambda s: env.reset(s, PARAMS)[1])(jax.random.split(jax.random.PRNGKey(5), n))
-    a = jax.vmap(lambda s: env.random_actions(s, PARAMS).mu)(
-        jax.random.split(jax.random.PRNGKey(6), n)
-    )
+    states, a = _states_and_random_mu_actions(n, seed=5)
     crowd = _all_on(1, n)
     b = jax.tree_util.tree_map(lambda x, c: x.at[:, k:].set(c[:, k:]), a, crowd)
     la = _reactive(jax.random.PRNGKey(0), states, a, PARAMS)
@@ -177,15 +191,21 @@ def test_reactive_labels_leave_a_full_uav():
     energy-min's joint action, which ignores the actual choices, does send MUs there."""
     n = 8
     low = PARAMS.replace(uav_cpu_max_hz=PARAMS.uav_cpu_max_hz * 0.05)
-    states = jax.vmap(lambda s: env.reset(s, low)[1])(jax.random.split(jax.random.PRNGKey(7), n))
+    states, _ = _states_and_random_mu_actions(n, seed=7, params=low)
     crowd = _all_on(1, n)
-    model = jax.vmap(heuristics.uplink_model, in_axes=(0, None))(states, low)
-    act, _ = jax.vmap(heuristics._as_choice, in_axes=(0, 0, 0, None))(states, crowd, model, low)
+
+    @jax.jit
+    def choices_and_joint(states, crowd):  # one program, not op by op
+        model = jax.vmap(heuristics.uplink_model, in_axes=(0, None))(states, low)
+        act, _ = jax.vmap(heuristics._as_choice, in_axes=(0, 0, 0, None))(states, crowd, model, low)
+        joint = jax.vmap(heuristics.get("energy-min").mu, in_axes=(None, 0, None))(
+            jax.random.PRNGKey(0), states, low
+        )
+        return act, joint
+
+    act, joint = choices_and_joint(states, crowd)
     used = np.asarray(act.freq[:, : K - 1]).sum(axis=1)
     assert np.all(used >= low.uav_cpu_max_hz * (1 - 1e-6)), used  # the premise
     labels = _reactive(jax.random.PRNGKey(0), states, crowd, low)
     assert np.all(np.asarray(labels.assoc[:, K - 1]) != 1)
-    joint = jax.vmap(heuristics.get("energy-min").mu, in_axes=(None, 0, None))(
-        jax.random.PRNGKey(0), states, low
-    )
     assert np.any(np.asarray(joint.assoc) == 1)

@@ -29,7 +29,7 @@ CFG = mappo.MAPPOConfig(
     num_minibatches=1,
 )
 EVAL_EPISODES, EVAL_SEED = 8, 1000
-OBS0 = env.reset(jax.random.PRNGKey(0), PARAMS)[0]
+OBS0 = jax.jit(env.reset)(jax.random.PRNGKey(0), PARAMS)[0]  # one program, not op by op
 
 
 # ----------------------------------------------------------------------------- GAE
@@ -494,11 +494,16 @@ def test_rollout_truncation_bootstraps_from_the_final_state(trainer, trained):
     np.testing.assert_array_equal(np.asarray(env_state.t), 0)  # auto-reset happened
     # The reset states' MU values differ from the bootstrap (a different state).
     nets, cfg = trainer.nets, trainer.config
-    mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))(env_state, PARAMS)
-    lag = jax.vmap(env.uav_observation, in_axes=(0, 0, None))(
-        env_state, env_state.last_mu_action, PARAMS
-    )
-    v_reset, _ = mappo.critic_values(nets, cfg, runner.weights, mu_obs, lag, lag)
+
+    @jax.jit
+    def reset_values(weights, env_state):  # one program, not op by op
+        mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))(env_state, PARAMS)
+        lag = jax.vmap(env.uav_observation, in_axes=(0, 0, None))(
+            env_state, env_state.last_mu_action, PARAMS
+        )
+        return mappo.critic_values(nets, cfg, weights, mu_obs, lag, lag)[0]
+
+    v_reset = reset_values(runner.weights, env_state)
     assert not np.allclose(np.asarray(v_reset), np.asarray(traj.boot_mu[-1]))
     # One finished episode per env: its return is the sum of the per-slot mean rewards.
     _new, m = jax.jit(trainer.update)(runner)
@@ -577,9 +582,16 @@ def test_sequential_association_against_a_loop_over_mus():
     params = PARAMS.replace(obs_relative=True, obs_load=True)
     cfg = mappo.MAPPOConfig(arch="structured", assoc="sequential", beta_param="mean")
     nets = mappo.make_nets(cfg, params)
-    states = jax.vmap(lambda k: env.reset(k, params)[1])(jax.random.split(jax.random.PRNGKey(3), 6))
-    obs = jax.vmap(env.mu_observation, in_axes=(0, None))(states, params)
-    w = nets.actor_mu.init(jax.random.PRNGKey(4), *env.mu_parts(obs))
+
+    @jax.jit
+    def prepare():  # 6 reset states' MU observations and an initialised actor (one program)
+        states = jax.vmap(lambda k: env.reset(k, params)[1])(
+            jax.random.split(jax.random.PRNGKey(3), 6)
+        )
+        obs = jax.vmap(env.mu_observation, in_axes=(0, None))(states, params)
+        return obs, nets.actor_mu.init(jax.random.PRNGKey(4), *env.mu_parts(obs))
+
+    obs, w = prepare()
     # Scale the (small-initialised) scores up and the loads' layer too, so that the loads
     # visibly change the choices.
     w = {"params": dict(w["params"])}
@@ -593,13 +605,19 @@ def test_sequential_association_against_a_loop_over_mus():
         return nets.actor_mu.apply(w, *env.mu_parts(obs), load)
 
     assoc, x = jax.jit(lambda: mappo.sequential_choice(cfg, nets, w, obs, params, None))()
-    ref_a, ref_x = jnp.zeros_like(assoc), jnp.zeros_like(x)
-    for k in range(K):
-        out = at_loads(ref_a, ref_x)
-        a_k = jnp.argmax(out["logits"][:, k], axis=-1)
-        chosen = mappo._at_choice({key: v[:, k] for key, v in out.items()}, a_k)
-        ref_a = ref_a.at[:, k].set(a_k)
-        ref_x = ref_x.at[:, k].set(mappo._continuous(chosen, cfg).mean())
+
+    @jax.jit
+    def loop_choice():  # the reference: the Python loop over MUs (unrolled in one program)
+        ref_a, ref_x = jnp.zeros_like(assoc), jnp.zeros_like(x)
+        for k in range(K):
+            out = at_loads(ref_a, ref_x)
+            a_k = jnp.argmax(out["logits"][:, k], axis=-1)
+            chosen = mappo._at_choice({key: v[:, k] for key, v in out.items()}, a_k)
+            ref_a = ref_a.at[:, k].set(a_k)
+            ref_x = ref_x.at[:, k].set(mappo._continuous(chosen, cfg).mean())
+        return ref_a, ref_x
+
+    ref_a, ref_x = loop_choice()
     np.testing.assert_array_equal(assoc, ref_a)
     np.testing.assert_allclose(x, ref_x, rtol=1e-4, atol=1e-5)
     # Someone sees a non-zero load, and it changes what some MU would have chosen alone.
@@ -607,13 +625,18 @@ def test_sequential_association_against_a_loop_over_mus():
     assert np.any(np.asarray(alone) != np.asarray(assoc))
 
     s = jax.jit(lambda key: mappo.mu_sample(cfg, nets, w, obs, params, key))(jax.random.PRNGKey(5))
-    loop = []
-    a_s, x_s = s.raw
-    for k in range(K):  # MU k's log-prob with only the choices before it committed
-        before = jnp.arange(K) < k
-        out = at_loads(jnp.where(before, a_s, 0), jnp.where(before[:, None], x_s, 0.0))
-        loop.append(mappo.mu_policy(cfg, out, None, s.raw).logp[:, k])
-    np.testing.assert_allclose(s.logp, jnp.stack(loop, -1), rtol=1e-5, atol=1e-5)
+
+    @jax.jit
+    def loop_logp(raw):
+        loop = []
+        a_s, x_s = raw
+        for k in range(K):  # MU k's log-prob with only the choices before it committed
+            before = jnp.arange(K) < k
+            out = at_loads(jnp.where(before, a_s, 0), jnp.where(before[:, None], x_s, 0.0))
+            loop.append(mappo.mu_policy(cfg, out, None, raw).logp[:, k])
+        return jnp.stack(loop, -1)
+
+    np.testing.assert_allclose(s.logp, loop_logp(s.raw), rtol=1e-5, atol=1e-5)
 
 
 def test_deterministic_mode_acts_on_the_heads_m():

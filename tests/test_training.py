@@ -364,7 +364,7 @@ def test_pure_mappo_and_two_minibatches_train_through_make_train():
         algo="pure-mappo", num_envs=2, rollout_steps=20, total_steps=120, epochs=2,
         num_minibatches=2,
     )  # fmt: skip
-    init_w = mappo.make_trainer(cfg, PARAMS).init(jax.random.PRNGKey(0)).weights
+    init_w = jax.jit(mappo.make_trainer(cfg, PARAMS).init)(jax.random.PRNGKey(0)).weights
     final, m = jax.jit(algos.make_train(cfg, PARAMS))(jax.random.PRNGKey(0))
     assert int(final.update) == cfg.num_updates == 3
     for k, v in m.items():
