@@ -3,6 +3,7 @@
     python benchmarks/train_benchmark.py speed   [--scenarios default s4-fixed] [--algo maddpg]
     python benchmarks/train_benchmark.py budget  [--algo atb-mappo]
     python benchmarks/train_benchmark.py quality [--seeds 3] [--algos ...] [--out DIR]
+    python benchmarks/train_benchmark.py flops   [--scenarios default] [--updates 4]
 
 speed:   env steps/s with PPO updates included (median over updates after the first), for
          each --num-envs and the --preset's trainer and environment;
@@ -14,6 +15,11 @@ quality: each algorithm trained on `default` for --total-steps over S seeds (vma
          call); reports the final training objective and violation rates, then evaluates
          the deterministic policy of each seed on the same seeded episodes beside the
          greedy and random heuristics. Curves go to OUT/curves.csv.
+flops:   where a paper update's time goes: the jitted update and its rollout alone
+         (median of --updates calls after the first), the update's FLOPs (XLA's cost
+         analysis counts a loop body once, so it is scaled by epochs x minibatches, the
+         epoch loop's bodies), and this CPU's float32 rate on a large matmul and on a
+         network-shaped one (30,000 rows through 64 -> 128 -> 64, forward and backward).
 """
 
 from __future__ import annotations
@@ -148,9 +154,60 @@ def quality(args: argparse.Namespace) -> None:
     print(f"wrote {out}/quality.json and curves.csv; cores={os.cpu_count()}")
 
 
+def _median_s(f, *a, n: int) -> float:
+    jax.block_until_ready(f(*a))
+    times = []
+    for _ in range(n):
+        t = time.perf_counter()
+        jax.block_until_ready(f(*a))
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def _flop(compiled) -> float:
+    """XLA's FLOP count of a compiled program (a loop's body counted once)."""
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return float(cost.get("flops", float("nan")))
+
+
+def flops(args: argparse.Namespace) -> None:
+    import jax.numpy as jnp
+
+    from uav_iscc import presets
+
+    k = jax.random.PRNGKey(0)
+    a = jax.random.normal(k, (2048, 2048))
+    t = _median_s(jax.jit(lambda x, y: x @ y), a, a, n=5)
+    print(f"matmul 2048^2 float32: {2 * 2048**3 / t / 1e9:.1f} GFLOP/s")
+    x, w1, w2 = (
+        jax.random.normal(kk, s)
+        for kk, s in zip(jax.random.split(k, 3), ((30_000, 64), (64, 128), (128, 64)), strict=True)
+    )
+    grad = jax.jit(jax.grad(lambda u, v, x: jnp.sum((jax.nn.relu(x @ u) @ v) ** 2), argnums=(0, 1)))
+    t = _median_s(grad, w1, w2, x, n=5)
+    mlp = _flop(grad.lower(w1, w2, x).compile())  # no loop: XLA's count is the whole
+    print(f"MLP 30000 x 64->128->64, fwd+bwd: {mlp / t / 1e9:.1f} GFLOP/s")
+    for sc in args.scenarios:
+        p = scenarios.get(sc, **presets.env_overrides(args.preset))
+        cfg = mappo.MAPPOConfig(**presets.train_overrides(args.preset, args.algo), algo=args.algo)
+        tr = mappo.make_trainer(cfg, p)
+        runner = jax.jit(tr.init)(jax.random.PRNGKey(args.seed))
+        update = jax.jit(tr.update)
+        bodies = cfg.epochs * cfg.num_minibatches
+        gflop = _flop(update.lower(runner).compile()) * bodies / 1e9
+        t_up = _median_s(update, runner, n=args.updates)
+        t_ro = _median_s(jax.jit(tr.rollout), runner, n=args.updates)
+        print(
+            f"{sc} ({args.preset}, {args.algo}): update {t_up:.3f} s, rollout {t_ro:.3f} s, "
+            f"about {gflop:.0f} GFLOP per update ({bodies} epoch-loop bodies), "
+            f"{gflop / (t_up - t_ro):.1f} GFLOP/s in the epochs"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("mode", choices=["speed", "budget", "quality"])
+    ap.add_argument("mode", choices=["speed", "budget", "quality", "flops"])
     ap.add_argument("--algo", default="atb-mappo", choices=algos.ALGOS)
     ap.add_argument("--algos", nargs="+", default=list(mappo.ALGOS), choices=algos.ALGOS)
     ap.add_argument("--scenarios", nargs="+", default=["default", "s4-fixed"])
@@ -163,7 +220,8 @@ def main() -> None:
     ap.add_argument("--eval-episodes", type=int, default=4)
     ap.add_argument("--out", default="runs/bench_quality")
     args = ap.parse_args()
-    {"speed": speed, "budget": budget, "quality": quality}[args.mode](args)
+    modes = {"speed": speed, "budget": budget, "quality": quality, "flops": flops}
+    modes[args.mode](args)
 
 
 if __name__ == "__main__":

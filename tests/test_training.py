@@ -378,7 +378,9 @@ def test_demo_command_end_to_end(tmp_path, capsys):
     the curves, evaluates beside energy-min, greedy and random."""
     d = tmp_path / "demo"
     argv = ["demo", "--algo", "beta-mappo", "--preset", "paper", "--scenario", "tiny"]
-    argv += ["--steps", "40", "--episodes", "1", "--out", str(d), "--quiet"]
+    # 8 episodes as in test_cli_evaluate_run: its greedy, random and learned rollouts are
+    # the same programs, so only energy-min's is compiled here.
+    argv += ["--steps", "40", "--episodes", "8", "--out", str(d), "--quiet"]
     argv += CLI_TRAIN[CLI_TRAIN.index("--train.num_envs") :]
     assert cli.main(argv) == 0
     with open(d / "evaluation.csv") as fh:
