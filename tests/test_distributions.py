@@ -67,6 +67,27 @@ def test_beta_entropy_matches_scipy():
     assert abs(float(Beta(jnp.array(1.0), jnp.array(1.0)).entropy())) < 1e-6
 
 
+def test_beta_median_is_kermans_approximation_within_its_bound():
+    """Beta.median against scipy's exact median over alpha, beta >= 1 (1 to 1000): within
+    4 % relative everywhere (Kerman's bound), within 0.2 % once both are >= 5 (the
+    concentrated heads of a trained policy), exact at alpha = beta, and between the mode
+    and the mean, as a median of a unimodal skewed density is."""
+    g = np.array([1.0, 1.3, 2.0, 5.0, 20.0, 100.0, 1000.0])
+    a, b = (x.ravel() for x in np.meshgrid(g, g, indexing="ij"))
+    d = Beta(jnp.asarray(a), jnp.asarray(b))
+    got = np.asarray(d.median(), np.float64)
+    want = stats.beta.median(a, b)
+    rel = np.abs(got - want) / want
+    assert rel.max() < 0.04, rel.max()
+    both = (a >= 5) & (b >= 5)
+    assert rel[both].max() < 2e-3, rel[both].max()
+    np.testing.assert_allclose(got[a == b], 0.5, rtol=1e-6)
+    lo = np.minimum(np.asarray(d.mode()), np.asarray(d.mean())) - 1e-6
+    hi = np.maximum(np.asarray(d.mode()), np.asarray(d.mean())) + 1e-6
+    assert np.all((lo <= got) & (got <= hi))
+    assert float(Gaussian(jnp.array(0.3), jnp.array(-1.0)).median()) == pytest.approx(0.3)
+
+
 def test_beta_log_prob_finite_at_bounds_equals_clamped_value():
     d = Beta(jnp.array([3.0, 1.0, 7.5]), jnp.array([2.0, 4.0, 1.0]))
     for x in (0.0, 1.0):

@@ -1,6 +1,7 @@
 """Experiment specs, the trial runner (local and Ray), the tidy table, plots and report."""
 
 import contextlib
+import dataclasses
 import itertools
 import json
 import os
@@ -21,17 +22,19 @@ from uav_iscc.experiments.specs import Figure, Trend, Trial
 
 
 def test_ablation_rows_add_one_group_each_and_end_at_the_tuned_preset():
-    """docs/learning.md's ablation: row 0 is `paper` (no overrides), each later row adds
-    its own fields to the previous one's, and the last row is exactly the `tuned` preset."""
+    """docs/learning.md's ablation: row 0 is `paper` (no overrides), each later row is the
+    previous one with its own fields set (a new field, or a new value of one: the median
+    replaces the mode), and the last row is exactly the `tuned` preset."""
     from uav_iscc import presets
     from uav_iscc.experiments import ablation
 
     rows = ablation.variants("ablation")
     assert [r[0] for r in rows] == [s[0] for s in ablation.STEPS]
     assert rows[0][2:] == ({}, {})
-    for (_, _, env0, tr0), (_, _, env1, tr1) in itertools.pairwise(rows):
-        assert env0.items() <= env1.items() and tr0.items() <= tr1.items()
-        assert len(env1) + len(tr1) > len(env0) + len(tr0)  # every row changes something
+    pairs = zip(itertools.pairwise(rows), ablation.STEPS[1:], strict=True)
+    for ((_, _, env0, tr0), (_, _, env1, tr1)), (_, e, t) in pairs:
+        assert env1 == {**env0, **e} and tr1 == {**tr0, **t}
+        assert (env1, tr1) != (env0, tr0)  # every row changes something
     assert rows[-1][2] == presets.env_overrides("tuned")
     assert rows[-1][3] == presets.train_overrides("tuned", "atb-mappo")
     ranking = ablation.variants("ranking")
@@ -61,6 +64,11 @@ def test_ablation_refuses_unknown_rows_and_a_run_dir_of_another_configuration(tm
     training.write_config(stale, cfg, scenarios.get("default", **env_o), 1, "default")
     with pytest.raises(ValueError, match=r"row0-atb-mappo-s0 holds a run of another config"):
         ablation.run("ablation", 1, 2000, tmp_path, only=(0,))
+    # An evaluation-only field may differ: the weights are the same (rows 13 and 14).
+    params = scenarios.get("default", **env_o)
+    ablation._check_reused(stale, dataclasses.replace(cfg, deterministic="median"), params, 1)
+    with pytest.raises(ValueError, match=r"holds a run of another config"):
+        ablation._check_reused(stale, dataclasses.replace(cfg, epochs=3), params, 1)
 
 
 def test_ablation_evaluates_a_run_once_per_checkpoint(tmp_path, monkeypatch):
@@ -91,7 +99,20 @@ def test_ablation_evaluates_a_run_once_per_checkpoint(tmp_path, monkeypatch):
     again = ablation._evaluation(None, None, tmp_path, 4)
     assert len(calls) == 2 and again != first
     key = json.loads((tmp_path / ablation.EVAL_CACHE).read_text())["key"]
-    assert key == {"seed": ablation.EVAL_SEED, "episodes": ablation.EVAL_EPISODES, "update": 4}
+    want = {"seed": ablation.EVAL_SEED, "episodes": ablation.EVAL_EPISODES, "update": 4}
+    assert key == {**want, "deterministic": None}  # a config without the field (MADDPG)
+    # The deterministic point is part of the key; a cache written before it was (no such
+    # entry) holds the run's own point, read from its config.json.
+    from uav_iscc import scenarios
+    from uav_iscc.algos import mappo
+
+    mode = mappo.MAPPOConfig(deterministic="mode")
+    training.write_config(tmp_path, mode, scenarios.get("tiny"), 0, "tiny")
+    (tmp_path / ablation.EVAL_CACHE).write_text(json.dumps({"key": want, "metrics": first}))
+    assert ablation._evaluation(mode, None, tmp_path, 4) == first and len(calls) == 2
+    median = dataclasses.replace(mode, deterministic="median")
+    assert ablation._evaluation(median, None, tmp_path, 4) != first and len(calls) == 3
+    assert ablation._evaluation(median, None, tmp_path, 4) and len(calls) == 3
 
 
 def test_every_paper_figure_is_declared():

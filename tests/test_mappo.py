@@ -642,7 +642,8 @@ def test_sequential_association_against_a_loop_over_mus():
 def test_deterministic_mode_acts_on_the_heads_m():
     """deterministic = "mode" with beta_param = "mean": an MU's deterministic (rho, eta) is
     m = sigmoid(raw_mean) of its most likely UAV's head, the Beta's mode; "mean" gives the
-    Beta mean (1 + m k)/(2 + k) instead, which differs unless the concentration is large."""
+    Beta mean (1 + m k)/(2 + k) instead, which differs unless the concentration is large,
+    and "median" Kerman's (alpha - 1/3)/(alpha + beta - 2/3) of the same head."""
     params = PARAMS.replace(obs_relative=True, obs_load=True)
     base = mappo.MAPPOConfig(arch="structured", beta_param="mean")
     nets = mappo.make_nets(base, params)
@@ -656,14 +657,18 @@ def test_deterministic_mode_acts_on_the_heads_m():
     chosen = mappo._at_choice(out, assoc)
     m = jax.nn.sigmoid(chosen["raw_alpha"])
     key = jax.random.PRNGKey(0)
-    for det, want in (("mode", m), ("mean", mappo._continuous(chosen, base).mean())):
+    d = mappo._continuous(chosen, base)
+    a, b = np.asarray(d.alpha, np.float64), np.asarray(d.beta, np.float64)
+    kerman = (a - 1 / 3) / (a + b - 2 / 3)  # the median's closed form, by hand
+    for det, want in (("mode", m), ("mean", d.mean()), ("median", kerman)):
         cfg = dataclasses.replace(base, deterministic=det)
         act = mappo.deterministic_policy(cfg, params, weights).mu(key, state, params)
         np.testing.assert_array_equal(act.assoc, assoc)
         np.testing.assert_allclose(jnp.stack([act.rho, act.eta], -1), want, rtol=1e-5)
-    assert float(jnp.max(jnp.abs(m - mappo._continuous(chosen, base).mean()))) > 1e-2
-    with pytest.raises(ValueError, match=r"deterministic = 'median'; allowed: mean, mode"):
-        mappo.MAPPOConfig(deterministic="median")
+    assert float(jnp.max(jnp.abs(m - d.mean()))) > 1e-2
+    assert float(np.max(np.abs(kerman - np.asarray(m)))) > 1e-3  # three different points
+    with pytest.raises(ValueError, match=r"deterministic = 'max'; allowed: mean, mode, median"):
+        mappo.MAPPOConfig(deterministic="max")
 
 
 def test_no_compression_drops_eta_from_the_action_the_log_prob_and_the_entropy():

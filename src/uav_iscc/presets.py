@@ -42,7 +42,7 @@ TUNED_MAPPO: dict[str, Any] = {
     "teacher": "energy-min",  # kickstarting: -log pi(energy-min's action) at every state
     "bc_coef": 1.0,
     "bc_steps": 0,  # the kickstart weight stays: PPO alone drifted back to a hedge
-    "deterministic": "mode",  # the Beta head's m, not its mean pulled towards 0.5
+    "deterministic": "median",  # between the mode (m) and the mean pulled towards 0.5
     "compress": False,  # eta = 0: a unimodal Beta cannot copy energy-min's eta (docs/learning.md)
     "total_steps": 48_000,
     "anneal_steps": 16_000,  # the last 10 of 30 updates: learning rates and entropy -> 0

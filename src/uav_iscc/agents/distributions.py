@@ -103,6 +103,13 @@ class Beta(NamedTuple):
         s = self.alpha + self.beta - 2.0
         return jnp.where(s > 1e-6, (self.alpha - 1.0) / jnp.where(s > 1e-6, s, 1.0), 0.5)
 
+    def median(self) -> Array:
+        """Kerman's closed form (alpha - 1/3)/(alpha + beta - 2/3) of the median (J. Kerman,
+        Electron. J. Statist. 5, 2011): exact at alpha = beta, within 4 % of the exact median
+        for alpha, beta >= 1 (the support of these heads), and closer as both grow. It lies
+        between the mean and the mode."""
+        return (self.alpha - 1.0 / 3.0) / (self.alpha + self.beta - 2.0 / 3.0)
+
 
 class Gaussian(NamedTuple):
     mean_: Array
@@ -122,6 +129,9 @@ class Gaussian(NamedTuple):
         return self.mean_
 
     def mode(self) -> Array:
+        return self.mean_
+
+    def median(self) -> Array:
         return self.mean_
 
 

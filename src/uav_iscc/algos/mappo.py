@@ -68,6 +68,7 @@ ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
 ARCHS = ("paper", "structured")
 MOTIONS = ("acceleration", "velocity")
 ASSOCS = ("parallel", "sequential")
+POINTS = ("mean", "mode", "median")  # the deterministic policy's summary of a continuous head
 KICKSTART = ("teacher", "bc_coef", "bc_steps", "teacher_labels")  # inert without a teacher
 ADAM_EPS = 1e-5  # MAPPO's usual Adam epsilon
 BC_EPS = 1e-2  # a teacher's rho, eta are kept in [BC_EPS, 1 - BC_EPS] (finite Beta log-prob)
@@ -143,9 +144,9 @@ class MAPPOConfig:
     # actual choices (`heuristics.REACTIVE`); with assoc = "sequential" the reactive term
     # is conditioned on the actual choices of the MUs before (DAgger; docs/learning.md).
     teacher_labels: str = "joint"
-    # The deterministic policy's continuous actions: the distribution's "mean" (the paper)
-    # or its "mode" (with beta_param = "mean", the head's m itself; docs/learning.md).
-    # Evaluation only: training samples either way.
+    # The deterministic policy's continuous actions: the distribution's "mean" (the paper),
+    # its "mode" (with beta_param = "mean", the head's m itself) or its "median" (between
+    # the two; docs/learning.md). Evaluation only: training samples either way.
     deterministic: str = "mean"
 
     def __post_init__(self) -> None:
@@ -161,7 +162,7 @@ class MAPPOConfig:
                 f"(the concentration parametrisation), not {self.beta_param!r}"
             )
         check_choice(self, "assoc", ASSOCS)
-        check_choice(self, "deterministic", ("mean", "mode"))
+        check_choice(self, "deterministic", POINTS)
         if self.assoc == "sequential" and self.arch != "structured":
             raise ValueError(
                 f"MAPPOConfig.assoc = 'sequential' needs arch = 'structured' (the pairwise MU "
@@ -346,8 +347,9 @@ def _continuous(out: dict, cfg: MAPPOConfig) -> Beta | Gaussian:
 
 
 def _point(dist: Beta | Gaussian, cfg: MAPPOConfig) -> Array:
-    """The deterministic policy's continuous action: `cfg.deterministic` of `dist`."""
-    return dist.mode() if cfg.deterministic == "mode" else dist.mean()
+    """The deterministic policy's continuous action: `cfg.deterministic` of `dist` (one of
+    `POINTS`; a Gaussian's three are its mean)."""
+    return getattr(dist, cfg.deterministic)()
 
 
 class Sampled(NamedTuple):
@@ -891,9 +893,9 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
 
 
 def deterministic_policy(cfg: MAPPOConfig, params: EnvParams, weights: dict) -> Policy:
-    """The checkpoint's deterministic policy: the Beta/Gaussian mean (or mode, with
-    `deterministic = "mode"`), the most likely association (with a per-choice head, that
-    choice's mean or mode)."""
+    """The checkpoint's deterministic policy: the Beta/Gaussian mean (or mode or median,
+    `cfg.deterministic`), the most likely association (with a per-choice head, that
+    choice's point)."""
     return _policy(cfg, params, weights, stochastic=False)
 
 

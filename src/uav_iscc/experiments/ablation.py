@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -54,7 +55,8 @@ STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ("+ no compression action", {}, {"compress": False}),
     ("+ the other late MUs in the MU reward", {"late_peer_weight": 1.0}, {}),
     ("+ expected upload time in the MU observations", {"obs_uplink": True}, {}),
-    ("+ c_T = 2 J per late task (= tuned)", {"penalty_latency_j": 2.0}, {}),
+    ("+ c_T = 2 J per late task", {"penalty_latency_j": 2.0}, {}),
+    ("+ the median as the deterministic action (= tuned)", {}, {"deterministic": "median"}),
 )
 RANKING = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
 METRICS = (
@@ -84,19 +86,35 @@ def variants(rows: str) -> list[tuple[str, str, dict[str, Any], dict[str, Any]]]
 
 
 EVAL_CACHE = "ablation-eval.json"
+# Trainer fields that change only the evaluation: training never reads them, so the trained
+# weights are the same bit for bit (docs/learning.md: rows 7 and 8, rows 13 and 14). A run
+# directory trained under another value of them is reused and evaluated under the row's.
+EVAL_ONLY = ("deterministic",)
+
+
+def _training_config(cfg: Any) -> Any:
+    """`cfg` with its evaluation-only fields at their defaults."""
+    fields = {f.name: f.default for f in dataclasses.fields(cfg) if f.name in EVAL_ONLY}
+    return dataclasses.replace(cfg, **fields)
 
 
 def _evaluation(cfg: Any, params: Any, run_dir: Path, update: int) -> dict[str, float]:
     """The held-out metrics of a finished run whose checkpoint is at `update`, cached in
-    `run_dir/EVAL_CACHE` (keyed by the evaluation seed, the episode count and the update),
-    so that a resumed or re-collected ablation neither loads nor evaluates a run twice."""
+    `run_dir/EVAL_CACHE` (keyed by the evaluation seed, the episode count, the update and
+    the deterministic point), so that a resumed or re-collected ablation neither loads nor
+    evaluates a run twice."""
     from uav_iscc import evaluation, training
 
-    key = {"seed": EVAL_SEED, "episodes": EVAL_EPISODES, "update": update}
+    point = getattr(cfg, "deterministic", None)
+    key = {"seed": EVAL_SEED, "episodes": EVAL_EPISODES, "update": update, "deterministic": point}
     path = run_dir / EVAL_CACHE
     if path.is_file():
         doc = json.loads(path.read_text())
-        if doc.get("key") == key:
+        got = dict(doc.get("key", {}))
+        # A cache written before the key named the point was evaluated under the run's own.
+        if "deterministic" not in got:
+            got["deterministic"] = getattr(training.read_config(run_dir)[0], "deterministic", None)
+        if got == key:
             return doc["metrics"]
     _, _, runner, _, _ = training.load_run(run_dir)
     summary, _ = evaluation.evaluate_learned(cfg, params, runner.weights, EVAL_EPISODES, EVAL_SEED)
@@ -106,12 +124,13 @@ def _evaluation(cfg: Any, params: Any, run_dir: Path, update: int) -> dict[str, 
 
 
 def _check_reused(run_dir: Path, cfg: Any, params: Any, seed: int) -> None:
-    """A run directory found in place must be the row's configuration and seed, not a
-    stale one."""
+    """A run directory found in place must be the row's training configuration and seed,
+    not a stale one (the evaluation-only fields, `EVAL_ONLY`, may differ)."""
     from uav_iscc import training
 
     got_cfg, got_params, got_seed, _ = training.read_config(run_dir)
-    if got_cfg != cfg or got_params != params or got_seed != seed:
+    same = _training_config(got_cfg) == _training_config(cfg)
+    if not same or got_params != params or got_seed != seed:
         raise ValueError(
             f"{run_dir} holds a run of another configuration or seed than its row; move it away "
             "or use another --out"
