@@ -7,7 +7,9 @@ Each row is the previous one plus one group of the `tuned` preset's fields
 (`presets.TUNED_ENV`, `presets.TUNED_MAPPO`). Every row trains `--seeds` seeds of
 ATB-MAPPO on `default` for the same number of env steps and evaluates each seed's
 deterministic policy on held-out episodes (seed `EVAL_SEED`, used by no training run).
-`--rows ranking` trains ATB-, Beta-, Pure-MAPPO and MADDPG under `tuned` instead. A run
+`--rows ranking` trains ATB-, Beta-, Pure-MAPPO and MADDPG under `tuned` instead, each
+at its own preset's budget (MAPPO's 48,000 env steps, MADDPG's default 60,000; `--steps`
+sets the ablation rows' budget only). A run
 that is already finished is reused (its checkpoint), so an interrupted ablation resumes.
 Writes `ablation.csv` (one row per run), `ablation.md` (mean +- std per row) and
 `curves.png` into `--out`.
@@ -164,9 +166,11 @@ def run(
         if only is not None and i not in only:
             continue
         params = scenarios.get(scenario, **env_o)
-        train_o = {**train_o}
-        train_o.pop("total_steps", None)
-        cfg = algos.make_config(algo, **train_o, total_steps=steps)
+        if rows == "ranking":  # the preset's budget, or the algorithm's default
+            cfg = algos.make_config(algo, **train_o)
+        else:
+            train_o = {k: v for k, v in train_o.items() if k != "total_steps"}
+            cfg = algos.make_config(algo, **train_o, total_steps=steps)
         for seed in range(seeds):
             run_dir = out / f"row{i}-{algo}-s{seed}"
             exists = (run_dir / training.CHECKPOINT).exists()
@@ -178,7 +182,8 @@ def run(
                     cfg, params, run_dir, seed, scenario, resume=exists, progress=False,
                     preset=f"ablation:{name}",
                 ).update)  # fmt: skip
-            row = {"row": i, "name": name, "algo": algo, "seed": seed, "env_steps": steps}
+            row = {"row": i, "name": name, "algo": algo, "seed": seed}
+            row["env_steps"] = cfg.total_steps
             row.update(_evaluation(cfg, params, run_dir, update))
             row["run_dir"] = str(run_dir)
             results.append(row)
