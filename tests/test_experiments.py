@@ -64,7 +64,7 @@ def test_ablation_refuses_unknown_rows_and_a_run_dir_of_another_configuration(tm
     training.write_config(stale, cfg, scenarios.get("default", **env_o), 1, "default")
     with pytest.raises(ValueError, match=r"row0-atb-mappo-s0 holds a run of another config"):
         ablation.run("ablation", 1, 2000, tmp_path, only=(0,))
-    # An evaluation-only field may differ: the weights are the same (rows 13 and 14).
+    # An evaluation-only field may differ: training never reads it (same weights).
     params = scenarios.get("default", **env_o)
     ablation._check_reused(stale, dataclasses.replace(cfg, deterministic="median"), params, 1)
     with pytest.raises(ValueError, match=r"holds a run of another config"):

@@ -89,8 +89,9 @@ def variants(rows: str) -> list[tuple[str, str, dict[str, Any], dict[str, Any]]]
 
 EVAL_CACHE = "ablation-eval.json"
 # Trainer fields that change only the evaluation: training never reads them, so the trained
-# weights are the same bit for bit (docs/learning.md: rows 7 and 8, rows 13 and 14). A run
-# directory trained under another value of them is reused and evaluated under the row's.
+# weights are the same bit for bit (docs/learning.md: rows 7 and 8; the preset's seed 0
+# under the mode and under the median). A run directory trained under another value of
+# them is reused and evaluated under the row's.
 EVAL_ONLY = ("deterministic",)
 
 
