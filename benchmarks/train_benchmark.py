@@ -154,23 +154,6 @@ def quality(args: argparse.Namespace) -> None:
     print(f"wrote {out}/quality.json and curves.csv; cores={os.cpu_count()}")
 
 
-def _median_s(f, *a, n: int) -> float:
-    jax.block_until_ready(f(*a))
-    times = []
-    for _ in range(n):
-        t = time.perf_counter()
-        jax.block_until_ready(f(*a))
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
-
-
-def _flop(compiled) -> float:
-    """XLA's FLOP count of a compiled program (a loop's body counted once)."""
-    cost = compiled.cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost
-    return float(cost.get("flops", float("nan")))
-
-
 def flops(args: argparse.Namespace) -> None:
     import jax.numpy as jnp
 
@@ -178,15 +161,15 @@ def flops(args: argparse.Namespace) -> None:
 
     k = jax.random.PRNGKey(0)
     a = jax.random.normal(k, (2048, 2048))
-    t = _median_s(jax.jit(lambda x, y: x @ y), a, a, n=5)
+    t = evaluation.median_wall_s(jax.jit(lambda x, y: x @ y), a, a, reps=5)
     print(f"matmul 2048^2 float32: {2 * 2048**3 / t / 1e9:.1f} GFLOP/s")
     x, w1, w2 = (
         jax.random.normal(kk, s)
         for kk, s in zip(jax.random.split(k, 3), ((30_000, 64), (64, 128), (128, 64)), strict=True)
     )
     grad = jax.jit(jax.grad(lambda u, v, x: jnp.sum((jax.nn.relu(x @ u) @ v) ** 2), argnums=(0, 1)))
-    t = _median_s(grad, w1, w2, x, n=5)
-    mlp = _flop(grad.lower(w1, w2, x).compile())  # no loop: XLA's count is the whole
+    t = evaluation.median_wall_s(grad, w1, w2, x, reps=5)
+    mlp = evaluation.xla_flops(grad.lower(w1, w2, x).compile())  # no loop: XLA's count is the whole
     print(f"MLP 30000 x 64->128->64, fwd+bwd: {mlp / t / 1e9:.1f} GFLOP/s")
     for sc in args.scenarios:
         p = scenarios.get(sc, **presets.env_overrides(args.preset))
@@ -195,9 +178,9 @@ def flops(args: argparse.Namespace) -> None:
         runner = jax.jit(tr.init)(jax.random.PRNGKey(args.seed))
         update = jax.jit(tr.update)
         bodies = cfg.epochs * cfg.num_minibatches
-        gflop = _flop(update.lower(runner).compile()) * bodies / 1e9
-        t_up = _median_s(update, runner, n=args.updates)
-        t_ro = _median_s(jax.jit(tr.rollout), runner, n=args.updates)
+        gflop = evaluation.xla_flops(update.lower(runner).compile()) * bodies / 1e9
+        t_up = evaluation.median_wall_s(update, runner, reps=args.updates)
+        t_ro = evaluation.median_wall_s(jax.jit(tr.rollout), runner, reps=args.updates)
         print(
             f"{sc} ({args.preset}, {args.algo}): update {t_up:.3f} s, rollout {t_ro:.3f} s, "
             f"about {gflop:.0f} GFLOP per update ({bodies} epoch-loop bodies), "

@@ -144,18 +144,30 @@ def decision_cost(cfg: Any, params: EnvParams, weights: dict, reps: int = 30) ->
         )
 
     compiled = jax.jit(decide).lower(weights, mu_in, uav_in).compile()
+    return {
+        "decision_ms": 1e3 * median_wall_s(compiled, weights, mu_in, uav_in, reps=reps),
+        "decision_flops": xla_flops(compiled),
+    }
+
+
+def xla_flops(compiled: Any) -> float:
+    """XLA's FLOP count of a compiled program (`jax.jit(f).lower(...).compile()`); a loop's
+    body is counted once, whatever its trip count. NaN where XLA gives none."""
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, list | tuple) else cost
-    jax.block_until_ready(compiled(weights, mu_in, uav_in))
+    return float((cost or {}).get("flops", float("nan")))
+
+
+def median_wall_s(f: Any, *args: Any, reps: int) -> float:
+    """Median wall time of `reps` calls of `f(*args)` (results ready), after one untimed
+    call that compiles it if needed."""
+    jax.block_until_ready(f(*args))
     times = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        jax.block_until_ready(compiled(weights, mu_in, uav_in))
+        jax.block_until_ready(f(*args))
         times.append(time.perf_counter() - t0)
-    return {
-        "decision_ms": 1e3 * float(np.median(times)),
-        "decision_flops": float((cost or {}).get("flops", float("nan"))),
-    }
+    return float(np.median(times))
 
 
 # --------------------------------------------------------------------------- oracle gap
@@ -329,8 +341,10 @@ __all__ = [
     "evaluate_table",
     "format_table",
     "learned_episodes",
+    "median_wall_s",
     "oracle_gap",
     "run_episode",
     "summarize",
     "trajectory",
+    "xla_flops",
 ]
