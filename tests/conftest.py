@@ -5,15 +5,20 @@ from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # The suite's programs are small and compiled once each, so compiling is most of its time.
-# LLVM at -O1 compiles them about a third faster (XLA's own passes are unchanged; measured:
-# a tiny MAPPO update 14 s against 22 s) for code that runs about 40 % slower, which these
-# short runs do not feel. Benchmarks and real runs keep XLA's default (-O2).
+# LLVM at -O0 compiles them about 40 % faster than -O1 (XLA's own passes are unchanged;
+# measured: a tiny ATB-MAPPO update 8 s against 14 s, 14 s at -O1 against 22 s at -O2) for
+# code that runs about twice as slow (58 ms an update against 28 ms), which these short
+# runs do not feel: the whole suite took 5 min 34 s against 7 min 14 s at -O1.
 # XLA:CPU's classic LLVM IR emitters instead of its MLIR fusion emitters compile a tiny
 # MAPPO update in 35 s instead of 57 s at -O1 (BENCHMARKS.md, "Compile time"). Real runs
 # keep XLA's emitters: with the classic ones energy-min's evaluation on held-out episodes
 # moves by 2 % (float rounding through its discrete choices), so stored results would
 # no longer reproduce, and at -O2 they were not measurably faster.
-_TEST_FLAGS = {"xla_backend_optimization_level": "1", "xla_cpu_use_fusion_emitters": "false"}
+# Across programs: two XLA programs that compute the same value (a step's auto-reset and
+# `reset`, a vmapped and a plain init) may round it differently by an ulp, so tests that
+# compare across programs allow float32 rounding (rtol 1e-6); bit-exact claims (resume,
+# determinism) compare one program with itself.
+_TEST_FLAGS = {"xla_backend_optimization_level": "0", "xla_cpu_use_fusion_emitters": "false"}
 for _name, _value in _TEST_FLAGS.items():
     if _name not in os.environ.get("XLA_FLAGS", ""):
         os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --{_name}={_value}".strip()

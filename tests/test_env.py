@@ -641,8 +641,10 @@ def test_step_auto_resets_at_the_last_slot():
     )
     assert bool(done) and bool(done_e)
     assert nxt.t == 0 and nxt_e.t == P.episode_length  # step_env does not reset
-    assert_tree_equal(nxt, st_r)  # a fresh episode from reset(split(key)[1])
-    assert_tree_equal(obs, obs_r)
+    # A fresh episode from reset(split(key)[1]), computed by another program: equal to
+    # float32 rounding (tests/conftest.py, "Across programs").
+    assert_tree_close(nxt, st_r, rtol=1e-6)
+    assert_tree_close(obs, obs_r, rtol=1e-6)
     # Rewards and info still belong to the finished slot.
     assert_tree_close(rew, rew_e)
     assert_tree_close(info, info_e)

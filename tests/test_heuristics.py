@@ -149,9 +149,10 @@ def test_energy_min_beats_local_and_nearest_offload_on_the_objective() -> None:
     obj = {n: episodes(n)[0]["objective"].mean(axis=1) for n in NEW}  # per episode
     assert np.all(obj["energy-min"] <= obj["local-only"])
     assert np.all(obj["energy-min"] <= obj["nearest-offload"])
-    # Same MU trajectories for every policy (the env's MU mobility ignores the actions).
-    np.testing.assert_array_equal(
-        episodes("energy-min")[1]["mu_pos"], episodes("local-only")[1]["mu_pos"]
+    # Same MU trajectories for every policy (the env's MU mobility ignores the actions), to
+    # float32 rounding: each policy's episode is its own program (tests/conftest.py).
+    np.testing.assert_allclose(
+        episodes("energy-min")[1]["mu_pos"], episodes("local-only")[1]["mu_pos"], rtol=1e-6
     )
 
 

@@ -334,7 +334,8 @@ def trained(trainer):
 
 def test_seeds_initialise_one_by_one_under_vmap(trainer, trained):
     """`common.seedwise_init` (the init of `make_train`) vmapped over keys initialises each
-    seed as `trainer.init` does alone (bit-exact). A batched init (plain
+    seed as `trainer.init` does alone (to float32 rounding: the batched program may round
+    the env state's arithmetic differently, tests/conftest.py). A batched init (plain
     `jax.vmap(trainer.init)`) deadlocks XLA:CPU in the orthogonal initialisers' batched QR,
     so this call never returned before the fix."""
     runner0 = trained[0]
@@ -343,7 +344,7 @@ def test_seeds_initialise_one_by_one_under_vmap(trainer, trained):
     first = jax.tree_util.tree_map(lambda x: x[0], batched)
     leaves0 = jax.tree_util.tree_leaves(runner0)
     for a, b in zip(jax.tree_util.tree_leaves(first), leaves0, strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=0)
     leaves = jax.tree_util.tree_leaves(batched.weights)
     assert any(not np.allclose(x[0], x[1]) for x in leaves)  # the two seeds differ
 

@@ -22,6 +22,7 @@ from flax import struct
 from jax import Array
 
 from uav_iscc import spaces
+from uav_iscc.runtime import traced_once
 from uav_iscc.params import EnvParams, start_grid_cells
 from uav_iscc.physics import comm, compute, energy, kinematics, mobility, radar, uplink
 from uav_iscc.physics.compute import Task
@@ -165,6 +166,7 @@ def initial_mu_positions(key: Array, params: EnvParams) -> Array:
     return jnp.clip(pos, 0.0, X)
 
 
+@traced_once
 def reset(key: Array, params: EnvParams) -> tuple[Observations, EnvState]:
     """A new episode: (observations, state). The UAV observation sees no association yet."""
     K, M = params.num_mus, params.num_uavs
@@ -223,6 +225,7 @@ def _sized(x: Array, on: bool) -> Array:
     return x if on else x[..., :0]
 
 
+@traced_once
 def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
     """Eq. (38): o_k = {k, Phi_k, q_m for all m, w_k}, positions scaled by X.
 
@@ -322,6 +325,7 @@ def mu_slots(own: UAVOwn, mu_obs: MUObservation, mu: MUAction, params: EnvParams
     )
 
 
+@traced_once
 def uav_observation(state: EnvState, mu: MUAction, params: EnvParams) -> UAVObservation:
     """Eq. (42): o_{K+m} = {m, w_k, Phi_k, q_m, q_-m, rho_k, eta_k for k in K_m}.
 
@@ -791,6 +795,7 @@ def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewa
     return Rewards(r_mu, r_uav)
 
 
+@traced_once
 def _next_state(
     key: Array, state: EnvState, actions: Actions, params: EnvParams
 ) -> tuple[EnvState, Rewards, Array, dict[str, Array]]:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def compile_cache_dir() -> str:
@@ -19,3 +22,35 @@ def enable_compile_cache() -> None:
     if path and jax.config.jax_compilation_cache_dir is None:
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def traced_once(f: Callable[..., Any]) -> Callable[..., Any]:
+    """`f(..., params)` with its trace cached per (argument shapes, `params`).
+
+    `jax.jit(f, inline=True)`: inside a jitted program the call is inlined, so the program
+    (and every result) is the one `f` itself gives, but a second call with the same
+    shapes reuses the first trace instead of tracing `f` again (per process; `vmap` of it
+    batches the cached trace). A rollout traces each observation several times, and a
+    trainer, its evaluation and the oracle trace the same environment again: caching cut
+    a tiny MAPPO update's trace and lowering from 5.0 s to 3.4 s (BENCHMARKS.md,
+    "Tracing"). Called outside `jit`, `f` runs as one compiled program, not op by op.
+
+    `params`, the last positional argument, is static where it is hashable (Python
+    numbers: folded into the program as constants, as without the cache) and an
+    argument of the trace where it is not (traced or vmapped parameters, as the trainers
+    pass them).
+    """
+    import jax
+
+    static = jax.jit(f, static_argnums=-1, inline=True)
+    traced = jax.jit(f, inline=True)
+
+    @functools.wraps(f)
+    def call(*args: Any) -> Any:
+        try:
+            hash(args[-1])
+        except TypeError:
+            return traced(*args)
+        return static(*args)
+
+    return call
