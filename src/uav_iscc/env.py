@@ -22,10 +22,10 @@ from flax import struct
 from jax import Array
 
 from uav_iscc import spaces
-from uav_iscc.runtime import traced_once
 from uav_iscc.params import EnvParams, start_grid_cells
 from uav_iscc.physics import comm, compute, energy, kinematics, mobility, radar, uplink
 from uav_iscc.physics.compute import Task
+from uav_iscc.runtime import traced_once
 
 
 class MUAction(NamedTuple):
