@@ -342,17 +342,16 @@ def test_rerun_skips_finished_trials_and_resumes_interrupted_ones(local_run):
 
 
 def test_ray_backend_gives_the_same_table(local_run, tmp_path):
-    """Two Ray workers run one learned trial (with its decision cost) and one heuristic
-    trial; their rows are the local backend's."""
+    """Two Ray workers run the heuristic trials; their rows are the local backend's.
+    (Training in another process is checked bit for bit by the signal tests of
+    test_training.py; a learned trial here would add only a fresh worker's tracing.)"""
     pytest.importorskip("ray")
     _, trials, res_local = local_run
-    learned = next(t for t in trials if t.learned and not t.env)
-    some = [learned, next(t for t in trials if not t.learned)]
+    some = [t for t in trials if not t.learned]
     res = runner.execute(some, tmp_path, "ray", workers=2, log=lambda s: None)
-    assert not res.failed and len(res.rows) == 2
+    assert not res.failed and len(res.rows) == len(some) == 2
     ids = {t.trial_id for t in some}
     a = table.comparable(table.results_frame([r for r in res_local.rows if r["trial_id"] in ids]))
-    assert table.results_frame(res.rows)["decision_ms"].notna().sum() == 1
     b = table.comparable(table.results_frame(res.rows))
     pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-6)
 

@@ -117,7 +117,9 @@ def test_teacher_labels_are_the_heuristics_actions():
 def test_kickstarting_raises_the_teachers_log_prob():
     """Five updates with bc_coef = 1 make the teacher's actions on a held batch of labelled
     states more likely than at init, and more likely than five updates of the same compiled
-    program with the weight at 0 (PPO alone): the term moves the actor towards the teacher."""
+    program with the weight at 0 (PPO alone): the term moves the actor towards the teacher.
+    The held batch: 20 fresh states under random MU actions, labelled by the trainer's own
+    teacher (one small program rather than a compiled rollout)."""
     tuned = presets.train_overrides("tuned", "atb-mappo")
     keep = ("arch", "assoc", "beta_param", "uav_motion")
     cfg = dataclasses.replace(
@@ -129,14 +131,19 @@ def test_kickstarting_raises_the_teachers_log_prob():
     init, update = jax.jit(tr.init), jax.jit(tr.update)
     key = jax.random.PRNGKey(0)
     with_bc = cfg.hyper()  # bc_coef = 1 (labelled rollouts); every init passes hyper: one program
-    held = jax.jit(tr.rollout)(init(jax.random.PRNGKey(9), with_bc))[0]
+    n_held = 20
+    teach = mappo._teacher(dataclasses.replace(cfg, num_envs=n_held), PARAMS)
+    states, mu_act = _states_and_random_mu_actions(n_held, seed=9)
 
     @jax.jit
-    def bc_loss(w: dict) -> jax.Array:  # -log pi(labels) per MU and per UAV, on `held`
-        out = mappo.mu_outputs(cfg, tr.nets, w["actor_mu"], held.mu_obs, PARAMS, held.teach_mu)
-        mu = -jnp.mean(mappo.mu_policy(cfg, out, None, held.teach_mu).logp)
-        out_uav = tr.nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, held.uav_obs))
-        return mu + -jnp.mean(mappo.motion_log_prob(cfg, out_uav, held.teach_uav))
+    def bc_loss(w: dict) -> jax.Array:  # -log pi(labels) per MU and per UAV, on held states
+        mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))(states, PARAMS)
+        uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))(states, mu_act, PARAMS)
+        teach_mu, teach_uav = teach(states, mu_act, jax.random.PRNGKey(10), jnp.bool_(True))
+        out = mappo.mu_outputs(cfg, tr.nets, w["actor_mu"], mu_obs, PARAMS, teach_mu)
+        mu = -jnp.mean(mappo.mu_policy(cfg, out, None, teach_mu).logp)
+        out_uav = tr.nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, uav_obs))
+        return mu + -jnp.mean(mappo.motion_log_prob(cfg, out_uav, teach_uav))
 
     def trained(bc_coef: float) -> dict:
         runner = init(key, {**cfg.hyper(), "bc_coef": jnp.float32(bc_coef)})
