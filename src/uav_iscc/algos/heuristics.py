@@ -25,6 +25,7 @@ from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import compute, energy, kinematics, uplink
 from uav_iscc.physics.compute import Task
+from uav_iscc.runtime import traced_once
 
 
 def nearest_uav(state: env.EnvState) -> Array:
@@ -406,6 +407,7 @@ def _energy_min_reactive(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAct
 energy_min_reactive = _energy_min_reactive(ETA_GRID)
 
 
+@traced_once
 def deadline_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
     """Edge DVFS: CPU requests [M, K] that finish each MU's edge work just in time.
 

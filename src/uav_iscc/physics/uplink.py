@@ -18,6 +18,7 @@ from jax import Array
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import channel, comm, radar
 from uav_iscc.physics.linalg import abs2, inverse_quadratic_form, outer, scale
+from uav_iscc.runtime import traced_once
 
 
 class UplinkModel(NamedTuple):
@@ -36,6 +37,7 @@ class UplinkModel(NamedTuple):
     base: Array  # [M, W_R, W_R] noise (identity) plus the radar signals at each UAV
 
 
+@traced_once
 def uplink_model(
     mu_pos: Array, uav_pos: Array, target_pos: Array, params: EnvParams
 ) -> UplinkModel:
