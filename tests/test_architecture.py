@@ -166,8 +166,9 @@ def test_adding_observation_parts_leaves_every_consumer_working():
         parallel_api_test(wrapped, num_cycles=5)
 
 
-# One program each per scenario instead of some 500 op-by-op compiles (compile log).
-_RESET, _STEP = jax.jit(env.reset), jax.jit(env.step)
+# One program per scenario instead of some 500 op-by-op compiles (compile log); `env.reset`
+# is one program already (`runtime.traced_once`).
+_STEP = jax.jit(env.step)
 
 
 @pytest.mark.parametrize("name", ["tiny", "default"])
@@ -178,7 +179,7 @@ def test_spaces_hold_what_reset_and_step_return(name):
     mu_box, uav_box = env.flat_observation_space(params)
     mu_act, uav_act = env.action_space(params)
     key = jax.random.PRNGKey(0)
-    obs, state = _RESET(key, params)
+    obs, state = env.reset(key, params)
     for _ in range(3):
         assert mu_box.contains(np.asarray(env.flat(obs.mu)))
         assert uav_box.contains(np.asarray(env.flat(obs.uav)))

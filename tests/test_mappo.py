@@ -29,7 +29,7 @@ CFG = mappo.MAPPOConfig(
     num_minibatches=1,
 )
 EVAL_EPISODES, EVAL_SEED = 8, 1000
-OBS0 = jax.jit(env.reset)(jax.random.PRNGKey(0), PARAMS)[0]  # one program, not op by op
+OBS0 = env.reset(jax.random.PRNGKey(0), PARAMS)[0]  # one program (`runtime.traced_once`)
 
 
 # ----------------------------------------------------------------------------- GAE

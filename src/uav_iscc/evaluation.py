@@ -135,7 +135,7 @@ def decision_cost(cfg: Any, params: EnvParams, weights: dict, reps: int = 30) ->
     from uav_iscc import algos
 
     nets = algos.make_trainer(cfg, params).nets
-    obs, _ = jax.jit(env.reset)(jax.random.PRNGKey(0), params)  # one program, not op by op
+    obs, _ = env.reset(jax.random.PRNGKey(0), params)  # one program (`runtime.traced_once`)
     mu_in, uav_in = algos.actor_inputs(cfg, obs)
 
     def decide(w: dict, mu_in: tuple, uav_in: tuple) -> tuple:
