@@ -1,8 +1,8 @@
 """The heuristic baselines of docs/baselines.md obey their definitions, checked through the env.
 
-Every policy is compiled once (one jitted `evaluation.run_episode` on the tiny scenario,
-M = 2, K = 4, 20 slots) and replayed on the same three episode keys, so all policies see
-the same MU trajectories and task draws.
+Every policy runs through `evaluation.run_episode` on the tiny scenario (M = 2, K = 4,
+20 slots), in one program for the schemes that share their params (`episodes`), on the
+same three episode keys, so all policies see the same MU trajectories and task draws.
 """
 
 from __future__ import annotations
@@ -27,13 +27,45 @@ NEW = [
 ]  # fmt: skip
 
 
+# The schemes evaluated with the same params (all but accuracy-max, whose radar runs at
+# P_rad^max) share one program: `evaluation.run_episode` under a policy that picks the
+# scheme's rules with `lax.switch` on a traced index, so the episode loop and the env step
+# compile once for all of them, not once per scheme.
+SAME_PARAMS = tuple(n for n in heuristics.POLICIES if n != "accuracy-max")
+
+
+def switched(index: jax.Array, names: tuple[str, ...]) -> Policy:
+    """The policy `names[index]` (a traced index: every scheme's rules are in the program)."""
+    rules = [heuristics.get(n) for n in names]
+
+    def mu(key: jax.Array, state: env.EnvState, params) -> env.MUAction:
+        return jax.lax.switch(index, [r.mu for r in rules], key, state, params)
+
+    def uav(key: jax.Array, state: env.EnvState, m: env.MUAction, params) -> env.UAVAction:
+        return jax.lax.switch(index, [r.uav for r in rules], key, state, m, params)
+
+    return Policy(mu, uav)
+
+
+@functools.cache
+def _episodes_program(names: tuple[str, ...]):
+    params = heuristics.policy_params(names[0], PARAMS)
+    assert all(heuristics.policy_params(n, PARAMS) == params for n in names)
+
+    @jax.jit
+    def run(index: jax.Array, keys: jax.Array) -> tuple[dict, dict]:
+        episode = lambda k: evaluation.run_episode(k, params, switched(index, names))  # noqa: E731
+        return jax.vmap(episode)(keys)
+
+    return run
+
+
 @functools.cache
 def episodes(name: str) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """(info, trajectory) of policy `name` under its own params, stacked over KEYS."""
-    params = heuristics.policy_params(name, PARAMS)
-    run = jax.jit(evaluation.run_episode, static_argnums=2)
-    outs = [run(k, params, heuristics.get(name)) for k in KEYS]
-    return jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(a) for a in x]), *outs)
+    names = SAME_PARAMS if name in SAME_PARAMS else (name,)
+    out = _episodes_program(names)(jnp.int32(names.index(name)), jnp.stack(KEYS))
+    return jax.tree_util.tree_map(np.asarray, out)
 
 
 def target_distance(traj: dict[str, np.ndarray]) -> np.ndarray:
@@ -150,7 +182,7 @@ def test_energy_min_beats_local_and_nearest_offload_on_the_objective() -> None:
     assert np.all(obj["energy-min"] <= obj["local-only"])
     assert np.all(obj["energy-min"] <= obj["nearest-offload"])
     # Same MU trajectories for every policy (the env's MU mobility ignores the actions), to
-    # float32 rounding: each policy's episode is its own program (tests/conftest.py).
+    # float32 rounding: the schemes' rules are different branches of the program.
     np.testing.assert_allclose(
         episodes("energy-min")[1]["mu_pos"], episodes("local-only")[1]["mu_pos"], rtol=1e-6
     )
