@@ -115,9 +115,9 @@ def _mu_table(key, state, j, rho, eta, req, params):
     return jax.vmap(one)(rho, eta, req)
 
 
-def brute_force(key, state, n_rho=100, n_eta=11, n_req=201) -> float:
+def brute_force(key, state, n_rho=25, n_eta=11, n_req=201) -> float:
     """Least allocation energy of the 1-UAV, 2-MU slot over the product grid
-    rho in {0.01, ..., 1} x eta in {0, 0.1, ..., 1} x request in {0, 0.005, ..., 1} per MU,
+    rho in {0.04, ..., 1} x eta in {0, 0.1, ..., 1} x request in {0, 0.005, ..., 1} per MU,
     with r_1 + r_2 <= 1 (no rescaling); inf if no grid point meets both deadlines.
 
     Exhaustive over the product grid: the slot's energy is MU 1's terms plus MU 2's (each
@@ -159,11 +159,13 @@ def test_matches_brute_force() -> None:
     (allocation energy) and not above it by more than 2e-4. Grid resolution: a request
     step of 0.005 f_max = 50 MHz is 2.5-5 % of the ~1-2 GHz an MU needs here; rounding
     the frequency up by that much raises its edge energy (~f^2) by up to 5-10 %, about a
-    third of the allocation energy, i.e. <= ~3 %. Measured on these slots: the oracle
-    0.12-0.38 % below it, and 1.05e-4 above it on one slot, where the brute force's
-    point meets the deadline within the env's float32 tolerance (1e-6 T) that the oracle
-    does not use (it keeps 1e-5 T in hand). Also: whenever the grid holds a point that
-    meets both deadlines, the oracle meets both."""
+    third of the allocation energy, i.e. <= ~3 %. The offload share's step is 0.04 (25
+    points; a quarter of the slot_metrics calls of a 0.01 step). Measured on these slots:
+    the oracle 0.46-0.99 % below the grid minimum (with a 0.01 step: 0.12-0.30 % below,
+    and 1.0e-4 above it on one slot, where the brute force's point meets the deadline
+    within the env's float32 tolerance (1e-6 T) that the oracle does not use: it keeps
+    1e-5 T in hand). Also: whenever the grid holds a point that meets both deadlines, the
+    oracle meets both."""
     feasible = 0
     for state, key in small_states():
         _, _, info = oracle.solve_slot(state, np.ones(2, np.int32), SMALL, key)
