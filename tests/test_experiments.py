@@ -342,13 +342,15 @@ def test_rerun_skips_finished_trials_and_resumes_interrupted_ones(local_run):
 
 
 def test_ray_backend_gives_the_same_table(local_run, tmp_path):
-    """Two Ray workers run the heuristic trials; their rows are the local backend's.
+    """A Ray worker runs the heuristic trials; their rows are the local backend's.
     (Training in another process is checked bit for bit by the signal tests of
-    test_training.py; a learned trial here would add only a fresh worker's tracing.)"""
+    test_training.py; a learned trial here would add only a fresh worker's tracing. One
+    worker, not two: both trials are submitted at once all the same, and a second worker
+    process would only import and trace the same programs again.)"""
     pytest.importorskip("ray")
     _, trials, res_local = local_run
     some = [t for t in trials if not t.learned]
-    res = runner.execute(some, tmp_path, "ray", workers=2, log=lambda s: None)
+    res = runner.execute(some, tmp_path, "ray", workers=1, log=lambda s: None)
     assert not res.failed and len(res.rows) == len(some) == 2
     ids = {t.trial_id for t in some}
     a = table.comparable(table.results_frame([r for r in res_local.rows if r["trial_id"] in ids]))
