@@ -9,6 +9,7 @@ comments, or recomputed from the reported info with the paper's formulas in nump
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -45,6 +46,8 @@ _PLAY = jax.jit(_play)
 _RESET = jax.jit(env.reset)
 _UAV_OBS = jax.jit(lambda s, mu, p: env.flat(env.uav_observation(s, mu, p)))
 _OBSERVE = jax.jit(lambda s, p: flat_obs(env.observe(s, p)))
+_FLAT_OBS = jax.jit(lambda obs: flat_obs(obs))  # `env.flat` would run op by op
+_FEATURES = jax.jit(env.task_features, static_argnums=1)
 
 
 def flat_obs(obs: env.Observations) -> env.Observations:
@@ -56,8 +59,13 @@ def flat_obs(obs: env.Observations) -> env.Observations:
 # part, 7 + 2 (M - 1) wide, then 10 per MU (served, position, task (5), rho, eta).
 UAV_OWN = 7 + 2 * (M - 1)
 PER_MU = 10
-MU_SIZE, UAV_SIZE = env.obs_sizes(P)
 N_ENVS = 3
+
+
+@functools.cache
+def obs_sizes() -> tuple[int, int]:
+    """(MU_SIZE, UAV_SIZE), `env.obs_sizes(P)`: it runs op by op, so not at import."""
+    return env.obs_sizes(P)
 
 
 def _batch(key, states, actions, params):
@@ -225,7 +233,8 @@ GEN_ACTIONS = make_actions(
 
 def test_reset_shapes_and_initial_state():
     obs, state = _RESET(KEY, P)
-    obs, state = to_np(flat_obs(obs)), to_np(state)
+    obs, state = to_np(_FLAT_OBS(obs)), to_np(state)
+    MU_SIZE, UAV_SIZE = obs_sizes()
     # (38): 1 index + 5 task + 2 own position + 2 per UAV = 8 + 2*2 = 12.
     assert MU_SIZE == 12 and obs.mu.shape == (K, 12)
     # (42): 1 + 2 pos + 2 vel + 2 target + 2 per other UAV + 10 per MU = 7 + 2 + 40 = 49.
@@ -262,7 +271,8 @@ def test_step_returns_and_info_keys():
     assert isinstance(obs, env.Observations) and isinstance(rew, env.Rewards)
     assert isinstance(obs.mu, env.MUObservation) and isinstance(obs.uav, env.UAVObservation)
     assert isinstance(nxt, env.EnvState)
-    obs = flat_obs(obs)
+    obs = to_np(_FLAT_OBS(obs))
+    MU_SIZE, UAV_SIZE = obs_sizes()
     assert obs.mu.shape == (K, MU_SIZE) and obs.uav.shape == (M, UAV_SIZE)
     assert rew.mu.shape == (K,) and rew.uav.shape == (M,)
     assert done.shape == () and done.dtype == np.bool_
@@ -310,21 +320,22 @@ def test_info_totals_are_consistent():
 
 
 def test_penalty_function_values():
+    penalty = jax.jit(env.penalty)  # one compile per shape instead of op by op
     # Inside the limit (x <= zeta) the penalty is exactly 1.
-    assert float(env.penalty(0.5, 1.0, 1.0)) == 1.0
-    assert float(env.penalty(1.0, 1.0, 1.0)) == 1.0
-    assert float(env.penalty(-50.0, 0.0, 3.0)) == 1.0
+    assert float(penalty(0.5, 1.0, 1.0)) == 1.0
+    assert float(penalty(1.0, 1.0, 1.0)) == 1.0
+    assert float(penalty(-50.0, 0.0, 3.0)) == 1.0
     # x = zeta + eta: 2 - e^-1 = 1.6321206.
-    np.testing.assert_allclose(env.penalty(2.0, 1.0, 1.0), E1, rtol=1e-6)
-    np.testing.assert_allclose(env.penalty(450.0, 350.0, 100.0), E1, rtol=1e-6)
+    np.testing.assert_allclose(penalty(2.0, 1.0, 1.0), E1, rtol=1e-6)
+    np.testing.assert_allclose(penalty(450.0, 350.0, 100.0), E1, rtol=1e-6)
     # x = zeta + 3 eta: 2 - e^-3 = 1.9502129; far outside it tends to 2.
-    np.testing.assert_allclose(env.penalty(2.5, 1.0, 0.5), 2 - math.exp(-3), rtol=1e-6)
-    np.testing.assert_allclose(env.penalty(1e9, 1.0, 1.0), 2.0, rtol=1e-6)
+    np.testing.assert_allclose(penalty(2.5, 1.0, 0.5), 2 - math.exp(-3), rtol=1e-6)
+    np.testing.assert_allclose(penalty(1e9, 1.0, 1.0), 2.0, rtol=1e-6)
     # Continuous: just past the limit it is barely above 1 (a ceiling would jump to 2 - e^-1).
-    assert 1.0 < float(env.penalty(1.001, 1.0, 1.0)) < 1.0011
+    assert 1.0 < float(penalty(1.001, 1.0, 1.0)) < 1.0011
     # Vectorised.
     np.testing.assert_allclose(
-        env.penalty(jnp.array([0.0, 1.0, 2.0]), 1.0, 1.0), [1.0, 1.0, E1], rtol=1e-6
+        penalty(np.array([0.0, 1.0, 2.0], np.float32), 1.0, 1.0), [1.0, 1.0, E1], rtol=1e-6
     )
 
 
@@ -554,15 +565,16 @@ def test_uav_observation_holds_rho_eta_of_paired_mus_only():
     state = GEN_STATE
     o = np.asarray(_UAV_OBS(state, MU_ACT, P))
     paired = {0: (0, 2), 1: (1,)}
-    feats = np.asarray(env.task_features(state.task, P))
+    feats = np.asarray(_FEATURES(state.task, P))
     for m in range(M):
         for k in range(K):
             s = _slot(o[m], k)
             if k in paired[m]:
                 assert s[0] == 1.0
-                np.testing.assert_allclose(s[1:3], np.asarray(state.mu_pos[k]) / X, rtol=1e-6)
+                np.testing.assert_allclose(s[1:3], np.asarray(state.mu_pos)[k] / X, rtol=1e-6)
                 np.testing.assert_allclose(s[3:8], feats[k], rtol=1e-6)
-                np.testing.assert_allclose(s[8:], [MU_ACT.rho[k], MU_ACT.eta[k]], rtol=1e-6)
+                want = [np.asarray(MU_ACT.rho)[k], np.asarray(MU_ACT.eta)[k]]
+                np.testing.assert_allclose(s[8:], want, rtol=1e-6)
             else:
                 np.testing.assert_array_equal(s, 0.0)
     # Own part: index m/(M-1), q_m/X, v_m/v_max, target/X, then q_{-m}/X.
@@ -571,7 +583,9 @@ def test_uav_observation_holds_rho_eta_of_paired_mus_only():
     np.testing.assert_allclose(o[1, :9], [1, 0.6, 0.4, -0.5, 0.0, 0.7, 0.7, 0.25, 0.22])
 
     # Changing MU 1's rho (paired with UAV 1 only) leaves UAV 0's observation unchanged.
-    changed = MU_ACT._replace(rho=MU_ACT.rho.at[1].set(0.95), eta=MU_ACT.eta.at[3].set(0.0))
+    rho, eta = np.array(MU_ACT.rho), np.array(MU_ACT.eta)  # float32 copies, as MU_ACT's
+    rho[1], eta[3] = 0.95, 0.0
+    changed = MU_ACT._replace(rho=rho, eta=eta)
     o2 = np.asarray(_UAV_OBS(state, changed, P))
     np.testing.assert_array_equal(o2[0], o[0])
     assert _slot(o2[1], 1)[8] == pytest.approx(0.95)
@@ -582,7 +596,7 @@ def test_uav_observation_holds_rho_eta_of_paired_mus_only():
 
 def test_mu_observation_eq38_sees_own_position_and_all_uavs():
     obs = to_np(_OBSERVE(GEN_STATE, P))
-    feats = np.asarray(env.task_features(GEN_STATE.task, P))
+    feats = np.asarray(_FEATURES(GEN_STATE.task, P))
     for k in range(K):
         row = obs.mu[k]
         assert row[0] == pytest.approx(k / (K - 1))
@@ -590,7 +604,9 @@ def test_mu_observation_eq38_sees_own_position_and_all_uavs():
         np.testing.assert_allclose(row[6:8], np.array(MUS[k]) / X, rtol=1e-6)
         np.testing.assert_allclose(row[8:], [0.25, 0.22, 0.6, 0.4], rtol=1e-6)
     # Moving MU 2 changes MU 2's observation only: MUs do not see each other.
-    moved = GEN_STATE.replace(mu_pos=GEN_STATE.mu_pos.at[2].set(jnp.array([900.0, 50.0])))
+    mu_pos = np.array(GEN_STATE.mu_pos)  # float32, as GEN_STATE's
+    mu_pos[2] = (900.0, 50.0)
+    moved = GEN_STATE.replace(mu_pos=mu_pos)
     obs2 = to_np(_OBSERVE(moved, P))
     np.testing.assert_array_equal(np.delete(obs2.mu, 2, axis=0), np.delete(obs.mu, 2, axis=0))
     np.testing.assert_allclose(obs2.mu[2, 6:8], [0.9, 0.05], rtol=1e-6)
@@ -606,7 +622,7 @@ def test_step_obs_uses_last_mu_action_one_slot_lag():
     np.testing.assert_array_equal(before.uav[0, 9:], 0.0)
 
     _, (obs, nxt, _, _, _), _ = play(state, act)
-    obs = to_np(flat_obs(obs))
+    obs = to_np(_FLAT_OBS(obs))
     np.testing.assert_array_equal(nxt.last_mu_action.assoc, [1, 2, 1, 0])
     np.testing.assert_allclose(nxt.last_mu_action.rho, [0.1, 1.0, 0.3, 0.4], rtol=1e-6)
     np.testing.assert_allclose(nxt.last_mu_action.eta, [0.5, 0.0, 0.7, 0.8], rtol=1e-6)
@@ -618,9 +634,14 @@ def test_step_obs_uses_last_mu_action_one_slot_lag():
 
 
 def test_global_state_is_the_concatenation():
-    obs = jax.jit(env.observe)(GEN_STATE, P)
-    g = np.asarray(env.global_state(obs))
-    flat = flat_obs(obs)
+    MU_SIZE, UAV_SIZE = obs_sizes()
+
+    @jax.jit
+    def observe(state):  # one program: the global state and the flat vectors it joins
+        obs = env.observe(state, P)
+        return env.global_state(obs), flat_obs(obs)
+
+    g, flat = to_np(observe(GEN_STATE))
     assert g.shape == (K * MU_SIZE + M * UAV_SIZE,)
     np.testing.assert_array_equal(
         g, np.concatenate([np.asarray(flat.mu).ravel(), np.asarray(flat.uav).ravel()])
@@ -717,7 +738,7 @@ def _batch_inputs():
 
 def _batch_against_per_env(states, acts, key):
     """_BATCH's outputs, after checking batch_step against `step` per environment."""
-    stack = lambda *xs: jnp.stack(xs)  # noqa: E731
+    stack = lambda *xs: np.stack(xs)  # noqa: E731 (numpy: the dtypes stay, no op-by-op jnp.stack)
     bstate = jax.tree_util.tree_map(stack, *states)
     bact = jax.tree_util.tree_map(stack, *acts)
     out, reset = to_np(_BATCH(key, bstate, bact, P))
@@ -745,7 +766,8 @@ def test_batch_step_and_batch_reset_match_per_env_calls():
     assert out[3].shape == (N_ENVS,)
     np.testing.assert_array_equal(out[3], [False, True, False])
     np.testing.assert_array_equal(out[1].t, [1, 0, 1])  # the finished episode restarts
-    assert env.flat(bobs.mu).shape == (N_ENVS, K, MU_SIZE) and breset.t.shape == (N_ENVS,)
+    MU_SIZE = obs_sizes()[0]
+    assert _FLAT_OBS(bobs).mu.shape == (N_ENVS, K, MU_SIZE) and breset.t.shape == (N_ENVS,)
     # batch_reset splits its key into N and runs `reset` per environment.
     for j, k in enumerate(jax.random.split(key, N_ENVS)):
         one = to_np(_RESET(k, P))
@@ -762,17 +784,21 @@ def test_max_mus_per_uav_cap_keeps_the_first_in_index_order():
     # MUs 0, 2, 3 pick UAV 0 (assoc 1) and MU 1 picks UAV 1: with cap 1 only MU 0 (the
     # first in index order) offloads to UAV 0; MU 1 is alone at UAV 1 and keeps it.
     mu = env.MUAction(jnp.array([1, 2, 1, 1], jnp.int32), f32(0.5, (K,)), f32(0.5, (K,)))
-    serving, offloads = env.association(mu, capped)
+
+    @functools.partial(jax.jit, static_argnums=1)
+    def association(mu, p):  # with the membership, in one program
+        serving, offloads = env.association(mu, p)
+        return serving, offloads, env.membership(serving, offloads, p)
+
+    serving, offloads, alpha = association(mu, capped)
     np.testing.assert_array_equal(offloads, [True, True, False, False])
     np.testing.assert_array_equal(np.asarray(serving)[:2], [0, 1])
-    np.testing.assert_array_equal(
-        env.membership(serving, offloads, capped), [[1, 0, 0, 0], [0, 1, 0, 0]]
-    )
+    np.testing.assert_array_equal(alpha, [[1, 0, 0, 0], [0, 1, 0, 0]])
     # Cap 2: MUs 0 and 2 offload, MU 3 (third in line) does not.
-    _, off2 = env.association(mu, P.replace(max_mus_per_uav=2))
+    _, off2, _ = association(mu, P.replace(max_mus_per_uav=2))
     np.testing.assert_array_equal(off2, [True, True, True, False])
     # No cap (default 0): a UAV serves any number of MUs (model notes item 1).
-    _, off0 = env.association(mu, P)
+    _, off0, _ = association(mu, P)
     np.testing.assert_array_equal(off0, [True, True, True, True])
     # The UAV observation follows the capped association.
     o = np.asarray(_UAV_OBS(GEN_STATE, mu, capped))

@@ -105,11 +105,15 @@ def test_admit_by_hand():
     (8 GHz) fit exactly, no room for extras: (1, 2, 5). With f_max = 10 the extras (1, 1, 1)
     share the 2 GHz left: (1 + 2/3, 2 + 2/3, 5 + 2/3). With f_max = 6: MUs 0, 1 admitted
     (3 GHz), their extras (1 + 1) fit in the 3 left (2 used), the late MU 2 gets the last 1."""
-    want = jnp.array([[2.0, 3.0, 6.0]])
-    need = jnp.array([[1.0, 2.0, 5.0]])
-    np.testing.assert_allclose(env.admit(want, need, 8.0), [1.0, 2.0, 5.0], rtol=1e-6)
-    np.testing.assert_allclose(env.admit(want, need, 10.0), [5 / 3, 8 / 3, 17 / 3], rtol=1e-6)
-    np.testing.assert_allclose(env.admit(want, need, 6.0), [2.0, 3.0, 1.0], rtol=1e-6)
+    want = np.array([[2.0, 3.0, 6.0]], np.float32)
+    need = np.array([[1.0, 2.0, 5.0]], np.float32)
+    admit = jax.jit(env.admit)  # one compile: f_max is an argument
+    for f_max, expected in (
+        (8.0, [1.0, 2.0, 5.0]),
+        (10.0, [5 / 3, 8 / 3, 17 / 3]),
+        (6.0, [2.0, 3.0, 1.0]),
+    ):
+        np.testing.assert_allclose(admit(want, need, np.float32(f_max)), expected, rtol=1e-6)
 
 
 def test_tuned_rewards_by_hand():
@@ -144,14 +148,16 @@ def test_late_peer_weight_by_hand():
     info = {
         "alpha": jnp.array([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]),
         "latency_violation": jnp.array([True, True, True, False]),
-        "e_mu": jnp.zeros(K), "e_edge_mu": jnp.zeros(K), "e_uav": jnp.zeros(M),
-        "r_rad": jnp.full(M, TUNED.r_rad_min_bps), "overshoot": jnp.zeros(M),
+        "e_mu": np.zeros(K, np.float32), "e_edge_mu": np.zeros(K, np.float32),
+        "e_uav": np.zeros(M, np.float32), "overshoot": np.zeros(M, np.float32),
+        "r_rad": np.full(M, TUNED.r_rad_min_bps, np.float32),
     }  # fmt: skip
-    p_c = jnp.ones(M)
+    p_c = np.ones(M, np.float32)
     with_peers = TUNED.replace(late_peer_weight=0.5, penalty_latency_j=2.0)
-    got = env.tuned_rewards(info, p_c, with_peers)
+    rewards = jax.jit(env.tuned_rewards, static_argnums=2)
+    got = to_np(rewards(info, p_c, with_peers))
     np.testing.assert_allclose(got.mu, [-3.0, -3.0, -2.0, 0.0], rtol=1e-6)
-    alone = env.tuned_rewards(info, p_c, with_peers.replace(late_peer_weight=0.0))
+    alone = to_np(rewards(info, p_c, with_peers.replace(late_peer_weight=0.0)))
     np.testing.assert_allclose(alone.mu, [-2.0, -2.0, -2.0, 0.0], rtol=1e-6)
     np.testing.assert_allclose(got.uav, alone.uav, rtol=1e-6)
     with pytest.raises(ValueError, match="late_peer_weight"):
@@ -199,11 +205,21 @@ def test_least_energy_edge_time_by_hand():
     (1e-27 * 2e8 * 4e16 / (1e-3 * 1e-27 * 1.331e27))^(1/3) = (8e-3 / 1.331e-3)^(1/3)
     = 1.81853, y* = 0.8 / 2.81853 = 0.28384 s, inside [L / f_m^max, b - c_dc / f_k^max]
     = [0.11, 0.6]; a central difference of the cost there is 0 (a minimum)."""
-    task = Task(*(jnp.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 1.0)))
-    one = jnp.ones(1)
-    y0 = compute.least_energy_edge_time(task, one, 0 * one, jnp.array([1e9]), 0.8 * one, P)
+    task = Task(*(np.array([v], np.float32) for v in (1e6, 1000.0, 200.0, 0.4, 1.0)))
+
+    @jax.jit
+    def edge_times(task: Task) -> tuple[jax.Array, ...]:
+        one = jnp.ones(1)
+        slow = P.replace(mu_cpu_max_hz=2.5e8)
+        return (
+            compute.least_energy_edge_time(task, one, 0 * one, jnp.array([1e9]), 0.8 * one, P),
+            compute.least_energy_edge_time(task, one, one, jnp.array([1.1e9]), 0.8 * one, P),
+            compute.least_energy_edge_time(task, one, one, jnp.array([1.1e9]), 0.8 * one, slow),
+        )
+
+    y0, y1, y2 = edge_times(task)
     assert float(y0[0]) == pytest.approx(0.8, rel=1e-6)
-    y1 = float(compute.least_energy_edge_time(task, one, one, jnp.array([1.1e9]), 0.8 * one, P)[0])
+    y1 = float(y1[0])
     assert y1 == pytest.approx(0.28384, rel=3e-4)  # float32
 
     def cost(y: float) -> float:
@@ -214,8 +230,6 @@ def test_least_energy_edge_time_by_hand():
     assert cost(y1) < min(cost(y1 - 0.05), cost(y1 + 0.05))
     # Compression that cannot finish: c_dc = 2e8 at f_k^max = 2.5e8 Hz takes the whole 0.8 s,
     # so no edge time is left (the caller then treats the option as infeasible).
-    slow = P.replace(mu_cpu_max_hz=2.5e8)
-    y2 = compute.least_energy_edge_time(task, one, one, jnp.array([1.1e9]), 0.8 * one, slow)
     assert float(y2[0]) <= 1e-6 and math.isfinite(float(y2[0]))
 
 
@@ -231,9 +245,9 @@ def test_committed_load_by_hand():
       k = 0: nothing;  k = 1: UAV 1 has MU 0: count 0.5, work 0.5 * 0.2 = 0.1
       k = 2: the same (MU 1 is local);  k = 3: UAV 1 has MUs 0, 2: 1.0, 0.1 + 0.025."""
     p = P.replace(num_mus=4, num_uavs=2)
-    got = env.committed_load(
-        jnp.array([2, 0, 2, 1]), jnp.array([0.5, 1.0, 0.25, 1.0]),
-        jnp.array([0.2, 0.4, 0.1, 0.3]), p,
+    got = jax.jit(env.committed_load, static_argnums=3)(
+        np.array([2, 0, 2, 1], np.int32), np.array([0.5, 1.0, 0.25, 1.0], np.float32),
+        np.array([0.2, 0.4, 0.1, 0.3], np.float32), p,
     )  # fmt: skip
     want = [
         [[0.0, 0.0], [0.0, 0.0]],
@@ -247,11 +261,8 @@ def test_committed_load_by_hand():
 def test_edge_work_by_hand():
     """D = 1 Mbit, C = 1000 cycles/bit, T = 0.5 s: D C / (T f_max) = 1e9 / (0.5 x 10 GHz)
     = 0.2 of a UAV's CPU, from the scaled task features an MU observes."""
-    task = Task(
-        bits=jnp.array([1e6]), cycles_per_bit=jnp.array([1000.0]),
-        compress_cycles=jnp.array([100.0]), ratio=jnp.array([0.3]), deadline=jnp.array([0.5]),
-    )  # fmt: skip
-    got = env.edge_work(env.task_features(task, P), P)
+    task = Task(*(np.array([v], np.float32) for v in (1e6, 1000.0, 100.0, 0.3, 0.5)))
+    got = jax.jit(lambda task: env.edge_work(env.task_features(task, P), P))(task)
     want = 1e6 * 1000.0 / (0.5 * P.uav_cpu_max_hz)
     np.testing.assert_allclose(got, [want], rtol=1e-6)
     assert P.uav_cpu_max_hz == 10e9 and want == pytest.approx(0.2)

@@ -21,8 +21,19 @@ P_MU = 0.5  # W
 B = 10e6  # Hz
 
 
-def _c64(x: np.ndarray) -> jax.Array:
-    return jnp.asarray(x, dtype=jnp.complex64)
+def _c64(x: np.ndarray) -> np.ndarray:
+    return np.asarray(x, dtype=np.complex64)
+
+
+# The code under test compiled once per shape (eagerly, every op would compile on its own).
+_steering = jax.jit(channel.steering_vector, static_argnums=1)
+_path_gain = jax.jit(channel.path_gain, static_argnums=1)
+_geometry = jax.jit(channel.mu_uav_geometry, static_argnums=2)
+_los = jax.jit(channel.los_component, static_argnums=(2, 3))
+_rician = jax.jit(channel.rician_channel, static_argnums=3)
+_dominant = jax.jit(comm.dominant_right_singular_vector, static_argnums=2)
+_iqf = jax.jit(inverse_quadratic_form)
+_shannon = jax.jit(comm.shannon_rate, static_argnums=1)
 
 
 def _steer_np(u: float, n: int) -> np.ndarray:
@@ -36,7 +47,7 @@ def _steer_np(u: float, n: int) -> np.ndarray:
 def test_steering_vector_eq10_hand_values() -> None:
     """Eq. (10): phase of antenna n is pi * n * u. u = 0.5 -> e^{j pi n/2} = [1, j, -1, -j];
     u = 1 (endfire) -> [1, -1, 1, -1]; u = 0 (broadside) -> all ones; u = -0.5 -> [1, -j, -1, j]."""
-    a = np.asarray(channel.steering_vector(jnp.array([0.5, 1.0, 0.0, -0.5]), 4))
+    a = np.asarray(_steering(np.array([0.5, 1.0, 0.0, -0.5], np.float32), 4))
     expected = np.array(
         [[1, 1j, -1, -1j], [1, -1, 1, -1], [1, 1, 1, 1], [1, -1j, -1, 1j]], dtype=complex
     )
@@ -46,7 +57,7 @@ def test_steering_vector_eq10_hand_values() -> None:
 def test_steering_vector_eq10_general_u() -> None:
     """Eq. (10) for arbitrary u and a batch [2, 3]: phases pi n u, unit modulus, ||a||^2 = n."""
     u = np.array([[0.1, -0.3, 0.77], [0.0, 0.999, -1.0]])
-    a = np.asarray(channel.steering_vector(jnp.asarray(u, jnp.float32), 5))
+    a = np.asarray(_steering(np.asarray(u, np.float32), 5))
     np.testing.assert_allclose(a, np.exp(1j * np.pi * u[..., None] * np.arange(5)), atol=2e-6)
     np.testing.assert_allclose(np.sum(np.abs(a) ** 2, -1), 5.0, rtol=1e-6)
 
@@ -54,9 +65,9 @@ def test_steering_vector_eq10_general_u() -> None:
 def test_path_gain_eq7() -> None:
     """Eq. (7) large-scale factor rho/d^2, rho = 1e-3: d = 200 m -> 1e-3/4e4 = 2.5e-8;
     d^2 = 2.9e5 -> 3.4483e-9; d < 1 m is clamped to the 1 m reference -> rho = 1e-3."""
-    d2 = jnp.array([4e4, 2.9e5, 0.25, 1.0])
+    d2 = np.array([4e4, 2.9e5, 0.25, 1.0], np.float32)
     np.testing.assert_allclose(
-        np.asarray(channel.path_gain(d2, BASE)), [2.5e-8, 1e-3 / 2.9e5, 1e-3, 1e-3], rtol=1e-6
+        np.asarray(_path_gain(d2, BASE)), [2.5e-8, 1e-3 / 2.9e5, 1e-3, 1e-3], rtol=1e-6
     )
 
 
@@ -64,8 +75,8 @@ def test_mu_uav_geometry_hand() -> None:
     """d^2 = ||q_m - w_k||^2 + H^2 (text after eq. (7)). MU (100, 200), UAV (400, 600):
     dx = 300, dy = 400, H = 200 -> d^2 = 9e4 + 1.6e5 + 4e4 = 2.9e5, d = 538.516;
     direction cosine along x seen at the MU: 300/538.516 = 0.557086; at the UAV: -0.557086."""
-    d2, u_uav, u_mu = channel.mu_uav_geometry(
-        jnp.array([[100.0, 200.0]]), jnp.array([[400.0, 600.0]]), BASE
+    d2, u_uav, u_mu = _geometry(
+        np.array([[100.0, 200.0]], np.float32), np.array([[400.0, 600.0]], np.float32), BASE
     )
     np.testing.assert_allclose(np.asarray(d2), [[2.9e5]], rtol=1e-6)
     np.testing.assert_allclose(np.asarray(u_mu), [[0.557086]], rtol=1e-5)
@@ -74,7 +85,7 @@ def test_mu_uav_geometry_hand() -> None:
 
 def test_los_component_is_outer_product() -> None:
     """H_bar = a_R(u_R) a_T(u_T)^H: entry (r, t) = e^{j pi (r u_R - t u_T)}, rank one."""
-    h = np.asarray(channel.los_component(jnp.array(0.3), jnp.array(-0.6), 4, 3))
+    h = np.asarray(_los(np.float32(0.3), np.float32(-0.6), 4, 3))
     r, t = np.meshgrid(np.arange(4), np.arange(3), indexing="ij")
     np.testing.assert_allclose(h, np.exp(1j * np.pi * (r * 0.3 - t * (-0.6))), atol=2e-6)
     s = np.linalg.svd(h, compute_uv=False)
@@ -84,8 +95,8 @@ def test_los_component_is_outer_product() -> None:
 
 # --------------------------------------------------------------------------- eq. (7) fading
 
-MU_POS = jnp.array([[100.0, 200.0], [800.0, 650.0]])
-UAV_POS = jnp.array([[400.0, 600.0], [300.0, 100.0]])
+MU_POS = np.array([[100.0, 200.0], [800.0, 650.0]], np.float32)
+UAV_POS = np.array([[400.0, 600.0], [300.0, 100.0]], np.float32)
 
 
 def _geometry_np(mu_pos: np.ndarray, uav_pos: np.ndarray, h: float) -> tuple[np.ndarray, ...]:
@@ -99,7 +110,7 @@ def test_rician_channel_los_limit_eq7() -> None:
     """Eq. (7) with epsilon -> inf: H -> sqrt(rho/d^2) a_R(u_UAV) a_T(u_MU)^H, the LOS term
     built from the geometry (model notes item 5)."""
     p = BASE.replace(num_uavs=2, num_mus=2, rician_k=1e10)
-    H = np.asarray(channel.rician_channel(jax.random.PRNGKey(0), MU_POS, UAV_POS, p))
+    H = np.asarray(_rician(jax.random.PRNGKey(0), MU_POS, UAV_POS, p))
     d2, u_uav, u_mu = _geometry_np(np.asarray(MU_POS), np.asarray(UAV_POS), 200.0)
     for k in range(2):
         for m in range(2):
@@ -155,11 +166,11 @@ def test_rician_moments_default_k_eq7(rician_draws: dict[float, np.ndarray]) -> 
 # --------------------------------------------------------------------------- precoder
 
 
-def _random_geometry(seed: int, k: int, m: int) -> tuple[jax.Array, jax.Array]:
+def _random_geometry(seed: int, k: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     return (
-        jnp.asarray(rng.uniform(0, 1000, (k, 2)), jnp.float32),
-        jnp.asarray(rng.uniform(0, 1000, (m, 2)), jnp.float32),
+        np.asarray(rng.uniform(0, 1000, (k, 2)), np.float32),
+        np.asarray(rng.uniform(0, 1000, (m, 2)), np.float32),
     )
 
 
@@ -168,11 +179,17 @@ def precoder_case() -> tuple[np.ndarray, jax.Array, jax.Array]:
     """640 Rician channel matrices (eq. (7), epsilon = 10) and their LOS start vectors."""
     p = BASE.replace(num_uavs=4, num_mus=8)
     mu_pos, uav_pos = _random_geometry(3, 8, 4)
-    keys = jax.random.split(jax.random.PRNGKey(2), 20)
-    H = jax.vmap(lambda k: channel.rician_channel(k, mu_pos, uav_pos, p))(keys)
-    _, _, u_mu = channel.mu_uav_geometry(mu_pos, uav_pos, p)
-    v0 = jnp.broadcast_to(channel.steering_vector(u_mu, 4), (20, 8, 4, 4))
-    return np.asarray(H).reshape(-1, 4, 4), H.reshape(-1, 4, 4), v0.reshape(-1, 4)
+
+    @jax.jit
+    def draw(key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        keys = jax.random.split(key, 20)
+        H = jax.vmap(lambda k: channel.rician_channel(k, mu_pos, uav_pos, p))(keys)
+        _, _, u_mu = channel.mu_uav_geometry(mu_pos, uav_pos, p)
+        v0 = jnp.broadcast_to(channel.steering_vector(u_mu, 4), (20, 8, 4, 4))
+        return H.reshape(-1, 4, 4), v0.reshape(-1, 4)
+
+    H, v0 = draw(jax.random.PRNGKey(2))
+    return np.asarray(H), H, v0
 
 
 def test_dominant_singular_vector_gain_vs_svd(precoder_case) -> None:
@@ -180,7 +197,7 @@ def test_dominant_singular_vector_gain_vs_svd(precoder_case) -> None:
     from the LOS start, ||H v||^2 >= 0.99 sigma_max^2 (numpy SVD) on every Rician draw, and
     never exceeds sigma_max^2 (v is a unit vector)."""
     H_np, H, v0 = precoder_case
-    v = np.asarray(comm.dominant_right_singular_vector(H, v0, BASE.power_iterations))
+    v = np.asarray(_dominant(H, v0, BASE.power_iterations))
     np.testing.assert_allclose(np.linalg.norm(v, axis=-1), 1.0, rtol=1e-5)
     gain = np.sum(np.abs(np.einsum("bij,bj->bi", H_np, v)) ** 2, -1)
     smax2 = np.linalg.svd(H_np, compute_uv=False)[:, 0] ** 2
@@ -191,7 +208,7 @@ def test_dominant_singular_vector_gain_vs_svd(precoder_case) -> None:
 def test_dominant_singular_vector_converges_to_svd(precoder_case) -> None:
     """With many iterations v is numpy's first right singular vector up to a phase."""
     H_np, H, v0 = precoder_case
-    v = np.asarray(comm.dominant_right_singular_vector(H, v0, 40))
+    v = np.asarray(_dominant(H, v0, 40))
     v_svd = np.conj(np.linalg.svd(H_np)[2][:, 0, :])  # rows of V^H -> first column of V
     align = np.abs(np.sum(np.conj(v_svd) * v, -1))
     assert np.min(align) > 0.999
@@ -210,10 +227,10 @@ def test_effective_channels_match_full_channel_in_distribution(eps: float) -> No
     errors is ~1.5%, of the covariance entries ~0.04)."""
     K, M, N = 3, 3, 8000
     p = BASE.replace(num_uavs=M, num_mus=K, rician_k=eps)
-    mu_pos = jnp.array([[100.0, 100.0], [900.0, 500.0], [500.0, 900.0]])
-    uav_pos = jnp.array([[150.0, 400.0], [700.0, 700.0], [400.0, 200.0]])
-    serving = jnp.array([0, 1, 2])
-    idx = jnp.arange(K)
+    mu_pos = np.array([[100.0, 100.0], [900.0, 500.0], [500.0, 900.0]], np.float32)
+    uav_pos = np.array([[150.0, 400.0], [700.0, 700.0], [400.0, 200.0]], np.float32)
+    serving = np.array([0, 1, 2], np.int32)
+    idx = np.arange(K)
 
     def reference(key: jax.Array) -> jax.Array:
         H = channel.rician_channel(key, mu_pos, uav_pos, p)  # [K, M, WR, WT]
@@ -222,10 +239,13 @@ def test_effective_channels_match_full_channel_in_distribution(eps: float) -> No
         v = comm.dominant_right_singular_vector(H[idx, serving], v0, p.power_iterations)
         return jnp.einsum("kmrt,kt->kmr", H, v)
 
-    keys = jax.random.split(jax.random.PRNGKey(5), 2 * N)
-    cheap = jax.jit(jax.vmap(lambda k: comm.effective_channels(k, mu_pos, uav_pos, serving, p)))
-    g_fast = np.asarray(cheap(keys[:N])).astype(np.complex128)
-    g_ref = np.asarray(jax.jit(jax.vmap(reference))(keys[N:])).astype(np.complex128)
+    @jax.jit
+    def draws() -> tuple[jax.Array, jax.Array]:
+        keys = jax.random.split(jax.random.PRNGKey(5), 2 * N)
+        cheap = jax.vmap(lambda k: comm.effective_channels(k, mu_pos, uav_pos, serving, p))
+        return cheap(keys[:N]), jax.vmap(reference)(keys[N:])
+
+    g_fast, g_ref = (np.asarray(g).astype(np.complex128) for g in draws())
     d2, _, _ = _geometry_np(np.asarray(mu_pos), np.asarray(uav_pos), 200.0)
     norm = np.sqrt(1e-3 / d2)[None, :, :, None]
     g_fast, g_ref = g_fast / norm, g_ref / norm
@@ -253,7 +273,7 @@ def test_effective_channels_los_limit_by_hand() -> None:
     g_ij = amp_ij a_R(u_UAV,ij) (a_T(u_MU,ij)^H a_T(u_MU,is))/2; for the serving pair
     a_T^H a_T = 4, so g_is = 2 amp_is a_R(u_UAV,is)."""
     p = BASE.replace(num_uavs=2, num_mus=2, rician_k=1e10)
-    serving = jnp.array([1, 0])
+    serving = np.array([1, 0], np.int32)
     g = np.asarray(
         jax.jit(comm.effective_channels)(jax.random.PRNGKey(7), MU_POS, UAV_POS, serving, p)
     )
@@ -283,7 +303,7 @@ def test_inverse_quadratic_form_vs_numpy(w: int) -> None:
     g = rng.normal(size=(64, w)) + 1j * rng.normal(size=(64, w))
     ref = np.real(np.einsum("bi,bi->b", np.conj(g), np.linalg.solve(N, g[..., None])[..., 0]))
     for scale in (1.0, 1e-10):
-        got = np.asarray(inverse_quadratic_form(_c64(N * scale), _c64(g * math.sqrt(scale))))
+        got = np.asarray(_iqf(_c64(N * scale), _c64(g * math.sqrt(scale))))
         np.testing.assert_allclose(got, ref, rtol=2e-4)
 
 
@@ -306,7 +326,7 @@ def _sinr(
 ) -> np.ndarray:
     m, w = g.shape[1], g.shape[2]
     cov = np.zeros((m, w, w)) if extra is None else extra
-    out = _SIC(_c64(g), jnp.array(serving), jnp.array(active), p, _c64(cov))
+    out = _SIC(_c64(g), np.array(serving, np.int32), np.array(active), p, _c64(cov))
     return np.asarray(out, dtype=np.float64)
 
 
@@ -331,7 +351,7 @@ def test_sic_siso_rate_eq14() -> None:
     g = np.full((1, 1, 1), math.sqrt(1e-9) * np.exp(0.7j))
     sinr = _sinr(g, [0], [True], p)
     assert sinr[0] == pytest.approx(0.5e-9 / SIGMA2, rel=1e-5)
-    rate = float(comm.shannon_rate(jnp.asarray(sinr, jnp.float32), p)[0])
+    rate = float(_shannon(np.asarray(sinr, np.float32), p)[0])
     assert rate == pytest.approx(B * math.log2(1 + 0.5e-9 / SIGMA2), rel=1e-5)
     assert rate == pytest.approx(1.36797e7, rel=1e-4)
 
@@ -350,7 +370,7 @@ def test_sic_sum_rate_is_log_det_eq14() -> None:
     p = _sic_params(1, K, W)
     g = _one_uav_channels(11, K, W, [1.0, 2.0, 0.7, 1.5])
     sinr = _sinr(g, [0] * K, [True] * K, p)
-    rate = np.asarray(comm.shannon_rate(jnp.asarray(sinr, jnp.float32), p), dtype=np.float64)
+    rate = np.asarray(_shannon(np.asarray(sinr, np.float32), p), dtype=np.float64)
     S = np.eye(W) + sum(P_MU * np.outer(g[k, 0], np.conj(g[k, 0])) for k in range(K)) / SIGMA2
     logdet = B * np.log2(np.real(np.linalg.det(S)))
     assert np.sum(rate) == pytest.approx(logdet, rel=1e-4)
@@ -530,8 +550,8 @@ def test_sic_sinr_vs_float64_reference_default_regime(M: int, K: int, seed: int)
     got = np.asarray(
         _SIC(
             _c64(c["g"]),
-            jnp.asarray(c["serving"], jnp.int32),
-            jnp.asarray(c["active"]),
+            np.asarray(c["serving"], np.int32),
+            np.asarray(c["active"]),
             p,
             _c64(c["extra"]),
         ),
@@ -586,7 +606,7 @@ def test_sic_strong_radar_interference_clamp_and_finite(seed: int) -> None:
 
     g, extra, sinr, ref, free = _strong_case(seed, S_83DB)
     N = SIGMA2 * np.eye(4) + extra[0]
-    raw = P_MU * float(inverse_quadratic_form(_c64(N), _c64(g[0, 0])))
+    raw = P_MU * float(_iqf(_c64(N), _c64(g[0, 0])))
     assert raw > 10 * free  # unclamped, float32 is far above the bound (1e20 x, or inf)
     assert np.isfinite(sinr)
     assert sinr == pytest.approx(free, rel=1e-5)  # the clamp is what produced the value

@@ -41,7 +41,9 @@ J_UAV = jnp.array([100.0, 100.0, 100.0])
 F_EDGE = jnp.array([2e9, 0.0, 0.0])
 
 
-def _all() -> dict[str, np.ndarray]:
+@jax.jit
+def _all_jit() -> dict[str, jax.Array]:
+    """Every quantity of the three hand-worked MUs, in one compiled program."""
     t_off = compute.offload_latency(TASK, RHO, ETA, RATE)
     t_dd = compute.decompression_latency(TASK, RHO, ETA, J_UAV, F_EDGE)
     t_com = compute.edge_latency(TASK, RHO, F_EDGE)
@@ -63,7 +65,11 @@ def _all() -> dict[str, np.ndarray]:
         "e_con": energy.edge_compute_energy(TASK, RHO, F_EDGE, BASE),
         "e_dd": energy.decompression_energy(TASK, RHO, ETA, J_UAV, F_EDGE, BASE),
     }
-    return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+    return out
+
+
+def _all() -> dict[str, np.ndarray]:
+    return {k: np.asarray(v, dtype=np.float64) for k, v in _all_jit().items()}
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +106,10 @@ FULL = _task(
 )
 
 
-def _full_offload(eta: float, f_scale: float = 1.0) -> dict[str, float]:
-    rho, e = jnp.ones(1), jnp.full(1, eta)
+@jax.jit
+def _full_offload_jit(eta: jax.Array, f_scale: jax.Array) -> dict[str, jax.Array]:
+    """The full offload at compression share `eta` [1], DVFS frequency times `f_scale`."""
+    rho, e = jnp.ones(1), eta
     t_off = compute.offload_latency(FULL, rho, e, jnp.array([1e7]))
     t_dd = compute.decompression_latency(FULL, rho, e, jnp.array([100.0]), jnp.array([2e9]))
     t_com = compute.edge_latency(FULL, rho, jnp.array([2e9]))
@@ -117,6 +125,11 @@ def _full_offload(eta: float, f_scale: float = 1.0) -> dict[str, float]:
         "e_mu": energy.compression_energy(FULL, rho, e, f, BASE)
         + energy.transmit_energy(t_off, BASE),
     }
+    return out
+
+
+def _full_offload(eta: float, f_scale: float = 1.0) -> dict[str, float]:
+    out = _full_offload_jit(np.full(1, eta, np.float32), np.float32(f_scale))
     return {k: float(np.asarray(v)[0]) for k, v in out.items()}
 
 
@@ -136,18 +149,22 @@ def test_dvfs_is_the_least_feasible_frequency() -> None:
     = 0.8 / 0.99 = 0.80808 s."""
     assert _full_offload(0.5, 0.99)["latency"] == pytest.approx(0.595 + 0.205 / 0.99, rel=1e-5)
     assert _full_offload(0.5, 0.99)["latency"] > 0.8
-    t_off = compute.offload_latency(TASK, RHO, ETA, RATE)
-    t_dd = compute.decompression_latency(TASK, RHO, ETA, J_UAV, F_EDGE)
-    t_com = compute.edge_latency(TASK, RHO, F_EDGE)
-    f = 0.99 * compute.mu_frequency(TASK, RHO, ETA, t_off + t_dd + t_com, BASE)
-    late = compute.total_latency(
-        compute.compression_latency(TASK, RHO, ETA, f),
-        compute.local_latency(TASK, RHO, f),
-        t_off,
-        t_dd,
-        t_com,
-    )
-    assert float(late[0]) == pytest.approx(0.8 / 0.99, rel=1e-5)
+
+    @jax.jit
+    def late() -> jax.Array:
+        t_off = compute.offload_latency(TASK, RHO, ETA, RATE)
+        t_dd = compute.decompression_latency(TASK, RHO, ETA, J_UAV, F_EDGE)
+        t_com = compute.edge_latency(TASK, RHO, F_EDGE)
+        f = 0.99 * compute.mu_frequency(TASK, RHO, ETA, t_off + t_dd + t_com, BASE)
+        return compute.total_latency(
+            compute.compression_latency(TASK, RHO, ETA, f),
+            compute.local_latency(TASK, RHO, f),
+            t_off,
+            t_dd,
+            t_com,
+        )
+
+    assert float(late()[0]) == pytest.approx(0.8 / 0.99, rel=1e-5)
 
 
 def test_dvfs_continuous_as_eta_goes_to_zero() -> None:
@@ -170,9 +187,8 @@ def test_dvfs_continuous_as_eta_goes_to_zero() -> None:
 def test_dvfs_late_edge_branch_runs_at_f_max() -> None:
     """t_e >= T: late whatever f is, so f = f_max (item 12). With f_e = 1e9 Hz the full
     offload's t_com = 1 s > T = 0.8 s."""
-    rho, e = jnp.ones(1), jnp.full(1, 0.5)
-    t_e = jnp.array([1.07])
-    assert float(compute.mu_frequency(FULL, rho, e, t_e, BASE)[0]) == BASE.mu_cpu_max_hz
+    freq = jax.jit(lambda t_e: compute.mu_frequency(FULL, jnp.ones(1), jnp.full(1, 0.5), t_e, BASE))
+    assert float(freq(np.array([1.07], np.float32))[0]) == BASE.mu_cpu_max_hz
 
 
 def test_dvfs_numpy_in_numpy_out() -> None:
@@ -286,31 +302,37 @@ def test_mu_energy_eq28_through_the_env() -> None:
     """
     p = EnvParams(num_uavs=2, num_mus=3, rician_k=1e10, radar_power_max_w=1e-12)
     uav = [[300.0, 400.0], [800.0, 800.0]]
-    state = env.EnvState(
-        t=jnp.asarray(0, jnp.int32),
-        uav_pos=_f32(uav),
-        uav_vel=_f32(np.zeros((2, 2))),
-        target_pos=_f32(uav),
-        mu_pos=_f32([[300.0, 400.0], [100.0, 100.0], [900.0, 100.0]]),
-        mu_speed=_f32([2.0] * 3),
-        mu_dir=_f32([0.0] * 3),
-        mu_mean_dir=_f32([0.0] * 3),
-        task=_task(
-            bits=[1e6, 1e6, 1.5e6],
-            cycles_per_bit=[1000.0, 800.0, 1500.0],
-            compress_cycles=[200.0, 150.0, 100.0],
-            ratio=[0.5, 0.3, 0.2],
-            deadline=[1.0, 1.0, 0.7],
-        ),
-        uav_decompress_cycles=_f32([100.0, 100.0]),
-        last_mu_action=env.idle_mu_action(p),
+    task = _task(
+        bits=[1e6, 1e6, 1.5e6],
+        cycles_per_bit=[1000.0, 800.0, 1500.0],
+        compress_cycles=[200.0, 150.0, 100.0],
+        ratio=[0.5, 0.3, 0.2],
+        deadline=[1.0, 1.0, 0.7],
     )
-    actions = env.Actions(
-        env.MUAction(jnp.asarray([1, 0, 0], jnp.int32), _f32([0.5, 0.7, 0.0]), _f32([0.5] * 3)),
-        env.UAVAction(_f32(np.zeros((2, 2))), _f32(np.ones((2, 3)))),
-    )
-    info, _ = jax.jit(env.slot_metrics)(jax.random.PRNGKey(3), state, actions, p)
-    info = {k: np.asarray(v, np.float64) for k, v in info.items()}
+
+    @jax.jit
+    def run(task: Task) -> dict[str, jax.Array]:
+        """The hand-built slot and `env.slot_metrics` on it, as one compiled program."""
+        state = env.EnvState(
+            t=jnp.asarray(0, jnp.int32),
+            uav_pos=_f32(uav),
+            uav_vel=_f32(np.zeros((2, 2))),
+            target_pos=_f32(uav),
+            mu_pos=_f32([[300.0, 400.0], [100.0, 100.0], [900.0, 100.0]]),
+            mu_speed=_f32([2.0] * 3),
+            mu_dir=_f32([0.0] * 3),
+            mu_mean_dir=_f32([0.0] * 3),
+            task=task,
+            uav_decompress_cycles=_f32([100.0, 100.0]),
+            last_mu_action=env.idle_mu_action(p),
+        )
+        actions = env.Actions(
+            env.MUAction(jnp.asarray([1, 0, 0], jnp.int32), _f32([0.5, 0.7, 0.0]), _f32([0.5] * 3)),
+            env.UAVAction(_f32(np.zeros((2, 2))), _f32(np.ones((2, 3)))),
+        )
+        return env.slot_metrics(jax.random.PRNGKey(3), state, actions, p)[0]
+
+    info = {k: np.asarray(v, np.float64) for k, v in run(task).items()}
     rate = 1e7 * math.log2(1 + 0.5 * 4e-7 / 10**-9.5)
     assert rate == pytest.approx(9.30710e7, rel=1e-6)
     assert info["rate"][0] == pytest.approx(rate, rel=1e-4)
@@ -333,23 +355,27 @@ def test_rho_zero_is_all_local() -> None:
         ratio=[0.3, 0.45],
         deadline=[0.9, 0.75],
     )
-    rho, eta = jnp.zeros(2), jnp.array([1.0, 0.4])
-    rate, f_e, j_m = jnp.array([0.0, 5e6]), jnp.array([0.0, 3e9]), jnp.array([80.0, 120.0])
-    f = compute.mu_frequency(task, rho, eta, jnp.zeros(2), BASE)
+
+    @jax.jit
+    def run(task: Task) -> tuple[jax.Array, jax.Array, list[jax.Array]]:
+        rho, eta = jnp.zeros(2), jnp.array([1.0, 0.4])
+        rate, f_e, j_m = jnp.array([0.0, 5e6]), jnp.array([0.0, 3e9]), jnp.array([80.0, 120.0])
+        f = compute.mu_frequency(task, rho, eta, jnp.zeros(2), BASE)
+        zero = [
+            compute.compression_latency(task, rho, eta, f),
+            compute.offload_latency(task, rho, eta, rate),
+            compute.decompression_latency(task, rho, eta, j_m, f_e),
+            compute.edge_latency(task, rho, f_e),
+            energy.compression_energy(task, rho, eta, f, BASE),
+            energy.edge_compute_energy(task, rho, f_e, BASE),
+            energy.decompression_energy(task, rho, eta, j_m, f_e, BASE),
+        ]
+        return f, compute.local_latency(task, rho, f), zero
+
+    f, t_loc, zero = run(task)
     # f = D C / T: 8.4e8/0.9 = 9.3333e8 Hz, 7.2e8/0.75 = 9.6e8 Hz (both below 1e9)
     np.testing.assert_allclose(np.asarray(f), [8.4e8 / 0.9, 9.6e8], rtol=1e-6)
-    np.testing.assert_allclose(
-        np.asarray(compute.local_latency(task, rho, f)), [0.9, 0.75], rtol=1e-6
-    )
-    zero = [
-        compute.compression_latency(task, rho, eta, f),
-        compute.offload_latency(task, rho, eta, rate),
-        compute.decompression_latency(task, rho, eta, j_m, f_e),
-        compute.edge_latency(task, rho, f_e),
-        energy.compression_energy(task, rho, eta, f, BASE),
-        energy.edge_compute_energy(task, rho, f_e, BASE),
-        energy.decompression_energy(task, rho, eta, j_m, f_e, BASE),
-    ]
+    np.testing.assert_allclose(np.asarray(t_loc), [0.9, 0.75], rtol=1e-6)
     for z in zero:
         np.testing.assert_array_equal(np.asarray(z), 0.0)
 
@@ -360,16 +386,31 @@ def test_eta_zero_means_no_compression() -> None:
     task = _task(
         bits=[1e6], cycles_per_bit=[1000.0], compress_cycles=[200.0], ratio=[0.3], deadline=[1.0]
     )
-    rho, eta = jnp.ones(1), jnp.zeros(1)
-    f = compute.mu_frequency(task, rho, eta, jnp.array([0.5]), BASE)
-    assert float(f[0]) == 0.0
-    assert float(compute.transmitted_fraction(rho, eta, task.ratio)[0]) == pytest.approx(1.0)
-    assert float(compute.local_latency(task, rho, f)[0]) == 0.0
-    assert float(compute.compression_latency(task, rho, eta, f)[0]) == 0.0
-    assert float(compute.offload_latency(task, rho, eta, jnp.array([2e6]))[0]) == pytest.approx(0.5)
-    f_e, j_m = jnp.array([2e9]), jnp.array([100.0])
-    assert float(energy.decompression_energy(task, rho, eta, j_m, f_e, BASE)[0]) == 0.0
-    assert float(compute.decompression_latency(task, rho, eta, j_m, f_e)[0]) == 0.0
+
+    @jax.jit
+    def run(task: Task) -> dict[str, jax.Array]:
+        rho, eta = jnp.ones(1), jnp.zeros(1)
+        f = compute.mu_frequency(task, rho, eta, jnp.array([0.5]), BASE)
+        f_e, j_m = jnp.array([2e9]), jnp.array([100.0])
+        out = {
+            "f": f,
+            "tau": compute.transmitted_fraction(rho, eta, task.ratio),
+            "t_loc": compute.local_latency(task, rho, f),
+            "t_dc": compute.compression_latency(task, rho, eta, f),
+            "t_off": compute.offload_latency(task, rho, eta, jnp.array([2e6])),
+            "e_dd": energy.decompression_energy(task, rho, eta, j_m, f_e, BASE),
+            "t_dd": compute.decompression_latency(task, rho, eta, j_m, f_e),
+        }
+        return {k: v[0] for k, v in out.items()}
+
+    r = {k: float(v) for k, v in run(task).items()}
+    assert r["f"] == 0.0
+    assert r["tau"] == pytest.approx(1.0)
+    assert r["t_loc"] == 0.0
+    assert r["t_dc"] == 0.0
+    assert r["t_off"] == pytest.approx(0.5)
+    assert r["e_dd"] == 0.0
+    assert r["t_dd"] == 0.0
 
 
 # --------------------------------------------------------------------------- safe division
@@ -378,9 +419,9 @@ def test_eta_zero_means_no_compression() -> None:
 def test_safe_div() -> None:
     """Zero work -> 0 s (even at zero rate); positive work at zero rate -> MAX_LATENCY_S;
     huge ratios saturate at MAX_LATENCY_S; never inf or NaN. 6/3 = 2."""
-    work = jnp.array([0.0, 0.0, 5.0, 6.0, 1e30])
-    rate = jnp.array([0.0, 4.0, 0.0, 3.0, 1e-10])
-    t = np.asarray(compute.safe_div(work, rate))
+    work = np.array([0.0, 0.0, 5.0, 6.0, 1e30], np.float32)
+    rate = np.array([0.0, 4.0, 0.0, 3.0, 1e-10], np.float32)
+    t = np.asarray(jax.jit(compute.safe_div)(work, rate))
     np.testing.assert_array_equal(t, [0.0, 0.0, MAX_LATENCY_S, 2.0, MAX_LATENCY_S])
     assert np.all(np.isfinite(t))
 
@@ -390,15 +431,21 @@ def test_zero_resources_saturate_latency() -> None:
     task = _task(
         bits=[1e6], cycles_per_bit=[1000.0], compress_cycles=[200.0], ratio=[0.3], deadline=[1.0]
     )
-    rho, eta = jnp.array([0.6]), jnp.array([0.5])
-    z = jnp.zeros(1)
-    for t in (
-        compute.offload_latency(task, rho, eta, z),
-        compute.decompression_latency(task, rho, eta, jnp.array([100.0]), z),
-        compute.edge_latency(task, rho, z),
-    ):
+
+    @jax.jit
+    def run(task: Task) -> tuple[tuple[jax.Array, ...], jax.Array]:
+        rho, eta = jnp.array([0.6]), jnp.array([0.5])
+        z = jnp.zeros(1)
+        latencies = (
+            compute.offload_latency(task, rho, eta, z),
+            compute.decompression_latency(task, rho, eta, jnp.array([100.0]), z),
+            compute.edge_latency(task, rho, z),
+        )
+        return latencies, compute.total_latency(z, z, *(jnp.full(1, MAX_LATENCY_S),) * 3)
+
+    latencies, total = run(task)
+    for t in latencies:
         assert float(t[0]) == MAX_LATENCY_S
-    total = compute.total_latency(z, z, *(jnp.full(1, MAX_LATENCY_S),) * 3)
     assert np.isfinite(np.asarray(total)).all()
 
 
@@ -415,16 +462,19 @@ def _zeng(v: float) -> float:
     return blade + parasite + induced
 
 
+_flight_power = jax.jit(energy.flight_power, static_argnums=1)
+
+
 def test_hover_power_eq34() -> None:
     """v = 0: P1 + P2 = 59.03 + 79.07 = 138.1 W."""
-    assert float(energy.flight_power(jnp.array(0.0), BASE)) == pytest.approx(138.1, rel=1e-6)
+    assert float(_flight_power(np.float32(0.0), BASE)) == pytest.approx(138.1, rel=1e-6)
 
 
 def test_flight_power_eq34_at_10_mps() -> None:
     """v = 10 m/s: blade 59.03 (1 + 300/14400) = 60.2597; parasite 0.5*0.6*1.225*0.05*0.503*1000
     = 9.24263; induced: v^4/(4 v0^4) = 1e4/671.846 = 14.8844, sqrt(15.8844) = 3.98552,
     v^2/(2 v0^2) = 3.85802, 79.07 sqrt(0.12750) = 28.234. Total 97.736 W."""
-    got = float(energy.flight_power(jnp.array(10.0), BASE))
+    got = float(_flight_power(np.float32(10.0), BASE))
     assert _zeng(10.0) == pytest.approx(97.736, abs=2e-3)
     assert got == pytest.approx(_zeng(10.0), rel=1e-5)
 
@@ -433,25 +483,27 @@ def test_flight_power_eq34_at_10_mps() -> None:
 def test_flight_power_eq34_vs_formula(v: float) -> None:
     """Eq. (34) over speeds up to beyond v_max (float64 reference; the induced term cancels
     badly at high v if written naively in float32)."""
-    got = float(energy.flight_power(jnp.array(v), BASE))
+    got = float(_flight_power(np.float32(v), BASE))
     assert got == pytest.approx(_zeng(v), rel=1e-5)
 
 
 def test_flight_power_has_interior_minimum() -> None:
     """Eq. (34) shape (Zeng 2019): the power dips below hover at moderate speed and rises again,
     P(10) ~ 97.7 W < P(0) = 138.1 W and P(20) > P(10)."""
-    p = np.asarray(energy.flight_power(jnp.array([0.0, 10.0, 20.0]), BASE))
+    p = np.asarray(_flight_power(np.array([0.0, 10.0, 20.0], np.float32), BASE))
     assert p[1] < p[0] and p[2] > p[1]
 
 
 def test_flight_energy_eq35() -> None:
     """Eq. (35) e_fly = p_fly delta_t: delta_t = 2 s at hover -> 276.2 J."""
     p = BASE.replace(slot_s=2.0)
-    assert float(energy.flight_energy(jnp.array(0.0), p)) == pytest.approx(276.2, rel=1e-6)
+    e_fly = jax.jit(energy.flight_energy, static_argnums=1)(np.float32(0.0), p)
+    assert float(e_fly) == pytest.approx(276.2, rel=1e-6)
 
 
 def test_radar_energy_switch() -> None:
     """Model notes item 10: P_rad delta_t, switchable. 3 W * 2 s = 6 J; off -> 0."""
     p = BASE.replace(slot_s=2.0)
-    assert float(energy.radar_energy(jnp.array(3.0), p)) == pytest.approx(6.0)
-    assert float(energy.radar_energy(jnp.array(3.0), p.replace(radar_energy=False))) == 0.0
+    e_rad = jax.jit(energy.radar_energy, static_argnums=1)
+    assert float(e_rad(np.float32(3.0), p)) == pytest.approx(6.0)
+    assert float(e_rad(np.float32(3.0), p.replace(radar_energy=False))) == 0.0

@@ -3,10 +3,10 @@ eqs. (31)-(33) (model notes item 3)."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -14,7 +14,28 @@ from uav_iscc.params import EnvParams
 from uav_iscc.physics import kinematics, mobility
 
 BASE = EnvParams()
-KEY = jax.random.PRNGKey(0)
+
+# The code under test compiled once per shape (eagerly, every op would compile on its own).
+# Keys are made inside from an integer seed: jax.random.PRNGKey(seed) there is the same key.
+
+
+@functools.partial(jax.jit, static_argnums=(0, 4))
+def _gauss_markov(seed: int, v: jax.Array, th: jax.Array, th_bar: jax.Array, p: EnvParams):
+    return mobility.gauss_markov(jax.random.PRNGKey(seed), v, th, th_bar, p)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 5))
+def _move(seed: int, pos: jax.Array, v: jax.Array, th: jax.Array, th_bar: jax.Array, p: EnvParams):
+    return mobility.move(jax.random.PRNGKey(seed), pos, v, th, th_bar, p)
+
+
+_reflect = jax.jit(mobility.reflect, static_argnums=3)
+_clip_norm = jax.jit(kinematics.clip_norm, static_argnums=1)
+_pairwise_distance = jax.jit(kinematics.pairwise_distance)
+
+
+def _f32(x: object) -> np.ndarray:
+    return np.asarray(x, np.float32)
 
 
 def _quiet(**kw: object) -> EnvParams:
@@ -37,10 +58,9 @@ def test_gauss_markov_zero_noise_eq3_eq4() -> None:
     mu1 = 0.3, v_bar = 2: v = [1, 3, 0] -> 0.3 v + 1.4 = [1.7, 2.3, 1.4].
     mu2 = 0.8: theta = [0.5, -1, 2], theta_bar = [0, 1, 2] -> [0.4, -0.6, 2.0].
     (The paper's (1 - mu1) in the direction update would give [0.4, -0.1, 3.0].)"""
-    v, th = mobility.gauss_markov(
-        KEY, jnp.array([1.0, 3.0, 0.0]), jnp.array([0.5, -1.0, 2.0]), jnp.array([0.0, 1.0, 2.0]),
-        _quiet(),
-    )  # fmt: skip
+    v, th = _gauss_markov(
+        0, _f32([1.0, 3.0, 0.0]), _f32([0.5, -1.0, 2.0]), _f32([0.0, 1.0, 2.0]), _quiet()
+    )
     np.testing.assert_allclose(np.asarray(v), [1.7, 2.3, 1.4], rtol=1e-6)
     np.testing.assert_allclose(np.asarray(th), [0.4, -0.6, 2.0], rtol=1e-6, atol=1e-7)
 
@@ -53,8 +73,8 @@ def test_gauss_markov_noise_moments_eq3_eq4() -> None:
     p = BASE.replace(gm_mu_speed=0.5, gm_mu_dir=0.8, gm_mean_speed_mps=10.0, gm_speed_std_mps=1.0,
                      gm_dir_std_rad=0.5)  # fmt: skip
     n = 20000
-    v, th = mobility.gauss_markov(
-        jax.random.PRNGKey(3), jnp.full(n, 10.0), jnp.full(n, 1.0), jnp.full(n, 0.5), p
+    v, th = _gauss_markov(
+        3, _f32(np.full(n, 10.0)), _f32(np.full(n, 1.0)), _f32(np.full(n, 0.5)), p
     )
     dv = np.asarray(v) - 10.0
     dth = np.asarray(th) - (0.8 * 1.0 + 0.2 * 0.5)
@@ -68,9 +88,7 @@ def test_gauss_markov_speed_floor() -> None:
     """Speeds are floored at 0: with v = v_bar = 0 and sigma_v = 1, v' = max(0, 0.866 Phi),
     so about half are exactly 0 and none negative."""
     p = BASE.replace(gm_mean_speed_mps=0.0)
-    v, _ = mobility.gauss_markov(
-        jax.random.PRNGKey(4), jnp.zeros(4000), jnp.zeros(4000), jnp.zeros(4000), p
-    )
+    v, _ = _gauss_markov(4, _f32(np.zeros(4000)), _f32(np.zeros(4000)), _f32(np.zeros(4000)), p)
     v = np.asarray(v)
     assert v.min() >= 0.0
     assert np.mean(v == 0.0) == pytest.approx(0.5, abs=0.04)
@@ -83,12 +101,12 @@ def test_reflect_mirrors_position_and_heading() -> None:
     """Side 100. x < 0 -> -x and theta -> pi - theta; x > side -> 2 side - x (same heading map);
     y < 0 -> -y and theta -> -theta; y > side -> 2 side - y; a corner does both.
     Headings are compared through (cos, sin): mirroring at an x-edge flips cos, at a y-edge sin."""
-    pos = jnp.array(
+    pos = _f32(
         [[-5.0, 50.0], [105.0, 50.0], [50.0, -3.0], [50.0, 104.0], [-2.0, 103.0], [50.0, 50.0]]
     )
-    th = jnp.array([math.pi, 0.2, -math.pi / 2, 1.0, 3.5, 0.7])
-    th_bar = jnp.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
-    new_pos, new_th, new_bar = mobility.reflect(pos, th, th_bar, 100.0)
+    th = _f32([math.pi, 0.2, -math.pi / 2, 1.0, 3.5, 0.7])
+    th_bar = _f32([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    new_pos, new_th, new_bar = _reflect(pos, th, th_bar, 100.0)
     np.testing.assert_allclose(
         np.asarray(new_pos),
         [[5.0, 50.0], [95.0, 50.0], [50.0, 3.0], [50.0, 96.0], [2.0, 97.0], [50.0, 50.0]],
@@ -104,9 +122,9 @@ def test_reflect_mirrors_position_and_heading() -> None:
 def test_reflect_keeps_mus_inside() -> None:
     """Any point within one side-length outside the area is mirrored into [0, side]^2."""
     rng = np.random.default_rng(0)
-    pos = jnp.asarray(rng.uniform(-90, 190, (500, 2)), jnp.float32)
-    th = jnp.asarray(rng.uniform(-np.pi, np.pi, 500), jnp.float32)
-    new_pos, _, _ = mobility.reflect(pos, th, th, 100.0)
+    pos = _f32(rng.uniform(-90, 190, (500, 2)))
+    th = _f32(rng.uniform(-np.pi, np.pi, 500))
+    new_pos, _, _ = _reflect(pos, th, th, 100.0)
     new_pos = np.asarray(new_pos)
     assert new_pos.min() >= 0.0 and new_pos.max() <= 100.0
     # mirror image: distance to the nearest edge is preserved for points that left
@@ -123,10 +141,11 @@ def test_move_eq5_eq6_then_update() -> None:
     MU1 at (99, 50), v = 3, theta = 0 -> x = 102 is reflected to 98, heading and mean heading
     mirrored to pi; then v' = 0.9 + 1.4 = 2.3, theta' = 0.8 pi + 0.2 pi = pi."""
     p = _quiet(area_side_m=100.0)
-    pos, v, th, th_bar = mobility.move(
-        KEY, jnp.array([[10.0, 10.0], [99.0, 50.0]]), jnp.array([2.0, 3.0]),
-        jnp.array([math.pi / 4, 0.0]), jnp.array([0.0, 0.0]), p,
+    pos, v, th, th_bar = _move(
+        0, _f32([[10.0, 10.0], [99.0, 50.0]]), _f32([2.0, 3.0]), _f32([math.pi / 4, 0.0]),
+        _f32([0.0, 0.0]), p,
     )  # fmt: skip
+    th, th_bar = np.asarray(th), np.asarray(th_bar)
     s2 = math.sqrt(2.0)
     np.testing.assert_allclose(np.asarray(pos), [[10 + s2, 10 + s2], [98.0, 50.0]], atol=1e-5)
     np.testing.assert_allclose(np.asarray(v), [2.0, 2.3], rtol=1e-6)
@@ -140,29 +159,32 @@ def test_move_many_slots_stays_inside() -> None:
     p = BASE.replace(area_side_m=100.0, gm_mean_speed_mps=8.0, gm_speed_std_mps=3.0)
     rng = np.random.default_rng(1)
     state = (
-        jnp.asarray(rng.uniform(0, 100, (64, 2)), jnp.float32),
-        jnp.full(64, 8.0),
-        jnp.asarray(rng.uniform(-np.pi, np.pi, 64), jnp.float32),
-        jnp.asarray(rng.uniform(-np.pi, np.pi, 64), jnp.float32),
+        _f32(rng.uniform(0, 100, (64, 2))),
+        _f32(np.full(64, 8.0)),
+        _f32(rng.uniform(-np.pi, np.pi, 64)),
+        _f32(rng.uniform(-np.pi, np.pi, 64)),
     )
 
     def body(carry, key):
         nxt = mobility.move(key, *carry, p)
         return nxt, nxt[0]
 
-    _, traj = jax.lax.scan(body, state, jax.random.split(KEY, 200))
-    traj = np.asarray(traj)
+    @jax.jit
+    def trajectory(state):
+        return jax.lax.scan(body, state, jax.random.split(jax.random.PRNGKey(0), 200))[1]
+
+    traj = np.asarray(trajectory(state))
     assert traj.min() >= 0.0 and traj.max() <= 100.0
 
 
 # --------------------------------------------------------------------------- UAV kinematics
 
 
+_fly_jit = jax.jit(kinematics.fly, static_argnums=3)
+
+
 def _fly(pos, vel, acc, p: EnvParams = BASE) -> kinematics.Flight:
-    f = kinematics.fly(
-        jnp.asarray(pos, jnp.float32), jnp.asarray(vel, jnp.float32), jnp.asarray(acc, jnp.float32),
-        p,
-    )  # fmt: skip
+    f = _fly_jit(_f32(pos), _f32(vel), _f32(acc), p)
     return kinematics.Flight(*(np.asarray(x, dtype=np.float64) for x in f))
 
 
@@ -207,7 +229,7 @@ def test_fly_random_inputs_respect_limits() -> None:
     whenever no limit other than a_max acts, positions inside [0, X]^2, overshoot >= 0."""
     rng = np.random.default_rng(2)
     pos = rng.uniform(0, 1000, (256, 2))
-    vel = kinematics.clip_norm(jnp.asarray(rng.normal(0, 15, (256, 2)), jnp.float32), 20.0)
+    vel = _clip_norm(_f32(rng.normal(0, 15, (256, 2))), 20.0)
     acc = rng.normal(0, 10, (256, 2))
     f = _fly(pos, vel, acc)
     assert np.all(np.linalg.norm(f.vel, axis=-1) <= 20.0 * (1 + 1e-6))
@@ -238,14 +260,14 @@ def test_fly_stops_at_edge_and_reports_overshoot() -> None:
 
 def test_clip_norm() -> None:
     """Rows scaled to norm <= max: (6, 8) with max 5 -> (3, 4); (0.3, 0.4) untouched; 0 stays 0."""
-    x = kinematics.clip_norm(jnp.array([[6.0, 8.0], [0.3, 0.4], [0.0, 0.0]]), 5.0)
+    x = _clip_norm(_f32([[6.0, 8.0], [0.3, 0.4], [0.0, 0.0]]), 5.0)
     np.testing.assert_allclose(np.asarray(x), [[3.0, 4.0], [0.3, 0.4], [0.0, 0.0]], atol=1e-6)
 
 
 def test_pairwise_distance_eq32() -> None:
     """Eq. (32) distances: (0, 0), (3, 4), (6, 8) -> d01 = 5, d02 = 10, d12 = 5; diagonal +inf
     (a UAV never collides with itself); symmetric."""
-    d = np.asarray(kinematics.pairwise_distance(jnp.array([[0.0, 0.0], [3.0, 4.0], [6.0, 8.0]])))
+    d = np.asarray(_pairwise_distance(_f32([[0.0, 0.0], [3.0, 4.0], [6.0, 8.0]])))
     np.testing.assert_allclose(d[np.triu_indices(3, 1)], [5.0, 10.0, 5.0], rtol=1e-6)
     np.testing.assert_array_equal(np.diag(d), np.inf)
     np.testing.assert_array_equal(d, d.T)
@@ -256,7 +278,7 @@ def test_pairwise_distance_vs_scipy() -> None:
     from scipy.spatial.distance import cdist
 
     pos = np.random.default_rng(3).uniform(0, 1000, (7, 2))
-    d = np.asarray(kinematics.pairwise_distance(jnp.asarray(pos, jnp.float32)))
+    d = np.asarray(_pairwise_distance(_f32(pos)))
     ref = cdist(pos, pos)
     off = ~np.eye(7, dtype=bool)
     np.testing.assert_allclose(d[off], ref[off], rtol=1e-5)

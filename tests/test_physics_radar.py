@@ -3,10 +3,10 @@ the least-power radar control (model notes items 7-10)."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -22,20 +22,46 @@ GAMMA_TH = (2**0.88 - 1) / 400  # inverse of eq. (18) at R_min = 2.2e4 bit/s (se
 R_MIN = 2.2e4  # bit/s, with eq. (18)'s prefactor 1/(2 T_p) = 25,000 bit/s (item 9)
 CHI = 1e-4  # clutter suppression -40 dB (item 8)
 
-_power = jax.jit(radar.radar_power)
-_sinr = jax.jit(radar.sensing_sinr)
-
 
 def _one(**kw: object) -> EnvParams:
     return BASE.replace(num_uavs=1, num_mus=1, **kw)
 
 
-def _pipeline(uav: np.ndarray, tgt: np.ndarray, p: EnvParams) -> tuple[jax.Array, ...]:
-    uav_j, tgt_j = jnp.asarray(uav, jnp.float32), jnp.asarray(tgt, jnp.float32)
-    echo = radar.echo_signature(uav_j, tgt_j, p)
-    beams = radar.beam_direction(uav_j, tgt_j, p)
-    clutter = radar.clutter_signatures(uav_j, beams, p)
-    return echo, beams, clutter
+@functools.partial(jax.jit, static_argnames="p")
+def _radar(uav: jax.Array, tgt: jax.Array, power: jax.Array, p: EnvParams) -> dict[str, jax.Array]:
+    """The code under test as one compiled program (params static, folded in as constants as
+    in an eager call): echo, beams and clutter of the layout; the least radar powers with the
+    SINR and rate they give; and the SINR, rate and radar covariance at the given `power` [M]."""
+    echo = radar.echo_signature(uav, tgt, p)
+    beams = radar.beam_direction(uav, tgt, p)
+    clutter = radar.clutter_signatures(uav, beams, p)
+    least = radar.radar_power(echo, clutter, p)
+    sinr_least = radar.sensing_sinr(least, echo, clutter, p)
+    sinr = radar.sensing_sinr(power, echo, clutter, p)
+    return {
+        "echo": echo,
+        "beams": beams,
+        "clutter": clutter,
+        "least": least,
+        "sinr_least": sinr_least,
+        "rate_least": radar.estimation_rate(sinr_least, p),
+        "sinr": sinr,
+        "rate": radar.estimation_rate(sinr, p),
+        "cov": radar.covariance(radar.received_radar_signals(power, echo, clutter)),
+    }
+
+
+def _run(uav: object, tgt: object, p: EnvParams, power: object = None) -> dict[str, np.ndarray]:
+    """`_radar` on float32 inputs (power defaults to 1 W per UAV), results as numpy."""
+    power = np.ones(p.num_uavs) if power is None else power
+    as32 = functools.partial(np.asarray, dtype=np.float32)
+    out = _radar(as32(uav), as32(tgt), as32(power), p)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+@functools.partial(jax.jit, static_argnames="p")
+def _rate(gamma: jax.Array, p: EnvParams) -> jax.Array:
+    return radar.estimation_rate(gamma, p)
 
 
 def _steer(u: float, n: int = 4) -> np.ndarray:
@@ -49,27 +75,29 @@ def test_echo_signature_nadir_eq9() -> None:
     """Eq. (9) first term per unit power: phi (rho/d^2) a a^H a / sqrt(W) = phi (rho/d^2) sqrt(W) a.
     UAV straight above its target: d = H = 200 m, u = 0 (a = ones):
     sqrt(125.893) * (1e-3 / 4e4) * sqrt(4) = 11.2202 * 2.5e-8 * 2 = 5.6101e-7 per antenna."""
-    echo = radar.echo_signature(jnp.array([[500.0, 500.0]]), jnp.array([[500.0, 500.0]]), _one())
+    echo = _run([[500.0, 500.0]], [[500.0, 500.0]], _one())["echo"]
     expected = math.sqrt(PHI2) * RHO / 200.0**2 * 2.0
     assert expected == pytest.approx(5.6101e-7, rel=1e-4)
-    np.testing.assert_allclose(np.asarray(echo), np.full((1, 4), expected), rtol=1e-5)
+    np.testing.assert_allclose(echo, np.full((1, 4), expected), rtol=1e-5)
 
 
 def test_echo_signature_off_nadir_eq9() -> None:
     """Target 150 m along x: d^2 = 150^2 + 200^2 = 62500 (d = 250 m), u = 150/250 = 0.6:
     echo = 11.2202 * (1e-3/62500) * 2 * a(0.6) = 3.5905e-7 e^{j 0.6 pi n}."""
-    echo = radar.echo_signature(jnp.array([[500.0, 500.0]]), jnp.array([[650.0, 500.0]]), _one())
+    echo = _run([[500.0, 500.0]], [[650.0, 500.0]], _one())["echo"]
     expected = math.sqrt(PHI2) * RHO / 62500.0 * 2.0 * _steer(0.6)
-    np.testing.assert_allclose(np.asarray(echo)[0], expected, rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(echo[0], expected, rtol=1e-5, atol=1e-12)
 
 
 def test_beam_direction_unit_norm_towards_target() -> None:
     """W_m = a(u_m)/sqrt(W_R): unit norm, u = 0.6 for the geometry above."""
-    w = radar.beam_direction(jnp.array([[500.0, 500.0]]), jnp.array([[650.0, 500.0]]), _one())
-    np.testing.assert_allclose(np.asarray(w)[0], _steer(0.6) / 2, atol=1e-6)
+    w = _run([[500.0, 500.0]], [[650.0, 500.0]], _one())["beams"]
+    np.testing.assert_allclose(w[0], _steer(0.6) / 2, atol=1e-6)
 
 
 # --------------------------------------------------------------------------- clutter
+
+_clutter = jax.jit(radar.clutter_signatures, static_argnums=2)
 
 
 def test_clutter_signatures_hand_values_with_single_antenna_beams() -> None:
@@ -78,9 +106,10 @@ def test_clutter_signatures_hand_values_with_single_antenna_beams() -> None:
     (400, 500), (400, 900): d01 = 300, d02 = 500, d12 = 400; u_01 = 300/300 = 1,
     u_02 = 300/500 = 0.6, u_12 = 0, and u_im = -u_mi."""
     p = BASE.replace(num_uavs=3, num_mus=1)
-    pos = jnp.array([[100.0, 500.0], [400.0, 500.0], [400.0, 900.0]])
-    beams = jnp.zeros((3, 4), jnp.complex64).at[:, 0].set(1.0)
-    c = np.asarray(radar.clutter_signatures(pos, beams, p))
+    pos = np.array([[100.0, 500.0], [400.0, 500.0], [400.0, 900.0]], np.float32)
+    beams = np.zeros((3, 4), np.complex64)
+    beams[:, 0] = 1.0
+    c = np.asarray(_clutter(pos, beams, p))
     d = {(0, 1): 300.0, (0, 2): 500.0, (1, 2): 400.0}
     u = {(0, 1): 1.0, (0, 2): 0.6, (1, 2): 0.0}
     for (m, i), dist in d.items():
@@ -97,8 +126,7 @@ def test_clutter_signatures_zero_diagonal_and_symmetric_magnitude() -> None:
     = sqrt(rho)/d_mi * |sum_n e^{-j pi n u}|/2 * sqrt(W)."""
     p = BASE.replace(num_uavs=3, num_mus=1)
     pos = np.array([[120.0, 300.0], [610.0, 480.0], [350.0, 820.0]])
-    _, _, clutter = _pipeline(pos, pos, p)
-    c = np.asarray(clutter)
+    c = _run(pos, pos, p)["clutter"]
     norms = np.linalg.norm(c, axis=-1)
     np.testing.assert_allclose(np.diag(norms), 0.0, atol=0)
     np.testing.assert_allclose(norms, norms.T, rtol=1e-5)
@@ -120,9 +148,7 @@ def test_sensing_sinr_no_clutter_eq16() -> None:
     """Single UAV: R = sigma^2 I, so gamma = P ||echo||^2 / sigma^2
     = P |phi|^2 (rho/d^2)^2 W^2 / sigma^2. At d = 200 m: 125.893 * (2.5e-8)^2 * 16 / 3.16228e-10
     = 3.98107e-3 per watt; P = 2 W -> 7.96214e-3."""
-    p = _one()
-    echo, _, clutter = _pipeline(np.array([[500.0, 500.0]]), np.array([[500.0, 500.0]]), p)
-    gamma = float(_sinr(jnp.array([2.0]), echo, clutter, p)[0])
+    gamma = float(_run([[500.0, 500.0]], [[500.0, 500.0]], _one(), [2.0])["sinr"][0])
     expected = 2.0 * PHI2 * (RHO / 4e4) ** 2 * 16 / SIGMA2
     assert expected == pytest.approx(7.96214e-3, rel=1e-4)
     assert gamma == pytest.approx(expected, rel=1e-5)
@@ -133,8 +159,7 @@ def test_sensing_sinr_independent_of_angle_without_clutter() -> None:
     p = _one()
     vals = []
     for tgt in ([650.0, 500.0], [500.0, 650.0], [410.0, 380.0]):
-        echo, _, cl = _pipeline(np.array([[500.0, 500.0]]), np.array([tgt]), p)
-        vals.append(float(_sinr(jnp.array([1.0]), echo, cl, p)[0]))
+        vals.append(float(_run([[500.0, 500.0]], [tgt], p, [1.0])["sinr"][0]))
     expected = PHI2 * (RHO / 62500.0) ** 2 * 16 / SIGMA2
     np.testing.assert_allclose(vals, expected, rtol=1e-5)
 
@@ -151,10 +176,10 @@ def _sinr_vs_numpy(chi: float) -> None:
     p = BASE.replace(num_uavs=3, num_mus=1, clutter_suppression_db=10 * math.log10(chi))
     uav = np.array([[200.0, 200.0], [260.0, 210.0], [700.0, 800.0]])
     tgt = np.array([[300.0, 250.0], [150.0, 100.0], [720.0, 790.0]])
-    echo, _, clutter = _pipeline(uav, tgt, p)
     P = np.array([1.0, 3.0, 0.5])
-    gamma = np.asarray(_sinr(jnp.asarray(P, jnp.float32), echo, clutter, p))
-    e, c = np.asarray(echo).astype(complex), np.asarray(clutter).astype(complex)
+    out = _run(uav, tgt, p, P)
+    gamma = out["sinr"]
+    e, c = out["echo"].astype(complex), out["clutter"].astype(complex)
     for m in range(3):
         R = SIGMA2 * np.eye(4) + chi * sum(
             P[i] * np.outer(c[m, i], c[m, i].conj()) for i in range(3)
@@ -176,10 +201,10 @@ def test_sensing_sinr_close_uavs_strong_clutter() -> None:
     p = BASE.replace(num_uavs=2, num_mus=1, clutter_suppression_db=0.0)
     uav = np.array([[400.0, 400.0], [403.0, 404.0]])
     tgt = np.array([[318.0, 437.0], [278.0, 504.0]])
-    echo, _, clutter = _pipeline(uav, tgt, p)
     P = np.array([2.0, 5.0])
-    gamma = np.asarray(_sinr(jnp.asarray(P, jnp.float32), echo, clutter, p), dtype=np.float64)
-    e, c = np.asarray(echo).astype(complex), np.asarray(clutter).astype(complex)
+    out = _run(uav, tgt, p, P)
+    gamma = out["sinr"].astype(np.float64)
+    e, c = out["echo"].astype(complex), out["clutter"].astype(complex)
     free = P * np.sum(np.abs(e) ** 2, -1) / SIGMA2
     ref = np.empty(2)
     for m in range(2):
@@ -198,12 +223,12 @@ def test_estimation_rate_eq18_by_hand() -> None:
     1/4e-5 = 25,000 bit/s, 2 B T = 400. gamma = 1 -> 25000 log2(401) = 216,186;
     gamma = 0 -> 0; gamma = gamma_th -> R_min = 2.2e4; gamma = 0.01 -> 25000 log2(5) = 58,048.
     With the printed prefactor duty/(2T) = 250 bit/s every value is 100 times smaller."""
-    gamma = jnp.array([1.0, 0.0, GAMMA_TH, 0.01])
-    r = np.asarray(radar.estimation_rate(gamma, BASE))
+    gamma = np.array([1.0, 0.0, GAMMA_TH, 0.01], np.float32)
+    r = np.asarray(_rate(gamma, BASE))
     expected = [25e3 * math.log2(401), 0.0, R_MIN, 25e3 * math.log2(5)]
     np.testing.assert_allclose(r, expected, rtol=1e-5, atol=1e-2)
     assert r[0] == pytest.approx(216186, rel=1e-5)
-    printed = np.asarray(radar.estimation_rate(gamma, BASE.replace(radar_duty_in_rate=True)))
+    printed = np.asarray(_rate(gamma, BASE.replace(radar_duty_in_rate=True)))
     np.testing.assert_allclose(printed, np.asarray(expected) / 100, rtol=1e-5, atol=1e-4)
 
 
@@ -212,7 +237,7 @@ def test_estimation_rate_uses_parameters() -> None:
     prefactor, T = 1e-5, B = 5 MHz: 0.5/(2e-5) log2(1 + 2 * 5e6 * 1e-5 * 0.3) = 2.5e4 log2(31)
     = 1.23851e5."""
     p = BASE.replace(radar_duty=0.5, radar_pulse_s=1e-5, bandwidth_hz=5e6, radar_duty_in_rate=True)
-    r = float(radar.estimation_rate(jnp.array(0.3), p))
+    r = float(_rate(np.float32(0.3), p))
     assert r == pytest.approx(2.5e4 * math.log2(31.0), rel=1e-5)
 
 
@@ -222,12 +247,11 @@ def test_estimation_rate_uses_parameters() -> None:
 def test_radar_power_single_uav_meets_threshold_exactly() -> None:
     """Least power meeting R_min (model notes item 7): P = gamma_th / (per-watt SINR)
     = 2.10094e-3 / 3.98107e-3 = 0.52773 W at d = 200 m, and then R_rad = R_min = 2.2e4 bit/s."""
-    p = _one()
-    echo, _, clutter = _pipeline(np.array([[500.0, 500.0]]), np.array([[500.0, 500.0]]), p)
-    power = float(_power(echo, clutter, p)[0])
+    out = _run([[500.0, 500.0]], [[500.0, 500.0]], _one())
+    power = float(out["least"][0])
     assert power == pytest.approx(GAMMA_TH / (PHI2 * (RHO / 4e4) ** 2 * 16 / SIGMA2), rel=1e-5)
     assert power == pytest.approx(0.52773, rel=1e-4)
-    r = float(radar.estimation_rate(_sinr(jnp.array([power]), echo, clutter, p), p)[0])
+    r = float(out["rate_least"][0])
     assert r == pytest.approx(R_MIN, rel=1e-5)
 
 
@@ -235,11 +259,10 @@ def test_radar_power_infeasible_gives_p_max() -> None:
     """Target 800 m away horizontally: d^2 = 6.8e5, per-watt SINR = 125.893 (1e-3/6.8e5)^2 16
     / 3.16228e-10 = 1.3776e-5, so even 10 W gives 1.3776e-4 < gamma_th = 2.1e-3: P = P_max = 10 W,
     and R_rad = 25000 log2(1 + 400 * 1.3776e-3) = 1,935 bit/s < R_min."""
-    p = _one()
-    echo, _, clutter = _pipeline(np.array([[100.0, 500.0]]), np.array([[900.0, 500.0]]), p)
-    P = np.asarray(_power(echo, clutter, p))
+    out = _run([[100.0, 500.0]], [[900.0, 500.0]], _one())
+    P = out["least"]
     assert P[0] == pytest.approx(10.0, rel=1e-6)
-    r = float(radar.estimation_rate(_sinr(jnp.asarray(P), echo, clutter, p), p)[0])
+    r = float(out["rate_least"][0])
     per_watt = PHI2 * (RHO / 6.8e5) ** 2 * 16 / SIGMA2
     assert r == pytest.approx(25e3 * math.log2(1 + 400 * 10 * per_watt), rel=1e-4)
     assert r == pytest.approx(1935, rel=1e-3)
@@ -253,11 +276,9 @@ def test_radar_power_multi_uav_clutter_meets_threshold() -> None:
     p = BASE.replace(num_uavs=3, num_mus=1)
     uav = np.array([[200.0, 200.0], [260.0, 210.0], [700.0, 800.0]])
     tgt = np.array([[300.0, 250.0], [150.0, 100.0], [720.0, 790.0]])
-    echo, _, clutter = _pipeline(uav, tgt, p)
-    P = _power(echo, clutter, p)
-    assert np.all(np.asarray(P) < 10.0)
-    r = np.asarray(radar.estimation_rate(_sinr(P, echo, clutter, p), p))
-    np.testing.assert_allclose(r, R_MIN, rtol=1e-4)
+    out = _run(uav, tgt, p)
+    assert np.all(out["least"] < 10.0)
+    np.testing.assert_allclose(out["rate_least"], R_MIN, rtol=1e-4)
 
 
 def test_radar_power_mixed_feasibility() -> None:
@@ -266,11 +287,11 @@ def test_radar_power_mixed_feasibility() -> None:
     p = BASE.replace(num_uavs=2, num_mus=1)
     uav = np.array([[100.0, 100.0], [400.0, 300.0]])
     tgt = np.array([[950.0, 900.0], [420.0, 330.0]])
-    echo, _, clutter = _pipeline(uav, tgt, p)
-    P = np.asarray(_power(echo, clutter, p))
+    out = _run(uav, tgt, p)
+    P = out["least"]
     assert P[0] == pytest.approx(10.0)
     assert P[1] < 10.0
-    r = np.asarray(radar.estimation_rate(_sinr(jnp.asarray(P), echo, clutter, p), p))
+    r = out["rate_least"]
     assert r[0] < R_MIN
     assert r[1] == pytest.approx(R_MIN, rel=1e-4)
 
@@ -307,16 +328,17 @@ SPREAD = (
 
 
 def _five(layout, supp_db: float, iterations: int = 16):
-    """(code powers, float64 reference powers, echo, clutter, params) of a 5-UAV layout."""
+    """(code powers, float64 reference powers, code outputs, params) of a 5-UAV layout; the
+    code outputs' "sinr" and "rate" are at the code's own powers."""
     p = BASE.replace(
         num_uavs=5, num_mus=1, clutter_suppression_db=supp_db, radar_power_iterations=iterations
     )
-    echo, _, clutter = _pipeline(np.array(layout[0]), np.array(layout[1]), p)
+    out = _run(np.array(layout[0]), np.array(layout[1]), p)
     ref = _yates_reference(
-        np.asarray(echo).astype(complex), np.asarray(clutter).astype(complex), 10.0,
-        10 ** (supp_db / 10),
-    )  # fmt: skip
-    return np.asarray(radar.radar_power(echo, clutter, p), np.float64), ref, echo, clutter, p
+        out["echo"].astype(complex), out["clutter"].astype(complex), 10.0, 10 ** (supp_db / 10)
+    )
+    out["sinr"], out["rate"] = out["sinr_least"], out["rate_least"]
+    return out["least"].astype(np.float64), ref, out, p
 
 
 @pytest.mark.parametrize(
@@ -328,9 +350,9 @@ def test_radar_power_five_uavs_is_least_feasible_fixed_point(layout, supp_db: fl
     """Model notes item 7 with M = 5: the returned powers are the least powers meeting R_min
     (numpy Yates fixed point, converged): P = P* (rtol 1e-3), every UAV below P_max ends at
     R_rad = R_min, every UAV at P_max falls short of it."""
-    P, ref, echo, clutter, p = _five(layout, supp_db)
+    P, ref, out, _ = _five(layout, supp_db)
     np.testing.assert_allclose(P, ref, rtol=1e-3)
-    r = np.asarray(radar.estimation_rate(_sinr(jnp.asarray(P, jnp.float32), echo, clutter, p), p))
+    r = out["rate"]
     feasible = ref < 10.0
     assert feasible.any()
     np.testing.assert_allclose(r[feasible], R_MIN, rtol=1e-4)
@@ -344,12 +366,12 @@ def test_radar_power_unsuppressed_close_uavs_invariants_and_float32() -> None:
     point with the default 17 updates and with 200 (measured 0.1-1.8 %, depending on
     float32 rounding, which moves the near-singular clutter solves: the regime of the known
     limitation, docs/model.md)."""
-    P16, ref, echo, clutter, p = _five(CLOSE, 0.0)
-    P200, *_ = _five(CLOSE, 0.0, iterations=200)
-    for P in (P16, P200):
+    P16, ref, out16, _ = _five(CLOSE, 0.0)
+    P200, _, out200, _ = _five(CLOSE, 0.0, iterations=200)
+    for P, out in ((P16, out16), (P200, out200)):
         assert np.all(np.isfinite(P)) and np.all((P >= 0) & (P <= 10.0))
-        g = np.asarray(_sinr(jnp.asarray(P, jnp.float32), echo, clutter, p), np.float64)
-        free = P * np.sum(np.abs(np.asarray(echo)) ** 2, -1) / SIGMA2
+        g = out["sinr"].astype(np.float64)
+        free = P * np.sum(np.abs(out["echo"]) ** 2, -1) / SIGMA2
         assert np.all(np.isfinite(g)) and np.all(g <= free * (1 + 1e-5))
         assert np.max(np.abs(P / ref - 1)) < 0.05
 
@@ -369,10 +391,8 @@ def test_radar_power_unsuppressed_close_uavs_accuracy() -> None:
 def test_radar_full_power_returns_p_max() -> None:
     """Accuracy-maximisation scheme (model notes item 21): P = P_rad^max regardless of need."""
     p = BASE.replace(num_uavs=2, num_mus=1, radar_full_power=True, radar_power_max_w=7.5)
-    echo, _, clutter = _pipeline(
-        np.array([[500.0, 500.0], [100.0, 100.0]]), np.array([[500.0, 500.0], [900.0, 900.0]]), p
-    )
-    np.testing.assert_allclose(np.asarray(radar.radar_power(echo, clutter, p)), [7.5, 7.5])
+    out = _run([[500.0, 500.0], [100.0, 100.0]], [[500.0, 500.0], [900.0, 900.0]], p)
+    np.testing.assert_allclose(out["least"], [7.5, 7.5])
 
 
 # --------------------------------------------------------------------------- comm interference
@@ -384,12 +404,10 @@ def test_radar_covariance_at_uav_receivers() -> None:
     p = BASE.replace(num_uavs=2, num_mus=1)
     uav = np.array([[200.0, 200.0], [500.0, 260.0]])
     tgt = np.array([[300.0, 250.0], [450.0, 100.0]])
-    echo, _, clutter = _pipeline(uav, tgt, p)
     P = np.array([0.7, 2.0])
-    cov = np.asarray(
-        radar.covariance(radar.received_radar_signals(jnp.asarray(P, jnp.float32), echo, clutter))
-    )
-    e, c = np.asarray(echo).astype(complex), np.asarray(clutter).astype(complex)
+    out = _run(uav, tgt, p, P)
+    cov = out["cov"]
+    e, c = out["echo"].astype(complex), out["clutter"].astype(complex)
     for m in range(2):
         ref = P[m] * np.outer(e[m], e[m].conj())
         ref = ref + sum(P[i] * np.outer(c[m, i], c[m, i].conj()) for i in range(2))
