@@ -502,23 +502,26 @@ def flat_observation_space(params: EnvParams) -> tuple[spaces.Box, spaces.Box]:
     mu, uav = observation_space(params)
     out = []
     for s in (mu, uav):
-        low = np.asarray(flat(_unpack(s, 0)))
-        high = np.asarray(flat(_unpack(s, 1)))
+        low, high = (np.asarray(x) for x in _flat_bounds(_unpack(s, 0), _unpack(s, 1)))
         out.append(spaces.Box(low, high, low.shape))
     return out[0], out[1]
+
+
+# One program per observation layout (not a compile per array operation, op by op).
+_flat_bounds = jax.jit(lambda low, high: (flat(low), flat(high)))
 
 
 def _unpack(space: spaces.Tuple, i: int) -> Any:
     """The NamedTuple of low (i = 0) or high (i = 1) arrays of a Tuple of Boxes."""
     parts = [
-        _unpack(s, i) if isinstance(s, spaces.Tuple) else jnp.asarray(s[i]) for s in space.spaces
+        _unpack(s, i) if isinstance(s, spaces.Tuple) else np.asarray(s[i]) for s in space.spaces
     ]
     return space.cls(*parts)
 
 
 def obs_sizes(params: EnvParams) -> tuple[int, int]:
-    """(D_mu, D_uav): the lengths of the flat MU and UAV vectors."""
-    mu, uav = flat_observation_space(params)
+    """(D_mu, D_uav): the lengths of the flat MU and UAV vectors (from shapes alone)."""
+    mu, uav = (jax.eval_shape(flat, _unpack(s, 0)) for s in observation_space(params))
     return mu.shape[-1], uav.shape[-1]
 
 
