@@ -14,6 +14,11 @@ SHAPES = np.array([1.0, 1.3, 2.0, 5.0, 20.0])
 XS = np.array([1e-4, 0.01, 0.2, 0.5, 0.77, 0.99, 1 - 1e-4])
 
 
+def _np(tree):
+    """A jitted program's results as numpy arrays (asserts then run no JAX ops)."""
+    return jax.tree_util.tree_map(np.asarray, tree)
+
+
 def _grid():
     a, b, x = np.meshgrid(SHAPES, SHAPES, XS, indexing="ij")
     return a.ravel(), b.ravel(), x.ravel()
@@ -26,7 +31,7 @@ def test_trigamma_matches_scipy_from_1e_3_to_1e4():
     from scipy.special import polygamma
 
     x = np.logspace(-3, 4, 500)
-    got = np.asarray(special.trigamma(jnp.asarray(x, jnp.float32)))
+    got = np.asarray(jax.jit(special.trigamma)(x.astype(np.float32)))
     np.testing.assert_allclose(got, polygamma(1, x), rtol=2e-6)
 
 
@@ -37,22 +42,23 @@ def test_beta_gradients_match_the_closed_form():
 
     a, b, x = _grid()
     grad_h = jax.vmap(jax.grad(lambda a, b: Beta(a, b).entropy(), argnums=(0, 1)))
-    da, db = (np.asarray(g) for g in grad_h(jnp.asarray(a), jnp.asarray(b)))
+    grad_l = jax.vmap(jax.grad(lambda a, b, x: Beta(a, b).log_prob(x)))
+    compute = jax.jit(lambda a, b, x: (*grad_h(a, b), grad_l(a, b, x)))
+    da, db, dl = _np(compute(*(v.astype(np.float32) for v in (a, b, x))))
     np.testing.assert_allclose(
         da, -(a - 1) * polygamma(1, a) + (a + b - 2) * polygamma(1, a + b), rtol=1e-4, atol=1e-5
     )
     np.testing.assert_allclose(
         db, -(b - 1) * polygamma(1, b) + (a + b - 2) * polygamma(1, a + b), rtol=1e-4, atol=1e-5
     )
-    grad_l = jax.vmap(jax.grad(lambda a, b, x: Beta(a, b).log_prob(x)))
-    dl = np.asarray(grad_l(jnp.asarray(a), jnp.asarray(b), jnp.asarray(x)))
     xc = np.clip(x, EPS, 1 - EPS)
     np.testing.assert_allclose(dl, np.log(xc) - digamma(a) + digamma(a + b), rtol=1e-4, atol=1e-4)
 
 
 def test_beta_log_prob_matches_scipy():
     a, b, x = _grid()
-    got = np.asarray(Beta(jnp.asarray(a), jnp.asarray(b)).log_prob(jnp.asarray(x)))
+    log_prob = jax.jit(lambda a, b, x: Beta(a, b).log_prob(x))
+    got = np.asarray(log_prob(*(v.astype(np.float32) for v in (a, b, x))))
     want = stats.beta.logpdf(x, a, b)
     # float32: absolute error of a few 1e-5 on values up to ~|30|
     np.testing.assert_allclose(got, want, rtol=2e-5, atol=5e-4)
@@ -61,10 +67,13 @@ def test_beta_log_prob_matches_scipy():
 def test_beta_entropy_matches_scipy():
     a, b = np.meshgrid(SHAPES, SHAPES, indexing="ij")
     a, b = a.ravel(), b.ravel()
-    got = np.asarray(Beta(jnp.asarray(a), jnp.asarray(b)).entropy())
+    compute = jax.jit(
+        lambda a, b: (Beta(a, b).entropy(), Beta(jnp.array(1.0), jnp.array(1.0)).entropy())
+    )
+    got, uniform = _np(compute(a.astype(np.float32), b.astype(np.float32)))
     np.testing.assert_allclose(got, stats.beta.entropy(a, b), rtol=1e-4, atol=1e-4)
     # Beta(1, 1) is uniform: the largest entropy on [0, 1], exactly 0.
-    assert abs(float(Beta(jnp.array(1.0), jnp.array(1.0)).entropy())) < 1e-6
+    assert abs(float(uniform)) < 1e-6
 
 
 def test_beta_median_is_kermans_approximation_within_its_bound():
@@ -74,38 +83,49 @@ def test_beta_median_is_kermans_approximation_within_its_bound():
     and the mean, as a median of a unimodal skewed density is."""
     g = np.array([1.0, 1.3, 2.0, 5.0, 20.0, 100.0, 1000.0])
     a, b = (x.ravel() for x in np.meshgrid(g, g, indexing="ij"))
-    d = Beta(jnp.asarray(a), jnp.asarray(b))
-    got = np.asarray(d.median(), np.float64)
+
+    @jax.jit
+    def compute(a, b):
+        d = Beta(a, b)
+        return d.median(), d.mode(), d.mean(), Gaussian(jnp.array(0.3), jnp.array(-1.0)).median()
+
+    median, mode, mean, g_median = _np(compute(a.astype(np.float32), b.astype(np.float32)))
+    got = np.asarray(median, np.float64)
     want = stats.beta.median(a, b)
     rel = np.abs(got - want) / want
     assert rel.max() < 0.04, rel.max()
     both = (a >= 5) & (b >= 5)
     assert rel[both].max() < 2e-3, rel[both].max()
     np.testing.assert_allclose(got[a == b], 0.5, rtol=1e-6)
-    lo = np.minimum(np.asarray(d.mode()), np.asarray(d.mean())) - 1e-6
-    hi = np.maximum(np.asarray(d.mode()), np.asarray(d.mean())) + 1e-6
+    lo = np.minimum(mode, mean) - 1e-6
+    hi = np.maximum(mode, mean) + 1e-6
     assert np.all((lo <= got) & (got <= hi))
-    assert float(Gaussian(jnp.array(0.3), jnp.array(-1.0)).median()) == pytest.approx(0.3)
+    assert float(g_median) == pytest.approx(0.3)
 
 
 def test_beta_log_prob_finite_at_bounds_equals_clamped_value():
-    d = Beta(jnp.array([3.0, 1.0, 7.5]), jnp.array([2.0, 4.0, 1.0]))
-    for x in (0.0, 1.0):
-        lp = d.log_prob(jnp.full(3, x))
+    @jax.jit
+    def log_probs(x):  # [5, 3]: at 0, EPS, 1, 1 - EPS and outside the support
+        d = Beta(jnp.array([3.0, 1.0, 7.5]), jnp.array([2.0, 4.0, 1.0]))
+        return jnp.stack([d.log_prob(v) for v in x])
+
+    xs = [np.full(3, v, np.float32) for v in (0.0, EPS, 1.0, 1.0 - EPS)]
+    lps = np.asarray(log_probs(np.stack([*xs, np.array([-0.5, 1.5, 2.0], np.float32)])))
+    for i in range(2):  # x = 0, then x = 1
+        lp = lps[2 * i]
         assert np.all(np.isfinite(lp))
-        # The bound is evaluated at the clamp, like the samples.
-        clamp = EPS if x == 0.0 else 1.0 - EPS
-        np.testing.assert_allclose(lp, d.log_prob(jnp.full(3, clamp)), rtol=1e-6)
+        # The bound is evaluated at the clamp (row 2 i + 1), like the samples.
+        np.testing.assert_allclose(lp, lps[2 * i + 1], rtol=1e-6)
     # Outside the support the clamp still applies (no NaN from log of a negative number).
-    assert np.all(np.isfinite(d.log_prob(jnp.array([-0.5, 1.5, 2.0]))))
+    assert np.all(np.isfinite(lps[4]))
 
 
 def test_beta_extreme_raw_parameters_finite():
     r = np.array([-1e4, -50.0, 0.0, 50.0, 1e4], np.float32)
     # Every sign combination of extreme raw outputs, evaluated at the bounds and inside.
-    ra = jnp.asarray(np.concatenate([r, r, -r]))[:, None]
-    rb = jnp.asarray(np.concatenate([r, -r, r]))[:, None]
-    x = jnp.array([0.0, 1e-6, 0.5, 1.0])
+    ra = np.concatenate([r, r, -r])[:, None]
+    rb = np.concatenate([r, -r, r])[:, None]
+    x = np.array([0.0, 1e-6, 0.5, 1.0], np.float32)
 
     @jax.jit
     def check(ra, rb):
@@ -119,15 +139,15 @@ def test_beta_extreme_raw_parameters_finite():
             jax.grad(lp, (0, 1))(ra, rb),
         )
 
-    d, lp, ent, smp, grads = check(ra, rb)
+    d, lp, ent, smp, grads = _np(check(ra, rb))
     assert np.all(np.asarray(d.alpha) >= 1.0) and np.all(np.asarray(d.beta) >= 1.0)
     for name, v in (("log_prob", lp), ("entropy", ent), ("sample", smp), ("grad", grads)):
         assert np.all(np.isfinite(v)), (name, v)
 
 
 def test_beta_from_raw_above_one_and_softplus():
-    raw = jnp.linspace(-30.0, 30.0, 61)
-    d = Beta.from_raw(raw, -raw)
+    raw = np.linspace(-30.0, 30.0, 61, dtype=np.float32)
+    d = _np(jax.jit(lambda raw: Beta.from_raw(raw, -raw))(raw))
     assert np.all(np.asarray(d.alpha) >= 1.0) and np.all(np.asarray(d.beta) >= 1.0)
     # Strictly above 1 where float32 can tell (softplus(-15) ~ 3e-7 > 0).
     mid = np.abs(np.asarray(raw)) <= 15
@@ -136,16 +156,17 @@ def test_beta_from_raw_above_one_and_softplus():
 
 
 def test_beta_samples_in_clamped_support_and_mean():
-    a = jnp.array([1.0, 1.0, 2.0, 5.0, 30.0, 1.2])
-    b = jnp.array([1.0, 8.0, 2.0, 1.0, 30.0, 60.0])
+    a = np.array([1.0, 1.0, 2.0, 5.0, 30.0, 1.2], np.float32)
+    b = np.array([1.0, 8.0, 2.0, 1.0, 30.0, 60.0], np.float32)
     n = 40_000
-    s = _samples(Beta(a, b), n)  # [n, 6]
+    compute = jax.jit(lambda d, key: (_samples(d, n, key), d.mean()))
+    s, d_mean = _np(compute(Beta(a, b), jax.random.PRNGKey(7)))  # s: [n, 6]
     assert s.min() >= EPS and s.max() <= 1.0 - EPS
-    mean = np.asarray(a / (a + b))
-    var = np.asarray(a * b / ((a + b) ** 2 * (a + b + 1)))
+    mean = a / (a + b)  # float32, as Beta.mean computes it
+    var = a * b / ((a + b) ** 2 * (a + b + 1))
     # 5 standard errors: a false alarm has probability ~1e-6 per component.
     np.testing.assert_array_less(np.abs(s.mean(0) - mean), 5 * np.sqrt(var / n))
-    np.testing.assert_allclose(Beta(a, b).mean(), mean, rtol=1e-6)
+    np.testing.assert_allclose(d_mean, mean, rtol=1e-6)
     # Kolmogorov-Smirnov against scipy for one component.
     assert stats.kstest(s[:, 2], stats.beta(2.0, 2.0).cdf).pvalue > 1e-4
 
@@ -156,26 +177,33 @@ def test_beta_mode_by_hand_and_against_scipy():
     scipy's density on a fine grid. With `from_mean` the mode is m = sigmoid(raw_mean) at
     every concentration, while the mean is pulled towards 0.5 when the concentration is
     small (m = 0.95, k = 10: mean 10.5/12 = 0.875)."""
-    a = jnp.array([3.0, 1.0, 5.0, 1.0, 2.5])
-    b = jnp.array([2.0, 8.0, 1.0, 1.0, 7.0])
-    mode = np.asarray(Beta(a, b).mode())
+    m = 0.95
+
+    @jax.jit
+    def compute(a, b, conc):
+        raw_mean = jnp.full(4, np.log(m / (1 - m)))
+        raw_conc = jnp.log(jnp.expm1(conc))  # k = softplus
+        d = Beta.from_mean(raw_mean, raw_conc)
+        g = Gaussian(jnp.array(0.3), jnp.array(-1.0))
+        return Beta(a, b).mode(), d.mode(), d.mean(), g.mode()
+
+    a = np.array([3.0, 1.0, 5.0, 1.0, 2.5], np.float32)
+    b = np.array([2.0, 8.0, 1.0, 1.0, 7.0], np.float32)
+    conc = np.array([0.5, 10.0, 40.0, 80.0], np.float32)
+    mode, d_mode, d_mean, g_mode = _np(compute(a, b, conc))
     np.testing.assert_allclose(mode[:4], [2 / 3, 0.0, 1.0, 0.5], atol=1e-6)
     grid = np.linspace(1e-4, 1 - 1e-4, 200_001)
     assert abs(grid[np.argmax(stats.beta(2.5, 7.0).pdf(grid))] - mode[4]) < 1e-4
-    m = 0.95
-    raw_mean = jnp.full(4, np.log(m / (1 - m)))
-    raw_conc = jnp.log(jnp.expm1(jnp.array([0.5, 10.0, 40.0, 80.0])))  # k = softplus
-    d = Beta.from_mean(raw_mean, raw_conc)
-    np.testing.assert_allclose(d.mode(), m, rtol=1e-5)
-    np.testing.assert_allclose(d.mean()[1], 10.5 / 12.0, rtol=1e-5)
-    assert float(Gaussian(jnp.array(0.3), jnp.array(-1.0)).mode()) == pytest.approx(0.3)
+    np.testing.assert_allclose(d_mode, m, rtol=1e-5)
+    np.testing.assert_allclose(d_mean[1], 10.5 / 12.0, rtol=1e-5)
+    assert float(g_mode) == pytest.approx(0.3)
 
 
-def _samples(d: Beta, n: int) -> np.ndarray:
-    """n independent draws of every component: [n, *shape]."""
+def _samples(d: Beta, n: int, key):
+    """n independent draws of every component: [n, *shape]. Traceable: call it under jit."""
     shape = (n, *jnp.shape(d.alpha))
     big = Beta(jnp.broadcast_to(d.alpha, shape), jnp.broadcast_to(d.beta, shape))
-    return np.asarray(big.sample(jax.random.PRNGKey(7)))
+    return big.sample(key)
 
 
 def test_beta_concentration_floor_by_hand_and_its_gradient():
@@ -185,25 +213,32 @@ def test_beta_concentration_floor_by_hand_and_its_gradient():
     has no gradient in raw_mean (the head's m cannot learn, the collapse the floor is for);
     with it the gradient is d/dm [4 m log x + 4 (1 - m) log(1 - x)] x dm/draw = 4 log(x /
     (1 - x)) / 4 at m = 0.5 (the betaln term is symmetric there), -log 4 for x = 0.2."""
-    b = Beta.from_mean(jnp.float32(0.0), jnp.float32(-60.0), 4.0)
+
+    def grad(r, c, min_conc: float):
+        f = lambda r: Beta.from_mean(r, c, min_conc).log_prob(0.2)  # noqa: E731
+        return jax.grad(f)(r)
+
+    @jax.jit
+    def compute(r, c):
+        return Beta.from_mean(r, c, 4.0), Beta.from_mean(r, c), grad(r, c, 0.0), grad(r, c, 4.0)
+
+    b, flat, grad0, grad4 = _np(compute(np.float32(0.0), np.float32(-60.0)))
     assert float(b.alpha) == pytest.approx(3.0) and float(b.beta) == pytest.approx(3.0)
-    flat = Beta.from_mean(jnp.float32(0.0), jnp.float32(-60.0))
     assert float(flat.alpha) == pytest.approx(1.0) and float(flat.beta) == pytest.approx(1.0)
-
-    def grad(min_conc: float) -> float:
-        f = lambda r: Beta.from_mean(r, jnp.float32(-60.0), min_conc).log_prob(0.2)  # noqa: E731
-        return float(jax.grad(f)(jnp.float32(0.0)))
-
-    assert grad(0.0) == pytest.approx(0.0, abs=1e-12)
-    assert grad(4.0) == pytest.approx(-np.log(4.0), rel=1e-5)
+    assert float(grad0) == pytest.approx(0.0, abs=1e-12)
+    assert float(grad4) == pytest.approx(-np.log(4.0), rel=1e-5)
 
 
 def test_beta_sample_clamp_hits_bounds():
     # alpha = 1, beta huge: most of the mass is below EPS, so the clamp is active.
-    d = Beta(jnp.array(1.0), jnp.array(1e7))
-    s = _samples(d, 1000)
+    @jax.jit
+    def compute(d, key):
+        s = _samples(d, 1000, key)
+        return s, d.log_prob(s)
+
+    s, lp = _np(compute(Beta(np.float32(1.0), np.float32(1e7)), jax.random.PRNGKey(7)))
     assert s.min() == pytest.approx(EPS, rel=1e-6)
-    assert np.all(np.isfinite(d.log_prob(jnp.asarray(s))))
+    assert np.all(np.isfinite(lp))
 
 
 # ----------------------------------------------------------------------------- Gaussian
@@ -213,23 +248,32 @@ def test_gaussian_log_prob_and_entropy_match_scipy():
     mean = np.array([-2.0, 0.0, 0.5, 3.0])
     log_std = np.array([-3.0, -1.0, 0.0, 1.5])
     x = np.array([-2.1, 0.7, 0.5, -4.0])
-    g = Gaussian(jnp.asarray(mean), jnp.asarray(log_std))
+
+    @jax.jit
+    def compute(mean, log_std, x):
+        g = Gaussian(mean, log_std)
+        # Entropy broadcasts a shared log-std to the mean's shape.
+        g2 = Gaussian(jnp.zeros((3, 2)), jnp.array([0.1, -0.2]))
+        return g.log_prob(x), g.entropy(), g.mean(), g2.entropy()
+
+    lp, ent, g_mean, ent2 = _np(compute(*(v.astype(np.float32) for v in (mean, log_std, x))))
     sd = np.exp(log_std)
-    np.testing.assert_allclose(
-        g.log_prob(jnp.asarray(x)), stats.norm.logpdf(x, mean, sd), 1e-5, 1e-5
-    )
-    np.testing.assert_allclose(g.entropy(), stats.norm.entropy(mean, sd), rtol=1e-5, atol=1e-6)
-    np.testing.assert_array_equal(g.mean(), mean.astype(np.float32))
-    # Entropy broadcasts a shared log-std to the mean's shape.
-    g2 = Gaussian(jnp.zeros((3, 2)), jnp.array([0.1, -0.2]))
-    assert g2.entropy().shape == (3, 2)
+    np.testing.assert_allclose(lp, stats.norm.logpdf(x, mean, sd), 1e-5, 1e-5)
+    np.testing.assert_allclose(ent, stats.norm.entropy(mean, sd), rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(g_mean, mean.astype(np.float32))
+    assert ent2.shape == (3, 2)
 
 
 def test_gaussian_samples_moments():
-    g = Gaussian(jnp.array([0.3, -1.0]), jnp.array([-1.0, 0.5]))
     n = 40_000
-    big = Gaussian(jnp.broadcast_to(g.mean_, (n, 2)), jnp.broadcast_to(g.log_std, (n, 2)))
-    s = np.asarray(big.sample(jax.random.PRNGKey(3)))
+
+    @jax.jit
+    def sample(g, key):
+        big = Gaussian(jnp.broadcast_to(g.mean_, (n, 2)), jnp.broadcast_to(g.log_std, (n, 2)))
+        return big.sample(key)
+
+    g = Gaussian(np.array([0.3, -1.0], np.float32), np.array([-1.0, 0.5], np.float32))
+    s = np.asarray(sample(g, jax.random.PRNGKey(3)))
     sd = np.exp([-1.0, 0.5])
     np.testing.assert_array_less(np.abs(s.mean(0) - [0.3, -1.0]), 5 * sd / np.sqrt(n))
     np.testing.assert_allclose(s.std(0), sd, rtol=0.03)
@@ -242,21 +286,31 @@ def test_categorical_log_prob_entropy_mode_match_numpy():
     rng = np.random.default_rng(0)
     logits = rng.normal(size=(5, 4)) * 3
     x = rng.integers(0, 4, size=5)
-    c = Categorical(jnp.asarray(logits))
+
+    @jax.jit
+    def compute(logits, x):
+        c = Categorical(logits)
+        # Float-typed actions (as stored in rollouts) are accepted.
+        return c.log_prob(x), c.entropy(), c.mode(), c.log_prob(x.astype(jnp.float32))
+
+    lp, ent_c, mode, lp_float = _np(compute(logits.astype(np.float32), x))
     z = logits - logits.max(-1, keepdims=True)
     logp = z - np.log(np.exp(z).sum(-1, keepdims=True))
-    np.testing.assert_allclose(c.log_prob(jnp.asarray(x)), logp[np.arange(5), x], rtol=1e-5)
+    np.testing.assert_allclose(lp, logp[np.arange(5), x], rtol=1e-5)
     ent = -(np.exp(logp) * logp).sum(-1)
-    np.testing.assert_allclose(c.entropy(), ent, rtol=1e-5)
-    np.testing.assert_array_equal(c.mode(), logits.argmax(-1))
-    # Float-typed actions (as stored in rollouts) are accepted.
-    np.testing.assert_allclose(c.log_prob(jnp.asarray(x, jnp.float32)), logp[np.arange(5), x], 1e-5)
+    np.testing.assert_allclose(ent_c, ent, rtol=1e-5)
+    np.testing.assert_array_equal(mode, logits.argmax(-1))
+    np.testing.assert_allclose(lp_float, logp[np.arange(5), x], 1e-5)
 
 
 def test_categorical_sample_frequencies():
-    logits = jnp.log(jnp.array([0.1, 0.2, 0.7]))
     n = 20_000
-    s = np.asarray(Categorical(jnp.broadcast_to(logits, (n, 3))).sample(jax.random.PRNGKey(1)))
+
+    @jax.jit
+    def sample(p, key):
+        return Categorical(jnp.broadcast_to(jnp.log(p), (n, 3))).sample(key)
+
+    s = np.asarray(sample(np.array([0.1, 0.2, 0.7], np.float32), jax.random.PRNGKey(1)))
     freq = np.bincount(s, minlength=3) / n
     np.testing.assert_array_less(np.abs(freq - [0.1, 0.2, 0.7]), 5 * np.sqrt(0.25 / n))
 
@@ -269,9 +323,16 @@ def test_to_box_from_box_inverse():
     low = rng.uniform(-10, 0, size=(7, 3))
     high = low + rng.uniform(0.1, 20, size=(7, 3))
     x = rng.uniform(0, 1, size=(7, 3))
-    a = np.asarray(to_box(jnp.asarray(x), jnp.asarray(low), jnp.asarray(high)))
+
+    @jax.jit
+    def compute(x, low, high):
+        a = to_box(x, low, high)
+        back = from_box(a, low, high)
+        return a, back, to_box(back, low, high), to_box(0.0, -5.0, 5.0), to_box(1.0, -5.0, 5.0)
+
+    a, back, again, at0, at1 = _np(compute(*(v.astype(np.float32) for v in (x, low, high))))
     assert np.all(a >= low - 1e-5) and np.all(a <= high + 1e-5)
-    np.testing.assert_allclose(from_box(jnp.asarray(a), low, high), x, atol=1e-5)
-    np.testing.assert_allclose(to_box(from_box(jnp.asarray(a), low, high), low, high), a, 1e-5)
-    np.testing.assert_allclose(to_box(0.0, -5.0, 5.0), -5.0)
-    np.testing.assert_allclose(to_box(1.0, -5.0, 5.0), 5.0)
+    np.testing.assert_allclose(back, x, atol=1e-5)
+    np.testing.assert_allclose(again, a, 1e-5)
+    np.testing.assert_allclose(at0, -5.0)
+    np.testing.assert_allclose(at1, 5.0)

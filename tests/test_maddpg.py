@@ -36,6 +36,11 @@ CFG_HALF = dataclasses.replace(CFG, total_steps=CFG.total_steps // 2)
 EVAL_EPISODES, EVAL_SEED = 8, 1000
 
 
+def _np(tree):
+    """A jitted program's results as numpy arrays (asserts then run no JAX ops)."""
+    return jax.tree_util.tree_map(np.asarray, tree)
+
+
 def _leaves_equal(a, b) -> bool:
     la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
     assert len(la) == len(lb)
@@ -78,96 +83,139 @@ def test_config_validation_names_field_value_and_range():
 
 def test_replay_buffer_ring_semantics():
     """Capacity 5: write 3, then 4 (wrapping), then sample only filled slots."""
-    buf = maddpg.Buffer.init({"x": jnp.zeros(()), "v": jnp.zeros(2, jnp.int32)}, 5)
-    assert buf.capacity == 5 and int(buf.size) == 0 and int(buf.ptr) == 0
 
     def items(a):
-        a = jnp.asarray(a)
-        return {"x": a.astype(jnp.float32), "v": jnp.stack([a, -a], -1).astype(jnp.int32)}
+        a = np.asarray(a)
+        return {"x": a.astype(np.float32), "v": np.stack([a, -a], -1).astype(np.int32)}
 
-    buf = buf.add(items([1, 2, 3]))
+    @jax.jit
+    def run(seeds):  # every step in one program; the buffers and samples after each
+        empty = maddpg.Buffer.init({"x": jnp.zeros(()), "v": jnp.zeros(2, jnp.int32)}, 5)
+        first = empty.add(items([1, 2, 3]))
+        second = first.add(items([4, 5, 6, 7]))
+        samples = (
+            first.sample(jax.random.PRNGKey(seeds[0]), 500),
+            second.sample(jax.random.PRNGKey(seeds[1]), 500),
+        )
+        return empty, first, second, samples
+
+    empty, buf, buf_wrapped, (s, s_wrapped) = _np(run(np.array([0, 1])))
+    assert empty.capacity == 5 and int(empty.size) == 0 and int(empty.ptr) == 0
     assert (int(buf.ptr), int(buf.size)) == (3, 3)
     np.testing.assert_array_equal(buf.data["x"], [1, 2, 3, 0, 0])
     # Only the filled slots 0..2 are drawn.
-    s = buf.sample(jax.random.PRNGKey(0), 500)
-    assert set(np.asarray(s["x"]).tolist()) == {1.0, 2.0, 3.0}
+    assert set(s["x"].tolist()) == {1.0, 2.0, 3.0}
     np.testing.assert_array_equal(s["v"][:, 1], -s["v"][:, 0])  # items stay whole
     # 4 more: slots 3, 4, then wrap to 0, 1; the oldest (1, 2) are overwritten.
-    buf = buf.add(items([4, 5, 6, 7]))
+    buf = buf_wrapped
     assert (int(buf.ptr), int(buf.size)) == (2, 5)
     np.testing.assert_array_equal(buf.data["x"], [6, 7, 3, 4, 5])
     np.testing.assert_array_equal(buf.data["v"][:, 1], [-6, -7, -3, -4, -5])
-    s = buf.sample(jax.random.PRNGKey(1), 500)
-    assert set(np.asarray(s["x"]).tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0}
-    # Jit-compatible: the same under jit.
-    buf2 = jax.jit(lambda b, i: b.add(i))(buf, items([8]))
+    assert set(s_wrapped["x"].tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0}
+    # A buffer passed into another jitted program keeps its ring position.
+    buf2 = _np(jax.jit(lambda b, i: b.add(i))(buf, items([8])))
     assert (int(buf2.ptr), int(buf2.size)) == (3, 5)
     np.testing.assert_array_equal(buf2.data["x"], [6, 7, 8, 4, 5])
 
 
 def test_soft_update_by_hand():
-    online = {"w": jnp.array([1.0, 2.0]), "b": {"c": jnp.array(10.0)}}
-    target = {"w": jnp.array([3.0, -2.0]), "b": {"c": jnp.array(0.0)}}
-    new = maddpg.soft_update(online, target, 0.25)
+    online = {"w": np.array([1.0, 2.0], np.float32), "b": {"c": np.float32(10.0)}}
+    target = {"w": np.array([3.0, -2.0], np.float32), "b": {"c": np.float32(0.0)}}
+    soft_update = jax.jit(maddpg.soft_update)  # tau traced: one program for both
+    new = soft_update(online, target, 0.25)
     np.testing.assert_allclose(new["w"], [0.25 * 1 + 0.75 * 3, 0.25 * 2 - 0.75 * 2])
     np.testing.assert_allclose(new["b"]["c"], 2.5)
-    assert _leaves_equal(maddpg.soft_update(online, target, 1.0), online)
+    assert _leaves_equal(soft_update(online, target, 1.0), online)
 
 
 def test_gumbel_softmax_straight_through():
-    logits = jnp.array([[0.5, -1.0, 2.0], [0.0, 0.0, 0.0]])
-    key = jax.random.PRNGKey(3)
-    y = maddpg.gumbel_softmax(key, logits, 0.7)
+    @jax.jit
+    def compute(logits, seeds):
+        key = jax.random.PRNGKey(seeds[0])
+        y = maddpg.gumbel_softmax(key, logits, 0.7)
+        soft = maddpg.gumbel_softmax(key, logits, 0.7, hard=False)
+        w = jnp.array([1.0, -2.0, 3.0])
+        g = jax.grad(lambda lg: jnp.sum(maddpg.gumbel_softmax(key, lg, 0.7) @ w))(logits)
+        g_soft = jax.grad(lambda lg: jnp.sum(maddpg.gumbel_softmax(key, lg, 0.7, False) @ w))(
+            logits
+        )
+        keys = jax.random.split(jax.random.PRNGKey(seeds[1]), 4000)
+        hard = jax.vmap(lambda k: maddpg.gumbel_softmax(k, logits[0], 5.0))(keys)
+        return {
+            "y": y,
+            "argmax_one_hot": jax.nn.one_hot(jnp.argmax(soft, -1), 3),
+            "soft_sum": jnp.sum(soft, -1),
+            "g": g,
+            "g_soft": g_soft,
+            "hard_mean": hard.mean(0),
+            "softmax": jax.nn.softmax(logits[0]),
+        }
+
+    logits = np.array([[0.5, -1.0, 2.0], [0.0, 0.0, 0.0]], np.float32)
+    r = _np(compute(logits, np.array([3, 4])))
     # Forward: exactly one-hot, at the argmax of the soft sample.
-    soft = maddpg.gumbel_softmax(key, logits, 0.7, hard=False)
-    np.testing.assert_array_equal(y, jax.nn.one_hot(jnp.argmax(soft, -1), 3))
-    np.testing.assert_allclose(jnp.sum(soft, -1), 1.0, rtol=1e-6)
+    np.testing.assert_array_equal(r["y"], r["argmax_one_hot"])
+    np.testing.assert_allclose(r["soft_sum"], 1.0, rtol=1e-6)
     # Backward: the soft sample's gradient, non-zero.
-    w = jnp.array([1.0, -2.0, 3.0])
-    g = jax.grad(lambda lg: jnp.sum(maddpg.gumbel_softmax(key, lg, 0.7) @ w))(logits)
-    g_soft = jax.grad(lambda lg: jnp.sum(maddpg.gumbel_softmax(key, lg, 0.7, False) @ w))(logits)
-    np.testing.assert_allclose(g, g_soft, rtol=1e-6)
-    assert np.all(np.abs(np.asarray(g)).sum(-1) > 1e-3)
+    np.testing.assert_allclose(r["g"], r["g_soft"], rtol=1e-6)
+    assert np.all(np.abs(r["g"]).sum(-1) > 1e-3)
     # Gumbel-max: the hard samples follow softmax(logits), whatever the temperature.
-    keys = jax.random.split(jax.random.PRNGKey(4), 4000)
-    hard = jax.vmap(lambda k: maddpg.gumbel_softmax(k, logits[0], 5.0))(keys)
-    np.testing.assert_allclose(hard.mean(0), jax.nn.softmax(logits[0]), atol=0.03)
+    np.testing.assert_allclose(r["hard_mean"], r["softmax"], atol=0.03)
 
 
 def test_critic_replace_is_each_agents_own_action_swapped():
     """Q_i(x, a_1..a_i'..a_n) by the linear first-layer shortcut equals the critic on the
     joint action with only a_i replaced; a Q_i also depends on the other agents' actions."""
     n, A, D, S = 4, 3, 5, 7
-    ks = jax.random.split(jax.random.PRNGKey(0), 5)
-    s = jax.random.normal(ks[0], (2, S))
-    a = jax.random.uniform(ks[1], (2, n, A))
-    o = jax.random.normal(ks[2], (2, n, D))
-    new = jax.random.uniform(ks[3], (2, n, A))
     critic = QCritic((16, 8))
-    w = critic.init(ks[4], s, a, o)
-    q = critic.apply(w, s, a, o)
+
+    @jax.jit
+    def compute(seed):
+        ks = jax.random.split(jax.random.PRNGKey(seed), 5)
+        s = jax.random.normal(ks[0], (2, S))
+        a = jax.random.uniform(ks[1], (2, n, A))
+        o = jax.random.normal(ks[2], (2, n, D))
+        new = jax.random.uniform(ks[3], (2, n, A))
+        w = critic.init(ks[4], s, a, o)
+        return {
+            "q": critic.apply(w, s, a, o),
+            "fast": critic.apply(w, s, a, o, new),
+            # Row i: the critic on the joint action with only a_i replaced.
+            "swapped": jnp.stack(
+                [critic.apply(w, s, a.at[:, i].set(new[:, i]), o) for i in range(n)]
+            ),
+            "noop": critic.apply(w, s, a, o, a),
+            # Centralised: Q_0's gradient in every agent's action.
+            "dq": jax.grad(lambda x: critic.apply(w, s, x, o)[:, 0].sum())(a),
+        }
+
+    r = _np(compute(0))
+    q, fast = r["q"], r["fast"]
     assert q.shape == (2, n)
-    fast = critic.apply(w, s, a, o, new)
     for i in range(n):
-        swapped = a.at[:, i].set(new[:, i])
-        np.testing.assert_allclose(fast[:, i], critic.apply(w, s, swapped, o)[:, i], rtol=1e-5)
-    np.testing.assert_allclose(critic.apply(w, s, a, o, a), q, rtol=1e-6)  # no-op replace
+        np.testing.assert_allclose(fast[:, i], r["swapped"][i][:, i], rtol=1e-5)
+    np.testing.assert_allclose(r["noop"], q, rtol=1e-6)  # no-op replace
     # Centralised: Q_0 responds to agent 1's action.
-    dq = jax.grad(lambda x: critic.apply(w, s, x, o)[:, 0].sum())(a)
-    assert float(jnp.abs(dq[:, 1]).sum()) > 0
+    assert float(np.abs(r["dq"][:, 1]).sum()) > 0
 
 
 def test_uav_obs_after_matches_env_observation():
-    _, state = env.reset(jax.random.PRNGKey(5), PARAMS)
-    act = env.random_actions(jax.random.PRNGKey(6), PARAMS).mu
-    mu_obs = env.mu_observation(state, PARAMS)
-    want = env.uav_observation(state, act, PARAMS)
-    got = maddpg.uav_obs_after(env.uav_own_observation(state, PARAMS), mu_obs, act, PARAMS)
-    np.testing.assert_allclose(env.flat(got), env.flat(want), rtol=1e-6)
+    @jax.jit
+    def compute(seeds):
+        _, state = env.reset(jax.random.PRNGKey(seeds[0]), PARAMS)
+        act = env.random_actions(jax.random.PRNGKey(seeds[1]), PARAMS).mu
+        mu_obs = env.mu_observation(state, PARAMS)
+        want = env.uav_observation(state, act, PARAMS)
+        got = maddpg.uav_obs_after(env.uav_own_observation(state, PARAMS), mu_obs, act, PARAMS)
+        # A different MU action (every association shifted by one).
+        other = act._replace(assoc=(act.assoc + 1) % (M + 1))
+        moved = maddpg.uav_obs_after(want.own, mu_obs, other, PARAMS)
+        return env.flat(got), env.flat(want), env.flat(moved)
+
+    got, want, moved = _np(compute(np.array([5, 6])))
+    np.testing.assert_allclose(got, want, rtol=1e-6)
     # Not just a copy of what it is given: a different MU action changes the MU slots.
-    other = act._replace(assoc=(act.assoc + 1) % (M + 1))
-    moved = maddpg.uav_obs_after(want.own, mu_obs, other, PARAMS)
-    assert not np.allclose(env.flat(moved), env.flat(want))
+    assert not np.allclose(moved, want)
 
 
 # ----------------------------------------------------------------------------- training

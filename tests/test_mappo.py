@@ -5,6 +5,7 @@ the one module-scoped trainer `CFG` below (same shapes, compiled once).
 """
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +30,18 @@ CFG = mappo.MAPPOConfig(
     num_minibatches=1,
 )
 EVAL_EPISODES, EVAL_SEED = 8, 1000
-OBS0 = env.reset(jax.random.PRNGKey(0), PARAMS)[0]  # one program (`runtime.traced_once`)
+
+
+@functools.cache
+def _obs0():
+    """Key 0's reset observations as numpy arrays: one program (`runtime.traced_once`), run
+    on first use, not at import (collection runs in every xdist worker)."""
+    return jax.device_get(env.reset(jax.random.PRNGKey(0), PARAMS)[0])
+
+
+def _np(tree):
+    """A jitted program's results as numpy arrays (asserts then run no JAX ops)."""
+    return jax.tree_util.tree_map(np.asarray, tree)
 
 
 # ----------------------------------------------------------------------------- GAE
@@ -46,16 +58,22 @@ def test_gae_hand_computed_with_truncation():
       t = 0: delta = 1 + 0.9 * 1.0 - 0.5 = 1.4            A_0 = 1.4 + 0.72 * 4.6 = 4.712
     returns = A + V = [5.212, 5.6, 4.8]. A true terminal is boot = 0: A_1 = 1.0, as the old
     time-limit-as-terminal rule gave."""
-    r = jnp.array([1.0, 2.0, 3.0])
-    v = jnp.array([0.5, 1.0, 1.5])
-    d = jnp.array([0.0, 1.0, 0.0])
-    nxt = mappo.next_values(v, jnp.array(2.0), jnp.array([0.0, 4.0, 0.0]), d)
+
+    @jax.jit
+    def compute(r, v, d):
+        nxt = mappo.next_values(v, jnp.array(2.0), jnp.array([0.0, 4.0, 0.0]), d)
+        adv, ret = mappo.gae(r, v, nxt, d, 0.9, 0.8)
+        terminal = mappo.next_values(v, jnp.array(2.0), jnp.zeros(3), d)
+        adv0, _ = mappo.gae(r, v, terminal, d, 0.9, 0.8)
+        return nxt, adv, ret, adv0
+
+    r = np.array([1.0, 2.0, 3.0], np.float32)
+    v = np.array([0.5, 1.0, 1.5], np.float32)
+    d = np.array([0.0, 1.0, 0.0], np.float32)
+    nxt, adv, ret, adv0 = _np(compute(r, v, d))
     np.testing.assert_allclose(nxt, [1.0, 4.0, 2.0])
-    adv, ret = mappo.gae(r, v, nxt, d, 0.9, 0.8)
     np.testing.assert_allclose(adv, [4.712, 4.6, 3.3], rtol=1e-6)
     np.testing.assert_allclose(ret, [5.212, 5.6, 4.8], rtol=1e-6)
-    terminal = mappo.next_values(v, jnp.array(2.0), jnp.zeros(3), d)
-    adv0, _ = mappo.gae(r, v, terminal, d, 0.9, 0.8)
     np.testing.assert_allclose(adv0, [2.12, 1.0, 3.3], rtol=1e-6)
 
 
@@ -78,22 +96,23 @@ def test_gae_matches_python_loop():
     d = np.broadcast_to((rng.uniform(size=(T, N, 1)) < 0.2).astype(np.float32), (T, N, A))
     last = rng.normal(size=(N, A)).astype(np.float32)
     boot = rng.normal(size=(T, N, A)).astype(np.float32)
-    nxt = np.asarray(mappo.next_values(jnp.asarray(v), last, jnp.asarray(boot), jnp.asarray(d)))
+    gae = jax.jit(mappo.gae)  # gamma and lambda traced: one program for every call below
+    nxt = np.asarray(jax.jit(mappo.next_values)(v, last, boot, d))
     want_nxt = np.where(d > 0, boot, np.concatenate([v[1:], last[None]]))
     np.testing.assert_array_equal(nxt, want_nxt)
     for gamma, lam in ((0.98, 0.95), (0.5, 1.0), (1.0, 0.0), (0.0, 0.9)):
-        adv, ret = mappo.gae(*map(jnp.asarray, (r, v, nxt, d)), gamma, lam)
+        adv, ret = _np(gae(r, v, nxt, d, gamma, lam))
         want_adv, want_ret = _gae_loop(r, v, nxt, d, gamma, lam)
         np.testing.assert_allclose(adv, want_adv, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(ret, want_ret, rtol=1e-5, atol=1e-5)
     # lambda = 0 is the one-step TD error; gamma = 0 leaves r - V (an MU's bandit case);
     # gamma = lambda = 1 without dones is the MC return.
-    adv0, _ = mappo.gae(*map(jnp.asarray, (r, v, nxt, 0 * d)), 0.9, 0.0)
+    adv0, _ = _np(gae(r, v, nxt, 0 * d, 0.9, 0.0))
     np.testing.assert_allclose(adv0, r + 0.9 * nxt - v, rtol=1e-5, atol=1e-5)
-    adv_b, _ = mappo.gae(*map(jnp.asarray, (r, v, nxt, d)), 0.0, 0.95)
+    adv_b, _ = _np(gae(r, v, nxt, d, 0.0, 0.95))
     np.testing.assert_allclose(adv_b, r - v, rtol=1e-6, atol=1e-6)
     plain = np.concatenate([v[1:], last[None]])
-    _, ret1 = mappo.gae(*map(jnp.asarray, (r, v, plain, 0 * d)), 1.0, 1.0)
+    _, ret1 = _np(gae(r, v, plain, 0 * d, 1.0, 1.0))
     mc = np.cumsum(r[::-1], axis=0)[::-1] + last
     np.testing.assert_allclose(ret1, mc, rtol=1e-4, atol=1e-4)
 
@@ -101,27 +120,33 @@ def test_gae_matches_python_loop():
 def test_explained_variance_by_hand():
     """1 - Var(ret - V)/Var(ret): V = ret -> 1; V = mean(ret) -> 0; ret = [1, 2, 3, 4],
     V = [1, 1, 3, 3] -> residual [0, 1, 0, 1], Var 0.25 / Var(ret) 1.25 -> 0.8."""
-    ret = jnp.array([1.0, 2.0, 3.0, 4.0])
-    assert float(mappo.explained_variance(ret, ret)) == pytest.approx(1.0)
-    assert float(mappo.explained_variance(jnp.full(4, 2.5), ret)) == pytest.approx(0.0)
-    ev = float(mappo.explained_variance(jnp.array([1.0, 1.0, 3.0, 3.0]), ret))
+    explained_variance = jax.jit(mappo.explained_variance)  # one program for the four
+    ret = np.array([1.0, 2.0, 3.0, 4.0], np.float32)
+    assert float(explained_variance(ret, ret)) == pytest.approx(1.0)
+    assert float(explained_variance(np.full(4, 2.5, np.float32), ret)) == pytest.approx(0.0)
+    ev = float(explained_variance(np.array([1.0, 1.0, 3.0, 3.0], np.float32), ret))
     assert ev == pytest.approx(0.8)
-    assert np.isnan(float(mappo.explained_variance(ret, jnp.ones(4))))
+    assert np.isnan(float(explained_variance(ret, np.ones(4, np.float32))))
 
 
 # ----------------------------------------------------------------------------- ValueNorm
 
 
 def test_value_norm_one_update_is_debiased():
-    x = jnp.array([1.0, 2.0, 3.0, 10.0])
-    vn = mappo.ValueNorm.init().update(x)  # default beta = 0.99999: debiasing is essential
-    mu, sd = vn.stats()
+
+    @jax.jit
+    def compute(x, y):
+        vn = mappo.ValueNorm.init().update(x)  # default beta = 0.99999: debiasing is essential
+        return vn.stats(), vn.denormalize(vn.normalize(y)), vn.normalize(x)
+
+    x = np.array([1.0, 2.0, 3.0, 10.0], np.float32)
+    y = np.linspace(-20.0, 20.0, 9, dtype=np.float32)
+    (mu, sd), round_trip, x_norm = _np(compute(x, y))
     np.testing.assert_allclose(mu, np.mean(x), rtol=1e-3)
     np.testing.assert_allclose(sd, np.std(x), rtol=1e-3)
-    y = jnp.linspace(-20.0, 20.0, 9)
-    np.testing.assert_allclose(vn.denormalize(vn.normalize(y)), y, rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(vn.normalize(x).mean(), 0.0, atol=1e-3)
-    np.testing.assert_allclose(vn.normalize(x).std(), 1.0, rtol=1e-3)
+    np.testing.assert_allclose(round_trip, y, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(x_norm.mean(), 0.0, atol=1e-3)
+    np.testing.assert_allclose(x_norm.std(), 1.0, rtol=1e-3)
 
 
 def test_value_norm_converges_to_data_statistics():
@@ -130,18 +155,27 @@ def test_value_norm_converges_to_data_statistics():
     vn = mappo.ValueNorm.init()
     upd = jax.jit(lambda vn, x: vn.update(x, beta=0.999))
     for b in batches:
-        vn = upd(vn, jnp.asarray(b))
-    mu, sd = vn.stats()
+        vn = upd(vn, b)
+
+    @jax.jit
+    def final(vn):
+        const = mappo.ValueNorm.init().update(jnp.full(8, 5.0))
+        return (
+            vn.stats(),
+            const.stats(),
+            const.normalize(jnp.array([4.0, 5.0, 6.0])),
+            mappo.ValueNorm.init().stats(),
+        )
+
+    (mu, sd), const_stats, const_norm, init_stats = _np(final(vn))
     # beta close to 1: nearly uniform weights over the 300 batches.
     np.testing.assert_allclose(mu, batches.mean(), atol=0.05)
     np.testing.assert_allclose(sd, batches.std(), rtol=0.03)
     # A constant return has its variance floored (1e-2) instead of dividing by zero.
-    const = mappo.ValueNorm.init().update(jnp.full(8, 5.0))
-    mu, sd = const.stats()
-    np.testing.assert_allclose([mu, sd], [5.0, 0.1], rtol=1e-4)
-    assert np.all(np.isfinite(const.normalize(jnp.array([4.0, 5.0, 6.0]))))
+    np.testing.assert_allclose(const_stats, [5.0, 0.1], rtol=1e-4)
+    assert np.all(np.isfinite(const_norm))
     # Before any update the stats are (0, 0.1): finite.
-    assert np.all(np.isfinite(mappo.ValueNorm.init().stats()))
+    assert np.all(np.isfinite(init_stats))
 
 
 # ----------------------------------------------------------------------------- config, heads
@@ -199,8 +233,9 @@ def test_annealed_tail_schedule_by_hand():
         mappo.MAPPOConfig(anneal_steps=-1)
 
 
-def _mu_out(dist: str, B: int = 3):
-    k = jax.random.split(jax.random.PRNGKey(0), 3)
+def _mu_out(dist: str, key, B: int = 3):
+    """Random MU actor outputs (key 0 in the tests). Traceable: call it under jit."""
+    k = jax.random.split(key, 3)
     out = {"logits": jax.random.normal(k[0], (B, K, M + 1))}
     if dist == "beta":
         out["raw_alpha"] = jax.random.normal(k[1], (B, K, 2))
@@ -216,12 +251,13 @@ def test_mu_policy_sample_then_evaluate(algo):
     cfg = mappo.MAPPOConfig(algo=algo)
 
     @jax.jit
-    def run(out, key):
+    def run(out_key, key):
+        out = _mu_out(cfg.dist, out_key)
         s = mappo.mu_policy(cfg, out, key)
         # Evaluating the stored raw action, as the PPO loss does.
         return s, mappo.mu_policy(cfg, out, None, s.raw), actions.mu_action(cfg, s.raw)
 
-    s, e, act = run(_mu_out(cfg.dist), jax.random.PRNGKey(1))
+    s, e, act = _np(run(jax.random.PRNGKey(0), jax.random.PRNGKey(1)))
     assoc, x = s.raw
     assert assoc.shape == (3, K) and x.shape == (3, K, 2) and s.logp.shape == (3, K)
     assert np.all((np.asarray(assoc) >= 0) & (np.asarray(assoc) <= M))
@@ -244,49 +280,55 @@ def test_mu_policy_masks_rho_eta_of_local_mus(algo):
     log-prob: changing x of a local MU leaves logp unchanged, of an offloading MU changes
     it. The entropy is H(c) + (1 - pi(local)) H(x), that of the joint distribution."""
     cfg = mappo.MAPPOConfig(algo=algo)
-    out = _mu_out(cfg.dist)
-    assoc = jnp.array([[0, 1, 2, 0]] * 3)
-    x = jnp.full((3, K, 2), 0.3)
-    base = mappo.mu_policy(cfg, out, None, (assoc, x))
-    local = mappo.mu_policy(cfg, out, None, (assoc, x.at[:, 0].set(0.9)))
-    offl = mappo.mu_policy(cfg, out, None, (assoc, x.at[:, 1].set(0.9)))
+
+    @jax.jit
+    def compute(out_key):
+        out = _mu_out(cfg.dist, out_key)
+        assoc = jnp.array([[0, 1, 2, 0]] * 3)
+        x = jnp.full((3, K, 2), 0.3)
+        base = mappo.mu_policy(cfg, out, None, (assoc, x))
+        local = mappo.mu_policy(cfg, out, None, (assoc, x.at[:, 0].set(0.9)))
+        offl = mappo.mu_policy(cfg, out, None, (assoc, x.at[:, 1].set(0.9)))
+        cat = mappo.Categorical(out["logits"])
+        p_local = jax.nn.softmax(out["logits"])[..., 0]
+        h_x = jnp.sum(mappo._continuous(out, cfg).entropy(), -1)
+        return base, local, offl, cat.entropy() + (1 - p_local) * h_x
+
+    base, local, offl, joint_entropy = _np(compute(jax.random.PRNGKey(0)))
     np.testing.assert_allclose(local.logp, base.logp, rtol=1e-6)
-    assert np.all(np.abs(np.asarray(offl.logp[:, 1] - base.logp[:, 1])) > 1e-4)
+    assert np.all(np.abs(offl.logp[:, 1] - base.logp[:, 1]) > 1e-4)
     np.testing.assert_allclose(offl.logp[:, [0, 2, 3]], base.logp[:, [0, 2, 3]], rtol=1e-6)
-    cat = mappo.Categorical(out["logits"])
-    p_local = jax.nn.softmax(out["logits"])[..., 0]
-    h_x = jnp.sum(mappo._continuous(out, cfg).entropy(), -1)
-    np.testing.assert_allclose(base.entropy, cat.entropy() + (1 - p_local) * h_x, rtol=1e-5)
+    np.testing.assert_allclose(base.entropy, joint_entropy, rtol=1e-5)
 
 
 def test_uav_policy_masks_unserved_shares():
     cfg = mappo.MAPPOConfig(algo="beta-mappo")
-    k = jax.random.split(jax.random.PRNGKey(2), 3)
-    out = {
-        "logits": jnp.zeros((M, 0)),
-        "raw_alpha": jax.random.normal(k[0], (M, 2 + K)),
-        "raw_beta": jax.random.normal(k[1], (M, 2 + K)),
-    }
-    served = jnp.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+    served = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0]], np.float32)
 
     @jax.jit
-    def run(out, served, key):
-        s = mappo.uav_policy(cfg, out, served, key)
+    def run(served, key, obs0_uav):
+        k = jax.random.split(key, 3)
+        out = {
+            "logits": jnp.zeros((M, 0)),
+            "raw_alpha": jax.random.normal(k[0], (M, 2 + K)),
+            "raw_beta": jax.random.normal(k[1], (M, 2 + K)),
+        }
+        s = mappo.uav_policy(cfg, out, served, k[2])
         # UAV 0 does not serve MU 1: that share has no effect and must not enter the
         # log-prob; MU 0's share does.
         same = mappo.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 1].set(0.9))
         diff = mappo.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 0].set(0.9))
         full = Beta.from_raw(out["raw_alpha"], out["raw_beta"]).entropy()
-        return s, same, diff, full, actions.uav_action(cfg, s.raw, OBS0.uav, PARAMS)
+        return s, same, diff, full, actions.uav_action(cfg, s.raw, obs0_uav, PARAMS)
 
-    s, same, diff, full, act = run(out, served, k[2])
+    s, same, diff, full, act = _np(run(served, jax.random.PRNGKey(2), _obs0().uav))
     np.testing.assert_allclose(same.logp, s.logp, rtol=1e-6)
     assert abs(float(diff.logp[0] - s.logp[0])) > 1e-4
     np.testing.assert_allclose(diff.logp[1], s.logp[1], rtol=1e-6)
     # The entropy counts the 2 acceleration dimensions and the |K_m| served shares.
     want = [full[0, [0, 1, 2, 4]].sum(), full[1, [0, 1, 3]].sum()]
     np.testing.assert_allclose(s.entropy, want, rtol=1e-5)
-    assert np.all(np.abs(np.asarray(act.accel)) <= PARAMS.a_max_mps2)
+    assert np.all(np.abs(act.accel) <= PARAMS.a_max_mps2)
     np.testing.assert_array_equal(act.cpu, s.raw[:, 2:])
 
 
@@ -296,19 +338,22 @@ def test_velocity_command_by_hand():
     UAV 0 at v = (5, 0) commands x = (0.65, 0.5) -> v* = (6, 0): a = (1, 0).
     UAV 1 at v = (0, 0) commands x = (1, 0.5) -> v* = (20, 0): a = (20, 0) -> (5, 0)."""
     cfg = mappo.MAPPOConfig(uav_motion="velocity")
-    obs = OBS0.uav._replace(
-        own=OBS0.uav.own._replace(velocity=jnp.array([[0.25, 0.0], [0.0, 0.0]]))
+    obs0 = _obs0().uav
+    obs = obs0._replace(
+        own=obs0.own._replace(velocity=np.array([[0.25, 0.0], [0.0, 0.0]], np.float32))
     )
-    raw = jnp.concatenate([jnp.array([[0.65, 0.5], [1.0, 0.5]]), jnp.zeros((M, K))], -1)
-    act = actions.uav_action(cfg, raw, obs, PARAMS)
+    raw = np.concatenate([np.array([[0.65, 0.5], [1.0, 0.5]]), np.zeros((M, K))], -1)
+    act = jax.jit(lambda raw, obs: actions.uav_action(cfg, raw, obs, PARAMS))(
+        raw.astype(np.float32), obs
+    )
     np.testing.assert_allclose(act.accel, [[1.0, 0.0], [5.0, 0.0]], rtol=1e-5, atol=1e-5)
 
 
 def test_pure_mappo_initial_log_std_from_config():
     cfg = mappo.MAPPOConfig(algo="pure-mappo", gaussian_log_std=-1.0)
     nets = mappo.make_nets(cfg, PARAMS)
-    obs = jnp.zeros((K, env.obs_sizes(PARAMS)[0]))
-    w = nets.actor_mu.init(jax.random.PRNGKey(1), obs)
+    obs = np.zeros((K, env.obs_sizes(PARAMS)[0]), np.float32)
+    w = jax.jit(nets.actor_mu.init)(jax.random.PRNGKey(1), obs)
     np.testing.assert_allclose(w["params"]["log_std"], cfg.gaussian_log_std)
 
 
@@ -339,8 +384,8 @@ def test_seeds_initialise_one_by_one_under_vmap(trainer, trained):
     `jax.vmap(trainer.init)`) deadlocks XLA:CPU in the orthogonal initialisers' batched QR,
     so this call never returned before the fix."""
     runner0 = trained[0]
-    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(7)])
-    batched = jax.jit(jax.vmap(common.seedwise_init(trainer)))(keys)
+    keys = np.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(7)])
+    batched = jax.device_get(jax.jit(jax.vmap(common.seedwise_init(trainer)))(keys))
     first = jax.tree_util.tree_map(lambda x: x[0], batched)
     leaves0 = jax.tree_util.tree_leaves(runner0)
     for a, b in zip(jax.tree_util.tree_leaves(first), leaves0, strict=True):
@@ -357,7 +402,9 @@ def test_update_runs_and_counts(trained):
         assert all(np.isfinite(v) for v in row.values()), row
     # Parameters moved; the value-norm statistics saw the returns.
     moved = jax.tree_util.tree_map(
-        lambda a, b: float(jnp.max(jnp.abs(a - b))), runner0.weights, runner.weights
+        lambda a, b: float(np.max(np.abs(np.asarray(a) - np.asarray(b)))),
+        runner0.weights,
+        runner.weights,
     )
     assert all(v > 0 for v in jax.tree_util.tree_leaves(moved))
     assert float(runner.vnorm_mu.debias) > 0 and float(runner.vnorm_uav.debias) > 0
@@ -553,24 +600,26 @@ def test_sampling_policy_draws_from_the_actor_distributions(trained):
     """The sampled policy's actions stay in bounds, vary with the key, and average to the
     deterministic policy's Beta mean; its association frequencies follow the softmax."""
     _, runner, _ = trained
-    _, state = env.reset(jax.random.PRNGKey(3), PARAMS)
-    pol = mappo.sampling_policy(CFG, PARAMS, runner.weights)
-    keys = jax.random.split(jax.random.PRNGKey(4), 4000)
-    mu = jax.jit(jax.vmap(lambda k: pol.mu(k, state, PARAMS)))(keys)
-    assert (mu.rho >= 0).all() and (mu.rho <= 1).all() and (mu.eta >= 0).all()
-    assert float(jnp.std(mu.rho[:, 0])) > 1e-3
     nets = mappo.make_nets(CFG, PARAMS)
-    out = nets.actor_mu.apply(
-        runner.weights["actor_mu"], env.flat(env.mu_observation(state, PARAMS))
-    )
-    beta_mean = mappo._continuous(out, CFG).mean()
+
+    @jax.jit
+    def compute(weights, seeds):
+        _, state = env.reset(jax.random.PRNGKey(seeds[0]), PARAMS)
+        pol = mappo.sampling_policy(CFG, PARAMS, weights)
+        keys = jax.random.split(jax.random.PRNGKey(seeds[1]), 4000)
+        mu = jax.vmap(lambda k: pol.mu(k, state, PARAMS))(keys)
+        uav = jax.vmap(lambda k: pol.uav(k, state, env.idle_mu_action(PARAMS), PARAMS))(keys[:50])
+        out = nets.actor_mu.apply(weights["actor_mu"], env.flat(env.mu_observation(state, PARAMS)))
+        beta_mean = mappo._continuous(out, CFG).mean()
+        freq = jax.nn.one_hot(mu.assoc, PARAMS.num_uavs + 1).mean(0)
+        return mu, uav, beta_mean, freq, jax.nn.softmax(out["logits"])
+
+    mu, uav, beta_mean, freq, softmax = _np(compute(runner.weights, np.array([3, 4])))
+    assert (mu.rho >= 0).all() and (mu.rho <= 1).all() and (mu.eta >= 0).all()
+    assert float(np.std(mu.rho[:, 0])) > 1e-3
     np.testing.assert_allclose(mu.rho.mean(0), beta_mean[:, 0], atol=0.02)
-    freq = jax.nn.one_hot(mu.assoc, PARAMS.num_uavs + 1).mean(0)
-    np.testing.assert_allclose(freq, jax.nn.softmax(out["logits"]), atol=0.03)
-    uav = jax.jit(jax.vmap(lambda k: pol.uav(k, state, env.idle_mu_action(PARAMS), PARAMS)))(
-        keys[:50]
-    )
-    assert (jnp.abs(uav.accel) <= PARAMS.a_max_mps2 + 1e-6).all()
+    np.testing.assert_allclose(freq, softmax, atol=0.03)
+    assert (np.abs(uav.accel) <= PARAMS.a_max_mps2 + 1e-6).all()
 
 
 def test_sequential_association_against_a_loop_over_mus():
@@ -590,15 +639,15 @@ def test_sequential_association_against_a_loop_over_mus():
             jax.random.split(jax.random.PRNGKey(3), 6)
         )
         obs = jax.vmap(env.mu_observation, in_axes=(0, None))(states, params)
-        return obs, nets.actor_mu.init(jax.random.PRNGKey(4), *env.mu_parts(obs))
+        w = nets.actor_mu.init(jax.random.PRNGKey(4), *env.mu_parts(obs))
+        # Scale the (small-initialised) scores up and the loads' layer too, so that the
+        # loads visibly change the choices.
+        w = {"params": dict(w["params"])}
+        for name, f in (("score", 300.0), ("local", 300.0), ("load_in", 10.0)):
+            w["params"][name] = jax.tree_util.tree_map(lambda x, f=f: f * x, w["params"][name])
+        return obs, w, env.edge_work(obs.task, params)
 
-    obs, w = prepare()
-    # Scale the (small-initialised) scores up and the loads' layer too, so that the loads
-    # visibly change the choices.
-    w = {"params": dict(w["params"])}
-    for name, f in (("score", 300.0), ("local", 300.0), ("load_in", 10.0)):
-        w["params"][name] = jax.tree_util.tree_map(lambda x, f=f: f * x, w["params"][name])
-    work = env.edge_work(obs.task, params)
+    obs, w, work = prepare()
 
     @jax.jit
     def at_loads(assoc, x):  # the full actor under the loads of (assoc, x)
@@ -622,7 +671,7 @@ def test_sequential_association_against_a_loop_over_mus():
     np.testing.assert_array_equal(assoc, ref_a)
     np.testing.assert_allclose(x, ref_x, rtol=1e-4, atol=1e-5)
     # Someone sees a non-zero load, and it changes what some MU would have chosen alone.
-    alone = jnp.argmax(at_loads(jnp.zeros_like(assoc), x)["logits"], axis=-1)
+    alone = jax.jit(lambda x: jnp.argmax(at_loads(jnp.zeros_like(assoc), x)["logits"], axis=-1))(x)
     assert np.any(np.asarray(alone) != np.asarray(assoc))
 
     s = jax.jit(lambda key: mappo.mu_sample(cfg, nets, w, obs, params, key))(jax.random.PRNGKey(5))
@@ -648,26 +697,36 @@ def test_deterministic_mode_acts_on_the_heads_m():
     params = PARAMS.replace(obs_relative=True, obs_load=True)
     base = mappo.MAPPOConfig(arch="structured", beta_param="mean")
     nets = mappo.make_nets(base, params)
-    state = env.reset(jax.random.PRNGKey(3), params)[1]
-    obs = env.mu_observation(state, params)
-    w = nets.actor_mu.init(jax.random.PRNGKey(4), *env.mu_parts(obs))
-    w = jax.tree_util.tree_map(lambda x: 6.0 * x, w)  # off the near-uniform initial heads
-    weights = {"actor_mu": w}
-    out = nets.actor_mu.apply(w, *env.mu_parts(obs))
-    assoc = jnp.argmax(out["logits"], axis=-1)
-    chosen = mappo._at_choice(out, assoc)
-    m = jax.nn.sigmoid(chosen["raw_alpha"])
-    key = jax.random.PRNGKey(0)
-    d = mappo._continuous(chosen, base)
+    modes = ("mode", "mean", "median")
+
+    @jax.jit
+    def compute(seeds):
+        state = env.reset(jax.random.PRNGKey(seeds[0]), params)[1]
+        obs = env.mu_observation(state, params)
+        w = nets.actor_mu.init(jax.random.PRNGKey(seeds[1]), *env.mu_parts(obs))
+        w = jax.tree_util.tree_map(lambda x: 6.0 * x, w)  # off the near-uniform initial heads
+        out = nets.actor_mu.apply(w, *env.mu_parts(obs))
+        assoc = jnp.argmax(out["logits"], axis=-1)
+        chosen = mappo._at_choice(out, assoc)
+        key = jax.random.PRNGKey(seeds[2])
+        acts = {
+            det: mappo.deterministic_policy(
+                dataclasses.replace(base, deterministic=det), params, {"actor_mu": w}
+            ).mu(key, state, params)
+            for det in modes
+        }
+        d = mappo._continuous(chosen, base)
+        return acts, assoc, jax.nn.sigmoid(chosen["raw_alpha"]), d, d.mean()
+
+    acts, assoc, m, d, d_mean = _np(compute(np.array([3, 4, 0])))
     a, b = np.asarray(d.alpha, np.float64), np.asarray(d.beta, np.float64)
     kerman = (a - 1 / 3) / (a + b - 2 / 3)  # the median's closed form, by hand
-    for det, want in (("mode", m), ("mean", d.mean()), ("median", kerman)):
-        cfg = dataclasses.replace(base, deterministic=det)
-        act = mappo.deterministic_policy(cfg, params, weights).mu(key, state, params)
+    for det, want in zip(modes, (m, d_mean, kerman), strict=True):
+        act = acts[det]
         np.testing.assert_array_equal(act.assoc, assoc)
-        np.testing.assert_allclose(jnp.stack([act.rho, act.eta], -1), want, rtol=1e-5)
-    assert float(jnp.max(jnp.abs(m - d.mean()))) > 1e-2
-    assert float(np.max(np.abs(kerman - np.asarray(m)))) > 1e-3  # three different points
+        np.testing.assert_allclose(np.stack([act.rho, act.eta], -1), want, rtol=1e-5)
+    assert float(np.max(np.abs(m - d_mean))) > 1e-2
+    assert float(np.max(np.abs(kerman - m))) > 1e-3  # three different points
     with pytest.raises(ValueError, match=r"deterministic = 'max'; allowed: mean, mode, median"):
         mappo.MAPPOConfig(deterministic="max")
 
@@ -678,30 +737,45 @@ def test_no_compression_drops_eta_from_the_action_the_log_prob_and_the_entropy()
     worked from the distributions themselves; with compression eta counts."""
     off = mappo.MAPPOConfig(beta_param="mean", compress=False)
     on = dataclasses.replace(off, compress=True)
-    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(3), 3)
-    out = {
-        "logits": jax.random.normal(k1, (4, 3)),
-        "raw_alpha": jax.random.normal(k2, (4, 2)),
-        "raw_beta": jax.random.normal(k3, (4, 2)),
-    }
-    assoc = jnp.array([1, 2, 1, 0])
-    x1 = jnp.array([[0.3, 0.2], [0.9, 0.6], [0.5, 0.1], [0.4, 0.8]])
-    x2 = x1.at[:, 1].set(jnp.array([0.7, 0.05, 0.95, 0.3]))
-    a = mappo.mu_policy(off, out, None, (assoc, x1))
-    b = mappo.mu_policy(off, out, None, (assoc, x2))
-    np.testing.assert_allclose(a.logp, b.logp, rtol=1e-6)
-    assert not np.allclose(mappo.mu_policy(on, out, None, (assoc, x1)).logp,
-                           mappo.mu_policy(on, out, None, (assoc, x2)).logp)  # fmt: skip
-    rho = Beta.from_mean(out["raw_alpha"][:, 0], out["raw_beta"][:, 0])
-    logits = np.asarray(out["logits"])
+    assoc = np.array([1, 2, 1, 0])
+    x1 = np.array([[0.3, 0.2], [0.9, 0.6], [0.5, 0.1], [0.4, 0.8]], np.float32)
+    x2 = x1.copy()
+    x2[:, 1] = [0.7, 0.05, 0.95, 0.3]
+
+    @jax.jit
+    def compute(key, assoc, x1, x2):
+        k1, k2, k3 = jax.random.split(key, 3)
+        out = {
+            "logits": jax.random.normal(k1, (4, 3)),
+            "raw_alpha": jax.random.normal(k2, (4, 2)),
+            "raw_beta": jax.random.normal(k3, (4, 2)),
+        }
+        rho = Beta.from_mean(out["raw_alpha"][:, 0], out["raw_beta"][:, 0])
+        return {
+            "logits": out["logits"],
+            "a": mappo.mu_policy(off, out, None, (assoc, x1)),
+            "b": mappo.mu_policy(off, out, None, (assoc, x2)),
+            "on_logp1": mappo.mu_policy(on, out, None, (assoc, x1)).logp,
+            "on_logp2": mappo.mu_policy(on, out, None, (assoc, x2)).logp,
+            "rho_logp": rho.log_prob(x1[:, 0]),
+            "rho_entropy": rho.entropy(),
+            "act_off": actions.mu_action(off, (assoc, x1)),
+            "act_on": actions.mu_action(on, (assoc, x1)),
+        }
+
+    r = _np(compute(jax.random.PRNGKey(3), assoc, x1, x2))
+    a = r["a"]
+    np.testing.assert_allclose(a.logp, r["b"].logp, rtol=1e-6)
+    assert not np.allclose(r["on_logp1"], r["on_logp2"])
+    logits = r["logits"]
     log_c = logits - np.log(np.exp(logits).sum(-1, keepdims=True))
     p = np.exp(log_c)
-    want = log_c[np.arange(4), assoc] + (assoc > 0) * np.asarray(rho.log_prob(x1[:, 0]))
+    want = log_c[np.arange(4), assoc] + (assoc > 0) * r["rho_logp"]
     np.testing.assert_allclose(a.logp, want, rtol=1e-5)
-    h = -(p * log_c).sum(-1) + (1 - p[:, 0]) * np.asarray(rho.entropy())
+    h = -(p * log_c).sum(-1) + (1 - p[:, 0]) * r["rho_entropy"]
     np.testing.assert_allclose(a.entropy, h, rtol=1e-5)
-    act = actions.mu_action(off, (assoc, x1))
-    assert np.all(np.asarray(act.eta) == 0) and np.allclose(act.rho, x1[:, 0])
-    np.testing.assert_allclose(actions.mu_action(on, (assoc, x1)).eta, x1[:, 1])
+    act = r["act_off"]
+    assert np.all(act.eta == 0) and np.allclose(act.rho, x1[:, 0])
+    np.testing.assert_allclose(r["act_on"].eta, x1[:, 1])
     with pytest.raises(ValueError, match=r"compress = 'no'; allowed: True or False"):
         mappo.MAPPOConfig(compress="no")
