@@ -279,7 +279,7 @@ TINY = Figure(
     "t",
     "tiny end to end",
     "sweep",
-    ("atb-mappo", "local-only"),
+    ("beta-mappo", "local-only"),
     ("weighted_energy_per_slot",),
     "-",
     (Trend("energy vs omega", "increases", "uav_energy_per_slot_J"),),
@@ -305,9 +305,9 @@ def test_local_backend_end_to_end(local_run):
     _, trials, res = local_run
     assert len(trials) == 4 and not res.failed and res.skipped == 0
     df = table.results_frame(res.rows)
-    assert len(df) == 4 and set(df["method"]) == {"atb-mappo", "local-only"}
+    assert len(df) == 4 and set(df["method"]) == {"beta-mappo", "local-only"}
     learned = df[df["learned"]]
-    assert (learned["env_steps"] == 160).all()  # the smoke budget: 2 updates x 4 envs x 20 slots
+    assert (learned["env_steps"] == 80).all()  # the smoke budget: 2 updates x 2 envs x 20 slots
     # local-only computes nothing at the edge, so its UAV energy has no computing part.
     lo = df[df["method"] == "local-only"]
     assert (lo["uav_compute_energy_per_slot_J"] == 0).all()

@@ -13,7 +13,7 @@ import numpy as np
 import optax
 import pytest
 
-from uav_iscc import env, evaluation, scenarios, training
+from uav_iscc import env, evaluation, scenarios
 from uav_iscc.agents.distributions import EPS, Beta
 from uav_iscc.algos import actions, common, heuristics, mappo
 
@@ -367,14 +367,12 @@ def trainer():
 
 @pytest.fixture(scope="module")
 def trained(trainer):
-    """Seed-0 run of N_UPDATES updates through `training.jitted_trainer`, the programs
-    `uav-iscc train` runs (params as an argument): tests/test_training.py and the
-    experiments' smoke budget use this shape too, so it compiles once for all three."""
-    init, update = training.jitted_trainer(CFG)
-    runner0 = init(jax.random.PRNGKey(0), PARAMS)
+    """Seed-0 run of N_UPDATES updates (the compiled update is shared by the tests below)."""
+    update = jax.jit(trainer.update)
+    runner0 = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     runner, history = runner0, []
     for _ in range(N_UPDATES):
-        runner, m = update(runner, PARAMS)
+        runner, m = update(runner)
         history.append({k: float(v) for k, v in jax.device_get(m).items()})
     return runner0, runner, history
 
@@ -556,7 +554,7 @@ def test_rollout_truncation_bootstraps_from_the_final_state(trainer, trained):
     v_reset = reset_values(runner.weights, env_state)
     assert not np.allclose(np.asarray(v_reset), np.asarray(traj.boot_mu[-1]))
     # One finished episode per env: its return is the sum of the per-slot mean rewards.
-    _new, m = training.jitted_trainer(CFG)[1](runner, PARAMS)  # the fixture's program
+    _new, m = jax.jit(trainer.update)(runner)
     want = float(np.mean(np.sum(np.mean(np.asarray(traj.reward_mu), -1), 0)))
     assert float(m["charts/episode_return_mu"]) == pytest.approx(want, rel=1e-5)
     assert float(m["charts/episodes"]) == CFG.num_envs
@@ -573,12 +571,11 @@ def random_baseline():
 
 def test_learning_beats_random_policy(trained, random_baseline):
     """30 updates (2400 env steps) of ATB-MAPPO on the tiny scenario vs uniformly random
-    actions on the same 8 evaluation episodes. Observed with this config, seeds 0-5
-    (2026-12-18, `training.jitted_trainer`): random 2.52 weighted energy per slot, greedy
-    trained policy 0.39-0.41 (ratio 0.15-0.16); MU reward per slot -0.85 vs -0.18..-0.20;
-    training-rollout objective, last 5 / first 5 updates, 0.20-0.22. Mostly the MUs learn
-    to offload (MU energy 1.7 -> ~0.2 J per slot). The asserted margins leave about 2x
-    headroom."""
+    actions on the same 8 evaluation episodes. Observed with this config, seeds 0-5:
+    random 2.47 weighted energy per slot, greedy trained policy 0.36-0.44 (ratio
+    0.15-0.18); MU reward per slot -0.83 vs -0.17..-0.20; training-rollout objective,
+    last 5 / first 5 updates, 0.19-0.23. Mostly the MUs learn to offload (MU energy
+    1.7 -> ~0.2 J per slot). The asserted margins leave about 2x headroom."""
     _, runner, history = trained
     trained_summary, _ = evaluation.evaluate(
         mappo.deterministic_policy(CFG, PARAMS, runner.weights), PARAMS, EVAL_EPISODES, EVAL_SEED

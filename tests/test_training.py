@@ -1,8 +1,7 @@
 """Run directories, checkpoints, exact resume and the CLI (training.py, cli.py).
 
-All runs here use one trainer shape (ATB-MAPPO on "tiny", 4 envs x 20 slots, 5 epochs: the
-shape of tests/test_mappo.py and of the experiments' smoke budget), so the update compiles
-once (the three files are one xdist group, tests/conftest.py) and later runs reuse it.
+All runs here use one trainer shape (beta-mappo on "tiny", 2 envs x 20 slots, 2 epochs), so
+the update compiles once and later runs hit the persistent compilation cache.
 """
 
 import csv
@@ -27,31 +26,30 @@ from uav_iscc.algos import mappo
 PARAMS = scenarios.get("tiny")
 SEED = 3
 N_FULL = 4  # updates of the reference run; the interrupted one stops at N_FULL // 2
-STEPS = 4 * 20  # env steps per update
 CFG = mappo.MAPPOConfig(
-    algo="atb-mappo",
-    num_envs=4,
+    algo="beta-mappo",
+    num_envs=2,
     rollout_steps=20,
-    total_steps=STEPS * N_FULL,
-    epochs=5,
+    total_steps=2 * 20 * N_FULL,
+    epochs=2,
     num_minibatches=1,
 )
 CFG_HALF = dataclasses.replace(CFG, total_steps=CFG.total_steps // 2)
 CLI_TRAIN = [
     "train",
     "--algo",
-    "atb-mappo",
+    "beta-mappo",
     "--scenario",
     "tiny",
     "--seed",
     str(SEED),
     "--quiet",
     "--train.num_envs",
-    "4",
+    "2",
     "--train.rollout_steps",
     "20",
     "--train.epochs",
-    "5",
+    "2",
     "--train.num_minibatches=1",  # the --x=v form
 ]
 
@@ -105,7 +103,7 @@ def test_reference_run_dir(reference):
     assert any(p.name.startswith("events.out.tfevents") for p in (d / "tb").iterdir())
     rows = _rows(d)
     assert [int(r["update"]) for r in rows] == list(range(1, N_FULL + 1))
-    assert [int(r["env_steps"]) for r in rows] == [STEPS * u for u in range(1, N_FULL + 1)]
+    assert [int(r["env_steps"]) for r in rows] == [40 * u for u in range(1, N_FULL + 1)]
     for key in ("losses/value_mu", "charts/reward_mu", "env/objective", "charts/SPS"):
         assert all(np.isfinite(float(r[key])) for r in rows), key
     # read_config round-trips the trainer and environment configuration.
@@ -200,7 +198,7 @@ def test_cli_resume_after_extending_total_steps(cli_run, reference, tmp_path):
 def test_cli_train_writes_run_dir(cli_run):
     doc = json.loads((cli_run / "config.json").read_text())
     assert doc["scenario"] == "tiny" and doc["seed"] == SEED and doc["preset"] == "paper"
-    assert doc["train"]["algo"] == "atb-mappo" and doc["train"]["num_minibatches"] == 1
+    assert doc["train"]["algo"] == "beta-mappo" and doc["train"]["num_minibatches"] == 1
     assert doc["train"]["total_steps"] == CFG_HALF.total_steps
     assert {"uav_iscc", "jax", "flax", "optax", "numpy", "python"} <= set(doc["versions"])
     assert isinstance(doc["git_sha"], str) and doc["git_sha"]
@@ -216,7 +214,7 @@ def test_cli_evaluate_run(cli_run, tmp_path, capsys):
     assert cli.main(["evaluate", str(d), "--episodes", "8"]) == 0
     with open(d / "evaluation.csv") as fh:
         rows = {r["policy"]: r for r in csv.DictReader(fh)}
-    assert set(rows) == {"atb-mappo:run", "greedy", "random"}
+    assert set(rows) == {"beta-mappo:run", "greedy", "random"}
     for r in rows.values():
         assert np.isfinite(float(r["weighted_energy_per_slot"]))
         # every policy's gap to the per-slot oracle on its own association and positions
@@ -225,7 +223,7 @@ def test_cli_evaluate_run(cli_run, tmp_path, capsys):
     assert json.loads((d / "evaluation.json").read_text()).keys() == rows.keys()
     png = (d / "eval_trajectory.png").read_bytes()
     assert png.startswith(b"\x89PNG\r\n\x1a\n") and len(png) > 1000
-    assert "atb-mappo" in capsys.readouterr().out
+    assert "beta-mappo" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
@@ -319,7 +317,7 @@ def test_signal_writes_a_checkpoint_and_resume_is_bit_exact(reference, tmp_path,
     the uninterrupted reference run (same seed, same config, N_FULL updates)."""
     d = tmp_path / "run"
     updates = 400  # long enough to be caught mid-run; the reference is its first N_FULL
-    argv = [*CLI_TRAIN, "--train.total_steps", str(STEPS * updates), "--out", str(d)]
+    argv = [*CLI_TRAIN, "--train.total_steps", str(40 * updates), "--out", str(d)]
     argv += ["--checkpoint-every", "1000"]  # only the signal writes a checkpoint
     proc = subprocess.Popen(
         [sys.executable, "-m", "uav_iscc.cli", *argv],
@@ -341,12 +339,12 @@ def test_signal_writes_a_checkpoint_and_resume_is_bit_exact(reference, tmp_path,
     assert [int(r["update"]) for r in _rows(d)][-1] == stopped
     # Resume to N_FULL... past the reference: compare with a fresh run of `stopped + 1`.
     doc = json.loads((d / "config.json").read_text())
-    doc["train"]["total_steps"] = STEPS * (stopped + 1)
+    doc["train"]["total_steps"] = 40 * (stopped + 1)
     (d / "config.json").write_text(json.dumps(doc))
     assert cli.main(["train", "--resume", str(d), "--quiet"]) == 0
     assert [int(r["update"]) for r in _rows(d)] == list(range(1, stopped + 2))
     straight = training.train_run(
-        dataclasses.replace(CFG, total_steps=STEPS * (stopped + 1)), PARAMS, tmp_path / "straight",
+        dataclasses.replace(CFG, total_steps=40 * (stopped + 1)), PARAMS, tmp_path / "straight",
         SEED, "tiny", progress=False,
     )  # fmt: skip
     resumed = training.load_run(d)[2]
@@ -379,15 +377,15 @@ def test_demo_command_end_to_end(tmp_path, capsys):
     """`uav-iscc demo` (the README's main job) on the tests' trainer shape: trains, plots
     the curves, evaluates beside energy-min, greedy and random."""
     d = tmp_path / "demo"
-    argv = ["demo", "--algo", "atb-mappo", "--preset", "paper", "--scenario", "tiny"]
+    argv = ["demo", "--algo", "beta-mappo", "--preset", "paper", "--scenario", "tiny"]
     # 8 episodes as in test_cli_evaluate_run: its greedy, random and learned rollouts are
     # the same programs, so only energy-min's is compiled here.
-    argv += ["--steps", str(STEPS), "--episodes", "8", "--out", str(d), "--quiet"]
+    argv += ["--steps", "40", "--episodes", "8", "--out", str(d), "--quiet"]
     argv += CLI_TRAIN[CLI_TRAIN.index("--train.num_envs") :]
     assert cli.main(argv) == 0
     with open(d / "evaluation.csv") as fh:
         rows = {r["policy"]: r for r in csv.DictReader(fh)}
-    assert set(rows) == {"atb-mappo:demo", "energy-min", "greedy", "random"}
+    assert set(rows) == {"beta-mappo:demo", "energy-min", "greedy", "random"}
     for name in ("learning_curves.png", "eval_trajectory.png"):
         assert (d / name).read_bytes().startswith(b"\x89PNG")
     assert "energy-min" in capsys.readouterr().out

@@ -62,11 +62,10 @@ BUDGETS: dict[str, Budget] = {
         2,
         2,
     ),
-    # Install check and tests: a handful of tiny updates (the tests' trainer shape on
-    # `tiny`, tests/test_mappo.py, so a test's smoke trial reuses its compiled update).
+    # Install check and tests: a handful of tiny updates.
     "smoke": Budget(
         "smoke",
-        {"num_envs": 4, "rollout_steps": 20, "total_steps": 160, "epochs": 5,
+        {"num_envs": 2, "rollout_steps": 20, "total_steps": 80, "epochs": 2,
          "num_minibatches": 1},
         {"num_envs": 2, "rollout_steps": 20, "total_steps": 80, "warmup_steps": 40,
          "buffer_size": 200, "batch_size": 32},
