@@ -24,7 +24,6 @@ for _name, _value in _TEST_FLAGS.items():
         os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --{_name}={_value}".strip()
 
 import jax  # noqa: E402 (after the flags above)
-import pytest  # noqa: E402
 
 _CACHE = Path(
     os.environ.get("UAV_ISCC_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache")
@@ -34,31 +33,26 @@ jax.config.update("jax_compilation_cache_dir", str(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
-# Scheduling (the Makefile runs `--dist loadgroup --no-loadscope-reorder`). Every file is an
-# xdist group, so a worker runs a whole file (its module fixtures once), except that the
-# files in SHARED_TRAINER are one group: they train the same compiled trainer (ATB-MAPPO on
-# `tiny`, 4 envs x 20 slots, 5 epochs, through `training.jitted_trainer`), which one worker
-# then compiles once for all of them. Groups go out heaviest first, in HEAVY_FIRST's order
-# (seconds of a cold run on 2 cores, BENCHMARKS.md "Test suite"), each worker taking the
-# next group as it finishes its own: the groups that start last are short ones
-# (longest-processing-time-first list scheduling), so no worker runs a heavy file alone at
-# the end. Files not listed keep their collection order after these.
-SHARED_TRAINER = ("test_training.py", "test_mappo.py")  # ~100 s and ~75 s alone
+# Heaviest files first (seconds of a cold run on 2 cores, BENCHMARKS.md "Test suite"). The
+# Makefile runs `--dist loadfile --no-loadscope-reorder`, so xdist hands whole files to the
+# workers in this order, each worker taking the next one as it finishes its own: the files
+# that start last are short ones (longest-processing-time-first list scheduling), and no
+# worker runs a heavy file alone at the end. Files not listed keep their order after these.
 HEAVY_FIRST = (
-    *SHARED_TRAINER,
-    "test_kickstart.py",  # ~55 s
+    "test_training.py",  # ~100 s
+    "test_mappo.py",  # ~75 s
+    "test_kickstart.py",
+    "test_env_properties.py",  # ~55 s each
     "test_experiments.py",
-    "test_env_properties.py",
-    "test_maddpg.py",  # ~40 s each
-    "test_architecture.py",
+    "test_maddpg.py",  # ~45 s each
     "test_heuristics.py",
+    "test_architecture.py",
     "test_oracle.py",  # ~25 s each
+    "test_networks.py",
+    "test_env.py",
 )
 
 
 def pytest_collection_modifyitems(config, items) -> None:
     rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable
-    for item in items:
-        name = item.path.name
-        item.add_marker(pytest.mark.xdist_group("trainer" if name in SHARED_TRAINER else name))
