@@ -364,13 +364,13 @@ def test_pure_mappo_and_two_minibatches_train_through_make_train():
         algo="pure-mappo", num_envs=2, rollout_steps=20, total_steps=120, epochs=2,
         num_minibatches=2,
     )  # fmt: skip
-    init_w = jax.jit(mappo.make_trainer(cfg, PARAMS).init)(jax.random.PRNGKey(0)).weights
     final, m = jax.jit(algos.make_train(cfg, PARAMS))(jax.random.PRNGKey(0))
     assert int(final.update) == cfg.num_updates == 3
     for k, v in m.items():
         assert v.shape == (3,) and np.all(np.isfinite(np.asarray(v)) | (k.endswith("return_mu"))), k
-    ls0 = init_w["actor_mu"]["params"]["log_std"]
-    assert not np.allclose(np.asarray(final.weights["actor_mu"]["params"]["log_std"]), ls0)
+    # The log-std starts at cfg.gaussian_log_std everywhere (test_mappo.py checks the init).
+    log_std = np.asarray(final.weights["actor_mu"]["params"]["log_std"])
+    assert not np.allclose(log_std, cfg.gaussian_log_std)
 
 
 def test_demo_command_end_to_end(tmp_path, capsys):
