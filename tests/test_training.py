@@ -147,6 +147,33 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["f.bin"]
 
 
+def test_stored_update_program_is_reused_bit_exactly(reference, tmp_path, monkeypatch):
+    """The update runs through a `jax.export` stored beside the compilation cache: a fresh
+    `_StoredUpdate` (as in a new process) loads it without exporting again, and its updates
+    are bit-identical to the plain jitted update's; a damaged file is exported anew."""
+    _, ref = reference
+    plain = training._jitted(CFG.compile_key())[1]._update
+    monkeypatch.setattr(training, "stored_programs_dir", lambda: tmp_path)
+    first = training._StoredUpdate(plain, CFG.compile_key())
+    first(ref, PARAMS)
+    (stored,) = tmp_path.glob("*.bin")
+
+    def no_export(*args):
+        raise AssertionError("exported again although a stored program exists")
+
+    fresh = training._StoredUpdate(plain, CFG.compile_key())
+    monkeypatch.setattr(fresh, "_export", no_export)
+    a = b = ref
+    for _ in range(2):
+        a, ma = fresh(a, PARAMS)
+        b, mb = plain(b, PARAMS)
+    assert _leaves_equal((a, ma), (b, mb))
+    stored.write_bytes(b"damaged")
+    again = training._StoredUpdate(plain, CFG.compile_key())
+    assert _leaves_equal(again(ref, PARAMS), plain(ref, PARAMS))
+    assert stored.read_bytes() != b"damaged"  # rewritten
+
+
 # ----------------------------------------------------------------------------- resume
 
 

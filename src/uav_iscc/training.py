@@ -130,7 +130,99 @@ def read_preset(run_dir: Path) -> str:
 def _jitted(key: registry.Config) -> tuple[Any, Any]:
     init = jax.jit(lambda k, p, h: registry.make_trainer(key, p).init(k, h))
     update = jax.jit(lambda r, p: registry.make_trainer(key, p).update(r))
-    return init, update
+    return init, _StoredUpdate(update, key)
+
+
+@functools.cache
+def _source_digest() -> str:
+    """SHA-256 of the package's source: a stored program is valid only for this code."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
+
+
+def stored_programs_dir() -> Path | None:
+    """Where `_StoredUpdate` keeps exported programs: `uav_iscc-programs` in the persistent
+    compilation cache's directory (None, nothing stored, when that cache is off)."""
+    cache = jax.config.jax_compilation_cache_dir
+    return Path(cache) / "uav_iscc-programs" if cache else None
+
+
+class _StoredUpdate:
+    """`update(runner, params)`, run through a `jax.export` of its program that is kept on
+    disk beside the persistent compilation cache (`<cache>/uav_iscc-programs`).
+
+    The compilation cache skips only XLA's compile: every fresh process still traced and
+    lowered the update, about 5 s for a tiny trainer (BENCHMARKS.md, "Cold start"). A
+    stored program is keyed by the trainer's compile key, the runner's and the params'
+    structure and shapes, the JAX version, XLA_FLAGS and a digest of this package's
+    source, so a later process (a resumed run, a reproduction worker) deserialises it
+    instead. Every process runs the exported program, the one that was stored or the one
+    it has just exported, so all of them compute the same bits, and those are the plain
+    jitted update's (`tests/test_training.py`). Without a cache directory, or if the
+    export fails, it is the plain jitted update.
+    """
+
+    def __init__(self, update: Any, key: registry.Config) -> None:
+        self._update, self._key = update, key
+        self._programs: dict[Any, Any] = {}
+
+    def __call__(self, runner: Any, params: EnvParams) -> tuple[Any, dict]:
+        leaves, tree = jax.tree_util.tree_flatten((runner, params))
+        sig = (tree, tuple(jax.typeof(x) for x in leaves))
+        if sig not in self._programs:
+            self._programs[sig] = self._program(runner, leaves, tree, sig[1])
+        program = self._programs[sig]
+        return self._update(runner, params) if program is None else program(leaves)
+
+    def _program(self, runner: Any, leaves: list, tree: Any, avals: tuple) -> Any:
+        where = stored_programs_dir()
+        if where is None:
+            return None
+        ident = repr((self._key, str(tree), [str(a) for a in avals], jax.__version__,
+                      os.environ.get("XLA_FLAGS", ""), _source_digest()))  # fmt: skip
+        path = where / hashlib.sha256(ident.encode()).hexdigest()
+        try:
+            exported = jax.export.deserialize(bytearray(path.with_suffix(".bin").read_bytes()))
+            names = json.loads(path.with_suffix(".json").read_text())
+        except Exception:  # not stored yet, or a damaged file (any decoding error): export
+            try:
+                exported, names = self._export(leaves, tree)
+            except Exception:  # e.g. no flatbuffers installed: the plain jitted update
+                return None
+            if exported is None:
+                return None
+            path.parent.mkdir(parents=True, exist_ok=True)
+            _write_unique(path.with_suffix(".json"), json.dumps(names).encode())
+            _write_unique(path.with_suffix(".bin"), bytes(exported.serialize()))
+        out_tree = jax.tree_util.tree_structure((runner, dict.fromkeys(names, 0)))
+        call = jax.jit(exported.call)
+        return lambda leaves: jax.tree_util.tree_unflatten(out_tree, call(*leaves))
+
+    def _export(self, leaves: list, tree: Any) -> tuple[Any, list[str]]:
+        """(Exported of the update on flat leaves, its metric names), or None if its
+        output is not (a runner like the input, a dict of metrics)."""
+        out: dict[str, Any] = {}
+
+        def flat(*xs: Any) -> list:
+            res = self._update(*jax.tree_util.tree_unflatten(tree, xs))
+            out["tree"], out["names"] = jax.tree_util.tree_structure(res), sorted(res[1])
+            return jax.tree_util.tree_leaves(res)
+
+        exported = jax.export.export(jax.jit(flat))(*leaves)
+        runner = jax.tree_util.tree_unflatten(tree, leaves)[0]
+        expect = jax.tree_util.tree_structure((runner, dict.fromkeys(out["names"], 0)))
+        return (exported if out["tree"] == expect else None), out["names"]
+
+
+def _write_unique(path: Path, data: bytes) -> None:
+    """Write through a temporary file of this process, then rename: concurrent writers of
+    the same stored program (equal contents) never see half a file."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
 
 
 def jitted_trainer(cfg: registry.Config) -> tuple[Any, Any]:
