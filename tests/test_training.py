@@ -147,31 +147,36 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["f.bin"]
 
 
-def test_stored_update_program_is_reused_bit_exactly(reference, tmp_path, monkeypatch):
-    """The update runs through a `jax.export` stored beside the compilation cache: a fresh
-    `_StoredUpdate` (as in a new process) loads it without exporting again, and its updates
-    are bit-identical to the plain jitted update's; a damaged file is exported anew."""
+def test_stored_update_program_is_reused(reference, tmp_path, monkeypatch):
+    """The update runs through a `jax.export` of its program stored beside the compilation
+    cache (the reference run stored it): a fresh `_StoredUpdate`, as in a new process,
+    loads it without exporting again and computes this process's bits (the signal tests
+    check it across real processes). A damaged stored file is not trusted: exported anew.
+    (Bit-identical to the plain jitted update too, measured for every trainer on `tiny`,
+    BENCHMARKS.md "Cold start"; not compiled here, which would cost a second compile.)"""
     _, ref = reference
-    plain = training._jitted(CFG.compile_key())[1]._update
-    monkeypatch.setattr(training, "stored_programs_dir", lambda: tmp_path)
-    first = training._StoredUpdate(plain, CFG.compile_key())
-    first(ref, PARAMS)
-    (stored,) = tmp_path.glob("*.bin")
+    _, update = training.jitted_trainer(CFG)
+    exports = []
 
-    def no_export(*args):
-        raise AssertionError("exported again although a stored program exists")
+    def counted(*args):
+        exports.append(args)
+        return None, []
 
-    fresh = training._StoredUpdate(plain, CFG.compile_key())
-    monkeypatch.setattr(fresh, "_export", no_export)
+    fresh = training._StoredUpdate(update._update, CFG.compile_key())
+    monkeypatch.setattr(fresh, "_export", counted)
     a = b = ref
     for _ in range(2):
         a, ma = fresh(a, PARAMS)
-        b, mb = plain(b, PARAMS)
-    assert _leaves_equal((a, ma), (b, mb))
-    stored.write_bytes(b"damaged")
-    again = training._StoredUpdate(plain, CFG.compile_key())
-    assert _leaves_equal(again(ref, PARAMS), plain(ref, PARAMS))
-    assert stored.read_bytes() != b"damaged"  # rewritten
+        b, mb = update(b, PARAMS)
+    assert not exports and _leaves_equal((a, ma), (b, mb))
+    leaves, tree = jax.tree_util.tree_flatten((ref, PARAMS))
+    avals = tuple(jax.typeof(x) for x in leaves)
+    stored = fresh.path(tree, avals)
+    monkeypatch.setattr(training, "stored_programs_dir", lambda: tmp_path)
+    damaged = fresh.path(tree, avals)
+    damaged.with_suffix(".json").write_bytes(stored.with_suffix(".json").read_bytes())
+    damaged.with_suffix(".bin").write_bytes(stored.with_suffix(".bin").read_bytes()[:1000])
+    assert fresh._program(ref, leaves, tree, avals) is None and len(exports) == 1
 
 
 # ----------------------------------------------------------------------------- resume

@@ -177,13 +177,19 @@ class _StoredUpdate:
         program = self._programs[sig]
         return self._update(runner, params) if program is None else program(leaves)
 
-    def _program(self, runner: Any, leaves: list, tree: Any, avals: tuple) -> Any:
+    def path(self, tree: Any, avals: tuple) -> Path | None:
+        """The stored program's path without suffix (None when nothing is stored)."""
         where = stored_programs_dir()
         if where is None:
             return None
         ident = repr((self._key, str(tree), [str(a) for a in avals], jax.__version__,
                       os.environ.get("XLA_FLAGS", ""), _source_digest()))  # fmt: skip
-        path = where / hashlib.sha256(ident.encode()).hexdigest()
+        return where / hashlib.sha256(ident.encode()).hexdigest()
+
+    def _program(self, runner: Any, leaves: list, tree: Any, avals: tuple) -> Any:
+        path = self.path(tree, avals)
+        if path is None:
+            return None
         try:
             exported = jax.export.deserialize(bytearray(path.with_suffix(".bin").read_bytes()))
             names = json.loads(path.with_suffix(".json").read_text())
