@@ -170,7 +170,7 @@ def test_stored_update_program_is_reused(reference, tmp_path, monkeypatch):
         b, mb = update(b, PARAMS)
     assert not exports and _leaves_equal((a, ma), (b, mb))
     leaves, tree = jax.tree_util.tree_flatten((ref, PARAMS))
-    avals = tuple(jax.typeof(x) for x in leaves)
+    avals = training._avals(leaves)
     stored = fresh.path(tree, avals)
     monkeypatch.setattr(training, "stored_programs_dir", lambda: tmp_path)
     damaged = fresh.path(tree, avals)

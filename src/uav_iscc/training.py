@@ -171,7 +171,7 @@ class _StoredUpdate:
 
     def __call__(self, runner: Any, params: EnvParams) -> tuple[Any, dict]:
         leaves, tree = jax.tree_util.tree_flatten((runner, params))
-        sig = (tree, tuple(jax.typeof(x) for x in leaves))
+        sig = (tree, _avals(leaves))
         if sig not in self._programs:
             self._programs[sig] = self._program(runner, leaves, tree, sig[1])
         program = self._programs[sig]
@@ -204,8 +204,12 @@ class _StoredUpdate:
             _write_unique(path.with_suffix(".json"), json.dumps(names).encode())
             _write_unique(path.with_suffix(".bin"), bytes(exported.serialize()))
         out_tree = jax.tree_util.tree_structure((runner, dict.fromkeys(names, 0)))
-        call = jax.jit(exported.call)
-        return lambda leaves: jax.tree_util.tree_unflatten(out_tree, call(*leaves))
+        call, device = jax.jit(exported.call), jax.devices()[0]
+        # Committed inputs, like the program's outputs: the first runner (uncommitted, from
+        # init) and the later ones then hit the same compiled call.
+        return lambda leaves: jax.tree_util.tree_unflatten(
+            out_tree, call(*jax.device_put(leaves, device))
+        )
 
     def _export(self, leaves: list, tree: Any) -> tuple[Any, list[str]]:
         """(Exported of the update on flat leaves, its metric names), or None if its
@@ -217,10 +221,18 @@ class _StoredUpdate:
             out["tree"], out["names"] = jax.tree_util.tree_structure(res), sorted(res[1])
             return jax.tree_util.tree_leaves(res)
 
-        exported = jax.export.export(jax.jit(flat))(*leaves)
+        exported = jax.export.export(jax.jit(flat))(*_avals(leaves))
         runner = jax.tree_util.tree_unflatten(tree, leaves)[0]
         expect = jax.tree_util.tree_structure((runner, dict.fromkeys(out["names"], 0)))
         return (exported if out["tree"] == expect else None), out["names"]
+
+
+def _avals(leaves: list) -> tuple:
+    """Shape and dtype of each leaf, weak types made strong: the first runner holds weakly
+    typed scalars (the hyperparameters from Python floats) that the exported program
+    returns strongly typed, and both must hit one program. Every leaf is float32 or an
+    integer, so weak and strong typing promote alike (the bits equal the plain update's)."""
+    return tuple(jax.ShapeDtypeStruct(np.shape(x), jax.numpy.result_type(x)) for x in leaves)
 
 
 def _write_unique(path: Path, data: bytes) -> None:
