@@ -14,11 +14,6 @@ SHAPES = np.array([1.0, 1.3, 2.0, 5.0, 20.0])
 XS = np.array([1e-4, 0.01, 0.2, 0.5, 0.77, 0.99, 1 - 1e-4])
 
 
-def _np(tree):
-    """A jitted program's results as numpy arrays (asserts then run no JAX ops)."""
-    return jax.tree_util.tree_map(np.asarray, tree)
-
-
 def _grid():
     a, b, x = np.meshgrid(SHAPES, SHAPES, XS, indexing="ij")
     return a.ravel(), b.ravel(), x.ravel()
@@ -44,7 +39,7 @@ def test_beta_gradients_match_the_closed_form():
     grad_h = jax.vmap(jax.grad(lambda a, b: Beta(a, b).entropy(), argnums=(0, 1)))
     grad_l = jax.vmap(jax.grad(lambda a, b, x: Beta(a, b).log_prob(x)))
     compute = jax.jit(lambda a, b, x: (*grad_h(a, b), grad_l(a, b, x)))
-    da, db, dl = _np(compute(*(v.astype(np.float32) for v in (a, b, x))))
+    da, db, dl = jax.device_get(compute(*(v.astype(np.float32) for v in (a, b, x))))
     np.testing.assert_allclose(
         da, -(a - 1) * polygamma(1, a) + (a + b - 2) * polygamma(1, a + b), rtol=1e-4, atol=1e-5
     )
@@ -70,7 +65,7 @@ def test_beta_entropy_matches_scipy():
     compute = jax.jit(
         lambda a, b: (Beta(a, b).entropy(), Beta(jnp.array(1.0), jnp.array(1.0)).entropy())
     )
-    got, uniform = _np(compute(a.astype(np.float32), b.astype(np.float32)))
+    got, uniform = jax.device_get(compute(a.astype(np.float32), b.astype(np.float32)))
     np.testing.assert_allclose(got, stats.beta.entropy(a, b), rtol=1e-4, atol=1e-4)
     # Beta(1, 1) is uniform: the largest entropy on [0, 1], exactly 0.
     assert abs(float(uniform)) < 1e-6
@@ -89,7 +84,9 @@ def test_beta_median_is_kermans_approximation_within_its_bound():
         d = Beta(a, b)
         return d.median(), d.mode(), d.mean(), Gaussian(jnp.array(0.3), jnp.array(-1.0)).median()
 
-    median, mode, mean, g_median = _np(compute(a.astype(np.float32), b.astype(np.float32)))
+    median, mode, mean, g_median = jax.device_get(
+        compute(a.astype(np.float32), b.astype(np.float32))
+    )
     got = np.asarray(median, np.float64)
     want = stats.beta.median(a, b)
     rel = np.abs(got - want) / want
@@ -139,7 +136,7 @@ def test_beta_extreme_raw_parameters_finite():
             jax.grad(lp, (0, 1))(ra, rb),
         )
 
-    d, lp, ent, smp, grads = _np(check(ra, rb))
+    d, lp, ent, smp, grads = jax.device_get(check(ra, rb))
     assert np.all(np.asarray(d.alpha) >= 1.0) and np.all(np.asarray(d.beta) >= 1.0)
     for name, v in (("log_prob", lp), ("entropy", ent), ("sample", smp), ("grad", grads)):
         assert np.all(np.isfinite(v)), (name, v)
@@ -147,7 +144,7 @@ def test_beta_extreme_raw_parameters_finite():
 
 def test_beta_from_raw_above_one_and_softplus():
     raw = np.linspace(-30.0, 30.0, 61, dtype=np.float32)
-    d = _np(jax.jit(lambda raw: Beta.from_raw(raw, -raw))(raw))
+    d = jax.device_get(jax.jit(lambda raw: Beta.from_raw(raw, -raw))(raw))
     assert np.all(np.asarray(d.alpha) >= 1.0) and np.all(np.asarray(d.beta) >= 1.0)
     # Strictly above 1 where float32 can tell (softplus(-15) ~ 3e-7 > 0).
     mid = np.abs(np.asarray(raw)) <= 15
@@ -160,7 +157,7 @@ def test_beta_samples_in_clamped_support_and_mean():
     b = np.array([1.0, 8.0, 2.0, 1.0, 30.0, 60.0], np.float32)
     n = 40_000
     compute = jax.jit(lambda d, key: (_samples(d, n, key), d.mean()))
-    s, d_mean = _np(compute(Beta(a, b), jax.random.PRNGKey(7)))  # s: [n, 6]
+    s, d_mean = jax.device_get(compute(Beta(a, b), jax.random.PRNGKey(7)))  # s: [n, 6]
     assert s.min() >= EPS and s.max() <= 1.0 - EPS
     mean = a / (a + b)  # float32, as Beta.mean computes it
     var = a * b / ((a + b) ** 2 * (a + b + 1))
@@ -190,7 +187,7 @@ def test_beta_mode_by_hand_and_against_scipy():
     a = np.array([3.0, 1.0, 5.0, 1.0, 2.5], np.float32)
     b = np.array([2.0, 8.0, 1.0, 1.0, 7.0], np.float32)
     conc = np.array([0.5, 10.0, 40.0, 80.0], np.float32)
-    mode, d_mode, d_mean, g_mode = _np(compute(a, b, conc))
+    mode, d_mode, d_mean, g_mode = jax.device_get(compute(a, b, conc))
     np.testing.assert_allclose(mode[:4], [2 / 3, 0.0, 1.0, 0.5], atol=1e-6)
     grid = np.linspace(1e-4, 1 - 1e-4, 200_001)
     assert abs(grid[np.argmax(stats.beta(2.5, 7.0).pdf(grid))] - mode[4]) < 1e-4
@@ -222,7 +219,7 @@ def test_beta_concentration_floor_by_hand_and_its_gradient():
     def compute(r, c):
         return Beta.from_mean(r, c, 4.0), Beta.from_mean(r, c), grad(r, c, 0.0), grad(r, c, 4.0)
 
-    b, flat, grad0, grad4 = _np(compute(np.float32(0.0), np.float32(-60.0)))
+    b, flat, grad0, grad4 = jax.device_get(compute(np.float32(0.0), np.float32(-60.0)))
     assert float(b.alpha) == pytest.approx(3.0) and float(b.beta) == pytest.approx(3.0)
     assert float(flat.alpha) == pytest.approx(1.0) and float(flat.beta) == pytest.approx(1.0)
     assert float(grad0) == pytest.approx(0.0, abs=1e-12)
@@ -236,7 +233,7 @@ def test_beta_sample_clamp_hits_bounds():
         s = _samples(d, 1000, key)
         return s, d.log_prob(s)
 
-    s, lp = _np(compute(Beta(np.float32(1.0), np.float32(1e7)), jax.random.PRNGKey(7)))
+    s, lp = jax.device_get(compute(Beta(np.float32(1.0), np.float32(1e7)), jax.random.PRNGKey(7)))
     assert s.min() == pytest.approx(EPS, rel=1e-6)
     assert np.all(np.isfinite(lp))
 
@@ -256,7 +253,9 @@ def test_gaussian_log_prob_and_entropy_match_scipy():
         g2 = Gaussian(jnp.zeros((3, 2)), jnp.array([0.1, -0.2]))
         return g.log_prob(x), g.entropy(), g.mean(), g2.entropy()
 
-    lp, ent, g_mean, ent2 = _np(compute(*(v.astype(np.float32) for v in (mean, log_std, x))))
+    lp, ent, g_mean, ent2 = jax.device_get(
+        compute(*(v.astype(np.float32) for v in (mean, log_std, x)))
+    )
     sd = np.exp(log_std)
     np.testing.assert_allclose(lp, stats.norm.logpdf(x, mean, sd), 1e-5, 1e-5)
     np.testing.assert_allclose(ent, stats.norm.entropy(mean, sd), rtol=1e-5, atol=1e-6)
@@ -293,7 +292,7 @@ def test_categorical_log_prob_entropy_mode_match_numpy():
         # Float-typed actions (as stored in rollouts) are accepted.
         return c.log_prob(x), c.entropy(), c.mode(), c.log_prob(x.astype(jnp.float32))
 
-    lp, ent_c, mode, lp_float = _np(compute(logits.astype(np.float32), x))
+    lp, ent_c, mode, lp_float = jax.device_get(compute(logits.astype(np.float32), x))
     z = logits - logits.max(-1, keepdims=True)
     logp = z - np.log(np.exp(z).sum(-1, keepdims=True))
     np.testing.assert_allclose(lp, logp[np.arange(5), x], rtol=1e-5)
@@ -330,7 +329,9 @@ def test_to_box_from_box_inverse():
         back = from_box(a, low, high)
         return a, back, to_box(back, low, high), to_box(0.0, -5.0, 5.0), to_box(1.0, -5.0, 5.0)
 
-    a, back, again, at0, at1 = _np(compute(*(v.astype(np.float32) for v in (x, low, high))))
+    a, back, again, at0, at1 = jax.device_get(
+        compute(*(v.astype(np.float32) for v in (x, low, high)))
+    )
     assert np.all(a >= low - 1e-5) and np.all(a <= high + 1e-5)
     np.testing.assert_allclose(back, x, atol=1e-5)
     np.testing.assert_allclose(again, a, 1e-5)

@@ -36,11 +36,6 @@ CFG_HALF = dataclasses.replace(CFG, total_steps=CFG.total_steps // 2)
 EVAL_EPISODES, EVAL_SEED = 8, 1000
 
 
-def _np(tree):
-    """A jitted program's results as numpy arrays (asserts then run no JAX ops)."""
-    return jax.tree_util.tree_map(np.asarray, tree)
-
-
 def _leaves_equal(a, b) -> bool:
     la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
     assert len(la) == len(lb)
@@ -99,7 +94,7 @@ def test_replay_buffer_ring_semantics():
         )
         return empty, first, second, samples
 
-    empty, buf, buf_wrapped, (s, s_wrapped) = _np(run(np.array([0, 1])))
+    empty, buf, buf_wrapped, (s, s_wrapped) = jax.device_get(run(np.array([0, 1])))
     assert empty.capacity == 5 and int(empty.size) == 0 and int(empty.ptr) == 0
     assert (int(buf.ptr), int(buf.size)) == (3, 3)
     np.testing.assert_array_equal(buf.data["x"], [1, 2, 3, 0, 0])
@@ -113,7 +108,7 @@ def test_replay_buffer_ring_semantics():
     np.testing.assert_array_equal(buf.data["v"][:, 1], [-6, -7, -3, -4, -5])
     assert set(s_wrapped["x"].tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0}
     # A buffer passed into another jitted program keeps its ring position.
-    buf2 = _np(jax.jit(lambda b, i: b.add(i))(buf, items([8])))
+    buf2 = jax.device_get(jax.jit(lambda b, i: b.add(i))(buf, items([8])))
     assert (int(buf2.ptr), int(buf2.size)) == (3, 5)
     np.testing.assert_array_equal(buf2.data["x"], [6, 7, 8, 4, 5])
 
@@ -152,7 +147,7 @@ def test_gumbel_softmax_straight_through():
         }
 
     logits = np.array([[0.5, -1.0, 2.0], [0.0, 0.0, 0.0]], np.float32)
-    r = _np(compute(logits, np.array([3, 4])))
+    r = jax.device_get(compute(logits, np.array([3, 4])))
     # Forward: exactly one-hot, at the argmax of the soft sample.
     np.testing.assert_array_equal(r["y"], r["argmax_one_hot"])
     np.testing.assert_allclose(r["soft_sum"], 1.0, rtol=1e-6)
@@ -189,7 +184,7 @@ def test_critic_replace_is_each_agents_own_action_swapped():
             "dq": jax.grad(lambda x: critic.apply(w, s, x, o)[:, 0].sum())(a),
         }
 
-    r = _np(compute(0))
+    r = jax.device_get(compute(0))
     q, fast = r["q"], r["fast"]
     assert q.shape == (2, n)
     for i in range(n):
@@ -212,7 +207,7 @@ def test_uav_obs_after_matches_env_observation():
         moved = maddpg.uav_obs_after(want.own, mu_obs, other, PARAMS)
         return env.flat(got), env.flat(want), env.flat(moved)
 
-    got, want, moved = _np(compute(np.array([5, 6])))
+    got, want, moved = jax.device_get(compute(np.array([5, 6])))
     np.testing.assert_allclose(got, want, rtol=1e-6)
     # Not just a copy of what it is given: a different MU action changes the MU slots.
     assert not np.allclose(moved, want)

@@ -39,11 +39,6 @@ def _obs0():
     return jax.device_get(env.reset(jax.random.PRNGKey(0), PARAMS)[0])
 
 
-def _np(tree):
-    """A jitted program's results as numpy arrays (asserts then run no JAX ops)."""
-    return jax.tree_util.tree_map(np.asarray, tree)
-
-
 # ----------------------------------------------------------------------------- GAE
 
 
@@ -70,7 +65,7 @@ def test_gae_hand_computed_with_truncation():
     r = np.array([1.0, 2.0, 3.0], np.float32)
     v = np.array([0.5, 1.0, 1.5], np.float32)
     d = np.array([0.0, 1.0, 0.0], np.float32)
-    nxt, adv, ret, adv0 = _np(compute(r, v, d))
+    nxt, adv, ret, adv0 = jax.device_get(compute(r, v, d))
     np.testing.assert_allclose(nxt, [1.0, 4.0, 2.0])
     np.testing.assert_allclose(adv, [4.712, 4.6, 3.3], rtol=1e-6)
     np.testing.assert_allclose(ret, [5.212, 5.6, 4.8], rtol=1e-6)
@@ -101,18 +96,18 @@ def test_gae_matches_python_loop():
     want_nxt = np.where(d > 0, boot, np.concatenate([v[1:], last[None]]))
     np.testing.assert_array_equal(nxt, want_nxt)
     for gamma, lam in ((0.98, 0.95), (0.5, 1.0), (1.0, 0.0), (0.0, 0.9)):
-        adv, ret = _np(gae(r, v, nxt, d, gamma, lam))
+        adv, ret = jax.device_get(gae(r, v, nxt, d, gamma, lam))
         want_adv, want_ret = _gae_loop(r, v, nxt, d, gamma, lam)
         np.testing.assert_allclose(adv, want_adv, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(ret, want_ret, rtol=1e-5, atol=1e-5)
     # lambda = 0 is the one-step TD error; gamma = 0 leaves r - V (an MU's bandit case);
     # gamma = lambda = 1 without dones is the MC return.
-    adv0, _ = _np(gae(r, v, nxt, 0 * d, 0.9, 0.0))
+    adv0, _ = jax.device_get(gae(r, v, nxt, 0 * d, 0.9, 0.0))
     np.testing.assert_allclose(adv0, r + 0.9 * nxt - v, rtol=1e-5, atol=1e-5)
-    adv_b, _ = _np(gae(r, v, nxt, d, 0.0, 0.95))
+    adv_b, _ = jax.device_get(gae(r, v, nxt, d, 0.0, 0.95))
     np.testing.assert_allclose(adv_b, r - v, rtol=1e-6, atol=1e-6)
     plain = np.concatenate([v[1:], last[None]])
-    _, ret1 = _np(gae(r, v, plain, 0 * d, 1.0, 1.0))
+    _, ret1 = jax.device_get(gae(r, v, plain, 0 * d, 1.0, 1.0))
     mc = np.cumsum(r[::-1], axis=0)[::-1] + last
     np.testing.assert_allclose(ret1, mc, rtol=1e-4, atol=1e-4)
 
@@ -141,7 +136,7 @@ def test_value_norm_one_update_is_debiased():
 
     x = np.array([1.0, 2.0, 3.0, 10.0], np.float32)
     y = np.linspace(-20.0, 20.0, 9, dtype=np.float32)
-    (mu, sd), round_trip, x_norm = _np(compute(x, y))
+    (mu, sd), round_trip, x_norm = jax.device_get(compute(x, y))
     np.testing.assert_allclose(mu, np.mean(x), rtol=1e-3)
     np.testing.assert_allclose(sd, np.std(x), rtol=1e-3)
     np.testing.assert_allclose(round_trip, y, rtol=1e-5, atol=1e-4)
@@ -167,7 +162,7 @@ def test_value_norm_converges_to_data_statistics():
             mappo.ValueNorm.init().stats(),
         )
 
-    (mu, sd), const_stats, const_norm, init_stats = _np(final(vn))
+    (mu, sd), const_stats, const_norm, init_stats = jax.device_get(final(vn))
     # beta close to 1: nearly uniform weights over the 300 batches.
     np.testing.assert_allclose(mu, batches.mean(), atol=0.05)
     np.testing.assert_allclose(sd, batches.std(), rtol=0.03)
@@ -257,7 +252,7 @@ def test_mu_policy_sample_then_evaluate(algo):
         # Evaluating the stored raw action, as the PPO loss does.
         return s, mappo.mu_policy(cfg, out, None, s.raw), actions.mu_action(cfg, s.raw)
 
-    s, e, act = _np(run(jax.random.PRNGKey(0), jax.random.PRNGKey(1)))
+    s, e, act = jax.device_get(run(jax.random.PRNGKey(0), jax.random.PRNGKey(1)))
     assoc, x = s.raw
     assert assoc.shape == (3, K) and x.shape == (3, K, 2) and s.logp.shape == (3, K)
     assert np.all((np.asarray(assoc) >= 0) & (np.asarray(assoc) <= M))
@@ -294,7 +289,7 @@ def test_mu_policy_masks_rho_eta_of_local_mus(algo):
         h_x = jnp.sum(mappo._continuous(out, cfg).entropy(), -1)
         return base, local, offl, cat.entropy() + (1 - p_local) * h_x
 
-    base, local, offl, joint_entropy = _np(compute(jax.random.PRNGKey(0)))
+    base, local, offl, joint_entropy = jax.device_get(compute(jax.random.PRNGKey(0)))
     np.testing.assert_allclose(local.logp, base.logp, rtol=1e-6)
     assert np.all(np.abs(offl.logp[:, 1] - base.logp[:, 1]) > 1e-4)
     np.testing.assert_allclose(offl.logp[:, [0, 2, 3]], base.logp[:, [0, 2, 3]], rtol=1e-6)
@@ -321,7 +316,7 @@ def test_uav_policy_masks_unserved_shares():
         full = Beta.from_raw(out["raw_alpha"], out["raw_beta"]).entropy()
         return s, same, diff, full, actions.uav_action(cfg, s.raw, obs0_uav, PARAMS)
 
-    s, same, diff, full, act = _np(run(served, jax.random.PRNGKey(2), _obs0().uav))
+    s, same, diff, full, act = jax.device_get(run(served, jax.random.PRNGKey(2), _obs0().uav))
     np.testing.assert_allclose(same.logp, s.logp, rtol=1e-6)
     assert abs(float(diff.logp[0] - s.logp[0])) > 1e-4
     np.testing.assert_allclose(diff.logp[1], s.logp[1], rtol=1e-6)
@@ -614,7 +609,7 @@ def test_sampling_policy_draws_from_the_actor_distributions(trained):
         freq = jax.nn.one_hot(mu.assoc, PARAMS.num_uavs + 1).mean(0)
         return mu, uav, beta_mean, freq, jax.nn.softmax(out["logits"])
 
-    mu, uav, beta_mean, freq, softmax = _np(compute(runner.weights, np.array([3, 4])))
+    mu, uav, beta_mean, freq, softmax = jax.device_get(compute(runner.weights, np.array([3, 4])))
     assert (mu.rho >= 0).all() and (mu.rho <= 1).all() and (mu.eta >= 0).all()
     assert float(np.std(mu.rho[:, 0])) > 1e-3
     np.testing.assert_allclose(mu.rho.mean(0), beta_mean[:, 0], atol=0.02)
@@ -718,7 +713,7 @@ def test_deterministic_mode_acts_on_the_heads_m():
         d = mappo._continuous(chosen, base)
         return acts, assoc, jax.nn.sigmoid(chosen["raw_alpha"]), d, d.mean()
 
-    acts, assoc, m, d, d_mean = _np(compute(np.array([3, 4, 0])))
+    acts, assoc, m, d, d_mean = jax.device_get(compute(np.array([3, 4, 0])))
     a, b = np.asarray(d.alpha, np.float64), np.asarray(d.beta, np.float64)
     kerman = (a - 1 / 3) / (a + b - 2 / 3)  # the median's closed form, by hand
     for det, want in zip(modes, (m, d_mean, kerman), strict=True):
@@ -763,7 +758,7 @@ def test_no_compression_drops_eta_from_the_action_the_log_prob_and_the_entropy()
             "act_on": actions.mu_action(on, (assoc, x1)),
         }
 
-    r = _np(compute(jax.random.PRNGKey(3), assoc, x1, x2))
+    r = jax.device_get(compute(jax.random.PRNGKey(3), assoc, x1, x2))
     a = r["a"]
     np.testing.assert_allclose(a.logp, r["b"].logp, rtol=1e-6)
     assert not np.allclose(r["on_logp1"], r["on_logp2"])

@@ -16,11 +16,6 @@ ATOL = 1e-5
 SEEDS = np.arange(3)  # PRNG seeds 0, 1, 2, passed into the jitted test programs
 
 
-def _np(tree):
-    """A jitted program's results as numpy arrays (asserts then run no JAX ops)."""
-    return jax.tree_util.tree_map(np.asarray, tree)
-
-
 def _obs(seed: int, *batch: int):
     k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
     return (
@@ -58,7 +53,7 @@ def test_attention_critic_shapes_and_batching(critic):
         mu, uav = _obs(seed, 3, 5)  # leading [T, N] like a rollout
         return net.apply(p, mu, uav), net.apply(p, mu[1, 2], uav[1, 2])
 
-    v, v00 = _np(compute(p, 2))
+    v, v00 = jax.device_get(compute(p, 2))
     assert v.shape == (3, 5, n_own)
     # Batched evaluation equals per-sample evaluation (the mask broadcasts over batch axes).
     assert v00.shape == (n_own,)
@@ -79,7 +74,7 @@ def test_attention_critic_permutation_equivariance(critic):
             net.apply(p, mu, uav[perm_uav]),
         )
 
-    v, v_pmu, v_puav = _np(compute(p, 3))
+    v, v_pmu, v_puav = jax.device_get(compute(p, 3))
     if own == "mu":
         # Values are per MU: permuting MU rows permutes them the same way ...
         np.testing.assert_allclose(v_pmu, v[perm_mu], atol=ATOL)
@@ -105,7 +100,7 @@ def test_attention_critic_own_observation_changes_own_value(critic):
         v3 = apply(mu, uav.at[0].add(1.0)) if own == "mu" else apply(mu.at[0].add(1.0), uav)
         return v, v2, v3
 
-    v, v2, v3 = _np(compute(p, 4))
+    v, v2, v3 = jax.device_get(compute(p, 4))
     d = np.abs(np.asarray(v2 - v))
     assert d[i] > 1e-4
     # The other agents of the type see agent i through attention, so they change too.
@@ -149,7 +144,7 @@ def test_attention_self_excluded_reference(critic):
         self_mask = (first + jnp.arange(n_own))[:, None] == jnp.arange(n)[None, :]
         return out, project(~self_mask), project(jnp.ones_like(self_mask))
 
-    out, excluded, included = _np(compute(p, 5))
+    out, excluded, included = jax.device_get(compute(p, 5))
     np.testing.assert_allclose(out, excluded, atol=ATOL)
     assert np.max(np.abs(np.asarray(out - included))) > 1e-4
 
@@ -173,7 +168,7 @@ def test_attention_single_other_agent_ignores_own_keys():
             uavs = jnp.stack([uav, uav + 3.0 * (own == "uav")])
             return _attention_parts(net, w, mus, uavs)[3], net.apply(w, mus, uavs)
 
-        e, v = _np(compute(SEEDS))  # e: [2, 1, F]
+        e, v = jax.device_get(compute(SEEDS))  # e: [2, 1, F]
         np.testing.assert_allclose(e[0], e[1], atol=ATOL)
         # ... while V does change (through z_own), so the check is not vacuous.
         assert abs(float(v[0, 0] - v[1, 0])) > 1e-5
@@ -198,7 +193,7 @@ def test_mlp_critic_shape_and_inputs():
     # One executable for every batch of 3 (the exact-zero checks below compare its calls).
     apply = jax.jit(net.apply)
     w, g, own, g_d, own_d, same, own_p = inputs(SEEDS)
-    r = _np(
+    r = jax.device_get(
         {
             "v": apply(w, g, own),
             "v2": apply(w, g[2], own[2]),
@@ -239,7 +234,7 @@ def test_actor_heads(dist):
         pu = u.init(keys[2], obs[0])
         return w, net.apply(w, obs), u.apply(pu, obs)["logits"]
 
-    w, out, u_logits = _np(compute(SEEDS))
+    w, out, u_logits = jax.device_get(compute(SEEDS))
     assert out["logits"].shape == (5, K, 3)
     if dist == "beta":
         assert set(out) == {"logits", "raw_alpha", "raw_beta"}
