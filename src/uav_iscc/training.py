@@ -201,8 +201,8 @@ class _StoredUpdate:
             if exported is None:
                 return None
             path.parent.mkdir(parents=True, exist_ok=True)
-            _write_unique(path.with_suffix(".json"), json.dumps(names).encode())
-            _write_unique(path.with_suffix(".bin"), bytes(exported.serialize()))
+            atomic_write(path.with_suffix(".json"), json.dumps(names).encode())
+            atomic_write(path.with_suffix(".bin"), bytes(exported.serialize()))
         out_tree = jax.tree_util.tree_structure((runner, dict.fromkeys(names, 0)))
         call, device = jax.jit(exported.call), jax.devices()[0]
         # Committed inputs, like the program's outputs: the first runner (uncommitted, from
@@ -228,19 +228,11 @@ class _StoredUpdate:
 
 
 def _avals(leaves: list) -> tuple:
-    """Shape and dtype of each leaf, weak types made strong: the first runner holds weakly
-    typed scalars (the hyperparameters from Python floats) that the exported program
-    returns strongly typed, and both must hit one program. Every leaf is float32 or an
-    integer, so weak and strong typing promote alike (the bits equal the plain update's)."""
+    """Shape and dtype of each leaf, weak types made strong: the program is exported for
+    strong types, so Python-float params (weakly typed) and arrays of the same dtype
+    share it. Every leaf is float32 or an integer, so weak and strong typing promote
+    alike (the bits equal the plain update's, BENCHMARKS.md "Cold start")."""
     return tuple(jax.ShapeDtypeStruct(np.shape(x), jax.numpy.result_type(x)) for x in leaves)
-
-
-def _write_unique(path: Path, data: bytes) -> None:
-    """Write through a temporary file of this process, then rename: concurrent writers of
-    the same stored program (equal contents) never see half a file."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def jitted_trainer(cfg: registry.Config) -> tuple[Any, Any]:
@@ -271,8 +263,10 @@ def load_run(run_dir: Path) -> tuple[registry.Config, EnvParams, Any, int, str]:
 
 
 def atomic_write(path: Path, data: bytes) -> None:
-    """Write to a temporary file in the same directory, fsync, then rename over `path`."""
-    tmp = path.with_name(f".{path.name}.tmp")
+    """Write to a temporary file in the same directory, fsync, then rename over `path`.
+    The temporary file is this process's own, so concurrent writers of one path (two
+    processes storing the same update program) never write into each other's."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "wb") as fh:
         fh.write(data)
         fh.flush()
