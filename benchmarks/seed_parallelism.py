@@ -97,7 +97,7 @@ def main() -> None:
         algo, scenario, updates, seeds, vmap = json.loads(args.child)
         print(train_seeds(algo, scenario, updates, seeds, vmap))
         return
-    one_thread = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    one_thread = "--xla_cpu_multi_thread_eigen=false"  # the reproduction workers' flag
     results = {}
     for mode in ("pool", "vmap"):
         with tempfile.TemporaryDirectory() as cache:

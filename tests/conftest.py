@@ -18,12 +18,14 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # `reset`, a vmapped and a plain init) may round it differently by an ulp, so tests that
 # compare across programs allow float32 rounding (rtol 1e-6); bit-exact claims (resume,
 # determinism) compare one program with itself.
-_TEST_FLAGS = {"xla_backend_optimization_level": "0", "xla_cpu_use_fusion_emitters": "false"}
-for _name, _value in _TEST_FLAGS.items():
-    if _name not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --{_name}={_value}".strip()
+# These are the short budgets' flags (`runtime.FAST_COMPILE_FLAGS`), so the reproduction
+# tests run their smoke trials in this process. Importing uav_iscc does not start JAX's
+# backend, which reads XLA_FLAGS when it starts.
+from uav_iscc.runtime import FAST_COMPILE_FLAGS, xla_flags_with
 
-import jax  # noqa: E402 (after the flags above)
+os.environ["XLA_FLAGS"] = xla_flags_with(FAST_COMPILE_FLAGS)
+
+import jax
 
 _CACHE = Path(
     os.environ.get("UAV_ISCC_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache")

@@ -8,6 +8,31 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+# LLVM at -O0 and XLA:CPU's classic LLVM IR emitters instead of its MLIR fusion emitters.
+# A program compiles in about a third of the time (a quick-budget ATB-MAPPO update 8.6 s
+# against 26.5 s) and runs up to 4x slower (the paper's update 14.5 s against 3.3 s), so
+# the flags pay off for short runs only: the `quick` and `smoke` budgets and the tests.
+# They change float rounding, so results under them differ from those under XLA's
+# defaults (BENCHMARKS.md, "Reproduction, quick budget").
+FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")
+
+
+def _flag_name(flag: str) -> str:
+    return flag.lstrip("-").split("=", 1)[0]
+
+
+def xla_flags_with(flags: tuple[str, ...], base: str | None = None) -> str:
+    """XLA_FLAGS `base` (default: the environment's) with each of `flags` appended unless
+    `base` already sets that flag (the caller's setting wins)."""
+    base = os.environ.get("XLA_FLAGS", "") if base is None else base
+    have = {_flag_name(f) for f in base.split()}
+    return " ".join([*base.split(), *(f for f in flags if _flag_name(f) not in have)])
+
+
+def xla_flags_set(flags: tuple[str, ...]) -> bool:
+    """Whether the environment's XLA_FLAGS already hold each of `flags`, value included."""
+    return set(flags) <= set(os.environ.get("XLA_FLAGS", "").split())
+
 
 def compile_cache_dir() -> str:
     """UAV_ISCC_JAX_CACHE, default ~/.cache/uav-iscc/jax ('' turns the cache off)."""

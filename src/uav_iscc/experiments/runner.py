@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from uav_iscc import runtime
 from uav_iscc.algos import registry
 from uav_iscc.experiments.specs import BUDGETS, EVAL_SEED, Trial
 
@@ -108,6 +109,7 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
     row["eval_seed"] = EVAL_SEED + trial.seed
     row.update(summary)
     row["wall_s"] = time.perf_counter() - t0
+    row["xla_flags"] = os.environ.get("XLA_FLAGS", "")
     row["git_sha"] = training.git_sha()
     row["versions"] = json.dumps(training.versions(), sort_keys=True)
     row["curve"] = curve
@@ -163,11 +165,22 @@ def _run_chunk(trials: list[Trial], out: str, retries: int) -> list[tuple[str, d
     return [(t.trial_id, *_attempt(t, out, retries)) for t in trials]
 
 
+def budget_flags(trials: list[Trial]) -> tuple[str, ...]:
+    """The XLA flags the trials' budget runs under (`Budget.xla_flags`); trials of budgets
+    with different flags cannot share a pool of workers."""
+    flags = {BUDGETS[t.budget].xla_flags for t in trials}
+    if len(flags) > 1:
+        budgets = sorted({t.budget for t in trials})
+        raise ValueError(f"budgets {budgets} run under different XLA flags; run them apart")
+    return flags.pop() if flags else ()
+
+
 def _local(
     trials: list[Trial], out: Path, workers: int, retries: int, report: Callable
 ) -> dict[str, tuple[dict | None, str]]:
     results: dict[str, tuple[dict | None, str]] = {}
-    if workers <= 1:
+    flags = budget_flags(trials)
+    if workers <= 1 and runtime.xla_flags_set(flags):  # this process compiles as they ask
         for t in trials:
             results[t.trial_id] = _attempt(t, str(out), retries)
             report(t.trial_id, *results[t.trial_id])
@@ -177,8 +190,8 @@ def _local(
 
     # One XLA thread per worker: the workers share the cores instead of fighting for them.
     saved = os.environ.get("XLA_FLAGS")
-    os.environ["XLA_FLAGS"] = (
-        f"{saved or ''} --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    os.environ["XLA_FLAGS"] = runtime.xla_flags_with(
+        ("--xla_cpu_multi_thread_eigen=false", *flags), saved or ""
     )
     try:
         ctx = multiprocessing.get_context("spawn")
@@ -215,7 +228,13 @@ def _ray(
     if started:
         kw: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
         ray.init(**kw, include_dashboard=False, log_to_driver=False)
-    task = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=True)(run_trial)
+    flags = runtime.xla_flags_with(budget_flags(trials))
+    task = ray.remote(
+        num_cpus=1,
+        max_retries=retries,
+        retry_exceptions=True,
+        runtime_env={"env_vars": {"XLA_FLAGS": flags}},
+    )(run_trial)
     refs = {task.remote(t, str(Path(out).resolve())): t.trial_id for t in trials}
     results: dict[str, tuple[dict | None, str]] = {}
     try:

@@ -19,7 +19,7 @@ import hashlib
 import json
 from typing import Any
 
-from uav_iscc import algos, presets, scenarios
+from uav_iscc import algos, presets, runtime, scenarios
 from uav_iscc.algos import registry
 from uav_iscc.params import EnvParams
 
@@ -37,6 +37,9 @@ class Budget:
     eval_episodes: int
     seeds: int  # default number of seeds
     own_length_presets: tuple[str, ...] = ()  # presets whose own total_steps this keeps
+    # XLA flags its trials run under (runtime.FAST_COMPILE_FLAGS for the short budgets,
+    # whose time is nearly all compiling); part of every trial's identity.
+    xla_flags: tuple[str, ...] = ()
 
     def train_overrides(self, algo: str, preset: str = "paper") -> dict[str, Any]:
         """The preset's trainer overrides, then this budget's (on-policy or replay)."""
@@ -61,6 +64,7 @@ BUDGETS: dict[str, Budget] = {
          "buffer_size": 5_000, "batch_size": 128},
         2,
         2,
+        xla_flags=runtime.FAST_COMPILE_FLAGS,
     ),
     # Install check and tests: a handful of tiny updates.
     "smoke": Budget(
@@ -71,6 +75,7 @@ BUDGETS: dict[str, Budget] = {
          "buffer_size": 200, "batch_size": 32},
         1,
         1,
+        xla_flags=runtime.FAST_COMPILE_FLAGS,
     ),
 }  # fmt: skip
 
@@ -109,6 +114,8 @@ class Trial:
             "eval_episodes": b.eval_episodes,
             "eval_seed": EVAL_SEED,  # plus the trial's seed (runner.run_trial)
         }
+        if b.xla_flags:
+            doc["xla_flags"] = list(b.xla_flags)
         if self.learned:
             doc["train"] = self.train_config().as_spec()
         return doc
