@@ -19,8 +19,9 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # compare across programs allow float32 rounding (rtol 1e-6); bit-exact claims (resume,
 # determinism) compare one program with itself.
 # These are the short budgets' flags (`runtime.FAST_COMPILE_FLAGS`), so the reproduction
-# tests run their smoke trials in this process. Importing uav_iscc does not start JAX's
-# backend, which reads XLA_FLAGS when it starts.
+# tests run their smoke trials in this process (they replace any setting of the same
+# flags). Importing uav_iscc does not start JAX's backend, which reads XLA_FLAGS when it
+# starts.
 from uav_iscc.runtime import FAST_COMPILE_FLAGS, xla_flags_with
 
 os.environ["XLA_FLAGS"] = xla_flags_with(FAST_COMPILE_FLAGS)

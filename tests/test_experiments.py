@@ -153,6 +153,26 @@ def test_trial_identity():
     assert q.train_config().total_steps == specs.BUDGETS["quick"].mappo["total_steps"]
 
 
+def test_trial_xla_flags_by_budget_and_kind():
+    """The short budgets compile MAPPO trainings at -O0 and the run-heavy trials (the
+    heuristics, MADDPG) at -O1; the paper budget keeps XLA's defaults. The flags are part
+    of a short budget's trial identity, and absent from the paper's (its hashes stay)."""
+    from uav_iscc import runtime
+
+    def trial(method: str, budget: str) -> Trial:
+        return Trial(method, "default", (), 0, budget)
+
+    assert trial("atb-mappo", "quick").xla_flags == runtime.FAST_COMPILE_FLAGS
+    assert trial("pure-mappo", "quick").xla_flags == runtime.FAST_COMPILE_FLAGS
+    assert trial("maddpg", "quick").xla_flags == runtime.BALANCED_COMPILE_FLAGS
+    assert trial("energy-min", "quick").xla_flags == runtime.BALANCED_COMPILE_FLAGS
+    for method in ("atb-mappo", "maddpg", "energy-min"):
+        assert trial(method, "paper").xla_flags == ()
+        assert "xla_flags" not in trial(method, "paper").spec()
+        assert trial(method, "quick").spec()["xla_flags"] == list(trial(method, "quick").xla_flags)
+    assert trial("energy-min", "smoke").xla_flags == runtime.FAST_COMPILE_FLAGS  # the tests'
+
+
 def test_bad_selection_names_allowed_values():
     with pytest.raises(ValueError, match="allowed: all, 3"):
         specs.select("12")
@@ -405,6 +425,23 @@ def _children(pid: int) -> list[int]:
         if int(fields[1]) == pid:
             out.append(int(stat.parent.name))
     return out
+
+
+def test_trials_run_in_a_worker_under_their_budgets_xla_flags(tmp_path):
+    """A trial whose flags this process was not started with (a quick heuristic: -O1)
+    runs in a worker process started with them, even with one worker; the row records
+    them, and this process's XLA_FLAGS are left as they were."""
+    from uav_iscc import runtime
+
+    trial = Trial("energy-min", "tiny", (), 0, "quick")
+    before = os.environ.get("XLA_FLAGS")
+    assert not runtime.xla_flags_set(trial.xla_flags)
+    res = runner.execute([trial], tmp_path, "local", workers=1, log=lambda s: None)
+    assert not res.failed
+    flags = res.rows[0]["xla_flags"].split()
+    assert set(trial.xla_flags) <= set(flags)
+    assert "--xla_cpu_multi_thread_eigen=false" in flags
+    assert os.environ.get("XLA_FLAGS") == before
 
 
 def test_killed_worker_then_rerun_completes(local_run, tmp_path):

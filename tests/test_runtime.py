@@ -60,3 +60,24 @@ def test_traced_and_vmapped_params_are_arguments():
     got = jax.vmap(f, in_axes=(None, 0))(x, batch)
     np.testing.assert_allclose(got[1], want, rtol=1e-6)
     np.testing.assert_allclose(got[0], np.sin(np.arange(3.0)), rtol=1e-6)
+
+
+def test_xla_flags_with_replaces_the_same_flags_and_keeps_the_others(monkeypatch):
+    """A flag set in the base is replaced by the new setting; the base's other flags stay,
+    and the new ones follow them in order."""
+    base = "--xla_backend_optimization_level=2 --xla_dump_to=/tmp/d"
+    got = runtime.xla_flags_with(runtime.FAST_COMPILE_FLAGS, base)
+    assert got.split() == [
+        "--xla_dump_to=/tmp/d",
+        "--xla_backend_optimization_level=0",
+        "--xla_cpu_use_fusion_emitters=false",
+    ]
+    monkeypatch.setenv("XLA_FLAGS", "")
+    assert runtime.xla_flags_with(runtime.FAST_COMPILE_FLAGS).split() == list(
+        runtime.FAST_COMPILE_FLAGS
+    )
+    assert not runtime.xla_flags_set(runtime.FAST_COMPILE_FLAGS)
+    monkeypatch.setenv("XLA_FLAGS", base)  # the flag's name is set, but to another value
+    assert not runtime.xla_flags_set(runtime.FAST_COMPILE_FLAGS)
+    monkeypatch.setenv("XLA_FLAGS", runtime.xla_flags_with(runtime.FAST_COMPILE_FLAGS, ""))
+    assert runtime.xla_flags_set(runtime.FAST_COMPILE_FLAGS)

@@ -15,6 +15,12 @@ from typing import Any
 # They change float rounding, so results under them differ from those under XLA's
 # defaults (BENCHMARKS.md, "Reproduction, quick budget").
 FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")
+# The same at LLVM -O1: a heuristic's evaluation program compiles in 5.4 s (-O0: 2.7 s,
+# XLA's defaults: 9.7 s) and runs 2 episodes in 1.0 s (-O0: 3.7 s, defaults: 0.9 s).
+BALANCED_COMPILE_FLAGS = (
+    "--xla_backend_optimization_level=1",
+    "--xla_cpu_use_fusion_emitters=false",
+)
 
 
 def _flag_name(flag: str) -> str:
@@ -22,11 +28,11 @@ def _flag_name(flag: str) -> str:
 
 
 def xla_flags_with(flags: tuple[str, ...], base: str | None = None) -> str:
-    """XLA_FLAGS `base` (default: the environment's) with each of `flags` appended unless
-    `base` already sets that flag (the caller's setting wins)."""
+    """XLA_FLAGS `base` (default: the environment's) with `flags` appended, each replacing
+    a setting of the same flag in `base`; base's other flags are kept."""
     base = os.environ.get("XLA_FLAGS", "") if base is None else base
-    have = {_flag_name(f) for f in base.split()}
-    return " ".join([*base.split(), *(f for f in flags if _flag_name(f) not in have)])
+    names = {_flag_name(f) for f in flags}
+    return " ".join([*(f for f in base.split() if _flag_name(f) not in names), *flags])
 
 
 def xla_flags_set(flags: tuple[str, ...]) -> bool:

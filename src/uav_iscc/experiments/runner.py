@@ -165,38 +165,44 @@ def _run_chunk(trials: list[Trial], out: str, retries: int) -> list[tuple[str, d
     return [(t.trial_id, *_attempt(t, out, retries)) for t in trials]
 
 
-def budget_flags(trials: list[Trial]) -> tuple[str, ...]:
-    """The XLA flags the trials' budget runs under (`Budget.xla_flags`); trials of budgets
-    with different flags cannot share a pool of workers."""
-    flags = {BUDGETS[t.budget].xla_flags for t in trials}
-    if len(flags) > 1:
-        budgets = sorted({t.budget for t in trials})
-        raise ValueError(f"budgets {budgets} run under different XLA flags; run them apart")
-    return flags.pop() if flags else ()
+def _flag_groups(trials: list[Trial]) -> dict[tuple[str, ...], list[Trial]]:
+    """The trials by the XLA flags they run under (`Trial.xla_flags`), in order."""
+    groups: dict[tuple[str, ...], list[Trial]] = {}
+    for t in trials:
+        groups.setdefault(t.xla_flags, []).append(t)
+    return groups
 
 
 def _local(
     trials: list[Trial], out: Path, workers: int, retries: int, report: Callable
 ) -> dict[str, tuple[dict | None, str]]:
     results: dict[str, tuple[dict | None, str]] = {}
-    flags = budget_flags(trials)
-    if workers <= 1 and runtime.xla_flags_set(flags):  # this process compiles as they ask
+    groups = _flag_groups(trials)
+    if workers <= 1 and all(runtime.xla_flags_set(f) for f in groups):  # as this process
         for t in trials:
             results[t.trial_id] = _attempt(t, str(out), retries)
             report(t.trial_id, *results[t.trial_id])
         return results
+    import contextlib
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    # A pool of `workers` processes per set of XLA flags (a process reads them once, when
+    # JAX starts), all submitted at once: with two sets the processes share the cores.
     # One XLA thread per worker: the workers share the cores instead of fighting for them.
     saved = os.environ.get("XLA_FLAGS")
-    os.environ["XLA_FLAGS"] = runtime.xla_flags_with(
-        ("--xla_cpu_multi_thread_eigen=false", *flags), saved or ""
-    )
+    ctx = multiprocessing.get_context("spawn")
+    futs = {}
     try:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            futs = {pool.submit(_run_chunk, c, str(out), retries): c for c in _chunks(trials)}
+        with contextlib.ExitStack() as stack:
+            for flags, group in groups.items():
+                os.environ["XLA_FLAGS"] = runtime.xla_flags_with(
+                    ("--xla_cpu_multi_thread_eigen=false", *flags), saved or ""
+                )
+                pool = stack.enter_context(ProcessPoolExecutor(workers, mp_context=ctx))
+                # Python spawns a pool's processes as tasks are submitted, so they start
+                # with the XLA_FLAGS set above.
+                futs |= {pool.submit(_run_chunk, c, str(out), retries): c for c in _chunks(group)}
             for f in as_completed(futs):
                 try:
                     done = f.result()
@@ -228,14 +234,12 @@ def _ray(
     if started:
         kw: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
         ray.init(**kw, include_dashboard=False, log_to_driver=False)
-    flags = runtime.xla_flags_with(budget_flags(trials))
-    task = ray.remote(
-        num_cpus=1,
-        max_retries=retries,
-        retry_exceptions=True,
-        runtime_env={"env_vars": {"XLA_FLAGS": flags}},
-    )(run_trial)
-    refs = {task.remote(t, str(Path(out).resolve())): t.trial_id for t in trials}
+    task = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=True)(run_trial)
+    refs = {}
+    for flags, group in _flag_groups(trials).items():  # a worker reads them when JAX starts
+        env = {"env_vars": {"XLA_FLAGS": runtime.xla_flags_with(flags)}}
+        for t in group:
+            refs[task.options(runtime_env=env).remote(t, str(Path(out).resolve()))] = t.trial_id
     results: dict[str, tuple[dict | None, str]] = {}
     try:
         pending = list(refs)

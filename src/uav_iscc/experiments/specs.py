@@ -37,9 +37,13 @@ class Budget:
     eval_episodes: int
     seeds: int  # default number of seeds
     own_length_presets: tuple[str, ...] = ()  # presets whose own total_steps this keeps
-    # XLA flags its trials run under (runtime.FAST_COMPILE_FLAGS for the short budgets,
-    # whose time is nearly all compiling); part of every trial's identity.
+    # XLA flags its trials run under; part of every trial's identity. A short budget's time
+    # is mostly compiling: its MAPPO trainings take least time at LLVM -O0
+    # (runtime.FAST_COMPILE_FLAGS), and the trials whose programs run longer than they
+    # compile, the heuristics' evaluations and MADDPG (a gradient step per slot), at -O1
+    # (runtime.BALANCED_COMPILE_FLAGS; BENCHMARKS.md, "Reproduction, quick budget").
     xla_flags: tuple[str, ...] = ()
+    run_heavy_xla_flags: tuple[str, ...] = ()
 
     def train_overrides(self, algo: str, preset: str = "paper") -> dict[str, Any]:
         """The preset's trainer overrides, then this budget's (on-policy or replay)."""
@@ -65,6 +69,7 @@ BUDGETS: dict[str, Budget] = {
         2,
         2,
         xla_flags=runtime.FAST_COMPILE_FLAGS,
+        run_heavy_xla_flags=runtime.BALANCED_COMPILE_FLAGS,
     ),
     # Install check and tests: a handful of tiny updates.
     "smoke": Budget(
@@ -75,7 +80,8 @@ BUDGETS: dict[str, Budget] = {
          "buffer_size": 200, "batch_size": 32},
         1,
         1,
-        xla_flags=runtime.FAST_COMPILE_FLAGS,
+        xla_flags=runtime.FAST_COMPILE_FLAGS,  # the tests' flags (tests/conftest.py)
+        run_heavy_xla_flags=runtime.FAST_COMPILE_FLAGS,
     ),
 }  # fmt: skip
 
@@ -114,11 +120,18 @@ class Trial:
             "eval_episodes": b.eval_episodes,
             "eval_seed": EVAL_SEED,  # plus the trial's seed (runner.run_trial)
         }
-        if b.xla_flags:
-            doc["xla_flags"] = list(b.xla_flags)
+        if self.xla_flags:
+            doc["xla_flags"] = list(self.xla_flags)
         if self.learned:
             doc["train"] = self.train_config().as_spec()
         return doc
+
+    @property
+    def xla_flags(self) -> tuple[str, ...]:
+        """The XLA flags this trial runs under (`Budget`)."""
+        b = BUDGETS[self.budget]
+        heavy = not self.learned or registry.uses_replay(self.method)
+        return b.run_heavy_xla_flags if heavy else b.xla_flags
 
     @property
     def config_hash(self) -> str:
