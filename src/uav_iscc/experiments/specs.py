@@ -38,12 +38,12 @@ class Budget:
     seeds: int  # default number of seeds
     own_length_presets: tuple[str, ...] = ()  # presets whose own total_steps this keeps
     # XLA flags its trials run under; part of every trial's identity. A short budget's time
-    # is mostly compiling: its MAPPO trainings take least time at LLVM -O0
-    # (runtime.FAST_COMPILE_FLAGS), and the trials whose programs run longer than they
-    # compile, the heuristics' evaluations and MADDPG (a gradient step per slot), at -O1
-    # (runtime.BALANCED_COMPILE_FLAGS; BENCHMARKS.md, "Reproduction, quick budget").
+    # is mostly compiling: its trainings take least time at LLVM -O0
+    # (runtime.FAST_COMPILE_FLAGS), and the heuristics' evaluations, which run longer than
+    # they compile, at -O1 (runtime.BALANCED_COMPILE_FLAGS; BENCHMARKS.md, "Reproduction,
+    # quick budget").
     xla_flags: tuple[str, ...] = ()
-    run_heavy_xla_flags: tuple[str, ...] = ()
+    heuristic_xla_flags: tuple[str, ...] = ()
 
     def train_overrides(self, algo: str, preset: str = "paper") -> dict[str, Any]:
         """The preset's trainer overrides, then this budget's (on-policy or replay)."""
@@ -69,7 +69,7 @@ BUDGETS: dict[str, Budget] = {
         2,
         2,
         xla_flags=runtime.FAST_COMPILE_FLAGS,
-        run_heavy_xla_flags=runtime.BALANCED_COMPILE_FLAGS,
+        heuristic_xla_flags=runtime.BALANCED_COMPILE_FLAGS,
     ),
     # Install check and tests: a handful of tiny updates.
     "smoke": Budget(
@@ -81,7 +81,7 @@ BUDGETS: dict[str, Budget] = {
         1,
         1,
         xla_flags=runtime.FAST_COMPILE_FLAGS,  # the tests' flags (tests/conftest.py)
-        run_heavy_xla_flags=runtime.FAST_COMPILE_FLAGS,
+        heuristic_xla_flags=runtime.FAST_COMPILE_FLAGS,
     ),
 }  # fmt: skip
 
@@ -130,8 +130,7 @@ class Trial:
     def xla_flags(self) -> tuple[str, ...]:
         """The XLA flags this trial runs under (`Budget`)."""
         b = BUDGETS[self.budget]
-        heavy = not self.learned or registry.uses_replay(self.method)
-        return b.run_heavy_xla_flags if heavy else b.xla_flags
+        return b.xla_flags if self.learned else b.heuristic_xla_flags
 
     @property
     def config_hash(self) -> str:
