@@ -213,8 +213,8 @@ class Figure:
 
 _CONVERGENCE = "default: M = 5 UAVs, K = 25 MUs"
 # The quick budget sweeps one learned scheme beside energy-min, not four: every new (K, M)
-# point costs two compilations (trainer, evaluation) per scheme, about 90 s of CPU each,
-# and compilation dominates a quick run on two cores.
+# point costs a trainer and an evaluation per scheme to trace and compile, about 25 s of
+# CPU under the quick budget's flags, and compilation dominates a quick run on two cores.
 _QUICK_SWEEP = ("atb-mappo", "energy-min")
 
 
