@@ -427,20 +427,24 @@ def _children(pid: int) -> list[int]:
     return out
 
 
-def test_trials_run_in_a_worker_under_their_budgets_xla_flags(tmp_path):
-    """A trial whose flags this process was not started with (a quick heuristic: -O1)
-    runs in a worker process started with them, even with one worker; the row records
-    them, and this process's XLA_FLAGS are left as they were."""
+def test_trials_run_in_workers_under_their_budgets_xla_flags(tmp_path):
+    """Trials under two flag sets, one of which this process was not started with (a
+    quick heuristic: -O1; a smoke one: -O0, as the tests): with one worker, each set runs
+    in a worker process started with it. Each row records its own flags, and this
+    process's XLA_FLAGS are left as they were."""
     from uav_iscc import runtime
 
-    trial = Trial("energy-min", "tiny", (), 0, "quick")
+    quick = Trial("energy-min", "tiny", (), 0, "quick")
+    smoke = Trial("energy-min", "tiny", (), 0, "smoke")
+    assert quick.xla_flags != smoke.xla_flags and not runtime.xla_flags_set(quick.xla_flags)
     before = os.environ.get("XLA_FLAGS")
-    assert not runtime.xla_flags_set(trial.xla_flags)
-    res = runner.execute([trial], tmp_path, "local", workers=1, log=lambda s: None)
-    assert not res.failed
-    flags = res.rows[0]["xla_flags"].split()
-    assert set(trial.xla_flags) <= set(flags)
-    assert "--xla_cpu_multi_thread_eigen=false" in flags
+    res = runner.execute([quick, smoke], tmp_path, "local", workers=1, log=lambda s: None)
+    assert not res.failed and len(res.rows) == 2
+    for trial in (quick, smoke):
+        row = next(r for r in res.rows if r["trial_id"] == trial.trial_id)
+        flags = row["xla_flags"].split()
+        assert set(trial.xla_flags) <= set(flags)
+        assert "--xla_cpu_multi_thread_eigen=false" in flags
     assert os.environ.get("XLA_FLAGS") == before
 
 
