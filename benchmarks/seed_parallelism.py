@@ -97,7 +97,9 @@ def main() -> None:
         algo, scenario, updates, seeds, vmap = json.loads(args.child)
         print(train_seeds(algo, scenario, updates, seeds, vmap))
         return
-    one_thread = "--xla_cpu_multi_thread_eigen=false"  # the reproduction workers' flag
+    from uav_iscc import runtime
+
+    one_thread = " ".join(runtime.WORKER_FLAGS)  # as a reproduction worker
     results = {}
     for mode in ("pool", "vmap"):
         with tempfile.TemporaryDirectory() as cache:

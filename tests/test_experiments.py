@@ -155,8 +155,8 @@ def test_trial_identity():
 
 def test_trial_xla_flags_by_budget_and_kind():
     """The quick budget compiles trainings at -O0 and heuristic evaluations at -O1; the
-    paper budget keeps XLA's defaults. The flags are part
-    of a short budget's trial identity, and absent from the paper's (its hashes stay)."""
+    paper budget keeps XLA's defaults. The flags are part of a short budget's trial
+    identity, and absent from the paper's (its hashes stay)."""
     from uav_iscc import runtime
 
     def trial(method: str, budget: str) -> Trial:

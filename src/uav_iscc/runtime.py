@@ -22,6 +22,10 @@ BALANCED_COMPILE_FLAGS = (
     "--xla_cpu_use_fusion_emitters=false",
 )
 
+# A reproduction worker's: one XLA thread, so the workers share the cores instead of
+# fighting for them.
+WORKER_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
+
 
 def _flag_name(flag: str) -> str:
     return flag.lstrip("-").split("=", 1)[0]

@@ -189,7 +189,6 @@ def _local(
 
     # A pool of `workers` processes per set of XLA flags (a process reads them once, when
     # JAX starts), all submitted at once: with two sets the processes share the cores.
-    # One XLA thread per worker: the workers share the cores instead of fighting for them.
     saved = os.environ.get("XLA_FLAGS")
     ctx = multiprocessing.get_context("spawn")
     futs = {}
@@ -197,7 +196,7 @@ def _local(
         with contextlib.ExitStack() as stack:
             for flags, group in groups.items():
                 os.environ["XLA_FLAGS"] = runtime.xla_flags_with(
-                    ("--xla_cpu_multi_thread_eigen=false", *flags), saved or ""
+                    (*runtime.WORKER_FLAGS, *flags), saved or ""
                 )
                 pool = stack.enter_context(ProcessPoolExecutor(workers, mp_context=ctx))
                 # Python spawns a pool's processes as tasks are submitted, so they start
