@@ -13,6 +13,7 @@ by (K, M): per-UAV quantities over "its" MUs are [M, K] arrays masked by associa
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
@@ -220,9 +221,12 @@ def _agent_index(n: int) -> Array:
     return jnp.arange(n) / max(n - 1, 1)
 
 
-def _sized(x: Array, on: bool) -> Array:
-    """x, or the same leading shape with an empty last axis when the part is off."""
-    return x if on else x[..., :0]
+def _sized(part: Callable[[], Array], on: bool, lead: tuple[int, ...]) -> Array:
+    """part(), or an empty last axis after the leading shape `lead` when the part is off.
+
+    A part that is off is never traced, so a program without it holds none of its
+    equations (the upload-time part alone is the uplink model's whole channel algebra)."""
+    return part() if on else jnp.zeros((*lead, 0))
 
 
 @traced_once
@@ -237,18 +241,27 @@ def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
     """
     K, M, X = params.num_mus, params.num_uavs, params.area_side_m
     uav = jnp.broadcast_to(state.uav_pos / X, (K, M, 2))
-    dxy = uav - (state.mu_pos / X)[:, None, :]
-    dist = jnp.sqrt(jnp.sum(dxy**2, -1, keepdims=True) + (params.altitude_m / X) ** 2)
-    serving, offloads = association(state.last_mu_action, params)
-    load = jnp.sum(membership(serving, offloads, params), axis=1) / K  # [M]
+
+    def offset() -> Array:
+        dxy = uav - (state.mu_pos / X)[:, None, :]
+        dist = jnp.sqrt(jnp.sum(dxy**2, -1, keepdims=True) + (params.altitude_m / X) ** 2)
+        return jnp.concatenate([dxy, dist], -1)
+
+    def load() -> Array:
+        serving, offloads = association(state.last_mu_action, params)
+        share = jnp.sum(membership(serving, offloads, params), axis=1) / K  # [M]
+        return jnp.broadcast_to(share[None, :, None], (K, M, 1))
+
     return MUObservation(
         index=_agent_index(K)[:, None],
         task=task_features(state.task, params),
         position=state.mu_pos / X,
         uav_position=uav,
-        uav_offset=_sized(jnp.concatenate([dxy, dist], -1), params.obs_relative),
-        uav_load=_sized(jnp.broadcast_to(load[None, :, None], (K, M, 1)), params.obs_load),
-        uav_uplink=_sized(uplink_share(state, params)[..., None], params.obs_uplink),
+        uav_offset=_sized(offset, params.obs_relative, (K, M)),
+        uav_load=_sized(load, params.obs_load, (K, M)),
+        uav_uplink=_sized(
+            lambda: uplink_share(state, params)[..., None], params.obs_uplink, (K, M)
+        ),
     )
 
 
@@ -300,13 +313,16 @@ def uav_own_observation(state: EnvState, params: EnvParams) -> UAVOwn:
         velocity=state.uav_vel / params.v_max_mps,
         target=state.target_pos / X,
         others=other_pos.reshape(M, M - 1, 2),
-        target_offset=_sized((state.target_pos - state.uav_pos) / X, params.obs_relative),
+        target_offset=_sized(
+            lambda: (state.target_pos - state.uav_pos) / X, params.obs_relative, (M,)
+        ),
     )
 
 
-def mu_slots(own: UAVOwn, mu_obs: MUObservation, mu: MUAction, params: EnvParams) -> MUSlots:
-    """Eq. (42)'s w_k, Phi_k, rho_k, eta_k for k in K_m, from the MU observations (their
-    position and task parts) and the MU action; zero for MUs not paired with m.
+def mu_slots(own: UAVOwn, position: Array, task: Array, mu: MUAction, params: EnvParams) -> MUSlots:
+    """Eq. (42)'s w_k, Phi_k, rho_k, eta_k for k in K_m, from the MUs' scaled positions
+    [K, 2] and task features [K, 5] (the `MUObservation` parts of those names) and the MU
+    action; zero for MUs not paired with m.
 
     `uav_observation` builds phase 2 with it, and MADDPG's replay buffer rebuilds stored
     UAV observations with it (it keeps only `UAVOwn` and the MU observations).
@@ -314,14 +330,17 @@ def mu_slots(own: UAVOwn, mu_obs: MUObservation, mu: MUAction, params: EnvParams
     serving, offloads = association(mu, params)
     alpha = membership(serving, offloads, params)  # [M, K]
     a2 = alpha[..., None]
-    offset = mu_obs.position[None, :, :] - own.position[:, None, :]
     return MUSlots(
         served=alpha,
-        position=a2 * mu_obs.position[None],
-        task=a2 * mu_obs.task[None],
+        position=a2 * position[None],
+        task=a2 * task[None],
         rho=alpha * jnp.clip(mu.rho, 0, 1)[None],
         eta=alpha * jnp.clip(mu.eta, 0, 1)[None],
-        offset=_sized(a2 * offset, params.obs_relative),
+        offset=_sized(
+            lambda: a2 * (position[None, :, :] - own.position[:, None, :]),
+            params.obs_relative,
+            alpha.shape,
+        ),
     )
 
 
@@ -335,7 +354,10 @@ def uav_observation(state: EnvState, mu: MUAction, params: EnvParams) -> UAVObse
     target and to its MUs.
     """
     own = uav_own_observation(state, params)
-    return UAVObservation(own, mu_slots(own, mu_observation(state, params), mu, params))
+    position = state.mu_pos / params.area_side_m  # as `mu_observation`'s
+    return UAVObservation(
+        own, mu_slots(own, position, task_features(state.task, params), mu, params)
+    )
 
 
 def observe(state: EnvState, params: EnvParams) -> Observations:

@@ -218,7 +218,7 @@ def uav_obs_after(
     observations (`env.mu_slots`): how the replay buffer stores UAV observations compactly,
     and how the UAV critic's target sees phase 2 of the next slot under the target MU
     actor's association."""
-    return env.UAVObservation(own, env.mu_slots(own, mu_obs, mu, params))
+    return env.UAVObservation(own, env.mu_slots(own, mu_obs.position, mu_obs.task, mu, params))
 
 
 # ----------------------------------------------------------------------------- replay buffer
