@@ -453,3 +453,35 @@ def test_every_preset_rollout_keeps_invariants(name: str) -> None:
     assert info["e_mu"].shape == (4, p.num_mus) and info["e_uav"].shape == (4, p.num_uavs)
     # Random actions offload: some MU of some slot sent data at a positive rate.
     assert np.any(info["rate"] > 0)
+
+
+def test_start_layouts_share_one_program_and_keep_their_draws() -> None:
+    """Fig. 11's pairs (s1/s2: 15 MUs, 3 UAVs; s3/s4: 60, 10) differ only in traced start
+    layouts, so one jitted program draws both starts (one trace per size). Its positions
+    are those of the concrete params' Python branch, and the clustered MUs those of the
+    draw before `num_clusters` was traced: centres drawn n at a time,
+    (0.2 + 0.6 U[n, 2]) X, MU k at centre k mod n plus std-scaled normals, clipped."""
+    traces = []
+
+    @jax.jit
+    def starts(key: jax.Array, p: EnvParams) -> tuple[jax.Array, jax.Array]:
+        traces.append(p.num_mus)
+        return env.initial_uav_positions(key, p), env.initial_mu_positions(key, p)
+
+    key = jax.random.PRNGKey(3)
+    for name in ("s1-random", "s2-fixed", "s3-random", "s4-fixed"):
+        p = scenarios.get(name)
+        uav, mu = starts(key, p)
+        # (op by op against one fused program: equal up to float rounding)
+        np.testing.assert_allclose(uav, env.initial_uav_positions(key, p), rtol=1e-6)
+        np.testing.assert_allclose(mu, env.initial_mu_positions(key, p), rtol=1e-6)
+        K, n, X = p.num_mus, p.num_clusters, p.area_side_m
+        k_u, k_c, k_n = jax.random.split(key, 3)
+        if p.mu_layout == "clustered":
+            centres = (0.2 + 0.6 * np.asarray(jax.random.uniform(k_c, (n, 2)))) * X
+            noise = p.cluster_std_m * np.asarray(jax.random.normal(k_n, (K, 2)))
+            want = np.clip(centres[np.arange(K) % n] + noise, 0.0, X)
+        else:
+            want = np.asarray(jax.random.uniform(k_u, (K, 2))) * X
+        np.testing.assert_allclose(mu, want, rtol=1e-6, atol=1e-3)
+    assert traces == [15, 60]

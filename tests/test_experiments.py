@@ -153,6 +153,23 @@ def test_trial_identity():
     assert q.train_config().total_steps == specs.BUDGETS["quick"].mappo["total_steps"]
 
 
+def test_trials_of_one_program_share_a_shape_key():
+    """The runner gives trials of one `shape_key` to one worker: Fig. 11's pairs (same K
+    and M, traced start layouts) share one, as do traced sweeps (omega); K, the method
+    and the budget do not."""
+
+    def key(method: str, scenario: str, env: tuple = (), budget: str = "quick") -> tuple:
+        return Trial(method, scenario, env, 0, budget).shape_key
+
+    assert key("atb-mappo", "s3-random") == key("atb-mappo", "s4-fixed")
+    assert key("atb-mappo", "s1-random") == key("atb-mappo", "s2-fixed")
+    assert key("atb-mappo", "default", (("omega", 0.01),)) == key("atb-mappo", "default")
+    assert key("atb-mappo", "s1-random") != key("atb-mappo", "s3-random")
+    assert key("atb-mappo", "default", (("num_mus", 35),)) != key("atb-mappo", "default")
+    assert key("atb-mappo", "default") != key("beta-mappo", "default")
+    assert key("atb-mappo", "default") != key("atb-mappo", "default", budget="paper")
+
+
 def test_trial_xla_flags_by_budget_and_kind():
     """The quick budget compiles trainings at -O0 and heuristic evaluations at -O1; the
     paper budget keeps XLA's defaults. The flags are part of a short budget's trial

@@ -9,7 +9,7 @@ import jax
 import pytest
 
 from uav_iscc import scenarios
-from uav_iscc.params import EnvParams
+from uav_iscc.params import CHOICES, EnvParams, choice_is
 
 
 @pytest.fixture(scope="module")
@@ -295,3 +295,26 @@ def test_params_on_a_device_or_out_of_jit_are_not_revalidated(p: EnvParams) -> N
     assert float(back.noise_dbm) == pytest.approx(p.noise_dbm)
     jax.tree_util.tree_map(jax.numpy.asarray, p)
     jax.jit(lambda q: q.omega).lower(p)
+
+
+def test_start_layouts_are_traced_leaves_that_come_back_as_strings() -> None:
+    """`mu_layout`, `uav_start` and `num_clusters` are leaves (a string as its index in
+    `CHOICES`), so Fig. 11's scenarios of one size have one pytree structure (what a jit
+    cache keys on); the sizes stay in the structure. Rebuilding concrete leaves gives the
+    strings back, and `choice_is` answers for concrete and traced params alike."""
+    s1, s2, s3, s4 = (scenarios.get(n) for n in ("s1-random", "s2-fixed", "s3-random", "s4-fixed"))
+    structure = jax.tree_util.tree_structure
+    assert structure(s1) == structure(s2) and structure(s3) == structure(s4)
+    assert structure(s1) != structure(s3)  # K and M are static
+    leaves = dict(
+        (jax.tree_util.keystr(k), v) for k, v in jax.tree_util.tree_flatten_with_path(s4)[0]
+    )
+    assert (leaves[".uav_start"], leaves[".mu_layout"], leaves[".num_clusters"]) == (1, 1, 4)
+    assert CHOICES["uav_start"][1] == "fixed" and CHOICES["mu_layout"][1] == "clustered"
+    back = jax.tree_util.tree_map(lambda x: x, s4)
+    assert back == s4 and back.uav_start == "fixed"
+    assert jax.device_put(s2).mu_layout == "uniform"
+    assert choice_is(s4, "uav_start", "fixed") is True
+    traced = jax.jit(lambda p: (choice_is(p, "uav_start", "fixed"), p.num_clusters))
+    assert [bool(x) for x in traced(s3)] == [False, True]
+    assert [int(x) for x in traced(s4)] == [1, 4]

@@ -23,7 +23,7 @@ from flax import struct
 from jax import Array
 
 from uav_iscc import spaces
-from uav_iscc.params import EnvParams, start_grid_cells
+from uav_iscc.params import EnvParams, choice_is, start_grid_cells
 from uav_iscc.physics import comm, compute, energy, kinematics, mobility, radar, uplink
 from uav_iscc.physics.compute import Task
 from uav_iscc.runtime import traced_once
@@ -137,34 +137,57 @@ def draw_task(key: Array, params: EnvParams) -> tuple[Task, Array]:
     return task, j_uav
 
 
+def _choose(pred: Any, if_true: Callable[[], Array], if_false: Callable[[], Array]) -> Array:
+    """if_true() or if_false(): a Python branch for a concrete `pred` (a `choice_is` of
+    concrete params), `lax.cond` for a traced one, so that one program serves both."""
+    if isinstance(pred, bool):
+        return if_true() if pred else if_false()
+    return jax.lax.cond(pred, if_true, if_false)
+
+
 def initial_uav_positions(key: Array, params: EnvParams) -> Array:
     """Fig. 11 starts: 'fixed' = a grid in the lower-left corner; 'random' = distinct
     cells of a G x G grid, jittered inside each cell so UAVs start >= d_min apart."""
     M = params.num_uavs
-    if params.uav_start == "fixed":
+
+    def fixed() -> Array:
         n = math.ceil(math.sqrt(M))
         i = jnp.arange(M)
         grid = jnp.stack([i % n, i // n], axis=-1).astype(jnp.float32)
         return (grid + 0.5) * params.fixed_start_spacing_m
-    g = start_grid_cells(M)
-    k_cell, k_jit = jax.random.split(key)
-    cells = jax.random.permutation(k_cell, g * g)[:M]
-    corner = jnp.stack([cells % g, cells // g], axis=-1).astype(jnp.float32)
-    size = params.area_side_m / g
-    jitter = jax.random.uniform(k_jit, (M, 2)) * (size - params.d_min_m) + 0.5 * params.d_min_m
-    return corner * size + jitter
+
+    def random() -> Array:
+        g = start_grid_cells(M)
+        k_cell, k_jit = jax.random.split(key)
+        cells = jax.random.permutation(k_cell, g * g)[:M]
+        corner = jnp.stack([cells % g, cells // g], axis=-1).astype(jnp.float32)
+        size = params.area_side_m / g
+        u = jax.random.uniform(k_jit, (M, 2))
+        jitter = u * (size - params.d_min_m) + 0.5 * params.d_min_m
+        return corner * size + jitter
+
+    return _choose(choice_is(params, "uav_start", "fixed"), fixed, random)
 
 
 def initial_mu_positions(key: Array, params: EnvParams) -> Array:
-    """'uniform' over the area, or 'clustered' around num_clusters random centres."""
+    """'uniform' over the area, or 'clustered' around num_clusters random centres.
+
+    The centres are drawn K at a time and MU k joins centre k mod num_clusters, so
+    num_clusters can be traced: under JAX's partitionable threefry (the default) the
+    first n of K draws are the n draws of a draw of n."""
     K, X = params.num_mus, params.area_side_m
     k_u, k_c, k_n = jax.random.split(key, 3)
-    if params.mu_layout == "uniform":
+
+    def uniform() -> Array:
         return jax.random.uniform(k_u, (K, 2)) * X
-    centres = (0.2 + 0.6 * jax.random.uniform(k_c, (params.num_clusters, 2))) * X
-    pos = centres[jnp.arange(K) % params.num_clusters]
-    pos = pos + params.cluster_std_m * jax.random.normal(k_n, (K, 2))
-    return jnp.clip(pos, 0.0, X)
+
+    def clustered() -> Array:
+        centres = (0.2 + 0.6 * jax.random.uniform(k_c, (K, 2))) * X
+        pos = centres[jnp.arange(K) % params.num_clusters]
+        pos = pos + params.cluster_std_m * jax.random.normal(k_n, (K, 2))
+        return jnp.clip(pos, 0.0, X)
+
+    return _choose(choice_is(params, "mu_layout", "uniform"), uniform, clustered)
 
 
 @traced_once

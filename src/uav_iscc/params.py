@@ -1,9 +1,11 @@
 """Every physical constant of the model, in SI units, with its unit and its source.
 
 `EnvParams` is an immutable pytree. Shape-defining fields (numbers of agents and
-antennas, episode length, layout choices) are static: changing them recompiles.
+antennas, episode length, model switches) are static: changing them recompiles.
 Everything else is a traced leaf, so a sweep over, e.g., `omega` or `r_rad_min` is a
-different params object under the same compiled step.
+different params object under the same compiled step. The start layouts (`mu_layout`,
+`uav_start`, `num_clusters`) are traced too, so Fig. 11's scenarios of one size share
+their programs: the string choices travel as their index in `CHOICES` (`choice_is`).
 
 Values given in dB or dBm are stored as such (that is how the paper states them) and
 converted to linear SI exactly once, in the properties below.
@@ -20,19 +22,25 @@ import dataclasses
 import math
 from typing import Any
 
+import jax
 import numpy as np
-from flax import struct
 
 
 def _f(default: Any, unit: str, source: str, *, static: bool = False, doc: str = "") -> Any:
-    return struct.field(
-        pytree_node=not static,
+    return dataclasses.field(
         default=default,
-        metadata={"unit": unit, "source": source, "doc": doc},
+        metadata={"unit": unit, "source": source, "doc": doc, "pytree_node": not static},
     )
 
 
-@struct.dataclass
+# The string fields that are traced: a pytree leaf holds the value's index here.
+CHOICES: dict[str, tuple[str, ...]] = {
+    "mu_layout": ("uniform", "clustered"),
+    "uav_start": ("random", "fixed"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
 class EnvParams:
     """Parameters of the multi-UAV ISCC network (Sec. II, Tables II-III)."""
 
@@ -42,12 +50,11 @@ class EnvParams:
     uav_antennas: int = _f(4, "-", "paper", static=True, doc="W_R, UAV ULA size")
     mu_antennas: int = _f(4, "-", "paper", static=True, doc="W_T, MU ULA size")
     episode_length: int = _f(200, "slots", "paper", static=True, doc="T_ts = T / delta_t")
-    mu_layout: str = _f(
-        "uniform", "-", "ours", static=True, doc="'uniform' or 'clustered' MU start positions"
-    )
-    num_clusters: int = _f(3, "-", "ours", static=True, doc="MU clusters when clustered")
+    # ---- start layouts (traced: reset computes every choice and selects one) ----
+    mu_layout: str = _f("uniform", "-", "ours", doc="'uniform' or 'clustered' MU start positions")
+    num_clusters: int = _f(3, "-", "ours", doc="MU clusters when clustered")
     uav_start: str = _f(
-        "random", "-", "paper", static=True, doc="'random' or 'fixed' (lower-left corner), Fig. 11"
+        "random", "-", "paper", doc="'random' or 'fixed' (lower-left corner), Fig. 11"
     )
     radar_full_power: bool = _f(
         False, "-", "ours", static=True, doc="radar at P_rad_max instead of least feasible power"
@@ -162,10 +169,18 @@ class EnvParams:
 
     def __post_init__(self) -> None:
         # Validate concrete values (Python or numpy scalars, 0-d arrays). Inside jit the
-        # leaves are tracers, and vmapped params are arrays: flax rebuilds the dataclass
-        # on every unflatten, so those are skipped.
+        # leaves are tracers, and vmapped params are arrays: the pytree rebuilds the
+        # dataclass on every unflatten (`_unflatten`), so those are skipped.
         if all(_is_scalar(getattr(self, f.name)) for f in dataclasses.fields(self)):
             validate(self)
+
+    def replace(self, **changes: Any) -> EnvParams:
+        """A copy with `changes` applied and validated; unknown fields raise ValueError."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            allowed = ", ".join(f.name for f in dataclasses.fields(self))
+            raise ValueError(f"unknown EnvParams field(s) {sorted(unknown)}; allowed: {allowed}")
+        return dataclasses.replace(self, **changes)
 
     # ---- unit conversions, done once ----
     @property
@@ -370,17 +385,53 @@ def validate(p: EnvParams) -> None:
         raise _bad("max_mus_per_uav", p.max_mus_per_uav, f"0 (off) or 1..num_mus={p.num_mus}")
 
 
-def _replace(self: EnvParams, **changes: Any) -> EnvParams:
-    """A copy with `changes` applied and validated; unknown fields raise ValueError."""
-    unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
-    if unknown:
-        allowed = ", ".join(f.name for f in dataclasses.fields(self))
-        raise ValueError(f"unknown EnvParams field(s) {sorted(unknown)}; allowed: {allowed}")
-    return dataclasses.replace(self, **changes)
+# ----------------------------------------------------------------------------- pytree
+# The traced fields are the leaves, the static ones the tree's structure (what a jit
+# cache keys on). A `CHOICES` field is a leaf holding its choice's index: a concrete
+# index turns back into the string when the tree is rebuilt, a traced one stays traced.
+
+_DATA = tuple(f.name for f in dataclasses.fields(EnvParams) if f.metadata["pytree_node"])
+_META = tuple(f.name for f in dataclasses.fields(EnvParams) if not f.metadata["pytree_node"])
 
 
-# flax.struct.dataclass installs its own `replace`; ours adds the unknown-field check.
-EnvParams.replace = _replace  # type: ignore[method-assign]
+def _to_leaf(name: str, v: Any) -> Any:
+    return CHOICES[name].index(v) if name in CHOICES and isinstance(v, str) else v
+
+
+def _from_leaf(name: str, v: Any) -> Any:
+    if name not in CHOICES or isinstance(v, str | jax.core.Tracer):
+        return v
+    if isinstance(v, int | np.integer) or (
+        isinstance(v, np.ndarray | jax.Array) and v.ndim == 0 and v.dtype.kind in "iu"
+    ):
+        return CHOICES[name][int(v)]
+    return v  # batched indices (params stacked over points), or a lowering placeholder
+
+
+def _flatten_with_keys(p: EnvParams) -> tuple[list, tuple]:
+    leaves = [(jax.tree_util.GetAttrKey(n), _to_leaf(n, getattr(p, n))) for n in _DATA]
+    return leaves, tuple(getattr(p, n) for n in _META)
+
+
+def _flatten(p: EnvParams) -> tuple[list, tuple]:
+    return [_to_leaf(n, getattr(p, n)) for n in _DATA], tuple(getattr(p, n) for n in _META)
+
+
+def _unflatten(meta: tuple, leaves: Any) -> EnvParams:
+    data = {n: _from_leaf(n, v) for n, v in zip(_DATA, leaves, strict=True)}
+    return EnvParams(**data, **dict(zip(_META, meta, strict=True)))
+
+
+jax.tree_util.register_pytree_with_keys(EnvParams, _flatten_with_keys, _unflatten, _flatten)
+
+
+def choice_is(p: EnvParams, name: str, value: str) -> Any:
+    """`getattr(p, name) == value` for a `CHOICES` field: a Python bool for concrete
+    params, a traced bool inside a program."""
+    v = getattr(p, name)
+    if isinstance(v, str):
+        return v == value
+    return v == CHOICES[name].index(value)
 
 
 def start_grid_cells(num_uavs: int) -> int:

@@ -19,6 +19,8 @@ import hashlib
 import json
 from typing import Any
 
+import jax
+
 from uav_iscc import algos, presets, runtime, scenarios
 from uav_iscc.algos import registry
 from uav_iscc.params import EnvParams
@@ -143,16 +145,13 @@ class Trial:
 
     @property
     def shape_key(self) -> tuple:
-        """Trials with the same key share compiled code (static params, method, budget)."""
-        p = self.env_params()
+        """Trials with the same key share compiled code: method, budget, preset and the
+        params' static fields (their pytree structure, what a jit cache keys on)."""
         return (
             self.method,
             self.budget,
             self.preset,
-            p.num_uavs,
-            p.num_mus,
-            p.mu_layout,
-            p.uav_start,
+            jax.tree_util.tree_structure(self.env_params()),
         )
 
 
