@@ -171,9 +171,9 @@ def test_trials_of_one_program_share_a_shape_key():
 
 
 def test_trial_xla_flags_by_budget_and_kind():
-    """The quick budget compiles trainings at -O0 and heuristic evaluations at -O1; the
-    paper budget keeps XLA's defaults. The flags are part of a short budget's trial
-    identity, and absent from the paper's (its hashes stay)."""
+    """The quick budget compiles MAPPO trainings at -O0, MADDPG's trainings and heuristic
+    evaluations at -O1; the paper budget keeps XLA's defaults. The flags are part of a
+    short budget's trial identity, and absent from the paper's (its hashes stay)."""
     from uav_iscc import runtime
 
     def trial(method: str, budget: str) -> Trial:
@@ -181,7 +181,7 @@ def test_trial_xla_flags_by_budget_and_kind():
 
     assert trial("atb-mappo", "quick").xla_flags == runtime.FAST_COMPILE_FLAGS
     assert trial("pure-mappo", "quick").xla_flags == runtime.FAST_COMPILE_FLAGS
-    assert trial("maddpg", "quick").xla_flags == runtime.FAST_COMPILE_FLAGS
+    assert trial("maddpg", "quick").xla_flags == runtime.BALANCED_COMPILE_FLAGS
     assert trial("energy-min", "quick").xla_flags == runtime.BALANCED_COMPILE_FLAGS
     for method in ("atb-mappo", "maddpg", "energy-min"):
         assert trial(method, "paper").xla_flags == ()

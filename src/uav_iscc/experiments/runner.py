@@ -77,7 +77,7 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         "omega": float(params.omega),
         **dict(trial.env),
     }
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if trial.learned:
         cfg = trial.train_config()
         run_dir = out / "runs" / trial.trial_id
@@ -109,6 +109,7 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
     row["eval_seed"] = EVAL_SEED + trial.seed
     row.update(summary)
     row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0  # every thread of the process (XLA's too)
     row["xla_flags"] = os.environ.get("XLA_FLAGS", "")
     row["git_sha"] = training.git_sha()
     row["versions"] = json.dumps(training.versions(), sort_keys=True)

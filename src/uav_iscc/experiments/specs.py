@@ -40,12 +40,13 @@ class Budget:
     seeds: int  # default number of seeds
     own_length_presets: tuple[str, ...] = ()  # presets whose own total_steps this keeps
     # XLA flags its trials run under; part of every trial's identity. A short budget's time
-    # is mostly compiling: its trainings take least time at LLVM -O0
-    # (runtime.FAST_COMPILE_FLAGS), and the heuristics' evaluations, which run longer than
-    # they compile, at -O1 (runtime.BALANCED_COMPILE_FLAGS; BENCHMARKS.md, "Reproduction,
-    # quick budget").
+    # is mostly compiling: its MAPPO trainings take least time at LLVM -O0
+    # (runtime.FAST_COMPILE_FLAGS), and MADDPG's trainings (hundreds of gradient steps)
+    # and the heuristics' evaluations, which run longer than they compile, at -O1
+    # (runtime.BALANCED_COMPILE_FLAGS; BENCHMARKS.md, "Reproduction, quick budget").
     xla_flags: tuple[str, ...] = ()
     heuristic_xla_flags: tuple[str, ...] = ()
+    maddpg_xla_flags: tuple[str, ...] | None = None  # None: xla_flags
 
     def train_overrides(self, algo: str, preset: str = "paper") -> dict[str, Any]:
         """The preset's trainer overrides, then this budget's (on-policy or replay)."""
@@ -72,6 +73,7 @@ BUDGETS: dict[str, Budget] = {
         2,
         xla_flags=runtime.FAST_COMPILE_FLAGS,
         heuristic_xla_flags=runtime.BALANCED_COMPILE_FLAGS,
+        maddpg_xla_flags=runtime.BALANCED_COMPILE_FLAGS,
     ),
     # Install check and tests: a handful of tiny updates.
     "smoke": Budget(
@@ -132,7 +134,11 @@ class Trial:
     def xla_flags(self) -> tuple[str, ...]:
         """The XLA flags this trial runs under (`Budget`)."""
         b = BUDGETS[self.budget]
-        return b.xla_flags if self.learned else b.heuristic_xla_flags
+        if not self.learned:
+            return b.heuristic_xla_flags
+        if registry.uses_replay(self.method) and b.maddpg_xla_flags is not None:
+            return b.maddpg_xla_flags
+        return b.xla_flags
 
     @property
     def config_hash(self) -> str:

@@ -25,7 +25,7 @@ ID_COLUMNS = [
 ]
 PROVENANCE = ["git_sha", "versions"]
 # Columns that vary between identical runs (timings) or say how a trial ran.
-NONDETERMINISTIC = {"train_s", "eval_s", "wall_s", "decision_ms", "resumed"}
+NONDETERMINISTIC = {"train_s", "eval_s", "wall_s", "cpu_s", "decision_ms", "resumed"}
 
 
 def results_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
