@@ -50,7 +50,7 @@ class EnvParams:
     uav_antennas: int = _f(4, "-", "paper", static=True, doc="W_R, UAV ULA size")
     mu_antennas: int = _f(4, "-", "paper", static=True, doc="W_T, MU ULA size")
     episode_length: int = _f(200, "slots", "paper", static=True, doc="T_ts = T / delta_t")
-    # ---- start layouts (traced: reset computes every choice and selects one) ----
+    # ---- start layouts (traced: a reset inside a program picks one with lax.cond) ----
     mu_layout: str = _f("uniform", "-", "ours", doc="'uniform' or 'clustered' MU start positions")
     num_clusters: int = _f(3, "-", "ours", doc="MU clusters when clustered")
     uav_start: str = _f(
