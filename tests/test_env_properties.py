@@ -468,20 +468,30 @@ def test_start_layouts_share_one_program_and_keep_their_draws() -> None:
         traces.append(p.num_mus)
         return env.initial_uav_positions(key, p), env.initial_mu_positions(key, p)
 
+    # The Python branch: the params static, one program per scenario.
+    branch = jax.jit(
+        lambda key, p: (env.initial_uav_positions(key, p), env.initial_mu_positions(key, p)),
+        static_argnums=1,
+    )
+
+    @jax.jit
+    def draws(key: jax.Array) -> tuple[jax.Array, ...]:
+        k_u, k_c, k_n = jax.random.split(key, 3)
+        return jax.random.uniform(k_u, (60, 2)), k_c, jax.random.normal(k_n, (60, 2))
+
     key = jax.random.PRNGKey(3)
+    u, k_c, normal = (np.asarray(x) for x in draws(key))
     for name in ("s1-random", "s2-fixed", "s3-random", "s4-fixed"):
         p = scenarios.get(name)
         uav, mu = starts(key, p)
-        # (op by op against one fused program: equal up to float rounding)
-        np.testing.assert_allclose(uav, env.initial_uav_positions(key, p), rtol=1e-6)
-        np.testing.assert_allclose(mu, env.initial_mu_positions(key, p), rtol=1e-6)
+        for got, want in zip((uav, mu), branch(key, p), strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-6)  # two programs: rounding
         K, n, X = p.num_mus, p.num_clusters, p.area_side_m
-        k_u, k_c, k_n = jax.random.split(key, 3)
         if p.mu_layout == "clustered":
             centres = (0.2 + 0.6 * np.asarray(jax.random.uniform(k_c, (n, 2)))) * X
-            noise = p.cluster_std_m * np.asarray(jax.random.normal(k_n, (K, 2)))
+            noise = p.cluster_std_m * normal[:K]  # normal draws: the first K of 60 as well
             want = np.clip(centres[np.arange(K) % n] + noise, 0.0, X)
         else:
-            want = np.asarray(jax.random.uniform(k_u, (K, 2))) * X
+            want = u[:K] * X
         np.testing.assert_allclose(mu, want, rtol=1e-6, atol=1e-3)
     assert traces == [15, 60]
