@@ -240,6 +240,11 @@ def task_features(task: Task, params: EnvParams) -> Array:
     )
 
 
+def mu_position(state: EnvState, params: EnvParams) -> Array:
+    """The MUs' positions scaled by X: [K, 2] (w_k / X of eqs. (38) and (42))."""
+    return state.mu_pos / params.area_side_m
+
+
 def _agent_index(n: int) -> Array:
     return jnp.arange(n) / max(n - 1, 1)
 
@@ -266,7 +271,7 @@ def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
     uav = jnp.broadcast_to(state.uav_pos / X, (K, M, 2))
 
     def offset() -> Array:
-        dxy = uav - (state.mu_pos / X)[:, None, :]
+        dxy = uav - mu_position(state, params)[:, None, :]
         dist = jnp.sqrt(jnp.sum(dxy**2, -1, keepdims=True) + (params.altitude_m / X) ** 2)
         return jnp.concatenate([dxy, dist], -1)
 
@@ -278,7 +283,7 @@ def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
     return MUObservation(
         index=_agent_index(K)[:, None],
         task=task_features(state.task, params),
-        position=state.mu_pos / X,
+        position=mu_position(state, params),
         uav_position=uav,
         uav_offset=_sized(offset, params.obs_relative, (K, M)),
         uav_load=_sized(load, params.obs_load, (K, M)),
@@ -377,9 +382,9 @@ def uav_observation(state: EnvState, mu: MUAction, params: EnvParams) -> UAVObse
     target and to its MUs.
     """
     own = uav_own_observation(state, params)
-    position = state.mu_pos / params.area_side_m  # as `mu_observation`'s
     return UAVObservation(
-        own, mu_slots(own, position, task_features(state.task, params), mu, params)
+        own,
+        mu_slots(own, mu_position(state, params), task_features(state.task, params), mu, params),
     )
 
 

@@ -408,13 +408,16 @@ def _from_leaf(name: str, v: Any) -> Any:
     return v  # batched indices (params stacked over points), or a lowering placeholder
 
 
-def _flatten_with_keys(p: EnvParams) -> tuple[list, tuple]:
-    leaves = [(jax.tree_util.GetAttrKey(n), _to_leaf(n, getattr(p, n))) for n in _DATA]
-    return leaves, tuple(getattr(p, n) for n in _META)
+_KEYS = tuple(jax.tree_util.GetAttrKey(n) for n in _DATA)
 
 
 def _flatten(p: EnvParams) -> tuple[list, tuple]:
     return [_to_leaf(n, getattr(p, n)) for n in _DATA], tuple(getattr(p, n) for n in _META)
+
+
+def _flatten_with_keys(p: EnvParams) -> tuple[list, tuple]:
+    leaves, meta = _flatten(p)
+    return list(zip(_KEYS, leaves, strict=True)), meta
 
 
 def _unflatten(meta: tuple, leaves: Any) -> EnvParams:
