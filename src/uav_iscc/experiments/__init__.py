@@ -11,12 +11,23 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import time
 from pathlib import Path
 from typing import Any
 
-from uav_iscc.experiments import figures, report, runner, specs, table
+from uav_iscc.experiments import runner, specs
+
+# The plotting half (pandas, matplotlib: about 0.8 s to import) loads on first use, so
+# the reproduction's workers, which import `runner`, do not pay for it.
+_LAZY = ("figures", "report", "table")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _trajectories(out: Path, trials: list[specs.Trial], fig: specs.Figure) -> dict[str, Any]:
@@ -47,6 +58,8 @@ def reproduce(
 
     Returns the number of failed trials (0 on success).
     """
+    from uav_iscc.experiments import figures, report, table
+
     figs = specs.select(figure)
     if seeds is None:
         seeds = specs.BUDGETS.get(budget, specs.BUDGETS["quick"]).seeds
