@@ -170,6 +170,47 @@ def test_trials_of_one_program_share_a_shape_key():
     assert key("atb-mappo", "default") != key("atb-mappo", "default", budget="paper")
 
 
+def test_chunks_run_longest_first_with_one_compile_each():
+    """A chunk costs one compile plus a run per trial (`runner.chunk_cost`): the pool takes
+    the chunks in falling cost, so it ends on short ones. Under the quick budget, compiling
+    dominates: the default network's ten ATB-MAPPO trials go first, and Beta- and
+    Pure-MAPPO (no attention critic to compile) after ATB-MAPPO's two-trial sweep points
+    of a larger network. Under the paper budget the runs dominate: 60,000 env steps per
+    trial make a trial 30 times the quick one's."""
+    chunks = runner._chunks(specs.plan(specs.select("all"), "quick", 2))
+    costs = [runner.chunk_cost(c) for c in chunks]
+    assert costs == sorted(costs, reverse=True)
+    first = chunks[0][0]
+    assert (first.method, first.env_params().num_mus, len(chunks[0])) == ("atb-mappo", 25, 10)
+    mappo = [c[0] for c in chunks if c[0].xla_flags == first.xla_flags]
+    assert [t.method for t in mappo[-2:]] == ["beta-mappo", "pure-mappo"]
+    atb = [c for c in chunks if c[0].method == "atb-mappo"]
+    one, two = runner.chunk_cost(atb[-1][:1]), runner.chunk_cost(atb[-1])
+    paper = Trial(atb[-1][0].method, atb[-1][0].scenario, atb[-1][0].env, 0, "paper")
+    assert runner.chunk_cost([paper, paper]) - runner.chunk_cost([paper]) == pytest.approx(
+        30 * (two - one)
+    )
+
+
+def test_pool_workers_exit_without_teardown_after_later_exit_handlers(tmp_path):
+    """`runner._worker_init` ends a worker at exit without Python's (and JAX's) teardown:
+    exit handlers registered before it are skipped, those registered after it (a
+    TensorBoard writer's flush) still run, and buffered output is flushed."""
+    early, late = tmp_path / "early", tmp_path / "late"
+    script = (
+        "import atexit, pathlib\n"
+        "from uav_iscc.experiments import runner\n"
+        f"atexit.register(pathlib.Path({str(early)!r}).write_text, 'ran')\n"
+        "runner._worker_init()\n"
+        f"atexit.register(pathlib.Path({str(late)!r}).write_text, 'ran')\n"
+        "print('buffered', end='')\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr.decode()[-2000:]
+    assert proc.stdout == b"buffered"
+    assert late.read_text() == "ran" and not early.exists()
+
+
 def test_trial_xla_flags_by_budget_and_kind():
     """The quick budget compiles MAPPO trainings at -O0, MADDPG's trainings and heuristic
     evaluations at -O1; the paper budget keeps XLA's defaults. The flags are part of a

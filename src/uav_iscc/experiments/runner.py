@@ -141,21 +141,37 @@ def _attempt(trial: Trial, out: str, retries: int) -> tuple[dict | None, str]:
     return None, err
 
 
+# A chunk's CPU time is one trace and compile of its programs plus one run per trial.
+# Fitted to the trials' `cpu_s` in cold quick reproductions on two cores (BENCHMARKS.md,
+# "Reproduction, quick budget"): compile seconds by method (ATB-MAPPO's attention critics
+# compile slowest of the MAPPO variants; other learned methods: "mappo" or "replay"), then
+# run seconds per agent (K + M) per 2,000 env steps of training, or per 2 evaluation
+# episodes of a heuristic.
+_COMPILE_S = {"atb-mappo": 22.0, "beta-mappo": 12.0, "pure-mappo": 10.0, "mappo": 20.0,
+              "replay": 35.0, "heuristic": 12.0}  # fmt: skip
+_RUN_S_PER_AGENT = {"mappo": 0.3, "replay": 0.5, "heuristic": 0.04}
+
+
+def chunk_cost(chunk: list[Trial]) -> float:
+    """Estimated CPU seconds of a chunk of trials that share compiled code."""
+    t = chunk[0]
+    p = t.env_params()
+    if not t.learned:
+        kind, length = "heuristic", BUDGETS[t.budget].eval_episodes / 2
+    else:
+        kind = "replay" if registry.uses_replay(t.method) else "mappo"
+        length = t.train_config().total_steps / 2_000
+    compile_s = _COMPILE_S.get(t.method, _COMPILE_S[kind])
+    return compile_s + len(chunk) * length * _RUN_S_PER_AGENT[kind] * (p.num_uavs + p.num_mus)
+
+
 def _chunks(trials: list[Trial]) -> list[list[Trial]]:
-    """Consecutive trials sharing compiled code go to one worker, in order."""
+    """Consecutive trials sharing compiled code go to one worker, in order; the chunks
+    longest first (`chunk_cost`), so that the pool ends on short chunks."""
     groups: dict[tuple, list[Trial]] = {}
     for t in trials:
         groups.setdefault(t.shape_key, []).append(t)
-
-    # Longest first, so the pool does not end on one long chunk (MADDPG's gradient steps
-    # make it about 2.5x a MAPPO run of the same length; heuristics are nearly free).
-    def cost(chunk: list[Trial]) -> float:
-        replay = chunk[0].learned and registry.uses_replay(chunk[0].method)
-        w = 2.5 if replay else (1.0 if chunk[0].learned else 0.1)
-        p = chunk[0].env_params()
-        return w * len(chunk) * (p.num_uavs + p.num_mus)
-
-    return sorted(groups.values(), key=cost, reverse=True)
+    return sorted(groups.values(), key=chunk_cost, reverse=True)
 
 
 def _trial_of(chunk: list[Trial], tid: str) -> Trial:
@@ -164,6 +180,25 @@ def _trial_of(chunk: list[Trial], tid: str) -> Trial:
 
 def _run_chunk(trials: list[Trial], out: str, retries: int) -> list[tuple[str, dict | None, str]]:
     return [(t.trial_id, *_attempt(t, out, retries)) for t in trials]
+
+
+def _exit_at_once() -> None:
+    """Flush and end the process without Python's teardown (`os._exit`)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def _worker_init() -> None:
+    """A pool worker skips JAX's teardown when it exits. That teardown frees every program
+    the worker compiled, one by one: about 2.4 s after three trainers (BENCHMARKS.md,
+    "Reproduction, quick budget"), while the main process waits. Everything a worker does
+    is on disk (trials, checkpoints and stored programs are written atomically; compiled
+    programs synchronously) or sent back before then. Registered last, the handler runs
+    first; handlers registered later (a TensorBoard writer's flush) run before it."""
+    import atexit
+
+    atexit.register(_exit_at_once)
 
 
 def _flag_groups(trials: list[Trial]) -> dict[tuple[str, ...], list[Trial]]:
@@ -199,7 +234,9 @@ def _local(
                 os.environ["XLA_FLAGS"] = runtime.xla_flags_with(
                     (*runtime.WORKER_FLAGS, *flags), saved or ""
                 )
-                pool = stack.enter_context(ProcessPoolExecutor(workers, mp_context=ctx))
+                pool = stack.enter_context(
+                    ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init)
+                )
                 # Python spawns a pool's processes as tasks are submitted, so they start
                 # with the XLA_FLAGS set above.
                 futs |= {pool.submit(_run_chunk, c, str(out), retries): c for c in _chunks(group)}
