@@ -191,7 +191,7 @@ def _exit_at_once() -> None:
 
 def _worker_init() -> None:
     """A pool worker skips JAX's teardown when it exits. That teardown frees every program
-    the worker compiled, one by one: about 2.4 s after three trainers (BENCHMARKS.md,
+    the worker compiled, one by one: about 2.3 s after three trainers (BENCHMARKS.md,
     "Reproduction, quick budget"), while the main process waits. Everything a worker does
     is on disk (trials, checkpoints and stored programs are written atomically; compiled
     programs synchronously) or sent back before then. Registered last, the handler runs
