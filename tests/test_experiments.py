@@ -212,10 +212,9 @@ def test_pool_workers_exit_without_teardown_after_later_exit_handlers(tmp_path):
 
 
 def test_trial_xla_flags_by_budget_and_kind():
-    """The quick budget compiles MAPPO trainings at -O0 (their rollouts at -O1), MADDPG's
-    trainings and heuristic evaluations at -O1; the paper budget keeps XLA's defaults. The
-    flags are part of a short budget's trial identity, and absent from the paper's (its
-    hashes stay)."""
+    """The quick budget compiles MAPPO trainings at -O0, MADDPG's trainings and heuristic
+    evaluations at -O1; the paper budget keeps XLA's defaults. The flags are part of a
+    short budget's trial identity, and absent from the paper's (its hashes stay)."""
     from uav_iscc import runtime
 
     def trial(method: str, budget: str) -> Trial:
@@ -230,10 +229,6 @@ def test_trial_xla_flags_by_budget_and_kind():
         assert "xla_flags" not in trial(method, "paper").spec()
         assert trial(method, "quick").spec()["xla_flags"] == list(trial(method, "quick").xla_flags)
     assert trial("energy-min", "smoke").xla_flags == runtime.FAST_COMPILE_FLAGS  # the tests'
-    # Its MAPPO rollouts are programs of their own at -O1; the other budgets fuse them.
-    assert trial("atb-mappo", "quick").train_config().rollout_opt_level == 1
-    assert trial("atb-mappo", "paper").train_config().rollout_opt_level == -1
-    assert trial("atb-mappo", "smoke").train_config().rollout_opt_level == -1
 
 
 def test_bad_selection_names_allowed_values():

@@ -198,11 +198,6 @@ def test_config_validation_and_num_updates():
     with pytest.raises(ValueError, match=r"beta_min_conc = -1.0"):
         mappo.MAPPOConfig(beta_param="mean", beta_min_conc=-1.0)
     assert "beta_min_conc" not in mappo.MAPPOConfig().as_spec()  # inert: stored hashes stay
-    for bad in (4, -2, True, 1.0):
-        with pytest.raises(ValueError, match=r"rollout_opt_level = .*; allowed: -1 .* 0-3"):
-            mappo.MAPPOConfig(rollout_opt_level=bad)
-    assert "rollout_opt_level" not in mappo.MAPPOConfig().as_spec()
-    assert mappo.MAPPOConfig(rollout_opt_level=0).as_spec()["rollout_opt_level"] == 0
     assert CFG.num_updates == N_UPDATES
     assert mappo.MAPPOConfig(num_envs=2, rollout_steps=20, total_steps=10).num_updates == 1
     assert mappo.MAPPOConfig(algo="pure-mappo").dist == "gaussian"

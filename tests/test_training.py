@@ -162,7 +162,7 @@ def test_stored_update_program_is_reused(reference, tmp_path, monkeypatch):
         exports.append(args)
         return None, []
 
-    fresh = training._StoredUpdate(training._stages(CFG.compile_key()), CFG.compile_key())
+    fresh = training._StoredUpdate(update._update, CFG.compile_key())
     monkeypatch.setattr(fresh, "_export", counted)
     a = b = ref
     for _ in range(2):
@@ -175,34 +175,8 @@ def test_stored_update_program_is_reused(reference, tmp_path, monkeypatch):
     monkeypatch.setattr(training, "stored_programs_dir", lambda: tmp_path)
     damaged = fresh.path(tree, avals)
     damaged.with_suffix(".json").write_bytes(stored.with_suffix(".json").read_bytes())
-    program = stored.with_name(stored.name + ".0.bin").read_bytes()
-    damaged.with_name(damaged.name + ".0.bin").write_bytes(program[:1000])
+    damaged.with_suffix(".bin").write_bytes(stored.with_suffix(".bin").read_bytes()[:1000])
     assert fresh._program(ref, leaves, tree, avals) is None and len(exports) == 1
-
-
-def test_split_update_is_rollout_then_learn(reference):
-    """`rollout_opt_level` >= 0 (the quick budget's): the update runs as two programs, the
-    rollout compiled at that level (here -O1 in a -O0 process), then `learn` on its output.
-    The stored programs give the plain jitted stages' bits, and the result is the fused
-    update's up to float rounding (the same arithmetic, fused and compiled differently)."""
-    split = dataclasses.replace(CFG, rollout_opt_level=1)
-    stages = training._stages(split.compile_key())
-    assert [opts for _, opts in stages] == [{"xla_backend_optimization_level": 1}, {}]
-    init, fused = training.jitted_trainer(CFG)
-    _, update = training.jitted_trainer(split)
-    a = b = c = init(jax.random.PRNGKey(SEED), PARAMS)
-    for _ in range(2):
-        a, ma = fused(a, PARAMS)
-        b, mb = update(b, PARAMS)
-        c, mc = update.plain(c, PARAMS)
-    assert _leaves_equal((b, mb), (c, mc))
-    assert sorted(ma) == sorted(mb) and int(b.update) == 2
-    fused_leaves, split_leaves = (
-        jax.tree_util.tree_leaves((a, ma)),
-        jax.tree_util.tree_leaves((b, mb)),
-    )
-    for x, y in zip(fused_leaves, split_leaves, strict=True):
-        np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=1e-4, atol=1e-6)
 
 
 # ----------------------------------------------------------------------------- resume

@@ -129,21 +129,8 @@ def read_preset(run_dir: Path) -> str:
 @functools.lru_cache(maxsize=16)
 def _jitted(key: registry.Config) -> tuple[Any, Any]:
     init = jax.jit(lambda k, p, h: registry.make_trainer(key, p).init(k, h))
-    return init, _StoredUpdate(_stages(key), key)
-
-
-def _stages(key: registry.Config) -> tuple[tuple[Any, dict[str, Any]], ...]:
-    """The update's programs, each (function, XLA compile options): one, `update(runner,
-    params)`; or, when the config sets `rollout_opt_level` >= 0, the rollout compiled at
-    that level, `rollout(runner, params)`, then `learn(runner, params, rollout)`."""
-    level = getattr(key, "rollout_opt_level", -1)
-    if level < 0:
-        return ((lambda r, p: registry.make_trainer(key, p).update(r), {}),)
-    return (
-        (lambda r, p: registry.make_trainer(key, p).rollout(r),
-         {"xla_backend_optimization_level": level}),
-        (lambda r, p, rolled: registry.make_trainer(key, p).learn(r, rolled), {}),
-    )  # fmt: skip
+    update = jax.jit(lambda r, p: registry.make_trainer(key, p).update(r))
+    return init, _StoredUpdate(update, key)
 
 
 @functools.cache
@@ -164,24 +151,22 @@ def stored_programs_dir() -> Path | None:
 
 
 class _StoredUpdate:
-    """`update(runner, params)`, run through a `jax.export` of its programs (`_stages`) that
-    is kept on disk beside the persistent compilation cache (`<cache>/uav_iscc-programs`).
+    """`update(runner, params)`, run through a `jax.export` of its program that is kept on
+    disk beside the persistent compilation cache (`<cache>/uav_iscc-programs`).
 
     The compilation cache skips only XLA's compile: every fresh process still traced and
     lowered the update, about 5 s for a tiny trainer (BENCHMARKS.md, "Cold start"). A
     stored program is keyed by the trainer's compile key, the runner's and the params'
     structure and shapes, the JAX version, XLA_FLAGS and a digest of this package's
     source, so a later process (a resumed run, a reproduction worker) deserialises it
-    instead. Every process runs the exported programs, the ones that were stored or the
-    ones it has just exported, so all of them compute the same bits, and those are the
-    plain jitted stages' (`tests/test_training.py`). Without a cache directory, or if the
-    export fails, it is the plain jitted stages. A stage after the first takes the flat
-    outputs of the one before, so only the last stage's output is rebuilt as a tree.
+    instead. Every process runs the exported program, the one that was stored or the one
+    it has just exported, so all of them compute the same bits, and those are the plain
+    jitted update's (`tests/test_training.py`). Without a cache directory, or if the
+    export fails, it is the plain jitted update.
     """
 
-    def __init__(self, stages: tuple[tuple[Any, dict[str, Any]], ...], key: registry.Config):
-        self._stages, self._key = stages, key
-        self._plain = [jax.jit(f, compiler_options=o or None) for f, o in stages]
+    def __init__(self, update: Any, key: registry.Config) -> None:
+        self._update, self._key = update, key
         self._programs: dict[Any, Any] = {}
 
     def __call__(self, runner: Any, params: EnvParams) -> tuple[Any, dict]:
@@ -190,18 +175,10 @@ class _StoredUpdate:
         if sig not in self._programs:
             self._programs[sig] = self._program(runner, leaves, tree, sig[1])
         program = self._programs[sig]
-        return self.plain(runner, params) if program is None else program(leaves)
-
-    def plain(self, runner: Any, params: EnvParams) -> tuple[Any, dict]:
-        """The update through the plain jitted stages (no stored program)."""
-        out = self._plain[0](runner, params)
-        for stage in self._plain[1:]:
-            out = stage(runner, params, out)
-        return out
+        return self._update(runner, params) if program is None else program(leaves)
 
     def path(self, tree: Any, avals: tuple) -> Path | None:
-        """The stored program's path without suffix (None when nothing is stored): the
-        metric names in `.json`, stage i's program in `.i.bin`."""
+        """The stored program's path without suffix (None when nothing is stored)."""
         where = stored_programs_dir()
         if where is None:
             return None
@@ -213,66 +190,41 @@ class _StoredUpdate:
         path = self.path(tree, avals)
         if path is None:
             return None
-        bins = [path.with_name(f"{path.name}.{i}.bin") for i in range(len(self._stages))]
         try:
-            exported = [jax.export.deserialize(bytearray(b.read_bytes())) for b in bins]
+            exported = jax.export.deserialize(bytearray(path.with_suffix(".bin").read_bytes()))
             names = json.loads(path.with_suffix(".json").read_text())
         except Exception:  # not stored yet, or a damaged file (any decoding error): export
             try:
                 exported, names = self._export(leaves, tree)
-            except Exception:  # e.g. no flatbuffers installed: the plain jitted stages
+            except Exception:  # e.g. no flatbuffers installed: the plain jitted update
                 return None
             if exported is None:
                 return None
             path.parent.mkdir(parents=True, exist_ok=True)
             atomic_write(path.with_suffix(".json"), json.dumps(names).encode())
-            for b, e in zip(bins, exported, strict=True):
-                atomic_write(b, bytes(e.serialize()))
+            atomic_write(path.with_suffix(".bin"), bytes(exported.serialize()))
         out_tree = jax.tree_util.tree_structure((runner, dict.fromkeys(names, 0)))
-        calls = [
-            jax.jit(e.call, compiler_options=o or None)
-            for e, (_, o) in zip(exported, self._stages, strict=True)
-        ]
-        device = jax.devices()[0]
-
-        def run(leaves: list) -> tuple[Any, dict]:
-            # Committed inputs, like the program's outputs: the first runner (uncommitted,
-            # from init) and the later ones then hit the same compiled call.
-            xs = jax.device_put(leaves, device)
-            out = calls[0](*xs)
-            for call in calls[1:]:
-                out = call(*xs, *out)
-            return jax.tree_util.tree_unflatten(out_tree, out)
-
-        return run
+        call, device = jax.jit(exported.call), jax.devices()[0]
+        # Committed inputs, like the program's outputs: the first runner (uncommitted, from
+        # init) and the later ones then hit the same compiled call.
+        return lambda leaves: jax.tree_util.tree_unflatten(
+            out_tree, call(*jax.device_put(leaves, device))
+        )
 
     def _export(self, leaves: list, tree: Any) -> tuple[Any, list[str]]:
-        """(Exported of each stage on flat leaves, the metric names), or None if the last
-        stage's output is not (a runner like the input, a dict of metrics)."""
-        exported: list[Any] = []
+        """(Exported of the update on flat leaves, its metric names), or None if its
+        output is not (a runner like the input, a dict of metrics)."""
         out: dict[str, Any] = {}
-        extra: tuple = ()  # the previous stage's output avals
 
-        def flat(fn: Any, prev: Any, *xs: Any) -> list:
-            args = jax.tree_util.tree_unflatten(tree, xs[: len(leaves)])
-            if prev is not None:
-                args = (*args, jax.tree_util.tree_unflatten(prev, xs[len(leaves) :]))
-            res = fn(*args)
-            out["tree"] = jax.tree_util.tree_structure(res)
+        def flat(*xs: Any) -> list:
+            res = self._update(*jax.tree_util.tree_unflatten(tree, xs))
+            out["tree"], out["names"] = jax.tree_util.tree_structure(res), sorted(res[1])
             return jax.tree_util.tree_leaves(res)
 
-        for fn, _ in self._stages:
-            prev = out.get("tree")
-            e = jax.export.export(jax.jit(functools.partial(flat, fn, prev)))(
-                *_avals(leaves), *extra
-            )
-            exported.append(e)
-            extra = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in e.out_avals)
-        res_tree = out["tree"]
-        names = sorted(jax.tree_util.tree_unflatten(res_tree, range(res_tree.num_leaves))[1])
+        exported = jax.export.export(jax.jit(flat))(*_avals(leaves))
         runner = jax.tree_util.tree_unflatten(tree, leaves)[0]
-        expect = jax.tree_util.tree_structure((runner, dict.fromkeys(names, 0)))
-        return (exported if res_tree == expect else None), names
+        expect = jax.tree_util.tree_structure((runner, dict.fromkeys(out["names"], 0)))
+        return (exported if out["tree"] == expect else None), out["names"]
 
 
 def _avals(leaves: list) -> tuple:

@@ -39,7 +39,6 @@ class Trainer(NamedTuple):
     init: Any  # (key, hyper) -> runner state
     update: Any  # runner state -> (runner state, metrics)
     rollout: Any = None  # on-policy trainers: runner state -> the update's rollout
-    learn: Any = None  # on-policy trainers: (runner state, rollout) -> as `update`
 
 
 def make_train(tr: Trainer, num_updates: int):

@@ -148,13 +148,6 @@ class MAPPOConfig:
     # its "mode" (with beta_param = "mean", the head's m itself) or its "median" (between
     # the two; docs/learning.md). Evaluation only: training samples either way.
     deterministic: str = "mean"
-    # -1: the update is one program (the paper budget, the tests). 0-3: its rollout is a
-    # program of its own, compiled at this XLA backend (LLVM) optimisation level, and the
-    # rest (`learn`) a second one at the process's (`training.jitted_trainer`). Under the
-    # quick budget's -O0 the rollout runs 4x faster at -O1 for about 1 s more compile
-    # (BENCHMARKS.md, "Reproduction, quick budget"). Compilation only: the results move
-    # in the last bits.
-    rollout_opt_level: int = -1
 
     def __post_init__(self) -> None:
         check_choice(self, "algo", ALGOS)
@@ -194,12 +187,6 @@ class MAPPOConfig:
         for name in ("value_clip", "ent_coef"):
             check_real(self, name, 0.0)
         check_int(self, "anneal_steps", 0)
-        level = self.rollout_opt_level
-        if isinstance(level, bool) or not isinstance(level, int) or not -1 <= level <= 3:
-            raise ValueError(
-                f"MAPPOConfig.rollout_opt_level = {self.rollout_opt_level!r}; allowed: -1 (one "
-                f"program) or an XLA backend optimisation level 0-3"
-            )
         check_real(self, "gaussian_log_std", -math.inf)
         from uav_iscc.algos import heuristics
 
@@ -230,8 +217,8 @@ class MAPPOConfig:
         """The fields that decide a run's result (`experiments.specs` hashes them): all of
         them, less the fields at a value that makes them inert (the kickstart fields
         without a teacher, `deterministic` "mean", `teacher_labels` "joint",
-        `beta_min_conc` 0, `compress` True, `rollout_opt_level` -1), so that a stored
-        trial of such a config keeps the hash it had before those fields existed."""
+        `beta_min_conc` 0, `compress` True), so that a stored trial of such a config
+        keeps the hash it had before those fields existed."""
         d = dataclasses.asdict(self)
         drop = (
             (KICKSTART if not self.teacher else ())
@@ -239,7 +226,6 @@ class MAPPOConfig:
             + (("teacher_labels",) if self.teacher_labels == "joint" else ())
             + (("beta_min_conc",) if self.beta_min_conc == 0 else ())
             + (("compress",) if self.compress else ())
-            + (("rollout_opt_level",) if self.rollout_opt_level < 0 else ())
         )
         return {k: v for k, v in d.items() if k not in drop}
 
@@ -832,11 +818,9 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         )
         return traj, env_state, stats, (key, k_perm, k_last)
 
-    def learn(runner: RunnerState, rolled: tuple) -> tuple[RunnerState, dict]:
-        """The update after its rollout (`rolled`, what `rollout(runner)` returned): the
-        advantages, the PPO epochs and the next runner state with the update's metrics."""
+    def update(runner: RunnerState) -> tuple[RunnerState, dict]:
         w, h = runner.weights, annealed(cfg, runner.hyper, runner.update)
-        traj, env_state, stats, (key, k_perm, k_last) = rolled
+        traj, env_state, stats, (key, k_perm, k_last) = rollout(runner)
         last_mu, last_uav = values_at(w, env_state, k_last)  # after the rollout's last slot
         adv_mu, tgt_mu, vn_mu, log_mu = advantages(runner, traj, last_mu, "mu")
         adv_uav, tgt_uav, vn_uav, log_uav = advantages(runner, traj, last_uav, "uav")
@@ -878,10 +862,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         )
         return new, metrics
 
-    def update(runner: RunnerState) -> tuple[RunnerState, dict]:
-        return learn(runner, rollout(runner))
-
-    return Trainer(cfg, params, nets, init, update, rollout, learn)
+    return Trainer(cfg, params, nets, init, update, rollout)
 
 
 def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool) -> Policy:

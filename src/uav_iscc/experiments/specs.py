@@ -66,7 +66,7 @@ BUDGETS: dict[str, Budget] = {
     "quick": Budget(
         "quick",
         {"num_envs": 4, "rollout_steps": 50, "total_steps": 2_000, "epochs": 2,
-         "num_minibatches": 1, "rollout_opt_level": 1},
+         "num_minibatches": 1},
         {"num_envs": 4, "rollout_steps": 50, "total_steps": 2_000, "warmup_steps": 400,
          "buffer_size": 5_000, "batch_size": 128},
         2,
