@@ -1,12 +1,16 @@
 """Two seeds on two cores: a process pool (one seed per process) against one vmapped call.
 
     python benchmarks/seed_parallelism.py [--algo atb-mappo] [--scenario default] [--updates 10]
+                                          [--budget quick|paper] [--flags defaults|budget]
 
     python benchmarks/seed_parallelism.py --qr [--copies 16]
 
-Each mode trains `--updates` updates of the `quick` budget's MAPPO shape (4 envs x 50 slots,
-2 epochs) for seeds 0 and 1, compile included, with an empty compilation cache, and prints
-the wall time. Each mode runs in subprocesses with a timeout.
+Each mode trains `--updates` updates of the `--budget`'s MAPPO trainer for seeds 0 and 1,
+compile included, with an empty compilation cache, and prints the wall time: `quick`
+(4 envs x 50 slots, 2 epochs, one minibatch) or `paper` (Table III: 10 envs x 200 slots,
+5 epochs, 2 minibatches). `--flags budget` compiles with the XLA flags the reproduction
+uses for that budget (`specs.Budget.xla_flags`: LLVM -O0 for quick), `defaults` with XLA's.
+Each mode runs in subprocesses with a timeout.
 
 `--qr` is the minimal reproduction of the hang that a vmapped `make_train` had before
 `common.seedwise_init`: `--copies` independent batched (batch 2) QR factorisations in one
@@ -27,26 +31,24 @@ import tempfile
 import time
 
 
-def _config(algo: str, updates: int):
+def _config(algo: str, updates: int, budget: str):
     from uav_iscc import algos
+    from uav_iscc.experiments import specs
 
-    return algos.make_config(
-        algo,
-        num_envs=4,
-        rollout_steps=50,
-        epochs=2,
-        num_minibatches=1,
-        total_steps=4 * 50 * updates,
-    )
+    o = {k: v for k, v in specs.BUDGETS[budget].train_overrides(algo).items() if k != "total_steps"}
+    cfg = algos.make_config(algo, **o)
+    return algos.make_config(algo, **o, total_steps=cfg.num_envs * cfg.rollout_steps * updates)
 
 
-def train_seeds(algo: str, scenario: str, updates: int, seeds: list[int], vmap: bool) -> float:
+def train_seeds(
+    algo: str, scenario: str, updates: int, seeds: list[int], vmap: bool, budget: str = "quick"
+) -> float:
     import jax
 
     from uav_iscc import algos, scenarios
 
     params = scenarios.get(scenario)
-    train = algos.make_train(_config(algo, updates), params)
+    train = algos.make_train(_config(algo, updates, budget), params)
     keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
     t0 = time.perf_counter()
     run = jax.jit(jax.vmap(train)) if vmap else (lambda ks: [jax.jit(train)(k) for k in ks])
@@ -68,7 +70,7 @@ def qr_deadlock(copies: int) -> None:
 
 def _child(args: argparse.Namespace, seeds: list[int], vmap: bool, env: dict) -> float:
     cmd = [sys.executable, __file__, "--child", json.dumps([args.algo, args.scenario,
-           args.updates, seeds, vmap])]  # fmt: skip
+           args.updates, seeds, vmap, args.budget])]  # fmt: skip
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=args.timeout)
     return float(res.stdout.strip().splitlines()[-1])
 
@@ -78,6 +80,8 @@ def main() -> None:
     ap.add_argument("--algo", default="atb-mappo")
     ap.add_argument("--scenario", default="default")
     ap.add_argument("--updates", type=int, default=10)
+    ap.add_argument("--budget", default="quick", choices=["quick", "paper"])
+    ap.add_argument("--flags", default="defaults", choices=["defaults", "budget"])
     ap.add_argument("--timeout", type=int, default=600)
     ap.add_argument("--child", default="")
     ap.add_argument("--qr", action="store_true", help="run the batched-QR reproduction")
@@ -94,26 +98,26 @@ def main() -> None:
             print(f"{args.copies} batched QRs: no result after {args.timeout} s (deadlock)")
         return
     if args.child:
-        algo, scenario, updates, seeds, vmap = json.loads(args.child)
-        print(train_seeds(algo, scenario, updates, seeds, vmap))
+        print(train_seeds(*json.loads(args.child)))
         return
     from uav_iscc import runtime
+    from uav_iscc.experiments import specs
 
-    one_thread = " ".join(runtime.WORKER_FLAGS)  # as a reproduction worker
+    flags = specs.BUDGETS[args.budget].xla_flags if args.flags == "budget" else ()
+    one_thread = runtime.xla_flags_with((*runtime.WORKER_FLAGS, *flags))  # a reproduction worker
     results = {}
     for mode in ("pool", "vmap"):
         with tempfile.TemporaryDirectory() as cache:
             env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_COMPILATION_CACHE_DIR": cache}
+            env["XLA_FLAGS"] = runtime.xla_flags_with(flags)
             t0 = time.perf_counter()
             try:
                 if mode == "pool":  # two processes at once, one XLA thread each
                     env["XLA_FLAGS"] = one_thread
-                    cmd = [sys.executable, __file__, "--algo", args.algo, "--scenario",
-                           args.scenario, "--updates", str(args.updates)]  # fmt: skip
                     procs = [
                         subprocess.Popen(
-                            [*cmd, "--child", json.dumps([args.algo, args.scenario,
-                                                          args.updates, [s], False])],
+                            [sys.executable, __file__, "--child", json.dumps([args.algo,
+                             args.scenario, args.updates, [s], False, args.budget])],
                             env=env, stdout=subprocess.PIPE, text=True,
                         )
                         for s in (0, 1)
@@ -126,7 +130,11 @@ def main() -> None:
             except subprocess.TimeoutExpired:
                 results[mode] = float("inf")
         print(f"{mode}: {results[mode]:.1f} s for seeds 0 and 1", flush=True)
-    print(json.dumps(results))
+    print(
+        json.dumps(
+            {**results, "budget": args.budget, "flags": list(flags), "cores": os.cpu_count()}
+        )
+    )
 
 
 if __name__ == "__main__":
