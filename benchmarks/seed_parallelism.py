@@ -32,12 +32,14 @@ import time
 
 
 def _config(algo: str, updates: int, budget: str):
+    """The budget's trainer for `algo`, cut to `updates` updates."""
+    import dataclasses
+
     from uav_iscc import algos
     from uav_iscc.experiments import specs
 
-    o = {k: v for k, v in specs.BUDGETS[budget].train_overrides(algo).items() if k != "total_steps"}
-    cfg = algos.make_config(algo, **o)
-    return algos.make_config(algo, **o, total_steps=cfg.num_envs * cfg.rollout_steps * updates)
+    cfg = algos.make_config(algo, **specs.BUDGETS[budget].train_overrides(algo))
+    return dataclasses.replace(cfg, total_steps=cfg.num_envs * cfg.rollout_steps * updates)
 
 
 def train_seeds(
