@@ -70,10 +70,17 @@ def qr_deadlock(copies: int) -> None:
     print(float(jax.jit(f)(keys[0])), flush=True)
 
 
+def _child_cmd(args: argparse.Namespace, seeds: list[int], vmap: bool) -> list[str]:
+    """This script's command line training `seeds` in a subprocess (`train_seeds`)."""
+    job = [args.algo, args.scenario, args.updates, seeds, vmap, args.budget]
+    return [sys.executable, __file__, "--child", json.dumps(job)]
+
+
 def _child(args: argparse.Namespace, seeds: list[int], vmap: bool, env: dict) -> float:
-    cmd = [sys.executable, __file__, "--child", json.dumps([args.algo, args.scenario,
-           args.updates, seeds, vmap, args.budget])]  # fmt: skip
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=args.timeout)
+    res = subprocess.run(
+        _child_cmd(args, seeds, vmap), env=env, capture_output=True, text=True,
+        timeout=args.timeout,
+    )  # fmt: skip
     return float(res.stdout.strip().splitlines()[-1])
 
 
@@ -111,16 +118,15 @@ def main() -> None:
     for mode in ("pool", "vmap"):
         with tempfile.TemporaryDirectory() as cache:
             env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_COMPILATION_CACHE_DIR": cache}
-            env["XLA_FLAGS"] = runtime.xla_flags_with(flags)
+            # The pool: two processes at once, one XLA thread each; vmap: XLA's threads.
+            env["XLA_FLAGS"] = one_thread if mode == "pool" else runtime.xla_flags_with(flags)
             t0 = time.perf_counter()
             try:
-                if mode == "pool":  # two processes at once, one XLA thread each
-                    env["XLA_FLAGS"] = one_thread
+                if mode == "pool":
                     procs = [
                         subprocess.Popen(
-                            [sys.executable, __file__, "--child", json.dumps([args.algo,
-                             args.scenario, args.updates, [s], False, args.budget])],
-                            env=env, stdout=subprocess.PIPE, text=True,
+                            _child_cmd(args, [s], False), env=env, stdout=subprocess.PIPE,
+                            text=True,
                         )
                         for s in (0, 1)
                     ]  # fmt: skip
