@@ -7,7 +7,6 @@ same three episode keys, so all policies see the same MU trajectories and task d
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
@@ -22,8 +21,8 @@ from uav_iscc.algos.policy import Policy
 PARAMS = scenarios.get("tiny")
 KEYS = [jax.random.PRNGKey(i) for i in range(3)]
 NEW = [
-    "energy-min", "energy-min-nc", "no-computation", "accuracy-max", "local-only",
-    "nearest-offload",
+    "energy-min", "energy-min-le", "energy-min-nc", "no-computation", "accuracy-max",
+    "local-only", "nearest-offload",
 ]  # fmt: skip
 
 
@@ -74,31 +73,22 @@ def target_distance(traj: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def test_registry_and_params_transforms() -> None:
-    """The registry holds exactly the eight schemes (greedy, random, NEW); each is evaluated
-    with CPU requests (`cpu_shares = "request"`), accuracy-max also with the radar at
-    P_rad^max, and nothing else of the params changes. Checked from the `tuned` preset's
-    params (CPU action not "request", other rewards and observations) with more changes."""
+    """The registry holds exactly the schemes (greedy, random, NEW); each is evaluated in
+    the environment it is given, accuracy-max also with the radar at P_rad^max, and
+    nothing else of the params changes. Checked from the `tuned` preset's params (CPU
+    action "least_energy", other rewards and observations) with more changes."""
     assert set(heuristics.POLICIES) == {"greedy", "random", *NEW}
     for name in heuristics.POLICIES:
         assert isinstance(heuristics.get(name), Policy)
     tuned = presets.env_overrides("tuned")
     p = PARAMS.replace(**tuned, omega=0.004, radar_power_max_w=6.0, num_mus=5)
-    assert p.cpu_shares != "request" and not p.radar_full_power
-    fields = [f.name for f in dataclasses.fields(p)]
+    assert p.cpu_shares == "least_energy" and not p.radar_full_power
     acc = heuristics.policy_params("accuracy-max", p)
-    assert acc.radar_full_power is True and acc.cpu_shares == "request"
-    for f in fields:
-        if f not in ("radar_full_power", "cpu_shares"):
-            assert getattr(acc, f) == getattr(p, f), f
+    assert acc == p.replace(radar_full_power=True)
     assert heuristics.accuracy_max_params(p) == acc
     for name in heuristics.POLICIES:
-        if name == "accuracy-max":
-            continue
-        q = heuristics.policy_params(name, p)
-        assert q.cpu_shares == "request" and not q.radar_full_power, name
-        assert [getattr(q, f) for f in fields if f != "cpu_shares"] == [
-            getattr(p, f) for f in fields if f != "cpu_shares"
-        ], name
+        if name != "accuracy-max":
+            assert heuristics.policy_params(name, p) == p, name
     for bad in (lambda: heuristics.get("nope"), lambda: heuristics.policy_params("nope", p)):
         with pytest.raises(ValueError, match="unknown policy 'nope'; allowed: ") as err:
             bad()
@@ -224,3 +214,27 @@ def test_energy_min_is_vmappable() -> None:
         np.testing.assert_allclose(mu_b.rho[i], mu_i.rho, atol=1e-6)
         np.testing.assert_allclose(uav_b.cpu[i], uav_i.cpu, rtol=1e-4, atol=1e-6)
     assert jnp.all(jnp.sum(uav_b.cpu, axis=-1) <= 1 + 1e-5)
+
+
+def test_schemes_run_under_the_environments_cpu_rule() -> None:
+    """Under CPU requests a scheme's UAV CPU action is its request shares; under
+    least-energy shares it asks for nothing above each MU's least-energy frequency (r = 0,
+    `heuristics.cpu_action`), like a learner of that environment that does not know
+    better. The MU side and the flight do not depend on the rule."""
+    _, states = jax.jit(lambda k: env.batch_reset(k, PARAMS, 2))(jax.random.PRNGKey(5))
+    state = jax.tree_util.tree_map(lambda x: x[0], states)
+    least = PARAMS.replace(cpu_shares="least_energy")
+    key = jax.random.PRNGKey(6)
+    for name in ("energy-min", "energy-min-le", "greedy", "nearest-offload", "accuracy-max"):
+        policy = heuristics.get(name)
+        by_rule = {}
+        for p in (PARAMS, least):
+            q = heuristics.policy_params(name, p)
+            mu = jax.jit(policy.mu)(key, state, q)
+            by_rule[p.cpu_shares] = (mu, jax.jit(policy.uav)(key, state, mu, q))
+        (mu_r, uav_r), (mu_l, uav_l) = by_rule["request"], by_rule["least_energy"]
+        np.testing.assert_array_equal(mu_r.assoc, mu_l.assoc)
+        np.testing.assert_array_equal(mu_r.rho, mu_l.rho)
+        np.testing.assert_array_equal(uav_r.accel, uav_l.accel)
+        assert float(jnp.sum(uav_r.cpu)) > 0, name  # its MUs offload: it requests CPU
+        np.testing.assert_array_equal(uav_l.cpu, 0.0)

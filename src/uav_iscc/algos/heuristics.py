@@ -67,6 +67,17 @@ def even_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Arr
     return alpha / jnp.maximum(jnp.sum(alpha, axis=1, keepdims=True), 1.0)
 
 
+def cpu_action(shares: Array, params: EnvParams) -> Array:
+    """A scheme's UAV CPU action [M, K] from its requests `shares` (units of f_m^max).
+
+    Under `cpu_shares = "request"` the requests are the action. Under "least_energy" the
+    action r raises each MU's least-energy edge frequency by (1 + r) (`env.edge_frequencies`);
+    a scheme that only knows requests asks for nothing more, r = 0, so that it runs under
+    the same rule as a learner of that environment.
+    """
+    return shares if params.cpu_shares == "request" else jnp.zeros_like(shares)
+
+
 def _nearest_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
     """Offload to the nearest UAV just enough that the local share meets the deadline."""
     t = state.task
@@ -80,7 +91,9 @@ def _centroid_uav(
     key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
 ) -> env.UAVAction:
     goal = served_centroid(state, mu, params)
-    return env.UAVAction(_seek(state, goal, params), demand_shares(state, mu, params))
+    return env.UAVAction(
+        _seek(state, goal, params), cpu_action(demand_shares(state, mu, params), params)
+    )
 
 
 def _random_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
@@ -121,6 +134,18 @@ _DEADLINE_TOL = 1e-6  # the env's latency tolerance (info["latency_violation"])
 _BIG = 1e4  # score per deadline violation in phase 2 (J)
 
 
+class Rule(NamedTuple):
+    """Energy-min's planning constants: its compression grid and the time slack it keeps
+    for errors of the rate proxy (`_plan`). A scheme's rule is static (hashable)."""
+
+    eta_grid: tuple[float, ...] = ETA_GRID
+    offload_slack: float = OFFLOAD_SLACK
+    edge_slack_s: float = EDGE_SLACK_S
+
+
+REQUEST_RULE = Rule()  # planned for CPU requests fixed before the slot's rates are known
+
+
 def uplink_model(state: env.EnvState, params: EnvParams) -> uplink.UplinkModel:
     """The slot's `uplink.UplinkModel` at the state's positions."""
     return uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
@@ -152,11 +177,19 @@ class _Plan(NamedTuple):
     t_off: Array
 
 
-def _plan(task: Task, rho: Array, eta: Array, j_m: Array, rate: Array, p: EnvParams) -> _Plan:
+def _plan(
+    task: Task,
+    rho: Array,
+    eta: Array,
+    j_m: Array,
+    rate: Array,
+    p: EnvParams,
+    rule: Rule = REQUEST_RULE,
+) -> _Plan:
     """Energies and times of offloading (rho, eta) at rate `rate` to a UAV with cost j_m.
 
     The offloading time is planned with slack for errors of the rate proxy,
-    t_pre = (1 + OFFLOAD_SLACK) t_off + EDGE_SLACK_S. The edge work gets the time y of the
+    t_pre = (1 + rule.offload_slack) t_off + rule.edge_slack_s. The edge work gets the time y of the
     rest that `compute.least_energy_edge_time` picks, at f = load / y (edge DVFS), and the
     MU frequency is the env's DVFS
     (`compute.mu_frequency`) at the planned offloaded branch t_pre + y. All arguments
@@ -165,7 +198,7 @@ def _plan(task: Task, rho: Array, eta: Array, j_m: Array, rate: Array, p: EnvPar
     t_off = compute.offload_latency(task, rho, eta, rate)
     load = rho * task.bits * (task.cycles_per_bit + eta * j_m)
     offl = load > 0
-    t_pre = jnp.where(offl, t_off * (1.0 + OFFLOAD_SLACK) + EDGE_SLACK_S, 0.0)
+    t_pre = jnp.where(offl, t_off * (1.0 + rule.offload_slack) + rule.edge_slack_s, 0.0)
     budget = task.deadline - t_pre
     y = jnp.where(offl, compute.least_energy_edge_time(task, rho, eta, load, budget, p), 0.0)
     f_mu = compute.mu_frequency(task, rho, eta, t_pre + y, p)
@@ -208,7 +241,7 @@ def _best_response(
     rates: Array,
     choice: _Choice,
     params: EnvParams,
-    eta_grid: tuple[float, ...] = ETA_GRID,
+    rule: Rule = REQUEST_RULE,
 ) -> _Choice:
     """Phase 1: MU k's least-cost feasible (UAV m, option) given the others' choices.
 
@@ -216,11 +249,11 @@ def _best_response(
     fits into what the other MUs of m leave of f_max. If nothing is feasible: the
     least latency with the UAV's leftover frequency.
     """
-    M, C = params.num_uavs, len(RHO_GRID) * len(eta_grid) + 1
+    M, C = params.num_uavs, len(RHO_GRID) * len(rule.eta_grid) + 1
     f_max = params.uav_cpu_max_hz
     task_k = Task(*(x[k] for x in state.task))
-    rho, eta = _option_grid(eta_grid)
-    o = _plan(task_k, rho, eta, state.uav_decompress_cycles[:, None], rates[:, None], params)
+    rho, eta = _option_grid(rule.eta_grid)
+    o = _plan(task_k, rho, eta, state.uav_decompress_cycles[:, None], rates[:, None], params, rule)
 
     others = jnp.arange(params.num_mus) != k
     on_m = (choice.assoc[None, :] == jnp.arange(1, M + 1)[:, None]) & others[None, :]
@@ -246,7 +279,7 @@ def _reallocate(
     option: Array,
     rates: Array,
     params: EnvParams,
-    eta_grid: tuple[float, ...] = ETA_GRID,
+    rule: Rule = REQUEST_RULE,
 ) -> Array:
     """Phase 2: per UAV, re-pick its MUs' options jointly; returns the option index [K].
 
@@ -260,9 +293,9 @@ def _reallocate(
     f_max = params.uav_cpu_max_hz
     own = jnp.clip(assoc - 1, 0, M - 1)
     task = Task(*(x[:, None] for x in state.task))
-    rho, eta = _option_grid(eta_grid)
+    rho, eta = _option_grid(rule.eta_grid)
     j_m = state.uav_decompress_cycles[own][:, None]
-    o = _plan(task, rho, eta, j_m, rates[:, None], params)  # [K, C]
+    o = _plan(task, rho, eta, j_m, rates[:, None], params, rule)  # [K, C]
     A = (assoc[None, :] == jnp.arange(1, M + 1)[:, None]).astype(jnp.float32)  # [M, K]
     cost = o.e_mu + params.omega * o.e_edge
     fallback = jnp.argmin(_latency_at(o, task, rho, eta, f_max, params), axis=-1)  # [K]
@@ -291,7 +324,7 @@ def _phase1(
     state: env.EnvState,
     model: uplink.UplinkModel,
     params: EnvParams,
-    eta_grid: tuple[float, ...] = ETA_GRID,
+    rule: Rule = REQUEST_RULE,
 ) -> _Choice:
     """Energy-min's phase 1: `SWEEPS` Gauss-Seidel passes of `_best_response` over the MUs
     in index order from all-local, with rates from `estimated_rates`."""
@@ -299,7 +332,7 @@ def _phase1(
 
     def step(choice: _Choice, k: Array) -> tuple[_Choice, None]:
         rates = estimated_rates(k, model, choice.assoc, choice.assoc > 0, params)
-        return _best_response(k, state, rates, choice, params, eta_grid), None
+        return _best_response(k, state, rates, choice, params, rule), None
 
     zeros = jnp.zeros(K, jnp.int32)
     final, _ = jax.lax.scan(
@@ -315,31 +348,38 @@ def _own_rates(model: uplink.UplinkModel, assoc: Array, params: EnvParams) -> Ar
     return rates[jnp.arange(K), jnp.clip(assoc - 1, 0, params.num_uavs - 1)]
 
 
-def _action(assoc: Array, option: Array, eta_grid: tuple[float, ...] = ETA_GRID) -> env.MUAction:
-    rho, eta = _option_grid(eta_grid)
+def _action(assoc: Array, option: Array, rule: Rule = REQUEST_RULE) -> env.MUAction:
+    rho, eta = _option_grid(rule.eta_grid)
     rho, eta = rho[option], eta[option]
     return env.MUAction(jnp.where(rho > 0, assoc, 0), rho, eta)
 
 
-def _energy_min(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAction]:
-    """Energy-min's MU rule with compression ratios from `eta_grid`."""
+def _energy_min(rule: Rule) -> Callable[..., env.MUAction]:
+    """Energy-min's MU rule planned by `rule`."""
 
     def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
         """Least weighted energy e_k + omega e_edge that meets the deadline
         (docs/baselines.md). Phase 1, association: `_phase1`. Phase 2: `_reallocate`
         re-picks (rho, eta) per UAV."""
         model = uplink_model(state, params)
-        final = _phase1(state, model, params, eta_grid)
+        final = _phase1(state, model, params, rule)
         own_rate = _own_rates(model, final.assoc, params)
-        option = _reallocate(state, final.assoc, final.option, own_rate, params, eta_grid)
-        return _action(final.assoc, option, eta_grid)
+        option = _reallocate(state, final.assoc, final.option, own_rate, params, rule)
+        return _action(final.assoc, option, rule)
 
     return mu
 
 
 NO_COMPRESSION: tuple[float, ...] = (0.0,)  # energy-min-nc's eta grid (docs/baselines.md)
-_energy_min_mu = _energy_min(ETA_GRID)
-_energy_min_nc_mu = _energy_min(NO_COMPRESSION)
+NO_COMPRESSION_RULE = Rule(eta_grid=NO_COMPRESSION)
+# Energy-min re-planned for `cpu_shares = "least_energy"`, where the env sets each MU's
+# edge frequency from the realised upload time: the (offload, edge) slack of least
+# weighted energy on the validation episodes among {0, 0.25, 0.5, 1} x {0, 0.02 s} whose
+# lateness is at most REQUEST_RULE's there (docs/baselines.md, "energy-min-le").
+LEAST_ENERGY_RULE = Rule(offload_slack=0.0, edge_slack_s=0.02)
+_energy_min_mu = _energy_min(REQUEST_RULE)
+_energy_min_nc_mu = _energy_min(NO_COMPRESSION_RULE)
+_energy_min_le_mu = _energy_min(LEAST_ENERGY_RULE)
 
 
 def _as_choice(
@@ -347,12 +387,12 @@ def _as_choice(
     mu: env.MUAction,
     model: uplink.UplinkModel,
     params: EnvParams,
-    eta_grid: tuple[float, ...] = ETA_GRID,
+    rule: Rule = REQUEST_RULE,
 ) -> tuple[_Choice, Array]:
     """An MU action as a `_Choice`: the nearest offloading option of the grid, and the edge
     frequency its `_plan` takes (an infeasible plan still occupies its UAV: its
     just-in-time frequency, at most f_max). Also returns the `_own_rates` it planned with."""
-    rho, eta = _option_grid(eta_grid)
+    rho, eta = _option_grid(rule.eta_grid)
     offl = (mu.assoc > 0) & (mu.rho > 0)
     assoc = jnp.where(offl, mu.assoc, 0).astype(jnp.int32)
     dist = (mu.rho[:, None] - rho[None, 1:]) ** 2 + (mu.eta[:, None] - eta[None, 1:]) ** 2
@@ -360,16 +400,17 @@ def _as_choice(
     serving = jnp.clip(assoc - 1, 0, params.num_uavs - 1)
     rate = _own_rates(model, assoc, params)
     o = _plan(
-        state.task, rho[option], eta[option], state.uav_decompress_cycles[serving], rate, params
-    )
+        state.task, rho[option], eta[option], state.uav_decompress_cycles[serving], rate, params,
+        rule,
+    )  # fmt: skip
     late = jnp.minimum(
         o.load / jnp.maximum(state.task.deadline - o.t_off, 1e-3), params.uav_cpu_max_hz
     )
     return _Choice(assoc, option, jnp.where(offl, jnp.where(o.ok, o.freq, late), 0.0)), rate
 
 
-def _energy_min_reactive(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAction]:
-    """`energy_min_reactive` with compression ratios from `eta_grid`."""
+def _energy_min_reactive(rule: Rule) -> Callable[..., env.MUAction]:
+    """`energy_min_reactive` planned by `rule`."""
 
     def reactive(
         key: Array, state: env.EnvState, actual: env.MUAction, params: EnvParams
@@ -386,25 +427,25 @@ def _energy_min_reactive(eta_grid: tuple[float, ...]) -> Callable[..., env.MUAct
         """
         K = params.num_mus
         model = uplink_model(state, params)
-        joint = _phase1(state, model, params, eta_grid)
-        act, own = _as_choice(state, actual, model, params, eta_grid)
+        joint = _phase1(state, model, params, rule)
+        act, own = _as_choice(state, actual, model, params, rule)
 
         def respond(k: Array) -> tuple[Array, Array]:
             before = jnp.arange(K) < k
             choice = _Choice(*(jnp.where(before, a, j) for a, j in zip(act, joint, strict=True)))
             rates = estimated_rates(k, model, choice.assoc, choice.assoc > 0, params)
-            r = _best_response(k, state, rates, choice, params, eta_grid)
+            r = _best_response(k, state, rates, choice, params, rule)
             return r.assoc[k], r.option[k]
 
         assoc, option = jax.vmap(respond)(jnp.arange(K))
-        given = _reallocate(state, act.assoc, act.option, own, params, eta_grid)
+        given = _reallocate(state, act.assoc, act.option, own, params, rule)
         keep = (assoc == act.assoc) & (assoc > 0)
-        return _action(assoc, jnp.where(keep, given, option), eta_grid)
+        return _action(assoc, jnp.where(keep, given, option), rule)
 
     return reactive
 
 
-energy_min_reactive = _energy_min_reactive(ETA_GRID)
+energy_min_reactive = _energy_min_reactive(REQUEST_RULE)
 
 
 @traced_once
@@ -466,9 +507,10 @@ def _energy_min_uav(
     key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
 ) -> env.UAVAction:
     """Fly to the served MUs' centroid, tethered to the target (`tethered_centroid`);
-    CPU by edge DVFS (`deadline_shares`)."""
+    CPU by edge DVFS (`deadline_shares`, through `cpu_action`)."""
     goal = tethered_centroid(state, mu, params)
-    return env.UAVAction(_seek(state, goal, params), deadline_shares(state, mu, params))
+    cpu = cpu_action(deadline_shares(state, mu, params), params)
+    return env.UAVAction(_seek(state, goal, params), cpu)
 
 
 # --------------------------------------------------------------------------- other schemes
@@ -497,7 +539,8 @@ def _target_uav(
     key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
 ) -> env.UAVAction:
     """Fly to the sensing target and hold there; CPU by edge DVFS (`deadline_shares`)."""
-    return env.UAVAction(_seek(state, state.target_pos, params), deadline_shares(state, mu, params))
+    cpu = cpu_action(deadline_shares(state, mu, params), params)
+    return env.UAVAction(_seek(state, state.target_pos, params), cpu)
 
 
 def _hover_uav(
@@ -513,7 +556,9 @@ def _centroid_even_uav(
 ) -> env.UAVAction:
     """Fly to the served MUs' centroid; split the CPU evenly among them."""
     goal = served_centroid(state, mu, params)
-    return env.UAVAction(_seek(state, goal, params), even_shares(state, mu, params))
+    return env.UAVAction(
+        _seek(state, goal, params), cpu_action(even_shares(state, mu, params), params)
+    )
 
 
 POLICIES: dict[str, Policy] = {
@@ -522,6 +567,9 @@ POLICIES: dict[str, Policy] = {
     "random": Policy(_random_mu, _random_uav),
     # Paper, Sec. IV "Energy Minimization": least-energy feasible choices, greedily.
     "energy-min": Policy(_energy_min_mu, _energy_min_uav),
+    # The same re-planned for least-energy CPU shares (LEAST_ENERGY_RULE); under CPU
+    # requests it keeps too little time in hand.
+    "energy-min-le": Policy(_energy_min_le_mu, _energy_min_uav),
     # The same without partial compression (eta = 0): what compression is worth.
     "energy-min-nc": Policy(_energy_min_nc_mu, _energy_min_uav),
     # Paper, Sec. IV "Without Computation": UAVs sense (and relay), never compute.
@@ -538,18 +586,18 @@ POLICIES: dict[str, Policy] = {
 # Teachers' labels given the MUs' actual actions (`energy_min_reactive`), by policy name.
 REACTIVE: dict[str, Callable[[Array, env.EnvState, env.MUAction, EnvParams], env.MUAction]] = {
     "energy-min": energy_min_reactive,
-    "energy-min-nc": _energy_min_reactive(NO_COMPRESSION),
+    "energy-min-nc": _energy_min_reactive(NO_COMPRESSION_RULE),
 }
 
 
 def accuracy_max_params(params: EnvParams) -> EnvParams:
-    """Accuracy maximisation's environment: radar always at P_rad^max (CPU requests)."""
-    return params.replace(radar_full_power=True, cpu_shares="request")
+    """Accuracy maximisation's environment: radar always at P_rad^max."""
+    return params.replace(radar_full_power=True)
 
 
 def _identity(params: EnvParams) -> EnvParams:
-    """The schemes set CPU requests in units of f_m^max (`cpu_shares = "request"`)."""
-    return params.replace(cpu_shares="request")
+    """The environment as it is: every scheme runs under its CPU rule (`cpu_action`)."""
+    return params
 
 
 # Params transform each scheme must be evaluated with (identity unless listed).
