@@ -60,7 +60,7 @@ import scipy
 from jax import Array
 from scipy import optimize
 
-from uav_iscc import env
+from uav_iscc import env, seeds
 from uav_iscc.algos import heuristics
 from uav_iscc.algos.policy import Policy
 from uav_iscc.metrics import summarize
@@ -214,14 +214,17 @@ def _edge_budget(u: _MU, rho: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, 
     return load, t.deadline * (1.0 - TIME_MARGIN) - t_off
 
 
-def _grid_model(u: _MU) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+def _grid_model(
+    u: _MU, grid: tuple[int, int] = (RHO_GRID_N, ETA_GRID_N)
+) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
     """`_model` on the (rho, eta, edge time) grid: (model [n, G], rho, eta, f_edge [n, G]).
 
     The edge work gets a fraction y / budget in `EDGE_TIME_GRID` of the time left after
     offloading, plus the fraction that `compute.least_energy_edge_time` finds best at no CPU price
-    (exact for one MU with spare CPU), so f_edge = load / y.
+    (exact for one MU with spare CPU), so f_edge = load / y. `grid`: the (rho, eta) grid's
+    sizes (`_grid`).
     """
-    rg, eg = _grid()
+    rg, eg = _grid(*grid)
     load, budget = _edge_budget(u, rg, eg)  # [n, RE]
     fracs = [np.broadcast_to(np.float64(x), load.shape) for x in EDGE_TIME_GRID]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -239,9 +242,10 @@ def _grid_model(u: _MU) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
 
 
 @functools.cache
-def _grid() -> tuple[np.ndarray, np.ndarray]:
-    rho = np.linspace(0.0, 1.0, RHO_GRID_N + 1)[1:]
-    eta = np.linspace(0.0, 1.0, ETA_GRID_N)
+def _grid(rho_n: int = RHO_GRID_N, eta_n: int = ETA_GRID_N) -> tuple[np.ndarray, np.ndarray]:
+    """The (rho, eta) grid [1, rho_n eta_n]: rho in 1/rho_n, ..., 1 and eta in 0, ..., 1."""
+    rho = np.linspace(0.0, 1.0, rho_n + 1)[1:]
+    eta = np.linspace(0.0, 1.0, eta_n)
     r, e = np.meshgrid(rho, eta, indexing="ij")
     return r.reshape(1, -1), e.reshape(1, -1)
 
@@ -381,10 +385,13 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float
     return r, e, phi * f_max
 
 
-def _solve_uav(u: _MU, polish: bool) -> dict[str, Any]:
-    """Allocation for one UAV's n offloading MUs: rho, eta, f [n], late [n] bool."""
+def _solve_uav(
+    u: _MU, polish: bool, grid: tuple[int, int] = (RHO_GRID_N, ETA_GRID_N)
+) -> dict[str, Any]:
+    """Allocation for one UAV's n offloading MUs: rho, eta, f [n], late [n] bool, on the
+    (rho, eta) grid of sizes `grid`."""
     n = u.task.bits.shape[0]
-    m, rho_g, eta_g, fe_g = _grid_model(u)  # [n, G]
+    m, rho_g, eta_g, fe_g = _grid_model(u, grid)  # [n, G]
     f_max = u.f_uav
     feasible_any = np.any(m["ok"], axis=1)
     need = np.where(feasible_any, np.min(np.where(m["ok"], fe_g, np.inf), axis=1), np.inf)
@@ -413,7 +420,7 @@ def _solve_uav(u: _MU, polish: bool) -> dict[str, Any]:
                 polished = True
     if late.any():
         share = max(f_max - float(np.sum(f)), 0.0) / late.sum()
-        rg, eg = _grid()
+        rg, eg = _grid(*grid)
         for i in np.flatnonzero(late):
             ui = u.take(slice(i, i + 1))
             mi = _model(ui, rg, eg, np.full_like(rg, share))
@@ -531,7 +538,8 @@ def run_oracle_episode(
     with numpy arrays and a leading time axis; infos also hold "solve_s" [T] and
     "oracle_late" [T, K] (the MUs `solve_slot` could not fit on time)."""
     policy = oracle_policy(base)
-    params = heuristics.policy_params(base, params)  # CPU requests, as the solver returns
+    # The solver returns CPU requests; the base scheme's own UAV CPU action is not used.
+    params = heuristics.policy_params(base, params).replace(cpu_shares="request")
     k_reset, k_run = jax.random.split(key)
     _, state = _reset(k_reset, params)
     start = {"uav_pos": np.asarray(state.uav_pos)[None], "mu_pos": np.asarray(state.mu_pos)[None]}
@@ -552,13 +560,18 @@ def run_oracle_episode(
 
 
 def evaluate_oracle(
-    params: EnvParams, episodes: int, seed: int, base: str = "energy-min", polish: bool = POLISH
+    params: EnvParams,
+    episodes: int,
+    split: str = "test",
+    base: str = "energy-min",
+    polish: bool = POLISH,
 ) -> tuple[dict, dict]:
-    """`evaluation.evaluate` for the oracle policy: (summary, first trajectory), same seeds.
+    """`evaluation.evaluate` for the oracle policy, every slot: (summary, first
+    trajectory), on the same episodes of set `split` (`seeds`).
 
     The summary has `metrics.summarize`'s keys plus "oracle_solve_s_median".
     """
-    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    keys = seeds.episode_keys(split, episodes)
     runs = [run_oracle_episode(k, params, base, polish) for k in keys]
     infos = {k: np.stack([r[0][k] for r in runs]) for k in runs[0][0]}
     summary = summarize(infos)
