@@ -93,22 +93,20 @@ def test_ablation_evaluates_a_run_once_per_checkpoint(tmp_path, monkeypatch):
     monkeypatch.setattr(training, "load_run", load_run)
     monkeypatch.setattr(evaluation, "evaluate_learned", evaluate_learned)
     first = ablation._evaluation(None, None, tmp_path, 3)
-    assert calls == [(ablation.EVAL_EPISODES, ablation.EVAL_SEED)]
+    assert calls == [(ablation.EVAL_EPISODES, "validation")]  # design: never the test set
     assert ablation._evaluation(None, None, tmp_path, 3) == first and len(calls) == 1
     assert len(loads) == 1  # a cached evaluation does not load the checkpoint
     again = ablation._evaluation(None, None, tmp_path, 4)
     assert len(calls) == 2 and again != first
     key = json.loads((tmp_path / ablation.EVAL_CACHE).read_text())["key"]
-    want = {"seed": ablation.EVAL_SEED, "episodes": ablation.EVAL_EPISODES, "update": 4}
+    want = {"split": "validation", "episodes": ablation.EVAL_EPISODES, "update": 4}
     assert key == {**want, "deterministic": None}  # a config without the field (MADDPG)
-    # The deterministic point is part of the key; a cache written before it was (no such
-    # entry) holds the run's own point, read from its config.json.
-    from uav_iscc import scenarios
+    # The deterministic point is part of the key.
     from uav_iscc.algos import mappo
 
     mode = mappo.MAPPOConfig(deterministic="mode")
-    training.write_config(tmp_path, mode, scenarios.get("tiny"), 0, "tiny")
-    (tmp_path / ablation.EVAL_CACHE).write_text(json.dumps({"key": want, "metrics": first}))
+    cached = {**want, "deterministic": "mode"}
+    (tmp_path / ablation.EVAL_CACHE).write_text(json.dumps({"key": cached, "metrics": first}))
     assert ablation._evaluation(mode, None, tmp_path, 4) == first and len(calls) == 2
     median = dataclasses.replace(mode, deterministic="median")
     assert ablation._evaluation(median, None, tmp_path, 4) != first and len(calls) == 3

@@ -33,7 +33,7 @@ CFG = maddpg.MADDPGConfig(
     noise_decay_steps=4 * 20 * N_UPDATES,  # explicit, so CFG_HALF explores like CFG
 )
 CFG_HALF = dataclasses.replace(CFG, total_steps=CFG.total_steps // 2)
-EVAL_EPISODES, EVAL_SEED = 8, 1000
+EVAL_EPISODES, EVAL_SPLIT = 8, "validation"
 
 
 def _leaves_equal(a, b) -> bool:
@@ -267,10 +267,10 @@ def test_maddpg_learns_and_cli_evaluates_several_runs(reference, tmp_path):
     shutil.copytree(d, copy)
     out = tmp_path / "eval"
     argv = ["evaluate", str(d), str(copy), "--policy", "random", "--episodes", "8"]
-    assert cli.main([*argv, "--seed", str(EVAL_SEED), "--out", str(out)]) == 0
+    assert cli.main([*argv, "--split", EVAL_SPLIT, "--out", str(out)]) == 0
     with open(out / "evaluation.csv") as fh:
         rows = {r["policy"]: r for r in csv.DictReader(fh)}
-    assert list(rows) == ["maddpg:reference", "maddpg:copy", "random"]
+    assert list(rows) == ["maddpg:reference", "maddpg:copy", "maddpg (2 runs)", "random"]
     ours = float(rows["maddpg:reference"]["weighted_energy_per_slot"])
     assert float(rows["maddpg:copy"]["weighted_energy_per_slot"]) == ours
     rand = float(rows["random"]["weighted_energy_per_slot"])

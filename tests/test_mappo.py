@@ -29,7 +29,7 @@ CFG = mappo.MAPPOConfig(
     epochs=5,
     num_minibatches=1,
 )
-EVAL_EPISODES, EVAL_SEED = 8, 1000
+EVAL_EPISODES, EVAL_SPLIT = 8, "validation"
 
 
 @functools.cache
@@ -560,7 +560,7 @@ def test_rollout_truncation_bootstraps_from_the_final_state(trainer, trained):
 
 @pytest.fixture(scope="module")
 def random_baseline():
-    summary, _ = evaluation.evaluate(heuristics.get("random"), PARAMS, EVAL_EPISODES, EVAL_SEED)
+    summary, _ = evaluation.evaluate(heuristics.get("random"), PARAMS, EVAL_EPISODES, EVAL_SPLIT)
     return summary
 
 
@@ -573,7 +573,7 @@ def test_learning_beats_random_policy(trained, random_baseline):
     1.7 -> ~0.2 J per slot). The asserted margins leave about 2x headroom."""
     _, runner, history = trained
     trained_summary, _ = evaluation.evaluate(
-        mappo.deterministic_policy(CFG, PARAMS, runner.weights), PARAMS, EVAL_EPISODES, EVAL_SEED
+        mappo.deterministic_policy(CFG, PARAMS, runner.weights), PARAMS, EVAL_EPISODES, EVAL_SPLIT
     )
     rand = random_baseline["weighted_energy_per_slot"]
     ours = trained_summary["weighted_energy_per_slot"]

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uav_iscc import env, evaluation, scenarios
+from uav_iscc import env, evaluation, scenarios, seeds
 from uav_iscc.algos import heuristics, oracle
 from uav_iscc.metrics import summarize
 
@@ -192,7 +192,7 @@ def test_oracle_gap_and_episode_summary() -> None:
     energy-min's (same keys, same association and motion), and every slot's objective is
     at most energy-min's where energy-min meets its deadlines."""
     policy = heuristics.get("energy-min")
-    record = evaluation.episodes(policy, PARAMS, 1, 3)
+    record = evaluation.episodes(policy, PARAMS, 1, "validation")
     gap = evaluation.oracle_gap(record, PARAMS, every=5)
     assert gap["slots"] == 4
     assert gap["on_time_slots"] >= 2, gap
@@ -201,9 +201,9 @@ def test_oracle_gap_and_episode_summary() -> None:
     with pytest.raises(ValueError, match="every"):
         evaluation.oracle_gap(record, PARAMS, every=0)
 
-    key = jax.random.split(jax.random.PRNGKey(3), 1)[0]  # evaluate's first episode key
+    key = seeds.episode_keys("validation", 1)[0]  # evaluate's first episode key
     infos, traj = oracle.run_oracle_episode(key, PARAMS)
-    summary, _ = oracle.evaluate_oracle(PARAMS, episodes=1, seed=3)
+    summary, _ = oracle.evaluate_oracle(PARAMS, episodes=1, split="validation")
     want = {k: v for k, v in summarize({k: v[None] for k, v in infos.items()}).items()}
     for k, v in want.items():
         assert summary[k] == pytest.approx(v, rel=1e-6), k

@@ -248,11 +248,20 @@ def test_cli_evaluate_run(cli_run, tmp_path, capsys):
         rows = {r["policy"]: r for r in csv.DictReader(fh)}
     assert set(rows) == {"beta-mappo:run", "greedy", "random"}
     for r in rows.values():
-        assert np.isfinite(float(r["weighted_energy_per_slot"]))
+        mean, lo, hi = (float(r[f"weighted_energy_per_slot{s}"]) for s in ("", "_lo", "_hi"))
+        assert np.isfinite(mean) and lo <= mean <= hi  # its 95 % interval over episodes
         # every policy's gap to the per-slot oracle on its own association and positions
         assert np.isfinite(float(r["gap_to_oracle_pct"]))
-        assert float(r["oracle_objective_same_slots"]) > 0
-    assert json.loads((d / "evaluation.json").read_text()).keys() == rows.keys()
+        assert float(r["gap_to_oracle_pct_reference_objective"]) > 0
+    assert np.isfinite(float(rows["beta-mappo:run"]["gap_to_assoc_oracle_pct"]))
+    doc = json.loads((d / "evaluation.json").read_text())
+    assert doc["rows"].keys() == rows.keys()
+    assert doc["protocol"]["split"] == "test" and doc["protocol"]["episodes"] == 8
+    assert len(doc["rows"]["greedy"]["episode_scores"][0]["weighted_energy_per_slot"]) == 8
+    marl = json.loads((d / "marl_eval.json").read_text())["uav-iscc"]
+    run = marl["tiny"]["beta-mappo"]["run_0"]
+    assert len(run["absolute_metrics"]["weighted_energy_per_slot"]) == 8
+    assert run["step_0"]["step_count"] > 0
     png = (d / "eval_trajectory.png").read_bytes()
     assert png.startswith(b"\x89PNG\r\n\x1a\n") and len(png) > 1000
     assert "beta-mappo" in capsys.readouterr().out

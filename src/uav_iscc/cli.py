@@ -17,7 +17,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from uav_iscc import presets, scenarios
+from uav_iscc import presets, scenarios, seeds
 
 
 class UsageError(ValueError):
@@ -121,7 +121,7 @@ def _train(args: argparse.Namespace, extra: list[str]) -> int:
         preset = training.read_preset(run_dir)
     else:
         cfg, params = build_config(args.algo, args.scenario, args.preset, extra)
-        seed, scenario, preset = args.seed, args.scenario, args.preset
+        seed, scenario, preset = seeds.check_train_seed(args.seed), args.scenario, args.preset
         stamp = time.strftime("%Y%m%d-%H%M%S")
         run_dir = Path(args.out or f"runs/{args.algo}-{scenario}-{preset}-s{seed}-{stamp}")
     print(
@@ -154,16 +154,28 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     _at_least("--episodes", args.episodes, 1)
     _at_least("--oracle-every", args.oracle_every, 0)
+    _at_least("--assoc-oracle-every", args.assoc_oracle_every, 0)
     params = None if run_dirs else scenarios.get(args.scenario)
     out = run_dirs[0] if len(run_dirs) == 1 else Path(args.out)
     rows = evaluation.evaluate_table(
-        run_dirs, names, params, args.episodes, args.seed, out,
-        oracle_every=args.oracle_every, stochastic=args.stochastic,
+        run_dirs, names, params, args.episodes, args.split, out,
+        oracle_every=args.oracle_every, assoc_oracle_every=args.assoc_oracle_every,
+        stochastic=args.stochastic,
     )  # fmt: skip
-    print(f"{args.episodes} episodes, seed {args.seed}")
+    _print_table(rows, out, args.episodes, args.split)
+    return 0
+
+
+def _print_table(rows: dict, out: Path, episodes: int, split: str) -> None:
+    """The evaluation table with the rules and episodes it ran under."""
+    from uav_iscc import evaluation
+
+    doc = json.loads((out / "evaluation.json").read_text())
+    params = doc["protocol"]["environment"]
+    rules = ", ".join(f"{k}={params[k]}" for k in evaluation.RULE_FIELDS)
+    print(f"{episodes} {split} episodes; every row under the same rules: {rules}")
     print(evaluation.format_table(rows, evaluation.TABLE_COLUMNS))
     print(f"wrote {out / 'evaluation.csv'}")
-    return 0
 
 
 def _curves(args: argparse.Namespace) -> int:
@@ -215,11 +227,10 @@ def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     )
     print(f"wrote {png}")
     rows = evaluation.evaluate_table(
-        [run_dir], ["energy-min", "greedy", "random"], None, args.episodes, 1000, run_dir,
+        [run_dir], ["energy-min", "greedy", "random"], None, args.episodes, "test", run_dir,
         oracle_every=40,
     )  # fmt: skip
-    print(f"{args.episodes} held-out episodes (seed 1000)")
-    print(evaluation.format_table(rows, evaluation.TABLE_COLUMNS))
+    _print_table(rows, run_dir, args.episodes, "test")
     print(f"wrote {run_dir / 'evaluation.csv'} and {run_dir / 'eval_trajectory.png'}")
     return 0
 
@@ -302,8 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     e.add_argument("--episodes", type=int, default=5, help="evaluation episodes (>= 1)")
     e.add_argument(
-        "--seed", type=int, default=1000, help="seed of the evaluation episodes (integer)"
-    )
+        "--split", default="test", choices=list(seeds.EPISODE_SETS),
+        help="episode set: test (results) or validation (design choices); docs/reproduction.md",
+    )  # fmt: skip
     e.add_argument(
         "--out", default="runs/evaluation", help="output folder (with one run folder: that folder)"
     )
@@ -314,6 +326,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--oracle-every", type=int, default=20,
         help="solve the oracle at every N-th slot for each policy's gap column (>= 0; 0: off)",
+    )  # fmt: skip
+    e.add_argument(
+        "--assoc-oracle-every", type=int, default=50,
+        help="solve the association oracle at every N-th slot: the assoc-oracle row and the "
+        "learned rows' gap to it (>= 0; 0: off)",
     )  # fmt: skip
 
     c = sub.add_parser("curves", help="learning curves of runs: mean +- std over them")

@@ -1,11 +1,14 @@
 """Roll out policies for whole episodes and summarise the paper's metrics.
 
-Every policy is played on the same seeded episodes by one compiled program per (policy,
-shapes): `episodes` for a heuristic `Policy`, `learned_episodes` for a trained config with
-its weights as an argument (every checkpoint of a config shares the compilation). The
-record it returns holds each slot's info and what the slot started from, so the summary
-(`metrics.summarize`) and the gap to the optimisation reference (`oracle_gap`) come from
-the same rollout. `evaluate_table` is the whole `uav-iscc evaluate`.
+Every policy is played on the same episodes of an episode set (`seeds`: "validation" for
+design choices, "test" for results) by one compiled program per (policy, shapes):
+`episodes` for a heuristic `Policy`, `learned_episodes` for a trained config with its
+weights as an argument (every checkpoint of a config shares the compilation). The record
+it returns holds each slot's info and what the slot started from, so the summary
+(`metrics.summarize`) and the gaps to the optimisation references (`oracle_gap`: the
+allocation oracle on the policy's own association, or the association oracle) come from
+the same rollout. `evaluate_table` is the whole `uav-iscc evaluate`: the protocol of
+docs/reproduction.md, "Evaluation protocol".
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from uav_iscc import env
+from uav_iscc import env, seeds, stats
 from uav_iscc.algos.policy import Policy
 from uav_iscc.metrics import format_table, summarize
 from uav_iscc.params import EnvParams
@@ -89,17 +92,22 @@ def _learned_episodes(cfg: Any, stochastic: bool) -> Any:
     return jax.jit(run)
 
 
-def episodes(policy: Policy, params: EnvParams, n: int, seed: int) -> dict[str, Any]:
-    """The numpy record of `n` seeded episodes (leading axes: episode, slot)."""
-    keys = jax.random.split(jax.random.PRNGKey(seed), n)
-    return jax.device_get(_episodes(keys, params, policy))
+def episodes(policy: Policy, params: EnvParams, n: int, split: str = "test") -> dict[str, Any]:
+    """The numpy record of the first `n` episodes of episode set `split` (`seeds`;
+    leading axes: episode, slot)."""
+    return jax.device_get(_episodes(seeds.episode_keys(split, n), params, policy))
 
 
 def learned_episodes(
-    cfg: Any, params: EnvParams, weights: dict, n: int, seed: int, stochastic: bool = False
+    cfg: Any,
+    params: EnvParams,
+    weights: dict,
+    n: int,
+    split: str = "test",
+    stochastic: bool = False,
 ) -> dict[str, Any]:
     """`episodes` for a trained config's deterministic (or sampled) policy and `weights`."""
-    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    keys = seeds.episode_keys(split, n)
     return jax.device_get(_learned_episodes(cfg, stochastic)(keys, params, weights))
 
 
@@ -107,22 +115,27 @@ def _first(record: dict[str, Any]) -> dict[str, Any]:
     return trajectory(jax.tree_util.tree_map(lambda x: x[0], record))
 
 
-def evaluate(policy: Policy, params: EnvParams, n: int, seed: int) -> tuple[dict, dict]:
-    """`n` seeded episodes at once (vmapped). Returns (summary, first trajectory).
+def evaluate(policy: Policy, params: EnvParams, n: int, split: str = "test") -> tuple[dict, dict]:
+    """`n` episodes of set `split` at once (vmapped). Returns (summary, first trajectory).
 
-    The same seed gives every policy the same initial states, targets and task draws
-    up to the policies' own influence on the environment.
+    Every policy meets the same initial states, targets and task draws up to its own
+    influence on the environment.
     """
-    record = episodes(policy, params, n, seed)
+    record = episodes(policy, params, n, split)
     return summarize(record["info"]), _first(record)
 
 
 def evaluate_learned(
-    cfg: Any, params: EnvParams, weights: dict, n: int, seed: int, stochastic: bool = False
+    cfg: Any,
+    params: EnvParams,
+    weights: dict,
+    n: int,
+    split: str = "test",
+    stochastic: bool = False,
 ) -> tuple[dict, dict]:
     """`evaluate` for a trained policy: the deterministic actor of `cfg` with `weights`
     (Beta mean, most likely association), or with `stochastic` its sampled actions."""
-    record = learned_episodes(cfg, params, weights, n, seed, stochastic)
+    record = learned_episodes(cfg, params, weights, n, split, stochastic)
     return summarize(record["info"]), _first(record)
 
 
@@ -170,32 +183,72 @@ def median_wall_s(f: Any, *args: Any, reps: int) -> float:
     return float(np.median(times))
 
 
-# --------------------------------------------------------------------------- oracle gap
+# --------------------------------------------------------------------------- oracle gaps
+
+ORACLES: tuple[str, ...] = ("oracle", "assoc-oracle")
+
+
+@functools.cache
+def _energy_min_mu() -> Any:
+    from uav_iscc.algos import heuristics
+
+    return jax.jit(heuristics.get("energy-min").mu)
+
+
+def _solver(which: str, params: EnvParams) -> Any:
+    """`solve(state, mu, key, accel) -> (mu, cpu, info)` of reference `which`: "oracle"
+    (`oracle.solve_slot` on the policy's own association) or "assoc-oracle"
+    (`assoc_oracle.solve_association`, started from the policy's own association and
+    energy-min's at the same state)."""
+    from uav_iscc.algos import assoc_oracle, oracle
+
+    if which == "oracle":
+        return lambda state, mu, key, accel: oracle.solve_slot(state, mu, params, key, accel)
+    if which == "assoc-oracle":
+
+        def solve(state: env.EnvState, mu: env.MUAction, key: Array, accel: Array) -> Any:
+            base = _energy_min_mu()(jax.random.PRNGKey(0), state, params)
+            return assoc_oracle.solve_association(state, params, key, accel, starts=[mu, base])
+
+        return solve
+    raise ValueError(f"unknown reference {which!r}; allowed: {', '.join(ORACLES)}")
 
 
 def oracle_gap(
-    record: dict[str, Any], params: EnvParams, every: int = 10, offset: int = 0
-) -> dict[str, float]:
-    """Gap of a policy's episodes (`episodes` / `learned_episodes` record) to the
-    optimisation reference (`algos.oracle`), per slot.
+    record: dict[str, Any],
+    params: EnvParams,
+    every: int = 10,
+    offset: int = 0,
+    reference: str = "oracle",
+) -> dict[str, Any]:
+    """Gap of a policy's episodes (`episodes` / `learned_episodes` record) to an
+    optimisation reference, per slot.
 
-    At every `every`-th slot (from `offset`) it solves `oracle.solve_slot` with the policy's
-    own association (rho = 0 MUs as local), positions, UAV accelerations and the same fading
-    key, and compares the env objective (`info["objective"]`, the weighted energy (37a)
-    incl. flight and radar) of both. Flight and radar energy are the same for both, so the
-    gap is the allocation part. Evaluate a scheme under `heuristics.policy_params`.
+    At every `every`-th slot (from `offset`) it solves the reference with the policy's
+    own positions, UAV accelerations and the same fading key: `reference = "oracle"`, the
+    allocation oracle on the policy's own association (rho = 0 MUs as local,
+    `algos.oracle`); "assoc-oracle", the association oracle (`algos.assoc_oracle`). Both
+    choose the edge frequencies freely (CPU requests), a superset of what the
+    least-energy rule lets a policy reach, so they are references for either rule. It
+    compares the env objective (`info["objective"]`, the weighted energy (37a) incl.
+    flight and radar) of both. Flight and radar energy are the same for both, so the gap
+    is the allocation part (and with "assoc-oracle" the association).
 
-    Returns the means over the visited slots: policy and oracle objective, the gap
-    (absolute, J/slot, and in % of the oracle), the allocation-only parts (objective
+    Returns the means over the visited slots: policy and reference objective, the gap
+    (absolute, J/slot, and in % of the reference), the allocation-only parts (objective
     minus omega (e_fly + e_rad)), both latency-violation rates (% of MU-slots), the gap
-    over the slots where the policy met every deadline (there the oracle is a lower
-    bound on the policy up to solver accuracy), and the oracle's median solve time.
+    over the slots where the policy met every deadline, the reference's median solve
+    time, and per episode ("episode_policy", "episode_oracle", "episode_oracle_late_pct":
+    lists over the episodes) for intervals.
     """
     from uav_iscc.algos import oracle
 
     if every < 1:
         raise ValueError(f"oracle_gap: every = {every!r}; allowed: an integer >= 1")
+    solve = _solver(reference, params)
     n_ep, T = record["info"]["objective"].shape[:2]
+    if offset >= T:
+        raise ValueError(f"oracle_gap: offset = {offset!r}; allowed: 0 <= offset < {T}")
     rows = []
     for e in range(n_ep):
         for t in range(offset, T, every):
@@ -203,7 +256,7 @@ def oracle_gap(
                 jax.tree_util.tree_map(lambda a, e=e, t=t: a[e, t], record[name])
                 for name in ("info", "state", "mu", "accel", "k_env")
             )
-            _, _, sol = oracle.solve_slot(state, mu, params, oracle.slot_key(k_env), accel)
+            _, _, sol = solve(state, mu, oracle.slot_key(k_env), accel)
             om = sol["metrics"]
             rows.append(
                 (
@@ -214,6 +267,7 @@ def oracle_gap(
                     float(np.mean(om["latency_violation"])),
                     sol["solve_s"],
                     params.omega * float(np.sum(om["e_fly"] + om["e_rad"])),
+                    e,
                 )
             )
     r = np.asarray(rows)
@@ -221,7 +275,9 @@ def oracle_gap(
     on_time = r[:, 3] == 0
     gap = pol.mean() - orc.mean()
     gap_on = pol[on_time].mean() - orc[on_time].mean() if on_time.any() else float("nan")
+    by_ep = [r[r[:, 7] == e] for e in range(n_ep)]
     return {
+        "reference": reference,
         "slots": len(r),
         "policy_objective": float(pol.mean()),
         "oracle_objective": float(orc.mean()),
@@ -237,31 +293,103 @@ def oracle_gap(
         if on_time.any()
         else float("nan"),
         "oracle_solve_s_median": float(np.median(r[:, 5])),
+        "episode_policy": [float(b[:, 0].mean()) for b in by_ep],
+        "episode_oracle": [float(b[:, 1].mean()) for b in by_ep],
+        "episode_oracle_late_pct": [100.0 * float(b[:, 4].mean()) for b in by_ep],
     }
 
 
 # --------------------------------------------------------------------------- the table
 
+# The printed columns (evaluation.csv and .json hold every metric).
 TABLE_COLUMNS = [
     "weighted_energy_per_slot",
-    "mu_energy_per_slot_J",
-    "uav_energy_per_slot_J",
     "latency_violation_pct",
     "radar_violation_pct",
-    "collisions",
-    "boundary_exits",
-    "total_radar_rate_bps",
-    "mu_reward_per_slot",
-    "uav_reward_per_slot",
     "gap_to_oracle_pct",
+    "gap_to_assoc_oracle_pct",
+    "p_improvement",
 ]
+# Columns with a 95 % interval (`<col>_lo`, `<col>_hi` in each row).
+INTERVAL_COLUMNS = (
+    "weighted_energy_per_slot",
+    "latency_violation_pct",
+    "radar_violation_pct",
+    "mu_energy_per_slot_J",
+    "uav_energy_per_slot_J",
+)
+_GAPS = {"oracle": "gap_to_oracle_pct", "assoc-oracle": "gap_to_assoc_oracle_pct"}
 
 
-def _with_gap(row: dict, record: dict, params: EnvParams, every: int) -> dict:
-    gap = oracle_gap(record, params, every) if every else {}
-    row["gap_to_oracle_pct"] = gap.get("gap_pct", float("nan"))
-    row["gap_to_oracle_on_time_slots_pct"] = gap.get("gap_pct_on_time_slots", float("nan"))
-    row["oracle_objective_same_slots"] = gap.get("oracle_objective", float("nan"))
+def episode_scores(infos: dict[str, Any]) -> dict[str, list[float]]:
+    """`metrics.summarize`'s metrics of each episode (infos with leading episode and slot
+    axes): {metric: [one value per episode]}."""
+    n = np.asarray(infos["objective"]).shape[0]
+    per = [summarize(jax.tree_util.tree_map(lambda x, e=e: x[e : e + 1], infos)) for e in range(n)]
+    return {k: [float(p[k]) for p in per] for k in per[0]}
+
+
+def _scored_row(runs: list[dict[str, list[float]]]) -> dict[str, Any]:
+    """A table row from one or more runs' per-episode scores: each metric's mean over
+    runs of the per-run mean, with its interval over runs (two or more runs) or over
+    the run's episodes (one run)."""
+    row: dict[str, Any] = {"runs": len(runs)}
+    for k in runs[0]:
+        vals = [np.mean(r[k]) for r in runs] if len(runs) > 1 else runs[0][k]
+        mean, lo, hi = stats.interval(vals)
+        row[k] = mean
+        if k in INTERVAL_COLUMNS:
+            row[f"{k}_lo"], row[f"{k}_hi"] = lo, hi
+    row["interval_over"] = "runs" if len(runs) > 1 else "episodes"
+    return row
+
+
+def _add_gap(row: dict, gap: dict, column: str) -> None:
+    row[column] = gap["gap_pct"]
+    row[f"{column}_slots"] = gap["slots"]
+    row[f"{column}_on_time_slots"] = gap["gap_pct_on_time_slots"]
+    row[f"{column}_reference_objective"] = gap["oracle_objective"]
+    row[f"{column}_policy_objective"] = gap["policy_objective"]
+
+
+def _gaps(record: dict, params: EnvParams, every: dict[str, int]) -> dict[str, dict]:
+    return {ref: oracle_gap(record, params, n, reference=ref) for ref, n in every.items() if n}
+
+
+def _group_gaps(row: dict, gaps: list[dict[str, dict]]) -> None:
+    """Gap columns of a row of one or more runs: the mean of the runs' gaps, with its
+    interval over runs (several) or the paired interval over episodes (one run)."""
+    for ref, column in _GAPS.items():
+        if not all(ref in g for g in gaps):
+            continue
+        if len(gaps) == 1:
+            g = gaps[0][ref]
+            _add_gap(row, g, column)
+            _, row[f"{column}_lo"], row[f"{column}_hi"] = stats.gap_interval(
+                g["episode_policy"], g["episode_oracle"]
+            )
+        else:
+            row[column], row[f"{column}_lo"], row[f"{column}_hi"] = stats.interval(
+                [g[ref]["gap_pct"] for g in gaps]
+            )
+            row[f"{column}_slots"] = sum(g[ref]["slots"] for g in gaps)
+
+
+def _reference_row(gap: dict, base: float) -> dict[str, Any]:
+    """The row of a reference from `oracle_gap` on energy-min's episodes, whose weighted
+    energy over all slots is `base`. The reference is solved on the visited slots only, so
+    its weighted energy is the ratio estimate base x (reference / energy-min on the visited
+    slots), with the paired interval of that ratio over episodes; its lateness is that of
+    the visited slots."""
+    row: dict[str, Any] = {"runs": 1, "interval_over": "episodes", "slots": gap["slots"]}
+    g, g_lo, g_hi = stats.gap_interval(gap["episode_policy"], gap["episode_oracle"])
+    col = "weighted_energy_per_slot"
+    row[col], row[f"{col}_lo"], row[f"{col}_hi"] = (base / (1 + x / 100) for x in (g, g_hi, g_lo))
+    col = "latency_violation_pct"
+    row[col], row[f"{col}_lo"], row[f"{col}_hi"] = stats.interval(gap["episode_oracle_late_pct"])
+    row["visited_slots_objective"] = gap["oracle_objective"]
+    row["visited_slots_energy_min_objective"] = gap["policy_objective"]
+    row["oracle_solve_s_median"] = gap["oracle_solve_s_median"]
     return row
 
 
@@ -270,27 +398,52 @@ def evaluate_table(
     policies: list[str],
     params: EnvParams | None,
     episodes_n: int,
-    seed: int,
+    split: str,
     out: Path,
     oracle_every: int = 20,
+    assoc_oracle_every: int = 0,
     stochastic: bool = False,
     log: Any = print,
-) -> dict[str, dict[str, float]]:
-    """The whole `uav-iscc evaluate`: one row per trained run's deterministic policy (row
-    `<algo>:<run dir name>`, and `:sampled` with `stochastic`), per named scheme, and for
-    "oracle"; every row on the same seeded episodes, with its gap to the oracle on its own
-    association and positions (`oracle_every`, 0 = off). `params` are taken from the runs
-    (all must agree) or given. Writes evaluation.csv/json and each run's trajectory plot
-    into `out`. Checkpoints and names are checked before anything is computed."""
-    from uav_iscc import plots, training
-    from uav_iscc.algos import heuristics, oracle
+) -> dict[str, dict[str, Any]]:
+    """The whole `uav-iscc evaluate`, under one environment: the runs' `EnvParams` (all
+    must agree) or the given `params`. Every policy plays the first `episodes_n` episodes
+    of set `split` (`seeds`).
 
+    Rows: one per trained run's deterministic policy (`<algo>:<run dir name>`, and
+    `:sampled` with `stochastic`); one per group of runs of the same config and
+    environment, `<algo> (<n> runs)`, when a group has several; one per named scheme
+    (run under the same rules: `heuristics.policy_params`, `heuristics.cpu_action`); and
+    one per named reference, "oracle" (energy-min's association and flight, the
+    allocation oracle) and "assoc-oracle" (energy-min's flight, the association oracle),
+    each solved on the visited slots of energy-min's episodes (`_reference_row`). Each
+    value has a 95 % interval (`stats`): over runs where a row has several, else over
+    episodes. Every policy row carries its gap
+    to the allocation oracle on its own association and flight (`oracle_every`, 0 =
+    off); learned rows and energy-min also to the association oracle on their own flight
+    (`assoc_oracle_every`, 0 = off, the costlier search). Learned rows carry the
+    probability of improvement over the best scheme in the table (least weighted energy;
+    random excluded).
+
+    Writes evaluation.csv, evaluation.json ({"protocol", "rows"}, with every run's
+    per-episode scores), marl_eval.json (`stats.marl_eval`) and each run's trajectory
+    plot into `out`. Checkpoints and names are checked before anything is computed.
+    """
+    from uav_iscc import plots, training
+    from uav_iscc.algos import heuristics
+
+    seeds.check_split(split)
     names = list(dict.fromkeys(policies))
     if "all" in names:
-        names = [*[n for n in names if n != "all"], *heuristics.POLICIES, "oracle"]
+        names = [*[n for n in names if n != "all"], *heuristics.POLICIES, *ORACLES]
+    names = list(dict.fromkeys(names))
     for name in names:
-        if name != "oracle":
+        if name not in ORACLES:
             heuristics.get(name)  # ValueError naming the allowed schemes
+    every = {"oracle": oracle_every, "assoc-oracle": assoc_oracle_every}
+    for ref in ORACLES:
+        if ref in names and not every[ref]:
+            flag = "--oracle-every" if ref == "oracle" else "--assoc-oracle-every"
+            raise ValueError(f"the {ref} row needs {flag} >= 1 (got 0)")
     loaded = [training.load_run(d) for d in run_dirs]
     for d, (_, run_params, *_rest) in zip(run_dirs, loaded, strict=True):
         if params is not None and run_params != params:
@@ -302,39 +455,110 @@ def evaluate_table(
     if params is None:
         raise ValueError("nothing to evaluate: give run directories and/or policy names")
     out.mkdir(parents=True, exist_ok=True)
-    rows: dict[str, dict[str, float]] = {}
-    for d, (cfg, _, runner, _, scenario) in zip(run_dirs, loaded, strict=True):
+    rows: dict[str, dict[str, Any]] = {}
+    scores: dict[str, list[dict[str, list[float]]]] = {}  # row -> per-run episode scores
+    groups: dict[Any, list[str]] = {}
+    gaps: dict[str, dict[str, dict]] = {}
+    marl: dict[str, list[dict[str, Any]]] = {}
+    scenario = "custom"
+    for d, (cfg, _, runner, seed, scenario) in zip(run_dirs, loaded, strict=True):
         name = f"{cfg.algo}:{d.name}"
         for sampled in (False, True) if stochastic else (False,):
-            rec = learned_episodes(cfg, params, runner.weights, episodes_n, seed, sampled)
+            rec = learned_episodes(cfg, params, runner.weights, episodes_n, split, sampled)
             row = name + (":sampled" if sampled else "")
-            rows[row] = _with_gap(summarize(rec["info"]), rec, params, oracle_every)
+            scores[row] = [episode_scores(rec["info"])]
+            rows[row] = _scored_row(scores[row]) | {"seed": seed, "run_dir": str(d)}
+            gaps[row] = _gaps(rec, params, every)
+            _group_gaps(rows[row], [gaps[row]])
+            groups.setdefault((cfg, sampled), []).append(row)
+            steps = int(runner.update) * int(cfg.num_envs * cfg.rollout_steps)
+            marl.setdefault(cfg.algo + (":sampled" if sampled else ""), []).append(
+                {"step_count": steps, "metrics": scores[row][0]}
+            )
             if not sampled:
                 plots.trajectory_plot(
                     _first(rec), params, d / "eval_trajectory.png",
-                    f"{scenario}: {cfg.algo} (deterministic), seed {seed}",
+                    f"{scenario}: {cfg.algo} (deterministic), {split} episode 0",
                 )  # fmt: skip
-    for name in names:
-        if name == "oracle":  # host-side solver, slot by slot (docs/baselines.md)
-            log(f"oracle: {episodes_n} episodes, about 0.05 s per slot ...")
-            rows[name], _ = oracle.evaluate_oracle(params, episodes_n, seed)
-            rows[name]["gap_to_oracle_pct"] = 0.0
-            continue
+    learned = [r for g in groups.values() for r in g]
+    for (cfg, sampled), members in groups.items():
+        if len(members) > 1:
+            row = f"{cfg.algo}{':sampled' if sampled else ''} ({len(members)} runs)"
+            scores[row] = [scores[m][0] for m in members]
+            rows[row] = _scored_row(scores[row])
+            _group_gaps(rows[row], [gaps[m] for m in members])
+            learned.append(row)
+    refs = [n for n in names if n in ORACLES]
+    schemes = [n for n in names if n not in ORACLES]
+    records: dict[str, dict] = {}
+    for name in schemes + (["energy-min"] if refs and "energy-min" not in schemes else []):
         scheme_params = heuristics.policy_params(name, params)  # e.g. accuracy-max's radar
-        rec = episodes(heuristics.get(name), scheme_params, episodes_n, seed)
-        rows[name] = _with_gap(summarize(rec["info"]), rec, scheme_params, oracle_every)
+        records[name] = episodes(heuristics.get(name), scheme_params, episodes_n, split)
+        if name not in schemes:
+            continue
+        scores[name] = [episode_scores(records[name]["info"])]
+        rows[name] = _scored_row(scores[name])
+        # The association oracle's gap on energy-min only among the schemes (its row's
+        # episodes); on every learned row.
+        own = every if name == "energy-min" else {"oracle": oracle_every}
+        gaps[name] = _gaps(records[name], scheme_params, own)
+        _group_gaps(rows[name], [gaps[name]])
+        marl[name] = [{"step_count": 0, "metrics": scores[name][0]}]
+    for ref in refs:
+        log(f"{ref}: every {every[ref]}-th slot of {episodes_n} episodes of energy-min ...")
+        g = gaps.get("energy-min", {}).get(ref) or oracle_gap(
+            records["energy-min"], params, every[ref], reference=ref
+        )
+        base = float(np.mean(summarize(records["energy-min"]["info"])["weighted_energy_per_slot"]))
+        rows[ref] = _reference_row(g, base)
+    plain = [n for n in schemes if n != "random"]
+    if plain:
+        best = min(plain, key=lambda n: rows[n]["weighted_energy_per_slot"])
+        y = scores[best][0]["weighted_energy_per_slot"]
+        for row in learned:
+            runs = scores[row]
+            x = [np.mean(r["weighted_energy_per_slot"]) for r in runs]
+            rows[row]["p_improvement"] = stats.probability_of_improvement(x, [np.mean(y)])
+            rows[row]["p_improvement_episodes"] = float(
+                np.mean([np.asarray(r["weighted_energy_per_slot"]) < y for r in runs])
+            )
+            rows[row]["p_improvement_over"] = best
+    protocol = {
+        "split": split,
+        "episodes": episodes_n,
+        "episode_set_base_seed": seeds.EPISODE_SETS[split],
+        "environment": training.env_params_dict(params),
+        "oracle_every": oracle_every,
+        "assoc_oracle_every": assoc_oracle_every,
+        "interval": f"{stats.CONFIDENCE:.0%} percentile bootstrap, over runs (several) "
+        "or episodes (one run)",
+    }
     with open(out / "evaluation.csv", "w", newline="") as fh:
-        cols = list(dict.fromkeys(c for r in rows.values() for c in r))
+        flat = {n: {k: v for k, v in r.items() if not isinstance(v, list)} for n, r in rows.items()}
+        cols = list(dict.fromkeys(c for r in flat.values() for c in r))
         w = csv.writer(fh)
         w.writerow(["policy", *cols])
-        for name, r in rows.items():
+        for name, r in flat.items():
             w.writerow([name, *[r.get(c, "") for c in cols]])
-    (out / "evaluation.json").write_text(json.dumps(rows, indent=2))
+    doc = {
+        "protocol": protocol,
+        "rows": {n: r | {"episode_scores": scores.get(n)} for n, r in rows.items()},
+    }
+    (out / "evaluation.json").write_text(json.dumps(doc, indent=1, default=str))
+    (out / "marl_eval.json").write_text(json.dumps(stats.marl_eval({scenario: marl}), indent=1))
     return rows
 
 
+# The environment's rules that are not Table II's physics, named in the table's header.
+RULE_FIELDS = ("cpu_shares", "reward", "penalty_latency_j", "late_peer_weight")
+
+
 __all__ = [
+    "ORACLES",
+    "RULE_FIELDS",
+    "TABLE_COLUMNS",
     "decision_cost",
+    "episode_scores",
     "episodes",
     "evaluate",
     "evaluate_learned",

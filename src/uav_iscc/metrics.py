@@ -31,11 +31,20 @@ def summarize(infos: dict[str, Any], params: Any = None) -> dict[str, float]:
     }
 
 
+def _cell(row: dict[str, Any], col: str) -> str:
+    """`value`, or `value [low, high]` where the row has the column's interval."""
+    v = row.get(col, float("nan"))
+    if f"{col}_lo" in row:
+        return f"{v:.4g} [{row[f'{col}_lo']:.4g}, {row[f'{col}_hi']:.4g}]"
+    return f"{v:.4g}"
+
+
 def format_table(rows: dict[str, dict[str, float]], columns: list[str] | None = None) -> str:
-    """A fixed-width text table: one row per policy, one column per metric."""
+    """A fixed-width text table: one row per policy, one column per metric; a value with
+    a 95 % interval (`<col>_lo`, `<col>_hi` in its row) prints as `value [low, high]`."""
     columns = columns or list(next(iter(rows.values())))
     w0 = max(len("policy"), *map(len, rows))
-    widths = [max(len(c), 10) for c in columns]
+    widths = [max(len(c), 10, *(len(_cell(r, c)) for r in rows.values())) for c in columns]
     head = (
         "policy".ljust(w0)
         + "  "
@@ -43,8 +52,6 @@ def format_table(rows: dict[str, dict[str, float]], columns: list[str] | None = 
     )
     lines = [head, "-" * len(head)]
     for name, r in rows.items():
-        cells = [
-            f"{r.get(c, float('nan')):.4g}".rjust(w) for c, w in zip(columns, widths, strict=True)
-        ]
+        cells = [_cell(r, c).rjust(w) for c, w in zip(columns, widths, strict=True)]
         lines.append(name.ljust(w0) + "  " + "  ".join(cells))
     return "\n".join(lines)

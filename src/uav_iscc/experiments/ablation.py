@@ -6,7 +6,7 @@
 Each row is the previous one plus one group of the `tuned` preset's fields
 (`presets.TUNED_ENV`, `presets.TUNED_MAPPO`). Every row trains `--seeds` seeds of
 ATB-MAPPO on `default` for the same number of env steps and evaluates each seed's
-deterministic policy on held-out episodes (seed `EVAL_SEED`, used by no training run).
+deterministic policy on the validation episodes (`seeds`: the set for design choices).
 `--rows ranking` trains ATB-, Beta-, Pure-MAPPO and MADDPG under `tuned` instead, each
 at its own preset's budget (MAPPO's 48,000 env steps, MADDPG's default 60,000; `--steps`
 sets the ablation rows' budget only). A run
@@ -29,7 +29,7 @@ import numpy as np
 from uav_iscc import presets, scenarios
 from uav_iscc.algos.mappo import KICKSTART
 
-EVAL_SEED = 1000
+EVAL_SPLIT = "validation"  # the ablation is a design tool: it never looks at the test set
 EVAL_EPISODES = 10
 
 # Trainer fields of `tuned` that have a row of their own below.
@@ -103,24 +103,20 @@ def _training_config(cfg: Any) -> Any:
 
 def _evaluation(cfg: Any, params: Any, run_dir: Path, update: int) -> dict[str, float]:
     """The held-out metrics of a finished run whose checkpoint is at `update`, cached in
-    `run_dir/EVAL_CACHE` (keyed by the evaluation seed, the episode count, the update and
+    `run_dir/EVAL_CACHE` (keyed by the episode set, the episode count, the update and
     the deterministic point), so that a resumed or re-collected ablation neither loads nor
     evaluates a run twice."""
     from uav_iscc import evaluation, training
 
     point = getattr(cfg, "deterministic", None)
-    key = {"seed": EVAL_SEED, "episodes": EVAL_EPISODES, "update": update, "deterministic": point}
+    key = {"split": EVAL_SPLIT, "episodes": EVAL_EPISODES, "update": update, "deterministic": point}
     path = run_dir / EVAL_CACHE
     if path.is_file():
         doc = json.loads(path.read_text())
-        got = dict(doc.get("key", {}))
-        # A cache written before the key named the point was evaluated under the run's own.
-        if "deterministic" not in got:
-            got["deterministic"] = getattr(training.read_config(run_dir)[0], "deterministic", None)
-        if got == key:
+        if doc.get("key") == key:
             return doc["metrics"]
     _, _, runner, _, _ = training.load_run(run_dir)
-    summary, _ = evaluation.evaluate_learned(cfg, params, runner.weights, EVAL_EPISODES, EVAL_SEED)
+    summary, _ = evaluation.evaluate_learned(cfg, params, runner.weights, EVAL_EPISODES, EVAL_SPLIT)
     metrics = {k: float(summary[k]) for k in METRICS}
     training.atomic_write(path, json.dumps({"key": key, "metrics": metrics}).encode())
     return metrics

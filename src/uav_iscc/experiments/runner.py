@@ -22,7 +22,7 @@ from typing import Any
 
 from uav_iscc import runtime
 from uav_iscc.algos import registry
-from uav_iscc.experiments.specs import BUDGETS, EVAL_SEED, Trial
+from uav_iscc.experiments.specs import BUDGETS, EVAL_SPLIT, Trial
 
 CURVE_COLUMNS = ("env_steps", "charts/reward_mu", "charts/reward_uav", "env/objective")
 BACKENDS = ("local", "ray")
@@ -91,7 +91,7 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         row["resumed"] = resume
         t1 = time.perf_counter()
         summary, traj = evaluation.evaluate_learned(
-            cfg, params, runner.weights, budget.eval_episodes, EVAL_SEED + trial.seed
+            cfg, params, runner.weights, budget.eval_episodes, EVAL_SPLIT
         )
         curve = _read_curve(run_dir / "metrics.csv")
         if measure_cost:
@@ -100,13 +100,11 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         policy = heuristics.get(trial.method)
         scheme_params = heuristics.policy_params(trial.method, params)
         t1 = time.perf_counter()
-        # Seed s of every method sees the same episodes; a heuristic's seeds differ only there.
-        summary, traj = evaluation.evaluate(
-            policy, scheme_params, budget.eval_episodes, EVAL_SEED + trial.seed
-        )
+        # Every method and seed meets the same test episodes.
+        summary, traj = evaluation.evaluate(policy, scheme_params, budget.eval_episodes, EVAL_SPLIT)
         curve = {}
     row["eval_s"] = time.perf_counter() - t1
-    row["eval_seed"] = EVAL_SEED + trial.seed
+    row["eval_split"] = EVAL_SPLIT
     row.update(summary)
     row["wall_s"] = time.perf_counter() - t0
     row["cpu_s"] = time.process_time() - c0  # every thread of the process (XLA's too)

@@ -26,7 +26,7 @@ from uav_iscc.algos import registry
 from uav_iscc.params import EnvParams
 
 LEARNED = registry.ALGOS  # atb-mappo, beta-mappo, pure-mappo, maddpg
-EVAL_SEED = 10_000  # seed s of every method is evaluated on episodes seeded EVAL_SEED + s
+EVAL_SPLIT = "test"  # every trial is evaluated on the first episodes of the test set (`seeds`)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,7 +122,7 @@ class Trial:
             "env": dict(self.env),
             **({"preset": self.preset} if self.preset != "paper" else {}),
             "eval_episodes": b.eval_episodes,
-            "eval_seed": EVAL_SEED,  # plus the trial's seed (runner.run_trial)
+            "eval_split": EVAL_SPLIT,
         }
         if self.xla_flags:
             doc["xla_flags"] = list(self.xla_flags)
