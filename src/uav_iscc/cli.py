@@ -333,7 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
         "learned rows' gap to it (>= 0; 0: off)",
     )  # fmt: skip
 
-    c = sub.add_parser("curves", help="learning curves of runs: mean +- std over them")
+    c = sub.add_parser("curves", help="learning curves of runs: their mean, 95 % interval band")
     c.add_argument("run_dir", nargs="+", help="run folders (their metrics.csv)")
     c.add_argument("--out", default="runs/curves.png", help="PNG file to write")
     c.add_argument("--smooth", type=int, default=1, help="moving average over N updates (>= 1)")

@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from uav_iscc import stats
 from uav_iscc.params import EnvParams
 
 
@@ -65,16 +66,22 @@ def read_metrics(csv_path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+def runs_matrix(
+    tables: Sequence[Sequence[dict[str, str]]], key: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps [n], values [runs, n]) of column `key`, row by row (update by update),
+    cut to the shortest run."""
+    n = min(len(t) for t in tables)
+    x = np.array([float(r["env_steps"]) for r in tables[0][:n]])
+    return x, np.array([[float(r[key]) for r in t[:n]] for t in tables])
+
+
 def runs_mean_std(
     tables: Sequence[Sequence[dict[str, str]]], key: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(env steps, mean, std) of column `key` over runs, row by row (update by update),
-    cut to the shortest run; std is the population std over runs (0 for one run), as in
-    docs/learning.md's tables (the reproduction report's `table.curve_stats` uses the
-    sample std of pandas instead)."""
-    n = min(len(t) for t in tables)
-    x = np.array([float(r["env_steps"]) for r in tables[0][:n]])
-    y = np.array([[float(r[key]) for r in t[:n]] for t in tables])
+    """(env steps, mean, std) of column `key` over runs (`runs_matrix`); std is the
+    population std over runs (0 for one run), as in docs/learning.md's tables."""
+    x, y = runs_matrix(tables, key)
     return x, y.mean(axis=0), y.std(axis=0)
 
 
@@ -82,21 +89,23 @@ def learning_curves(
     csv_paths: Path | Sequence[Path], path: Path, title: str = "", smooth: int = 1
 ) -> Path:
     """`CURVE_PANELS` against env steps from one or several runs' metrics.csv: the mean
-    over runs with a +-1 std band; with `smooth` > 1 each point is the mean over a window
-    of that many updates, drawn at the window's mean env step. Columns a run did not log
-    are skipped."""
+    over runs with its 95 % bootstrap interval as a band (`stats.interval`); with
+    `smooth` > 1 each point is the mean over a window of that many updates, drawn at the
+    window's mean env step. Columns a run did not log are skipped."""
     paths = [csv_paths] if isinstance(csv_paths, str | Path) else list(csv_paths)
     tables = [read_metrics(p) for p in paths]
     panels = [(k, lab) for k, lab in CURVE_PANELS if all(k in t[0] for t in tables)]
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.4), squeeze=False)
     for ax, (key, label) in zip(axes[0], panels, strict=True):
-        x, mean, std = runs_mean_std(tables, key)
+        x, y = runs_matrix(tables, key)
         if smooth > 1 and len(x) >= smooth:
             w = np.ones(smooth) / smooth
-            x, mean, std = (np.convolve(v, w, "valid") for v in (x, mean, std))
-        ax.plot(x, mean, lw=1.5)
+            x = np.convolve(x, w, "valid")
+            y = np.stack([np.convolve(v, w, "valid") for v in y])
+        band = np.array([stats.interval(y[:, i]) for i in range(len(x))])
+        ax.plot(x, band[:, 0], lw=1.5)
         if len(tables) > 1:
-            ax.fill_between(x, mean - std, mean + std, alpha=0.25)
+            ax.fill_between(x, band[:, 1], band[:, 2], alpha=0.25)
         ax.set(xlabel="env steps", ylabel=label)
         ax.grid(alpha=0.3)
     fig.suptitle(title)

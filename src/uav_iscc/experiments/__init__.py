@@ -5,7 +5,7 @@
     specs.py    one `Figure` per paper figure/table, the budgets and the trial identity
     runner.py   one trial = train + evaluate, written atomically; local pool or Ray tasks
     table.py    the tidy results table and curves, aggregation over seeds
-    figures.py  the plots (mean +- std over seeds)
+    figures.py  the plots (mean over seeds, 95 % interval bands)
     report.py   the paper's trend beside ours, checked, in a Markdown report
 """
 

@@ -1,4 +1,5 @@
-"""Draw each declared figure from the tidy tables: mean +- std over seeds."""
+"""Draw each declared figure from the tidy tables: the mean over seeds with its 95 %
+bootstrap interval as a band."""
 
 from __future__ import annotations
 
@@ -43,9 +44,11 @@ def curve_data(curves: pd.DataFrame, fig: Figure) -> pd.DataFrame:
     return _select(curves, fig) if not curves.empty else curves
 
 
-def _band(ax, x, mean, std, label: str) -> None:
-    (line,) = ax.plot(x, mean, marker="o" if len(x) < 12 else None, lw=1.6, label=label)
-    ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+def _band(ax, s: pd.DataFrame, x: str, label: str) -> None:
+    """The mean over seeds with its 95 % interval as a band (`table.sweep` columns)."""
+    xs = s[x].to_numpy()
+    (line,) = ax.plot(xs, s["mean"], marker="o" if len(xs) < 12 else None, lw=1.6, label=label)
+    ax.fill_between(xs, s["lo"], s["hi"], color=line.get_color(), alpha=0.2)
 
 
 def _focus(ax, late: list) -> None:
@@ -82,7 +85,7 @@ def draw(
                 for method in fig.methods:
                     s = table.sweep(data[data["method"] == method], fig.x, metric)
                     if not s.empty:
-                        _band(ax, s[fig.x].to_numpy(), s["mean"], s["std"], method)
+                        _band(ax, s, fig.x, method)
                 for t in fig.trends:  # the reference line of an "equals M x" trend
                     if t.kind == "equals" and t.metric == metric and not data.empty:
                         xs = np.sort(data[fig.x].unique())
@@ -97,7 +100,7 @@ def draw(
                 for method in fig.methods:
                     s = table.curve_stats(c[c["method"] == method], metric)
                     if not s.empty:
-                        _band(ax, s["env_steps"].to_numpy(), s["mean"], s["std"], method)
+                        _band(ax, s, "env_steps", method)
                         late.append(s["mean"][s["env_steps"] >= 0.2 * s["env_steps"].max()])
                 _focus(ax, late)
                 ax.set_xlabel("env steps")

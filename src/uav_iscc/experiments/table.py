@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from uav_iscc import stats
+
 # Identity columns first, in this order; metrics follow alphabetically.
 ID_COLUMNS = [
     "trial_id",
@@ -74,19 +76,24 @@ def write(rows: list[dict[str, Any]], out: Path) -> tuple[Path, Path]:
     return res, cur
 
 
+def _stats(g: Any) -> pd.DataFrame:
+    """Mean, sample std (0 for one seed), count and the 95 % bootstrap interval over seeds
+    (`stats.interval`: lo, hi) of each group."""
+    out = g.agg(["mean", "std", "count"]).fillna({"std": 0.0})
+    ci = g.apply(lambda v: pd.Series(stats.interval(v.to_numpy())[1:], index=["lo", "hi"]))
+    return out.join(ci.unstack()).reset_index()
+
+
 def sweep(df: pd.DataFrame, x: str, metric: str) -> pd.DataFrame:
-    """Mean, std and count of `metric` over seeds, per (method, x)."""
-    g = df.groupby(["method", x])[metric]
-    return g.agg(["mean", "std", "count"]).reset_index().fillna({"std": 0.0})
+    """Mean, std, count and 95 % interval (lo, hi) of `metric` over seeds, per (method, x)."""
+    return _stats(df.groupby(["method", x])[metric])
 
 
 def curve_stats(curves: pd.DataFrame, metric: str) -> pd.DataFrame:
-    """Mean and sample std (ddof 1, 0 for one seed) over seeds of a training curve of the
-    long-format `curves_frame`, per (method, env_steps); `plots.runs_mean_std` is the same
-    for metrics.csv rows of single runs, with the population std."""
+    """`sweep`'s statistics over seeds of a training curve of the long-format
+    `curves_frame`, per (method, env_steps)."""
     c = curves[curves["metric"] == metric]
-    g = c.groupby(["method", "env_steps"])["value"]
-    return g.agg(["mean", "std", "count"]).reset_index().fillna({"std": 0.0})
+    return _stats(c.groupby(["method", "env_steps"])["value"])
 
 
 def comparable(df: pd.DataFrame) -> pd.DataFrame:
