@@ -23,7 +23,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--every", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--split", default="validation", choices=("validation", "test"))
     ap.add_argument("--schemes", default="energy-min,greedy,nearest-offload")
     args = ap.parse_args()
     print(f"cores: {os.cpu_count()}")
@@ -35,7 +35,7 @@ def main() -> None:
             params = heuristics.policy_params(name, scenarios.get(scen))
             t0 = time.perf_counter()
             every = args.every if scen == "default" else 1
-            record = evaluation.episodes(heuristics.get(name), params, args.episodes, args.seed)
+            record = evaluation.episodes(heuristics.get(name), params, args.episodes, args.split)
             g = evaluation.oracle_gap(record, params, every=every)
             g["wall_s"] = time.perf_counter() - t0
             rows[f"{scen}/{name}"] = g

@@ -129,7 +129,7 @@ def quality(args: argparse.Namespace) -> None:
         evals = []
         for s in range(args.seeds):
             w = jax.tree_util.tree_map(lambda x, s=s: x[s], runners.weights)
-            evals.append(evaluation.evaluate_learned(cfg, p, w, args.eval_episodes, 10_000)[0])
+            evals.append(evaluation.evaluate_learned(cfg, p, w, args.eval_episodes, "test")[0])
         keys = evals[0].keys()
         rows[algo] = {
             "train_wall_s": wall,
@@ -141,7 +141,7 @@ def quality(args: argparse.Namespace) -> None:
         }
         print(algo, json.dumps(rows[algo]), flush=True)
     for name in ("greedy", "random"):
-        e = evaluation.evaluate(heuristics.get(name), p, args.eval_episodes, 10_000)[0]
+        e = evaluation.evaluate(heuristics.get(name), p, args.eval_episodes, "test")[0]
         rows[name] = {f"{k}_mean": v for k, v in e.items()}
         print(name, json.dumps(rows[name]), flush=True)
     (out / "quality.json").write_text(json.dumps(rows, indent=2))
