@@ -469,7 +469,8 @@ def uav_policy(
     cont = _continuous(out, cfg)
     if raw is None:
         raw = cont.sample(key)
-    mask = jnp.concatenate([jnp.ones_like(served[..., :2]), served], axis=-1)
+    motion = jnp.ones((*served.shape[:-1], 2), served.dtype)  # served[..., :2] is 1 wide if K = 1
+    mask = jnp.concatenate([motion, served], axis=-1)
     return Sampled(
         raw, jnp.sum(mask * cont.log_prob(raw), axis=-1), jnp.sum(mask * cont.entropy(), axis=-1)
     )
