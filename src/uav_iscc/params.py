@@ -268,6 +268,39 @@ _UNIT = [
     "gm_mu_speed", "gm_mu_dir", "compress_ratio_min", "compress_ratio_max", "radar_duty",
     "late_peer_weight",
 ]  # fmt: skip
+# Closed intervals of the fields given in dB / dBm: (low, high, unit).
+_INTERVALS: dict[str, tuple[float, float, str]] = {
+    "channel_gain_db": (-200.0, 0.0, "dB"),
+    "noise_dbm": (-200.0, 30.0, "dBm"),
+    "target_gain_db": (-100.0, 100.0, "dB"),
+    "clutter_suppression_db": (-200.0, 0.0, "dB"),
+}
+# The integer fields' allowed ranges [low, high]. The sizes' upper bounds follow from
+# `memory.estimate` (docs/reliability.md, "Sizes"): num_mus, num_uavs and episode_length
+# are the largest powers of two at which the estimate of an ATB-MAPPO run (evaluated on 5
+# episodes) with every other field at its default stays under 1 TiB (`memory.CEILING`).
+# The antennas bound the Hermitian solves that are unrolled over them in the program
+# (O(W^3) operations: (16/4)^3 = 64 times those of the paper's W = 4), the power
+# iterations are unrolled too, one step each, and the radar fixed point stops when no
+# power changes, so 10,000 passes is no limit. num_clusters beyond K is K clusters.
+INT_BOUNDS: dict[str, tuple[int, int]] = {
+    "num_uavs": (1, 2048),
+    "num_mus": (1, 4096),
+    "uav_antennas": (1, 16),
+    "mu_antennas": (1, 16),
+    "episode_length": (1, 2**24),
+    "num_clusters": (1, 4096),
+    "power_iterations": (0, 64),
+    "radar_power_iterations": (0, 10_000),
+    "max_mus_per_uav": (0, 4096),
+}
+# The string fields that are compiled in (static), with `CHOICES`' traced ones.
+STATIC_CHOICES: dict[str, tuple[str, ...]] = {
+    "reward": ("paper", "tuned"),
+    "cpu_shares": ("request", "least_energy"),
+}
+F32_MAX = float(np.finfo(np.float32).max)  # a larger float is inf on the device
+
 _RANGES = (
     ("task_bits_min", "task_bits_max"),
     ("cycles_per_bit_min", "cycles_per_bit_max"),
@@ -310,35 +343,24 @@ def _check_types(p: EnvParams) -> None:
             ok = isinstance(v, int | float | np.integer | np.floating) and not isinstance(
                 v, bool | np.bool_
             )
-            if not ok or not math.isfinite(float(v)):
-                raise _bad(f.name, v, "a finite number")
+            if not ok or not abs(float(v)) <= F32_MAX:  # NaN fails this too
+                raise _bad(f.name, v, f"a finite number (|x| <= {F32_MAX:.4g}, a float32)")
 
 
 def validate(p: EnvParams) -> None:
     """Raise ValueError naming the field, its value and the allowed range."""
     _check_types(p)
-    for name in ("num_uavs", "num_mus", "uav_antennas", "mu_antennas", "episode_length"):
+    for name, (low, high) in INT_BOUNDS.items():
         v = getattr(p, name)
-        if v < 1:
-            raise _bad(name, v, "an integer >= 1")
-    for name in ("power_iterations", "radar_power_iterations", "max_mus_per_uav"):
-        v = getattr(p, name)
-        if v < 0:
-            raise _bad(name, v, "an integer >= 0")
-    if p.num_clusters < 1:
-        raise _bad("num_clusters", p.num_clusters, "an integer >= 1")
-    if p.mu_layout not in ("uniform", "clustered"):
-        raise _bad("mu_layout", p.mu_layout, "'uniform' or 'clustered'")
-    if p.uav_start not in ("random", "fixed"):
-        raise _bad("uav_start", p.uav_start, "'random' or 'fixed'")
-    if p.reward not in ("paper", "tuned"):
-        raise _bad("reward", p.reward, "'paper' or 'tuned'")
-    if p.cpu_shares not in ("request", "least_energy"):
-        raise _bad("cpu_shares", p.cpu_shares, "'request' or 'least_energy'")
+        if not low <= v <= high:
+            raise _bad(name, v, f"an integer >= {low} and <= {high}")
+    for name, allowed in {**CHOICES, **STATIC_CHOICES}.items():
+        if getattr(p, name) not in allowed:
+            raise _bad(name, getattr(p, name), " or ".join(map(repr, allowed)))
     for name in _POSITIVE:
         v = getattr(p, name)
-        if not v > 0:
-            raise _bad(name, v, "a finite value > 0")
+        if not (v > 0 and np.float32(v) > 0):  # not so small that a float32 holds 0
+            raise _bad(name, v, "a finite value > 0 (>= 1.4e-45, a float32's least)")
     for name in _NONNEG:
         v = getattr(p, name)
         if not v >= 0:
@@ -352,14 +374,10 @@ def validate(p: EnvParams) -> None:
             raise _bad(hi, getattr(p, hi), f">= {lo} = {getattr(p, lo)!r}")
     if p.deadline_max_s > p.slot_s:
         raise _bad("deadline_max_s", p.deadline_max_s, f"<= slot_s = {p.slot_s} (T_max <= dt)")
-    if not -200 <= p.channel_gain_db <= 0:
-        raise _bad("channel_gain_db", p.channel_gain_db, "[-200, 0] dB")
-    if not -200 <= p.noise_dbm <= 30:
-        raise _bad("noise_dbm", p.noise_dbm, "[-200, 30] dBm")
-    if not -100 <= p.target_gain_db <= 100:
-        raise _bad("target_gain_db", p.target_gain_db, "[-100, 100] dB")
-    if not -200 <= p.clutter_suppression_db <= 0:
-        raise _bad("clutter_suppression_db", p.clutter_suppression_db, "[-200, 0] dB")
+    for name, (low, high, unit) in _INTERVALS.items():
+        v = getattr(p, name)
+        if not low <= v <= high:
+            raise _bad(name, v, f"[{low:g}, {high:g}] {unit}")
     # The random start draws distinct cells of a G x G grid (G = start_grid_cells) and
     # jitters inside each cell by at most (cell - d_min), so cells must be >= 2 d_min.
     g = start_grid_cells(p.num_uavs)

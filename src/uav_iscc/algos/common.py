@@ -20,7 +20,7 @@ import optax
 from jax import Array
 
 from uav_iscc import env
-from uav_iscc.params import EnvParams
+from uav_iscc.params import F32_MAX, EnvParams
 
 
 class Nets(NamedTuple):
@@ -188,39 +188,76 @@ def check_bool(cfg: Any, name: str) -> None:
         raise ValueError(f"{type(cfg).__name__}.{name} = {v!r}; allowed: True or False")
 
 
+# Upper bounds of the trainer configs' integer fields, shared by MAPPO and MADDPG
+# (docs/reliability.md, "Sizes"). The sizes are the largest powers of two at which
+# `memory.estimate` of a run with every other field at its default (ATB-MAPPO; MADDPG for
+# its buffer and batch) stays under 1 TiB (`memory.CEILING`); a hidden width counts with
+# every layer at that width. Step counts are compared with int32 counters inside the
+# programs; the epochs and the layers are passes of every update (time, not memory).
+MAX_STEPS = 2**31 - 1
+INT_BOUNDS: dict[str, int] = {
+    "num_envs": 2**15,
+    "rollout_steps": 2**19,
+    "buffer_size": 2**25,
+    "batch_size": 2**23,
+    "features": 2**15,
+    "heads": 2**15,
+    "embed": 2**16,
+    "hidden": 2**16,  # each layer's width
+    "hidden_layers": 32,
+    "epochs": 1000,
+    **dict.fromkeys(
+        ("total_steps", "anneal_steps", "bc_steps", "warmup_steps", "noise_decay_steps",
+         "num_minibatches", "train_every"),
+        MAX_STEPS,
+    ),
+}  # fmt: skip
+
+
 def check_int(cfg: Any, name: str, low: int) -> None:
-    """ValueError unless `cfg.name` is an integer (Python or numpy, not a bool) >= low."""
+    """ValueError unless `cfg.name` is an integer (Python or numpy, not a bool) in
+    [low, `INT_BOUNDS[name]`]."""
     v = getattr(cfg, name)
-    if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer) or v < low:
-        raise ValueError(f"{type(cfg).__name__}.{name} = {v!r}; allowed: an integer >= {low}")
+    high = INT_BOUNDS[name]
+    integer = isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
+    if not integer or not low <= v <= high:
+        raise ValueError(
+            f"{type(cfg).__name__}.{name} = {v!r}; allowed: an integer >= {low} and <= {high}"
+        )
 
 
 def check_real(cfg: Any, name: str, low: float, high: float = math.inf, open_low: bool = False):
     """ValueError unless `cfg.name` is a finite real number in [low, high] ((low, high] with
-    `open_low`); NaN and inf are refused."""
+    `open_low`, where the value as a float32 must exceed low) that a float32 holds (NaN,
+    inf and |x| > `params.F32_MAX` are refused)."""
     v = getattr(cfg, name)
     real = isinstance(v, int | float | np.integer | np.floating) and not isinstance(
         v, bool | np.bool_
     )
-    ok = real and math.isfinite(float(v)) and (v > low if open_low else v >= low) and v <= high
+    ok = real and abs(float(v)) <= F32_MAX and v <= high
+    ok = ok and (np.float32(v) > low if open_low else v >= low)
     if not ok:
         lo = f"({low:g}" if open_low else f"[{low:g}"
         rng = (
             f"{lo}, {high:g}]"
             if math.isfinite(high)
             else ("> " if open_low else ">= ") + f"{low:g}"
-        )
+        ) + (" as a float32" if open_low else "")
         raise ValueError(f"{type(cfg).__name__}.{name} = {v!r}; allowed: a finite value {rng}")
 
 
 def check_hidden(cfg: Any) -> None:
-    """ValueError unless `cfg.hidden` is a non-empty tuple of integers >= 1."""
+    """ValueError unless `cfg.hidden` is a non-empty tuple of at most
+    `INT_BOUNDS["hidden_layers"]` integers in [1, `INT_BOUNDS["hidden"]`]."""
     h = cfg.hidden
+    n, w = INT_BOUNDS["hidden_layers"], INT_BOUNDS["hidden"]
     if (
         not isinstance(h, tuple)
-        or not h
-        or any(isinstance(x, bool) or not isinstance(x, int | np.integer) or x < 1 for x in h)
+        or not 1 <= len(h) <= n
+        or any(isinstance(x, bool) or not isinstance(x, int | np.integer) for x in h)
+        or not all(1 <= x <= w for x in h)
     ):
         raise ValueError(
-            f"{type(cfg).__name__}.hidden = {h!r}; allowed: a non-empty tuple of ints >= 1"
+            f"{type(cfg).__name__}.hidden = {h!r}; allowed: 1 to {n} comma-separated integers "
+            f">= 1 and <= {w}"
         )

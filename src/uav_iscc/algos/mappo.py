@@ -155,7 +155,8 @@ class MAPPOConfig:
         check_choice(self, "uav_motion", MOTIONS)
         check_choice(self, "beta_param", ("softplus", "mean"))
         check_real(self, "beta_min_conc", 0.0)
-        check_bool(self, "compress")
+        for name in ("compress", "value_norm", "adv_norm"):
+            check_bool(self, name)
         if self.beta_min_conc > 0 and self.beta_param != "mean":
             raise ValueError(
                 f"MAPPOConfig.beta_min_conc = {self.beta_min_conc!r} needs beta_param = 'mean' "
@@ -180,6 +181,11 @@ class MAPPOConfig:
         check_hidden(self)
         for name in ("features", "heads"):
             check_int(self, name, 1)
+        if self.algo == "atb-mappo" and self.features % self.heads:
+            raise ValueError(
+                f"MAPPOConfig.heads = {self.heads} must divide features = {self.features} "
+                "(the attention critic splits the features over its heads)"
+            )
         for name in ("gamma_mu", "gamma_uav", "gae_lambda_mu", "gae_lambda_uav"):
             check_real(self, name, 0.0, 1.0)
         for name in ("clip", "actor_lr", "critic_lr", "max_grad_norm", "huber_delta"):
