@@ -265,6 +265,25 @@ def _with_gap(row: dict, record: dict, params: EnvParams, every: int) -> dict:
     return row
 
 
+# The most episodes of one evaluation: the largest power of two at which its record
+# (`memory.estimate`) on the default network stays under 1 TiB (docs/reliability.md).
+MAX_EPISODES = 2**19
+
+
+def policy_names(policies: list[str]) -> list[str]:
+    """The schemes `policies` name, in order without repeats, "all" for every heuristic
+    and the oracle; ValueError naming the allowed schemes for an unknown one."""
+    from uav_iscc.algos import heuristics
+
+    names = list(dict.fromkeys(policies))
+    if "all" in names:
+        names = [*[n for n in names if n != "all"], *heuristics.POLICIES, "oracle"]
+    for name in names:
+        if name != "oracle":
+            heuristics.get(name)
+    return names
+
+
 def evaluate_table(
     run_dirs: list[Path],
     policies: list[str],
@@ -285,12 +304,7 @@ def evaluate_table(
     from uav_iscc import plots, training
     from uav_iscc.algos import heuristics, oracle
 
-    names = list(dict.fromkeys(policies))
-    if "all" in names:
-        names = [*[n for n in names if n != "all"], *heuristics.POLICIES, "oracle"]
-    for name in names:
-        if name != "oracle":
-            heuristics.get(name)  # ValueError naming the allowed schemes
+    names = policy_names(policies)
     loaded = [training.load_run(d) for d in run_dirs]
     for d, (_, run_params, *_rest) in zip(run_dirs, loaded, strict=True):
         if params is not None and run_params != params:
@@ -343,6 +357,7 @@ __all__ = [
     "learned_episodes",
     "median_wall_s",
     "oracle_gap",
+    "policy_names",
     "run_episode",
     "summarize",
     "trajectory",
