@@ -27,6 +27,14 @@ from uav_iscc.runtime import FAST_COMPILE_FLAGS, xla_flags_with
 os.environ["XLA_FLAGS"] = xla_flags_with(FAST_COMPILE_FLAGS)
 
 import jax
+from hypothesis import settings
+
+# Hypothesis profiles: "ci" (the default: few examples, the same ones every run) and
+# "nightly" (`pytest --hypothesis-profile nightly`: many more, new ones each run). Tests
+# that want the profile's number of examples set none of their own.
+settings.register_profile("ci", max_examples=30, deadline=None, derandomize=True, database=None)
+settings.register_profile("nightly", max_examples=1000, deadline=None)
+settings.load_profile("ci")
 
 _CACHE = Path(
     os.environ.get("UAV_ISCC_JAX_CACHE", Path(__file__).resolve().parents[1] / ".jax_cache")
