@@ -52,6 +52,7 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 HEAVY_FIRST = (
     "test_training.py",  # ~100 s
     "test_mappo.py",  # ~75 s
+    "test_memory.py",  # traces every trainer, and the sizes at their bounds
     "test_kickstart.py",
     "test_env_properties.py",  # ~55 s each
     "test_experiments.py",

@@ -25,7 +25,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("agents", "wrappers", "plots"),
     ("algos",),
     ("presets", "training", "evaluation"),
-    ("experiments",),
+    ("experiments", "memory"),
     ("cli",),
 )
 
