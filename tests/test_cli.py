@@ -47,6 +47,13 @@ def _fails(argv: list[str], capsys, *parts: str) -> str:
         (["--env.reward", "best"], ("reward", "best", "'paper' or 'tuned'")),
         (["--checkpoint-every", "0"], ("--checkpoint-every", ">= 1")),  # was: ZeroDivisionError
         (["--env.nope", "1"], ("nope", "allowed")),
+        (["--env.num_mus", "1000000000"], ("num_mus", "<= 4096")),  # was: grew until OOM
+        (["--train.num_envs", "1000000000"], ("num_envs", "<= 32768")),
+        (["--env.omega", "1e39"], ("omega", "float32")),  # was: inf on the device
+        (["--train.heads", "3"], ("heads = 3", "divide features = 64")),  # was: AssertionError
+        (["--train.algo", "maddpg"], ("algo", "--algo")),  # was: TypeError
+        (["--env.num_mus=", "--env.omega", "0.1"], ("num_mus", "''", "an integer")),
+        (["--seed", "4294967296"], ("--seed", "<= 4294967295")),  # was: seed 0 again
     ],
 )
 def test_train_rejects_bad_values_before_anything_runs(extra, parts, capsys, tmp_path):
@@ -81,6 +88,10 @@ def test_booleans_accept_only_true_false_one_zero():
         (["evaluate", "--episodes", "0"], ("--episodes", ">= 1")),
         (["evaluate", "--policy", "nope"], ("unknown policy 'nope'", "energy-min")),
         (["demo", "--steps", "0"], ("--steps", ">= 1")),
+        (["demo", "--train.total_steps", "9"], ("--train.total_steps", "--steps")),  # was: dropped
+        (["evaluate", "--policy"], ("--policy", "nothing to evaluate")),  # was: TypeError
+        (["reproduce", "--address", "h:1"], ("--address", "--backend ray")),  # was: ignored
+        (["curves", "x", "--title", "$\\frac$"], ("--title", "mathtext")),
     ],
 )
 def test_other_commands_reject_bad_values(argv, parts, capsys, tmp_path):
@@ -89,7 +100,8 @@ def test_other_commands_reject_bad_values(argv, parts, capsys, tmp_path):
             cli.main(argv)
         assert e.value.code == 2 and "invalid choice" in capsys.readouterr().err
         return
-    _fails([*argv, "--out", str(tmp_path / "o")] if argv[0] != "demo" else argv, capsys, *parts)
+    out = str(tmp_path / ("o.png" if argv[0] == "curves" else "o"))
+    _fails([*argv, "--out", out] if argv[0] != "demo" else argv, capsys, *parts)
 
 
 def test_evaluate_names_a_bad_run_directory(capsys, tmp_path):
@@ -100,6 +112,26 @@ def test_evaluate_names_a_bad_run_directory(capsys, tmp_path):
 
 def test_resume_names_a_missing_checkpoint(capsys, tmp_path):
     _fails(["train", "--resume", str(tmp_path), "--quiet"], capsys, "not a run directory")
+
+
+@pytest.mark.parametrize(
+    ("out", "parts"),
+    [
+        ("afile", ("--out", "is a file")),  # was: FileExistsError from mkdir
+        ("afile/run", ("--out", "under the file")),
+        ("/proc/uav-iscc-test/run", ("--out", "cannot be written")),
+        ("old/run", ("--out", "inside the run directory")),
+        ("", ("--out", "empty")),
+    ],
+)
+def test_train_refuses_an_out_folder_it_cannot_or_must_not_write(out, parts, capsys, tmp_path):
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "config.json").write_text("{}")
+    before = sorted(tmp_path.rglob("*"))
+    where = out if out.startswith("/") or not out else str(tmp_path / out)
+    _fails(["train", *TINY, "--out", where], capsys, *parts)
+    assert sorted(tmp_path.rglob("*")) == before
 
 
 def test_debug_shows_the_traceback(tmp_path):
