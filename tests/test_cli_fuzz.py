@@ -295,6 +295,18 @@ FIELDS = [
     *_config_fields(mappo, mappo.MAPPOConfig),
     *_config_fields(maddpg, maddpg.MADDPGConfig),
 ]
+
+
+def test_every_field_refuses_a_value_of_the_wrong_type_in_the_library_too():
+    """What the CLI's casting cannot send: a string for a number, bool or tuple, a number
+    for a string (MAPPOConfig's value_norm and adv_norm used to take anything)."""
+    for cls in (EnvParams, mappo.MAPPOConfig, maddpg.MADDPGConfig):
+        for f in dataclasses.fields(cls):
+            wrong = 1.5 if isinstance(f.default, str) else "x"
+            with pytest.raises(ValueError, match=f"{cls.__name__}.{f.name} = "):
+                cls(**{f.name: wrong})
+
+
 HIDDEN_MAX, HIDDEN_LAYERS = common.INT_BOUNDS["hidden"], common.INT_BOUNDS["hidden_layers"]
 
 
