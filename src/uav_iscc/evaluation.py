@@ -393,6 +393,27 @@ def _reference_row(gap: dict, base: float) -> dict[str, Any]:
     return row
 
 
+# The most episodes of one evaluation: the largest power of two at which its record
+# (`memory.estimate`) on the default network stays under 1 TiB (docs/reliability.md).
+MAX_EPISODES = 2**19
+
+
+def policy_names(policies: list[str]) -> list[str]:
+    """The schemes `policies` name, in order without repeats, "all" for every heuristic
+    and both references (`ORACLES`); ValueError naming the allowed schemes for an unknown
+    one."""
+    from uav_iscc.algos import heuristics
+
+    names = list(dict.fromkeys(policies))
+    if "all" in names:
+        names = [*[n for n in names if n != "all"], *heuristics.POLICIES, *ORACLES]
+    names = list(dict.fromkeys(names))
+    for name in names:
+        if name not in ORACLES:
+            heuristics.get(name)
+    return names
+
+
 def evaluate_table(
     run_dirs: list[Path],
     policies: list[str],
@@ -432,13 +453,7 @@ def evaluate_table(
     from uav_iscc.algos import heuristics
 
     seeds.check_split(split)
-    names = list(dict.fromkeys(policies))
-    if "all" in names:
-        names = [*[n for n in names if n != "all"], *heuristics.POLICIES, *ORACLES]
-    names = list(dict.fromkeys(names))
-    for name in names:
-        if name not in ORACLES:
-            heuristics.get(name)  # ValueError naming the allowed schemes
+    names = policy_names(policies)
     every = {"oracle": oracle_every, "assoc-oracle": assoc_oracle_every}
     for ref in ORACLES:
         if ref in names and not every[ref]:
@@ -567,6 +582,7 @@ __all__ = [
     "learned_episodes",
     "median_wall_s",
     "oracle_gap",
+    "policy_names",
     "run_episode",
     "summarize",
     "trajectory",

@@ -1,8 +1,8 @@
 """Which seeds train, which ones design, and which ones test: the evaluation protocol's
 seed convention (docs/reproduction.md, "Seeds").
 
-* Training seeds are the integers 0 <= s < `TRAIN_SEED_LIMIT`. A training run of seed s
-  draws every key from `jax.random.PRNGKey(s)`.
+* Training seeds are the integers 0 <= s < `TRAIN_SEED_LIMIT` (the CLI refuses others).
+  A training run of seed s draws every key from `jax.random.PRNGKey(s)`.
 * Episodes are drawn from one of two disjoint episode sets, each a base key that no
   training seed can reach (`EPISODE_SETS`):
   - "validation": every design choice (a preset's option, a scheme's constant, the
@@ -22,16 +22,6 @@ TRAIN_SEED_LIMIT: int = 1_000_000
 EPISODE_SETS: dict[str, int] = {"validation": 1_000_000, "test": 2_000_000}
 # Headline claims use at least this many test episodes.
 HEADLINE_EPISODES: int = 50
-
-
-def check_train_seed(seed: int) -> int:
-    """`seed` if it is a training seed; ValueError naming the allowed range otherwise."""
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < TRAIN_SEED_LIMIT:
-        raise ValueError(
-            f"training seed = {seed!r}; allowed: an integer 0 <= seed < {TRAIN_SEED_LIMIT} "
-            "(larger seeds are kept for the evaluation episodes)"
-        )
-    return seed
 
 
 def check_split(split: str) -> str:

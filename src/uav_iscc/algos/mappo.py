@@ -155,7 +155,8 @@ class MAPPOConfig:
         check_choice(self, "uav_motion", MOTIONS)
         check_choice(self, "beta_param", ("softplus", "mean"))
         check_real(self, "beta_min_conc", 0.0)
-        check_bool(self, "compress")
+        for name in ("compress", "value_norm", "adv_norm"):
+            check_bool(self, name)
         if self.beta_min_conc > 0 and self.beta_param != "mean":
             raise ValueError(
                 f"MAPPOConfig.beta_min_conc = {self.beta_min_conc!r} needs beta_param = 'mean' "
@@ -180,6 +181,11 @@ class MAPPOConfig:
         check_hidden(self)
         for name in ("features", "heads"):
             check_int(self, name, 1)
+        if self.algo == "atb-mappo" and self.features % self.heads:
+            raise ValueError(
+                f"MAPPOConfig.heads = {self.heads} must divide features = {self.features} "
+                "(the attention critic splits the features over its heads)"
+            )
         for name in ("gamma_mu", "gamma_uav", "gae_lambda_mu", "gae_lambda_uav"):
             check_real(self, name, 0.0, 1.0)
         for name in ("clip", "actor_lr", "critic_lr", "max_grad_norm", "huber_delta"):
@@ -469,7 +475,8 @@ def uav_policy(
     cont = _continuous(out, cfg)
     if raw is None:
         raw = cont.sample(key)
-    mask = jnp.concatenate([jnp.ones_like(served[..., :2]), served], axis=-1)
+    motion = jnp.ones((*served.shape[:-1], 2), served.dtype)  # served[..., :2] is 1 wide if K = 1
+    mask = jnp.concatenate([motion, served], axis=-1)
     return Sampled(
         raw, jnp.sum(mask * cont.log_prob(raw), axis=-1), jnp.sum(mask * cont.entropy(), axis=-1)
     )
