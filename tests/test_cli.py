@@ -53,7 +53,8 @@ def _fails(argv: list[str], capsys, *parts: str) -> str:
         (["--train.heads", "3"], ("heads = 3", "divide features = 64")),  # was: AssertionError
         (["--train.algo", "maddpg"], ("algo", "--algo")),  # was: TypeError
         (["--env.num_mus=", "--env.omega", "0.1"], ("num_mus", "''", "an integer")),
-        (["--seed", "4294967296"], ("--seed", "<= 4294967295")),  # was: seed 0 again
+        (["--seed", "4294967296"], ("--seed", "<= 999999")),  # was: seed 0 again
+        (["--seed", "2000000"], ("--seed", "<= 999999")),  # the test episodes' base seed
     ],
 )
 def test_train_rejects_bad_values_before_anything_runs(extra, parts, capsys, tmp_path):

@@ -199,6 +199,7 @@ INT_RANGES = _in_range_calls()
 NO_UPPER_BOUND = {
     "--checkpoint-every": "past the number of updates it checkpoints at the end only",
     "--oracle-every": "past the episode length it solves each episode's first slot only",
+    "--assoc-oracle-every": "past the episode length it solves each episode's first slot only",
     "--smooth": "a window longer than the run draws the curve unsmoothed",
     "--retries": "retries happen only after a failure, each one more try",
 }
