@@ -22,6 +22,22 @@ def _mean_of_strata(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.mean([np.mean(s, axis=axis) for s in samples], axis=0)
 
 
+def _percentile_interval(samples: tuple, statistic: Any, paired: bool) -> tuple[float, float]:
+    """The 95 % percentile bootstrap interval of `statistic` (`scipy.stats.bootstrap`,
+    seeded): samples resampled on their own, or together where `paired`."""
+    res = scipy_stats.bootstrap(
+        samples,
+        statistic,
+        paired=paired,
+        confidence_level=CONFIDENCE,
+        n_resamples=RESAMPLES,
+        method="percentile",
+        rng=np.random.default_rng(BOOTSTRAP_SEED),
+    )
+    lo, hi = res.confidence_interval
+    return float(lo), float(hi)
+
+
 def interval(*strata: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
     """(mean, low, high) of the scores of one or more strata (each a 1-D sequence): the
     mean over strata of each stratum's mean, and its 95 % stratified bootstrap interval
@@ -35,16 +51,8 @@ def interval(*strata: Sequence[float] | np.ndarray) -> tuple[float, float, float
     mean = float(_mean_of_strata(*arr))
     if all(a.size < 2 for a in arr) or not np.isfinite(mean):
         return mean, mean, mean
-    res = scipy_stats.bootstrap(
-        tuple(a if a.size > 1 else np.repeat(a, 2) for a in arr),
-        _mean_of_strata,
-        confidence_level=CONFIDENCE,
-        n_resamples=RESAMPLES,
-        method="percentile",
-        rng=np.random.default_rng(BOOTSTRAP_SEED),
-    )
-    lo, hi = res.confidence_interval
-    return mean, float(lo), float(hi)
+    samples = tuple(a if a.size > 1 else np.repeat(a, 2) for a in arr)
+    return (mean, *_percentile_interval(samples, _mean_of_strata, paired=False))
 
 
 def probability_of_improvement(
@@ -100,14 +108,4 @@ def gap_interval(
     point = float(gap(x, y))
     if x.size < 2 or not np.isfinite(point):
         return point, point, point
-    res = scipy_stats.bootstrap(
-        (x, y),
-        gap,
-        paired=True,
-        confidence_level=CONFIDENCE,
-        n_resamples=RESAMPLES,
-        method="percentile",
-        rng=np.random.default_rng(BOOTSTRAP_SEED),
-    )
-    lo, hi = res.confidence_interval
-    return point, float(lo), float(hi)
+    return (point, *_percentile_interval((x, y), gap, paired=True))
