@@ -10,7 +10,8 @@ Times, each jitted on its own and the median of --repeats calls after a first on
   (with `assoc = "sequential"` the association round), the teacher's labels, the critics'
   values, and the env step; each times `rollout_steps` for its share of a rollout;
 * XLA's FLOP count of the update and of the rollout (a loop's body counted once, so the
-  rollout's is scaled by `rollout_steps` and the epochs' by epochs x minibatches).
+  rollout's is scaled by `rollout_steps` and the epochs' by epochs x minibatches; loops
+  inside the rollout's body, the teacher's sweeps, stay counted once).
 
 The pieces timed alone do not add up to the rollout exactly: inside the rollout's scan
 XLA fuses across them.
