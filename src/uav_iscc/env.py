@@ -63,6 +63,18 @@ class MUObservation(NamedTuple):
     uav_uplink: Array  # [K, M, 1] expected upload time u/(1 + u), u = D_k/(R_km T_k) (obs_uplink)
 
 
+# What each `MUObservation` part of MU k reads of the OTHER MUs' state (docs/model.md,
+# "Who knows what (observations)"): `EnvState` fields ("mu_pos", "task", "mu_speed", ...)
+# and, of their last-slot action, "last_assoc", "last_rho", "last_eta". A part not named
+# here reads nothing of the other MUs; a part that is off is empty and reads nothing.
+# Eq. (38) allows none of them. tests/test_information.py changes one MU at a time and
+# holds every part to this.
+MU_PEER_INPUTS: dict[str, frozenset[str]] = {
+    "uav_load": frozenset({"last_assoc"}),  # how many MUs chose each UAV last slot
+    "uav_uplink": frozenset({"mu_pos", "last_assoc"}),  # last slot's offloaders interfere
+}
+
+
 class UAVOwn(NamedTuple):
     """The parts of eq. (42) about UAV m itself and the other UAVs ([M, ...])."""
 
@@ -443,6 +455,9 @@ def mu_parts(obs: MUObservation) -> tuple[Array, Array]:
 # their UAV one after another in index order, and UAV m broadcasts what the MUs before k
 # have committed to it.
 COMMITTED_FEATURES = 2  # per (MU k, UAV m): MUs so far x M / K, their edge work / f_m^max
+# What MU k's `committed_load` reads of the MUs j < k (this slot's choice and the task
+# features behind `edge_work`), and nothing of the MUs after it; tests/test_information.py.
+COMMITTED_PEER_INPUTS = frozenset({"assoc", "rho", "task"})
 
 
 def edge_work(task: Array, params: EnvParams) -> Array:

@@ -1,0 +1,147 @@
+"""Who knows what: which observation parts read other MUs' state (docs/model.md, "Who knows
+what (observations)").
+
+Eq. (38) gives MU k its own index, task and position and every UAV's position, nothing of
+the other MUs. On the `tiny` scenario, every MU offloading last slot, each test changes one
+thing of ONE other MU j (its position, task, motion, or last-slot association, rho or eta)
+and compares MU k's observation part by part: under the `paper` env params no part
+changes; under `tuned` exactly the parts that `env.MU_PEER_INPUTS` declares for that input
+change. A new part that reads other MUs without being declared there fails here.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uav_iscc import env, presets, scenarios
+from uav_iscc.params import EnvParams
+
+PRESETS = {name: scenarios.get("tiny", **presets.env_overrides(name)) for name in presets.NAMES}
+_MU_OBS = jax.jit(env.mu_observation, static_argnums=1)
+_UAV_OBS = jax.jit(env.uav_observation, static_argnums=2)
+
+
+def _state(params: EnvParams) -> env.EnvState:
+    """A reset of `tiny` where every MU offloaded last slot (MU k to UAV k mod M), so that
+    each MU's last-slot choice and position matter to the parts that read them."""
+    _, state = env.reset(jax.random.PRNGKey(3), params)
+    K, M = params.num_mus, params.num_uavs
+    last = env.MUAction(
+        (1 + jnp.arange(K) % M).astype(jnp.int32), jnp.full((K,), 0.5), jnp.full((K,), 0.3)
+    )
+    return state.replace(last_mu_action=last)
+
+
+def _perturbations(state: env.EnvState, j: int, params: EnvParams) -> dict[str, env.EnvState]:
+    """One state per input of MU j, that input changed and nothing else."""
+    X, M = params.area_side_m, params.num_uavs
+    far = jnp.where(state.mu_pos[j] < X / 2, 0.95 * X, 0.05 * X)  # the farthest corner
+    last = state.last_mu_action
+    task = jax.tree_util.tree_map(lambda a: a.at[j].set(0.9 * a[j]), state.task)
+    return {
+        "mu_pos": state.replace(mu_pos=state.mu_pos.at[j].set(far)),
+        "task": state.replace(task=task),
+        "motion": state.replace(
+            mu_speed=state.mu_speed.at[j].add(1.0),
+            mu_dir=state.mu_dir.at[j].add(1.0),
+            mu_mean_dir=state.mu_mean_dir.at[j].add(1.0),
+        ),
+        "last_assoc": state.replace(
+            last_mu_action=last._replace(assoc=last.assoc.at[j].set(1 + last.assoc[j] % M))
+        ),
+        "last_rho": state.replace(last_mu_action=last._replace(rho=last.rho.at[j].set(0.9))),
+        "last_eta": state.replace(last_mu_action=last._replace(eta=last.eta.at[j].set(0.9))),
+    }
+
+
+def _changed(a: env.MUObservation, b: env.MUObservation, k: int) -> set[str]:
+    """The parts of MU k's observation that differ between a and b (any bit)."""
+    return {f for f in a._fields if not np.array_equal(getattr(a, f)[k], getattr(b, f)[k])}
+
+
+def test_declared_inputs_name_parts_and_perturbations() -> None:
+    """`MU_PEER_INPUTS` names MUObservation parts, and only inputs this file changes."""
+    assert set(env.MU_PEER_INPUTS) <= set(env.MUObservation._fields)
+    params = PRESETS["paper"]
+    known = set(_perturbations(_state(params), 1, params))
+    for part, inputs in env.MU_PEER_INPUTS.items():
+        assert inputs <= known, (part, inputs - known)
+
+
+@pytest.mark.parametrize("preset", presets.NAMES)
+def test_mu_observation_reads_only_declared_peer_state(preset: str) -> None:
+    """For every pair (MU j changed, MU k observing), k != j: MU k's parts that change are
+    exactly those declared for the changed input, among the parts that are on; under
+    `paper` (eq. (38) alone) that is none."""
+    params = PRESETS[preset]
+    state = _state(params)
+    base = _MU_OBS(state, params)
+    on = {f for f in base._fields if getattr(base, f).size > 0}
+    K = params.num_mus
+    for j in range(K):
+        for name, moved in _perturbations(state, j, params).items():
+            obs = _MU_OBS(moved, params)
+            want = {p for p, inputs in env.MU_PEER_INPUTS.items() if name in inputs} & on
+            for k in range(K):
+                if k != j:
+                    assert _changed(base, obs, k) == want, (preset, name, j, k)
+    if preset == "paper":
+        assert on == {"index", "task", "position", "uav_position"}  # eq. (38) exactly
+    else:
+        assert on == set(base._fields)  # every optional part is on: the test covers them
+
+
+def test_committed_load_reads_only_earlier_mus() -> None:
+    """The association round (`assoc = "sequential"`): MU k's `committed_load` changes with
+    the declared inputs (`COMMITTED_PEER_INPUTS`) of an MU j < k and with nothing of an MU
+    j > k."""
+    params = PRESETS["tuned"]
+    K, M = params.num_mus, params.num_uavs
+    feats = env.task_features(_state(params).task, params)
+    assoc = (1 + jnp.arange(K) % M).astype(jnp.int32)
+    rho = jnp.full((K,), 0.5)
+    load = jax.jit(lambda a, r, t: env.committed_load(a, r, env.edge_work(t, params), params))
+    base = np.asarray(load(assoc, rho, feats))
+    for j in range(K):
+        changes = {
+            "assoc": (assoc.at[j].set(1 + assoc[j] % M), rho, feats),
+            "rho": (assoc, rho.at[j].set(0.9), feats),
+            "task": (assoc, rho, feats.at[j].multiply(0.9)),
+        }
+        assert set(changes) == env.COMMITTED_PEER_INPUTS
+        for name, args in changes.items():
+            new = np.asarray(load(*args))
+            for k in range(K):
+                if k != j:  # MU j's own row can move by rounding (cumsum - x)
+                    moved = not np.array_equal(base[k], new[k])
+                    assert moved == (k > j), (name, j, k)
+
+
+@pytest.mark.parametrize("preset", presets.NAMES)
+def test_uav_observation_reads_an_mu_only_through_its_slot_at_its_uav(preset: str) -> None:
+    """Eq. (42): UAV m sees the MUs of K_m. Changing MU j's position or task changes only
+    MU j's slot at the UAV j offloaded to last slot (the lagged observation), nothing of
+    the other UAVs and nothing of the UAVs' own parts."""
+    params = PRESETS[preset]
+    state = _state(params)
+    mu = state.last_mu_action
+    base = _UAV_OBS(state, mu, params)
+    serving = np.asarray(mu.assoc) - 1
+    for j in range(params.num_mus):
+        for name in ("mu_pos", "task"):
+            obs = _UAV_OBS(_perturbations(state, j, params)[name], mu, params)
+            for part in ("own", "mus"):
+                for f, a, b in zip(
+                    getattr(base, part)._fields, getattr(base, part), getattr(obs, part),
+                    strict=True,
+                ):  # fmt: skip
+                    diff = np.asarray(a) != np.asarray(b)
+                    if part == "mus":
+                        assert not np.any(np.delete(diff, j, axis=1)), (name, j, f)
+                        others = np.delete(diff[:, j], serving[j], axis=0)
+                        assert not np.any(others), (name, j, f)
+                    else:
+                        assert not np.any(diff), (name, j, f)
