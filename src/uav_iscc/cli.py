@@ -375,7 +375,8 @@ def _curves(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     """The main job: a short training run of the tuned preset, its curves, and an
-    evaluation beside energy-min, greedy and random (--env.X / --train.X apply too)."""
+    evaluation on test episodes beside energy-min as planned for the run's CPU rule,
+    greedy and random (--env.X / --train.X apply too)."""
     from uav_iscc import algos, evaluation, plots, training
     from uav_iscc.algos.common import MAX_STEPS
 
@@ -411,8 +412,10 @@ def _demo(args: argparse.Namespace, extra: list[str]) -> int:
         f"{cfg.algo} ({args.preset}) on {args.scenario}, seed {args.seed}",
     )
     print(f"wrote {png}")
+    # Energy-min as planned for the run's CPU rule (docs/baselines.md, "energy-min-le").
+    base = "energy-min-le" if params.cpu_shares == "least_energy" else "energy-min"
     rows = evaluation.evaluate_table(
-        [run_dir], ["energy-min", "greedy", "random"], None, args.episodes, "test", run_dir,
+        [run_dir], [base, "greedy", "random"], None, args.episodes, "test", run_dir,
         oracle_every=40,
     )  # fmt: skip
     _print_table(rows, params, args.episodes, "test")
