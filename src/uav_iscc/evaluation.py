@@ -414,6 +414,41 @@ def policy_names(policies: list[str]) -> list[str]:
     return names
 
 
+def _improvement(rows: dict, scores: dict, learned: list[str], schemes: list[str]) -> None:
+    """Each learned row's probability of improvement over the scheme of least weighted
+    energy: over runs (`stats.probability_of_improvement`) and over (run, episode) pairs."""
+    if not schemes:
+        return
+    best = min(schemes, key=lambda n: rows[n]["weighted_energy_per_slot"])
+    y = scores[best][0]["weighted_energy_per_slot"]
+    for row in learned:
+        runs = scores[row]
+        x = [np.mean(r["weighted_energy_per_slot"]) for r in runs]
+        rows[row]["p_improvement"] = stats.probability_of_improvement(x, [np.mean(y)])
+        rows[row]["p_improvement_episodes"] = float(
+            np.mean([np.asarray(r["weighted_energy_per_slot"]) < y for r in runs])
+        )
+        rows[row]["p_improvement_over"] = best
+
+
+def _write(out: Path, rows: dict, scores: dict, protocol: dict, marl: dict) -> None:
+    """evaluation.csv (scalars), evaluation.json (protocol, rows with their runs'
+    per-episode scores) and marl_eval.json into `out`."""
+    with open(out / "evaluation.csv", "w", newline="") as fh:
+        flat = {n: {k: v for k, v in r.items() if not isinstance(v, list)} for n, r in rows.items()}
+        cols = list(dict.fromkeys(c for r in flat.values() for c in r))
+        w = csv.writer(fh)
+        w.writerow(["policy", *cols])
+        for name, r in flat.items():
+            w.writerow([name, *[r.get(c, "") for c in cols]])
+    doc = {
+        "protocol": protocol,
+        "rows": {n: r | {"episode_scores": scores.get(n)} for n, r in rows.items()},
+    }
+    (out / "evaluation.json").write_text(json.dumps(doc, indent=1, default=str))
+    (out / "marl_eval.json").write_text(json.dumps(marl, indent=1))
+
+
 def evaluate_table(
     run_dirs: list[Path],
     policies: list[str],
@@ -526,18 +561,7 @@ def evaluate_table(
         )
         base = float(np.mean(summarize(records["energy-min"]["info"])["weighted_energy_per_slot"]))
         rows[ref] = _reference_row(g, base)
-    plain = [n for n in schemes if n != "random"]
-    if plain:
-        best = min(plain, key=lambda n: rows[n]["weighted_energy_per_slot"])
-        y = scores[best][0]["weighted_energy_per_slot"]
-        for row in learned:
-            runs = scores[row]
-            x = [np.mean(r["weighted_energy_per_slot"]) for r in runs]
-            rows[row]["p_improvement"] = stats.probability_of_improvement(x, [np.mean(y)])
-            rows[row]["p_improvement_episodes"] = float(
-                np.mean([np.asarray(r["weighted_energy_per_slot"]) < y for r in runs])
-            )
-            rows[row]["p_improvement_over"] = best
+    _improvement(rows, scores, learned, [n for n in schemes if n != "random"])
     protocol = {
         "split": split,
         "episodes": episodes_n,
@@ -548,19 +572,7 @@ def evaluate_table(
         "interval": f"{stats.CONFIDENCE:.0%} percentile bootstrap, over runs (several) "
         "or episodes (one run)",
     }
-    with open(out / "evaluation.csv", "w", newline="") as fh:
-        flat = {n: {k: v for k, v in r.items() if not isinstance(v, list)} for n, r in rows.items()}
-        cols = list(dict.fromkeys(c for r in flat.values() for c in r))
-        w = csv.writer(fh)
-        w.writerow(["policy", *cols])
-        for name, r in flat.items():
-            w.writerow([name, *[r.get(c, "") for c in cols]])
-    doc = {
-        "protocol": protocol,
-        "rows": {n: r | {"episode_scores": scores.get(n)} for n, r in rows.items()},
-    }
-    (out / "evaluation.json").write_text(json.dumps(doc, indent=1, default=str))
-    (out / "marl_eval.json").write_text(json.dumps(stats.marl_eval({scenario: marl}), indent=1))
+    _write(out, rows, scores, protocol, stats.marl_eval({scenario: marl}))
     return rows
 
 
