@@ -300,3 +300,23 @@ def test_uplink_observation_by_hand_and_its_sic_order():
     assert np.all(strong[:3, 1] > base[:3, 1])  # but at UAV 1 it interferes with everybody
     assert np.all(weak[1:] > base[1:])  # MU 0, decoded last at UAV 0, interferes everywhere
     assert _OBS(make_state(uavs), TUNED).mu.uav_uplink.shape == (K, M, 0)  # off: empty
+
+
+def test_uplink_observation_is_finite_with_the_uavs_at_one_point():
+    """MADDPG's UAVs once all flew into the corner (0, 0) of `default`: there the radar
+    signals of the five co-located UAVs make the noise-plus-radar covariance ~5e8 and not
+    positive definite in float32, the Cholesky of the rate proxy returned inf / NaN, and
+    the NaN observation in the replay buffer made every MADDPG weight NaN (the actors then
+    decode to local-only). Such a proxy now counts as no uplink: u/(1 + u) = 1."""
+    from uav_iscc import presets, scenarios
+
+    params = scenarios.get("default", **presets.env_overrides("tuned"))
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    for pos in (jnp.zeros((params.num_uavs, 2)), jnp.tile(state.uav_pos[:1], (params.num_uavs, 1))):
+        obs = to_np(_OBS(state.replace(uav_pos=pos), params))
+        for leaf in jax.tree_util.tree_leaves(obs):
+            assert np.all(np.isfinite(leaf))
+        assert np.all((obs.mu.uav_uplink >= 0) & (obs.mu.uav_uplink <= 1))
+    # Away from that corner case the values are the proxy's, strictly inside (0, 1).
+    up = to_np(_OBS(state, params)).mu.uav_uplink
+    assert np.all((up > 0) & (up < 1))

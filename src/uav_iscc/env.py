@@ -297,11 +297,18 @@ def uplink_share(state: EnvState, params: EnvParams) -> Array:
     """u/(1 + u) [K, M] with u = D_k / (R_km T_k): MU k's whole-task upload time to UAV m
     (eq. (21) at tau = 1) over its deadline, at the expected-channel rate proxy R_km
     (`uplink.estimated_rates`) with last slot's offloading MUs as the interferers and
-    SIC order. What an MU can know of its rate before the slot's channels are drawn."""
+    SIC order. What an MU can know of its rate before the slot's channels are drawn.
+
+    Where the proxy is not finite it counts as no uplink (u/(1 + u) -> 1): with the UAVs
+    (nearly) at one point, their radar signals at each other make the noise-plus-radar
+    covariance of `uplink.uplink_model` ~1e8 and not positive definite in float32, and its
+    Cholesky (`linalg.inverse_quadratic_form`) returns inf or NaN. A NaN observation once
+    stopped MADDPG: one such transition in the replay buffer made every weight NaN."""
     model = uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
     serving, offloads = association(state.last_mu_action, params)
     assoc = jnp.where(offloads, serving + 1, 0)
     rate = uplink.rate_table(model, assoc, offloads, params)  # [K, M]
+    rate = jnp.where(jnp.isfinite(rate), rate, 0.0)
     u = state.task.bits[:, None] / (jnp.maximum(rate, 1.0) * state.task.deadline[:, None])
     return u / (1.0 + u)
 
