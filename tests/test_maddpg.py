@@ -291,3 +291,22 @@ def test_cli_casts_overrides_against_the_algos_config():
     }
     with pytest.raises(cli.UsageError, match="unknown field 'epochs' of MADDPGConfig"):
         cli.cast_overrides(maddpg.MADDPGConfig, {"epochs": "3"})
+
+
+def test_a_nonfinite_transition_skips_the_step_not_the_weights():
+    """A NaN reward in every stored transition: each gradient step that samples one is
+    skipped (before, one such step made every weight NaN and the NaN actors decoded to
+    local-only with hovering UAVs), the weights stay finite and the skips are logged."""
+    cfg = dataclasses.replace(CFG, warmup_steps=0, batch_size=16, rollout_steps=4)
+    trainer = algos.make_trainer(cfg, PARAMS)
+    runner = trainer.init(jax.random.PRNGKey(SEED))
+    data = runner.buffer.data
+    buf = runner.buffer._replace(
+        data=data._replace(reward_mu=jnp.full_like(data.reward_mu, jnp.nan)),
+        size=jnp.int32(cfg.buffer_size),
+    )
+    after, metrics = jax.jit(trainer.update)(runner._replace(buffer=buf))
+    for leaf in jax.tree_util.tree_leaves(after.weights):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    assert float(metrics["charts/nonfinite_share"]) == 1.0
+    assert _leaves_equal(after.weights, runner.weights)

@@ -376,7 +376,13 @@ LOSS_KEYS = (
     "losses/actor_uav",
     "charts/q_mean_mu",
     "charts/q_mean_uav",
+    "charts/nonfinite_share",
 )
+
+
+def _where(ok: Array, new: Any, old: Any) -> Any:
+    """`new` where the scalar `ok`, else `old`, leaf by leaf."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
 
 
 # ----------------------------------------------------------------------------- trainer
@@ -493,12 +499,21 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         return (w, h, env_next, buffer.add(tr), stats, steps + N), metrics
 
     def grad_step(carry: tuple, batch: Transition, key: Array) -> tuple[tuple, dict]:
+        """One step on `batch`, skipped (weights and optimiser kept) where the loss or a
+        gradient is not finite: one NaN transition in the buffer would otherwise make every
+        weight NaN for good, and NaN actors decode to local-only and hovering UAVs
+        (`env.sanitize_actions`). `charts/nonfinite_share` logs the skipped share."""
         w, target, opt, h = carry
-        (_, aux), grads = jax.value_and_grad(losses, argnums=3, has_aux=True)(
+        (loss, aux), grads = jax.value_and_grad(losses, argnums=3, has_aux=True)(
             nets, cfg, params, w, target, h, batch, key
         )
-        upd, opt = optimizer(h).update(grads, opt, w)
-        w = optax.apply_updates(w, upd)
+        ok = jnp.isfinite(loss) & jnp.all(
+            jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)])
+        )
+        upd, opt_new = optimizer(h).update(grads, opt, w)
+        w_new = optax.apply_updates(w, upd)
+        w, opt = _where(ok, w_new, w), _where(ok, opt_new, opt)
+        aux["charts/nonfinite_share"] = 1.0 - ok.astype(jnp.float32)
         return (w, soft_update(w, target, h["tau"]), opt, h), aux
 
     def chunk(carry: tuple, key: Array) -> tuple[tuple, tuple]:
