@@ -243,11 +243,20 @@ def test_cli_evaluate_run(cli_run, tmp_path, capsys):
     d = tmp_path / "run"
     shutil.copytree(cli_run, d)
     # 8 episodes like test_mappo's random baseline: that compiled rollout is reused.
-    assert cli.main(["evaluate", str(d), "--episodes", "8"]) == 0
+    refs = ["oracle", "assoc-oracle", "--oracle-every", "10", "--assoc-oracle-every", "10"]
+    argv = ["evaluate", str(d), "--episodes", "8", "--policy", "greedy", "random", *refs]
+    assert cli.main(argv) == 0
     with open(d / "evaluation.csv") as fh:
         rows = {r["policy"]: r for r in csv.DictReader(fh)}
-    assert set(rows) == {"beta-mappo:run", "greedy", "random"}
-    for r in rows.values():
+    assert set(rows) == {"beta-mappo:run", "greedy", "random", "oracle", "assoc-oracle"}
+    # The references, on the same visited slots of energy-min's episodes: each value in its
+    # interval, and choosing the association too is no worse than keeping energy-min's.
+    ref = {n: [float(rows[n][f"weighted_energy_per_slot{s}"]) for s in ("", "_lo", "_hi")]
+           for n in ("oracle", "assoc-oracle")}  # fmt: skip
+    for v, lo, hi in ref.values():
+        assert lo <= v <= hi and v > 0
+    assert ref["assoc-oracle"][0] <= ref["oracle"][0] * (1 + 1e-6)
+    for r in (rows[n] for n in ("beta-mappo:run", "greedy", "random")):
         mean, lo, hi = (float(r[f"weighted_energy_per_slot{s}"]) for s in ("", "_lo", "_hi"))
         assert np.isfinite(mean) and lo <= mean <= hi  # its 95 % interval over episodes
         # every policy's gap to the per-slot oracle on its own association and positions
