@@ -329,17 +329,19 @@ def episode_scores(infos: dict[str, Any]) -> dict[str, list[float]]:
     return {k: [float(p[k]) for p in per] for k in per[0]}
 
 
-def _scored_row(runs: list[dict[str, list[float]]]) -> dict[str, Any]:
-    """A table row from one or more runs' per-episode scores: each metric's mean over
-    runs of the per-run mean, with its interval over runs (two or more runs) or over
-    the run's episodes (one run)."""
+def _scored_row(
+    summaries: list[dict[str, float]], runs: list[dict[str, list[float]]]
+) -> dict[str, Any]:
+    """A table row from one or more runs: each metric the mean over runs of the run's
+    `summarize` (so counts such as collisions stay totals over the episodes), and each of
+    `INTERVAL_COLUMNS` its 95 % interval over runs (two or more runs) or over the run's
+    per-episode scores (one run)."""
     row: dict[str, Any] = {"runs": len(runs)}
-    for k in runs[0]:
+    for k in summaries[0]:
+        row[k] = float(np.mean([s[k] for s in summaries]))
+    for k in INTERVAL_COLUMNS:
         vals = [np.mean(r[k]) for r in runs] if len(runs) > 1 else runs[0][k]
-        mean, lo, hi = stats.interval(vals)
-        row[k] = mean
-        if k in INTERVAL_COLUMNS:
-            row[f"{k}_lo"], row[f"{k}_hi"] = lo, hi
+        _, row[f"{k}_lo"], row[f"{k}_hi"] = stats.interval(vals)
     row["interval_over"] = "runs" if len(runs) > 1 else "episodes"
     return row
 
@@ -507,6 +509,7 @@ def evaluate_table(
     out.mkdir(parents=True, exist_ok=True)
     rows: dict[str, dict[str, Any]] = {}
     scores: dict[str, list[dict[str, list[float]]]] = {}  # row -> per-run episode scores
+    summaries: dict[str, list[dict[str, float]]] = {}  # row -> per-run `summarize`
     groups: dict[Any, list[str]] = {}
     gaps: dict[str, dict[str, dict]] = {}
     marl: dict[str, list[dict[str, Any]]] = {}
@@ -517,7 +520,9 @@ def evaluate_table(
             rec = learned_episodes(cfg, params, runner.weights, episodes_n, split, sampled)
             row = name + (":sampled" if sampled else "")
             scores[row] = [episode_scores(rec["info"])]
-            rows[row] = _scored_row(scores[row]) | {"seed": seed, "run_dir": str(d)}
+            summaries[row] = [summarize(rec["info"])]
+            rows[row] = _scored_row(summaries[row], scores[row])
+            rows[row] |= {"seed": seed, "run_dir": str(d)}
             gaps[row] = _gaps(rec, params, every)
             _group_gaps(rows[row], [gaps[row]])
             groups.setdefault((cfg, sampled), []).append(row)
@@ -535,7 +540,8 @@ def evaluate_table(
         if len(members) > 1:
             row = f"{cfg.algo}{':sampled' if sampled else ''} ({len(members)} runs)"
             scores[row] = [scores[m][0] for m in members]
-            rows[row] = _scored_row(scores[row])
+            summaries[row] = [summaries[m][0] for m in members]
+            rows[row] = _scored_row(summaries[row], scores[row])
             _group_gaps(rows[row], [gaps[m] for m in members])
             learned.append(row)
     refs = [n for n in names if n in ORACLES]
@@ -547,7 +553,8 @@ def evaluate_table(
         if name not in schemes:
             continue
         scores[name] = [episode_scores(records[name]["info"])]
-        rows[name] = _scored_row(scores[name])
+        summaries[name] = [summarize(records[name]["info"])]
+        rows[name] = _scored_row(summaries[name], scores[name])
         # The association oracle's gap on energy-min only among the schemes (its row's
         # episodes); on every learned row.
         own = every if name == "energy-min" else {"oracle": oracle_every}
@@ -559,8 +566,8 @@ def evaluate_table(
         g = gaps.get("energy-min", {}).get(ref) or oracle_gap(
             records["energy-min"], params, every[ref], reference=ref
         )
-        base = float(np.mean(summarize(records["energy-min"]["info"])["weighted_energy_per_slot"]))
-        rows[ref] = _reference_row(g, base)
+        base = summaries.get("energy-min", [summarize(records["energy-min"]["info"])])[0]
+        rows[ref] = _reference_row(g, base["weighted_energy_per_slot"])
     _improvement(rows, scores, learned, [n for n in schemes if n != "random"])
     protocol = {
         "split": split,

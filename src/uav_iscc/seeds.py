@@ -20,8 +20,6 @@ from jax import Array
 TRAIN_SEED_LIMIT: int = 1_000_000
 # Base seeds of the episode sets, at and above TRAIN_SEED_LIMIT (no training seed).
 EPISODE_SETS: dict[str, int] = {"validation": 1_000_000, "test": 2_000_000}
-# Headline claims use at least this many test episodes.
-HEADLINE_EPISODES: int = 50
 
 
 def check_split(split: str) -> str:
