@@ -198,6 +198,7 @@ MAX_STEPS = 2**31 - 1
 INT_BOUNDS: dict[str, int] = {
     "num_envs": 2**15,
     "rollout_steps": 2**19,
+    "teacher_every": 2**19,
     "buffer_size": 2**25,
     "batch_size": 2**23,
     "features": 2**15,

@@ -69,7 +69,8 @@ ARCHS = ("paper", "structured")
 MOTIONS = ("acceleration", "velocity")
 ASSOCS = ("parallel", "sequential")
 POINTS = ("mean", "mode", "median")  # the deterministic policy's summary of a continuous head
-KICKSTART = ("teacher", "bc_coef", "bc_steps", "teacher_labels")  # inert without a teacher
+# Inert without a teacher.
+KICKSTART = ("teacher", "bc_coef", "bc_steps", "teacher_labels", "teacher_every")
 ADAM_EPS = 1e-5  # MAPPO's usual Adam epsilon
 BC_EPS = 1e-2  # a teacher's rho, eta are kept in [BC_EPS, 1 - BC_EPS] (finite Beta log-prob)
 
@@ -144,6 +145,9 @@ class MAPPOConfig:
     # actual choices (`heuristics.REACTIVE`); with assoc = "sequential" the reactive term
     # is conditioned on the actual choices of the MUs before (DAgger; docs/learning.md).
     teacher_labels: str = "joint"
+    # The teacher labels the rollout's slots t = 0, k, 2k, .. of every update (k =
+    # teacher_every), all envs at each; the kickstart term is the mean over those states.
+    teacher_every: int = 1
     # The deterministic policy's continuous actions: the distribution's "mean" (the paper),
     # its "mode" (with beta_param = "mean", the head's m itself) or its "median" (between
     # the two; docs/learning.md). Evaluation only: training samples either way.
@@ -204,6 +208,19 @@ class MAPPOConfig:
         check_real(self, "bc_coef", 0.0)
         check_int(self, "bc_steps", 0)
         check_choice(self, "teacher_labels", ("joint", "reactive"))
+        check_int(self, "teacher_every", 1)
+        if self.teacher_every > self.rollout_steps:
+            raise ValueError(
+                f"MAPPOConfig.teacher_every = {self.teacher_every} must be at most rollout_steps "
+                f"= {self.rollout_steps} (the teacher labels slots 0, k, 2k, .. of a rollout)"
+            )
+        labelled = -(-self.rollout_steps // self.teacher_every) * self.num_envs
+        if self.teacher_every > 1 and labelled % self.num_minibatches:
+            raise ValueError(
+                f"MAPPOConfig.teacher_every = {self.teacher_every} labels {labelled} samples per "
+                f"update (ceil(rollout_steps / teacher_every) x num_envs), which "
+                f"num_minibatches = {self.num_minibatches} must divide"
+            )
         if self.teacher_labels == "reactive" and self.teacher not in heuristics.REACTIVE:
             raise ValueError(
                 f"MAPPOConfig.teacher_labels = 'reactive' needs a teacher with reactive labels, "
@@ -223,13 +240,14 @@ class MAPPOConfig:
         """The fields that decide a run's result (`experiments.specs` hashes them): all of
         them, less the fields at a value that makes them inert (the kickstart fields
         without a teacher, `deterministic` "mean", `teacher_labels` "joint",
-        `beta_min_conc` 0, `compress` True), so that a stored trial of such a config
-        keeps the hash it had before those fields existed."""
+        `teacher_every` 1, `beta_min_conc` 0, `compress` True), so that a stored trial of
+        such a config keeps the hash it had before those fields existed."""
         d = dataclasses.asdict(self)
         drop = (
             (KICKSTART if not self.teacher else ())
             + (("deterministic",) if self.deterministic == "mean" else ())
             + (("teacher_labels",) if self.teacher_labels == "joint" else ())
+            + (("teacher_every",) if self.teacher_every == 1 else ())
             + (("beta_min_conc",) if self.beta_min_conc == 0 else ())
             + (("compress",) if self.compress else ())
         )
@@ -642,6 +660,30 @@ def _norm(tree: Any) -> Array:
     return jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree_util.tree_leaves(tree)))
 
 
+def labelled_slots(cfg: MAPPOConfig) -> tuple[int, ...]:
+    """The rollout slots the teacher labels: 0, k, 2k, .. < rollout_steps (k =
+    `teacher_every`)."""
+    return tuple(range(0, cfg.rollout_steps, cfg.teacher_every))
+
+
+def minibatch_order(cfg: MAPPOConfig, key: Array) -> Array:
+    """One epoch's order of the update's T N samples (slot-major, sample t N + n), as
+    [num_minibatches, T N / num_minibatches] indices: a random partition. With
+    `teacher_every` > 1 it is stratified: every minibatch starts with the same number of
+    labelled samples (a random partition of them), then the unlabelled ones, so that the
+    kickstart term runs on a static slice of each minibatch."""
+    N, T, n_mb = cfg.num_envs, cfg.rollout_steps, cfg.num_minibatches
+    if not cfg.teacher or cfg.teacher_every == 1:
+        return jax.random.permutation(key, T * N).reshape(n_mb, -1)
+    slots = jnp.asarray(labelled_slots(cfg))
+    lab = (slots[:, None] * N + jnp.arange(N)[None, :]).reshape(-1)
+    unl = jnp.setdiff1d(jnp.arange(T * N), lab, size=T * N - lab.size)
+    k1, k2 = jax.random.split(key)
+    lab = jax.random.permutation(k1, lab).reshape(n_mb, -1)
+    unl = jax.random.permutation(k2, unl).reshape(n_mb, -1)
+    return jnp.concatenate([lab, unl], axis=1)
+
+
 def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
     """The pieces of `algos.make_train`: `init(key, hyper)` and one `update(runner)`."""
     nets = make_nets(cfg, params)
@@ -649,6 +691,8 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
     v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
     teach = _teacher(cfg, params)
+    # Labelled samples per minibatch (all of it with teacher_every = 1).
+    n_lab = len(labelled_slots(cfg)) * N // cfg.num_minibatches
 
     def init(key: Array, hyper: dict | None = None) -> RunnerState:
         hyper = cfg.hyper() if hyper is None else hyper
@@ -697,11 +741,14 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         mu_obs, uav_lag, _, uav_obs, _, _ = act(w, state, key)
         return critic_values(nets, cfg, w, mu_obs, uav_lag, uav_obs)
 
-    def rollout_step(carry: tuple, key: Array) -> tuple[tuple, Transition]:
+    def rollout_step(carry: tuple, xs: tuple[Array, Array]) -> tuple[tuple, Transition]:
         w, env_state, stats, bc_on = carry
+        key, t = xs
         k_act, k_env, k_boot = jax.random.split(key, 3)
         mu_obs, uav_lag, mu, uav_obs, uav, actions = act(w, env_state, k_act)
-        labels = teach(env_state, actions.mu, jax.random.fold_in(k_act, 1), bc_on)
+        every = cfg.teacher_every
+        on = bc_on if every == 1 else bc_on & (t % every == 0)
+        labels = teach(env_state, actions.mu, jax.random.fold_in(k_act, 1), on)
         v_mu, v_uav = critic_values(nets, cfg, w, mu_obs, uav_lag, uav_obs)
         final, env_state, rew, done, info = env.batch_step_states(k_env, env_state, actions, params)
         # A time limit: bootstrap from the state the episode ended in (computed only in
@@ -768,13 +815,16 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         if cfg.teacher:  # kickstarting: -log pi of the teacher's actions at these states
             # The parallel head does not depend on the choices, and reactive labels answer
             # the actual ones: the outputs above serve. Joint labels are teacher-forced.
+            # With teacher_every > 1 the labelled samples are the minibatch's first n_lab.
+            lab = lambda x: jax.tree_util.tree_map(lambda a: a[:n_lab], x)  # noqa: E731
+            teach_mu, teach_uav = lab(batch.teach_mu), lab(batch.teach_uav)
             out_t = (
-                out_mu
+                lab(out_mu)
                 if cfg.assoc == "parallel" or cfg.teacher_labels == "reactive"
-                else mu_outputs(cfg, nets, w["actor_mu"], batch.mu_obs, params, batch.teach_mu)
+                else mu_outputs(cfg, nets, w["actor_mu"], lab(batch.mu_obs), params, teach_mu)
             )
-            bc_mu = -jnp.mean(mu_policy(cfg, out_t, None, batch.teach_mu).logp)
-            bc_uav = -jnp.mean(motion_log_prob(cfg, out_uav, batch.teach_uav))
+            bc_mu = -jnp.mean(mu_policy(cfg, out_t, None, teach_mu).logp)
+            bc_uav = -jnp.mean(motion_log_prob(cfg, lab(out_uav), teach_uav))
             total = total + hyper["bc_coef"] * (bc_mu + bc_uav)
             on = hyper["bc_coef"] > 0  # after the kickstart the labels are zeros
             aux = {"losses/bc_mu": jnp.where(on, bc_mu, jnp.nan)}
@@ -821,7 +871,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         (_, env_state, stats, _), traj = jax.lax.scan(
             rollout_step,
             (runner.weights, runner.env_state, runner.stats, bc_on),
-            jax.random.split(k_roll, T),
+            (jax.random.split(k_roll, T), jnp.arange(T)),
         )
         return traj, env_state, stats, (key, k_perm, k_last)
 
@@ -834,14 +884,11 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
 
         data = (traj._replace(metrics={}), adv_mu, adv_uav, tgt_mu, tgt_uav)
         flat = jax.tree_util.tree_map(lambda x: x.reshape(T * N, *x.shape[2:]), data)
-        n_mb = cfg.num_minibatches
         tx = optimizer(h, eps=ADAM_EPS)
 
         def epoch(carry: tuple, k: Array) -> tuple[tuple, dict]:
-            perm = jax.random.permutation(k, T * N)
-            mbs = jax.tree_util.tree_map(
-                lambda x: x[perm].reshape(n_mb, (T * N) // n_mb, *x.shape[1:]), flat
-            )
+            order = minibatch_order(cfg, k)
+            mbs = jax.tree_util.tree_map(lambda x: x[order], flat)
 
             def minibatch(carry: tuple, mb: tuple) -> tuple[tuple, dict]:
                 w, opt = carry
