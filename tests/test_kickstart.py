@@ -216,3 +216,64 @@ def test_reactive_labels_leave_a_full_uav():
     labels = _reactive(jax.random.PRNGKey(0), states, crowd, low)
     assert np.all(np.asarray(labels.assoc[:, K - 1]) != 1)
     assert np.any(np.asarray(joint.assoc) == 1)
+
+
+def test_teacher_every_must_fit_the_rollout_and_the_minibatches():
+    with pytest.raises(ValueError, match=r"teacher_every = 0; allowed: an integer >= 1"):
+        mappo.MAPPOConfig(teacher="energy-min", bc_coef=1.0, teacher_every=0)
+    with pytest.raises(ValueError, match=r"teacher_every = 30 must be at most rollout_steps = 20"):
+        mappo.MAPPOConfig(rollout_steps=20, teacher="energy-min", bc_coef=1.0, teacher_every=30)
+    # rollout_steps 20, every 3: slots 0, 3, .., 18 (7 of them) x 2 envs = 14 labelled samples.
+    with pytest.raises(ValueError, match=r"labels 14 samples .* num_minibatches = 4 must divide"):
+        mappo.MAPPOConfig(
+            num_envs=2, rollout_steps=20, num_minibatches=4, teacher="energy-min", bc_coef=1.0,
+            teacher_every=3,
+        )  # fmt: skip
+    cfg = mappo.MAPPOConfig(rollout_steps=20, teacher="energy-min", bc_coef=1.0, teacher_every=3)
+    assert mappo.labelled_slots(cfg) == (0, 3, 6, 9, 12, 15, 18)
+
+
+@pytest.mark.parametrize("every", [1, 5])
+def test_minibatch_order_is_a_partition_with_the_labelled_samples_first(every):
+    """One epoch's order covers each of the T N samples once; with teacher_every = k, each
+    minibatch's first (T / k) N / num_minibatches entries are exactly samples of labelled
+    slots (t = 0, k, 2k, ..; sample t N + n), and together they are all of them."""
+    cfg = mappo.MAPPOConfig(
+        num_envs=3, rollout_steps=20, num_minibatches=4, teacher="energy-min", bc_coef=1.0,
+        teacher_every=every,
+    )  # fmt: skip
+    order = np.asarray(mappo.minibatch_order(cfg, jax.random.PRNGKey(every)))
+    assert order.shape == (4, 15)
+    assert sorted(order.ravel()) == list(range(60))
+    slot = order // 3
+    if every == 1:
+        return
+    n_lab = 4 * 3 // 4  # 4 labelled slots x 3 envs over 4 minibatches
+    assert np.all(slot[:, :n_lab] % every == 0) and np.all(slot[:, n_lab:] % every != 0)
+    other = np.asarray(mappo.minibatch_order(cfg, jax.random.PRNGKey(99)))
+    assert not np.array_equal(order, other)  # a random partition, not a fixed one
+
+
+def test_teacher_every_labels_only_its_slots_of_the_same_rollout():
+    """The teacher does not act, so a rollout with teacher_every = 5 is the rollout with
+    every slot labelled, except that the labels of slots t % 5 != 0 are zeros."""
+    base = dict(
+        num_envs=2, rollout_steps=10, arch="structured", assoc="sequential",
+        uav_motion="velocity", teacher="energy-min", bc_coef=1.0, num_minibatches=2,
+    )  # fmt: skip
+    trajs = []
+    for every in (1, 5):
+        cfg = mappo.MAPPOConfig(**base, teacher_every=every)
+        tr = mappo.make_trainer(cfg, PARAMS)
+        trajs.append(jax.jit(tr.rollout)(jax.jit(tr.init)(jax.random.PRNGKey(3)))[0])
+    full, some = trajs
+    np.testing.assert_array_equal(full.logp_mu, some.logp_mu)
+    labelled = np.arange(10) % 5 == 0
+    for a, b in zip(
+        jax.tree_util.tree_leaves((full.teach_mu, full.teach_uav)),
+        jax.tree_util.tree_leaves((some.teach_mu, some.teach_uav)),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(np.asarray(a)[labelled], np.asarray(b)[labelled])
+        assert not np.any(np.asarray(b)[~labelled])
+    assert np.all(np.asarray(some.teach_mu[1])[labelled] >= mappo.BC_EPS)  # labels, not zeros
