@@ -7,7 +7,15 @@ import pytest
 from scipy import stats
 
 from uav_iscc.agents import special
-from uav_iscc.agents.distributions import EPS, Beta, Categorical, Gaussian, from_box, to_box
+from uav_iscc.agents.distributions import (
+    EPS,
+    Beta,
+    Categorical,
+    Gaussian,
+    ZeroInflated,
+    from_box,
+    to_box,
+)
 
 # A grid of shape parameters in the unimodal regime alpha, beta >= 1 (Sec. III-C).
 SHAPES = np.array([1.0, 1.3, 2.0, 5.0, 20.0])
@@ -337,3 +345,64 @@ def test_to_box_from_box_inverse():
     np.testing.assert_allclose(again, a, 1e-5)
     np.testing.assert_allclose(at0, -5.0)
     np.testing.assert_allclose(at1, 5.0)
+
+
+# ----------------------------------------------------------------------------- ZeroInflated
+
+GATES = np.array([-3.0, -0.4, 0.0, 0.7, 4.0])
+
+
+def test_zero_inflated_is_a_distribution_with_scipys_pieces():
+    """For q = sigmoid(l): log p(0) = log(1 - q), log p(x) = log q + scipy's Beta logpdf,
+    so p(0) + integral of p over (0, 1) = 1 (scipy's quad); the entropy is the binary
+    entropy of q plus q times scipy's Beta entropy, and equals -E[log p] by quadrature."""
+    from scipy.integrate import quad
+    from scipy.special import expit
+
+    for a, b in ((1.0, 1.0), (2.0, 5.0), (6.0, 1.5)):
+        for g in GATES:
+            dist = ZeroInflated(jnp.float32(g), Beta(jnp.float32(a), jnp.float32(b)))
+            q = expit(g)
+            lp0 = float(dist.log_prob(jnp.float32(0.0)))
+            np.testing.assert_allclose(lp0, np.log1p(-q), rtol=1e-5, atol=1e-6)
+            xs = np.array([0.03, 0.4, 0.9], np.float32)
+            np.testing.assert_allclose(
+                np.asarray(dist.log_prob(xs)), np.log(q) + stats.beta.logpdf(xs, a, b),
+                rtol=1e-4, atol=1e-4,
+            )  # fmt: skip
+            pdf = stats.beta(a, b).pdf
+            mass = quad(lambda x, q=q, pdf=pdf: q * pdf(x), 0, 1)[0]
+            assert (1 - q) + mass == pytest.approx(1.0, abs=1e-6)
+            h_b = -(q * np.log(q) + (1 - q) * np.log1p(-q))
+            want = h_b + q * stats.beta.entropy(a, b)
+            assert float(dist.entropy()) == pytest.approx(want, rel=1e-4, abs=1e-5)
+            cont = quad(lambda x, q=q, pdf=pdf: -q * pdf(x) * np.log(q * pdf(x)), 0, 1)[0]
+            assert -(1 - q) * np.log1p(-q) + cont == pytest.approx(want, rel=1e-4, abs=1e-5)
+
+
+def test_zero_inflated_samples_gate_at_q_and_levels_from_the_base():
+    """200k draws at q = sigmoid(0.7): the share of zeros is 1 - q within 4 standard errors,
+    and the non-zero draws pass a Kolmogorov-Smirnov test against scipy's Beta(2, 5)."""
+    n, g = 200_000, 0.7
+    dist = ZeroInflated(jnp.full(n, g), Beta(jnp.full(n, 2.0), jnp.full(n, 5.0)))
+    x = np.asarray(jax.jit(dist.sample)(jax.random.PRNGKey(0)))
+    q = 1 / (1 + np.exp(-g))
+    zero = np.mean(x == 0)
+    assert abs(zero - (1 - q)) < 4 * np.sqrt(q * (1 - q) / n)
+    assert stats.kstest(x[x != 0], stats.beta(2, 5).cdf).pvalue > 1e-3
+    assert np.all(x[x != 0] >= EPS)
+
+
+def test_zero_inflated_points_take_the_more_likely_branch():
+    base = Beta(jnp.full(5, 3.0), jnp.full(5, 2.0))
+    dist = ZeroInflated(jnp.asarray(GATES, jnp.float32), base)
+    on = GATES >= 0
+    for name in ("mean", "mode", "median"):
+        got = np.asarray(getattr(dist, name)())
+        want = np.where(on, np.asarray(getattr(base, name)()), 0.0)
+        np.testing.assert_array_equal(got, want)
+    # The gate's gradient: d log p(0) / dl = -q, d log p(x) / dl = 1 - q.
+    g = jax.grad(lambda l, x: ZeroInflated(l, Beta(2.0, 2.0)).log_prob(x))
+    q = 1 / (1 + np.exp(-0.3))
+    assert float(g(0.3, 0.0)) == pytest.approx(-q, rel=1e-5)
+    assert float(g(0.3, 0.6)) == pytest.approx(1 - q, rel=1e-5)

@@ -774,3 +774,57 @@ def test_no_compression_drops_eta_from_the_action_the_log_prob_and_the_entropy()
     np.testing.assert_allclose(r["act_on"].eta, x1[:, 1])
     with pytest.raises(ValueError, match=r"compress = 'no'; allowed: True or False"):
         mappo.MAPPOConfig(compress="no")
+
+
+def test_gated_compression_head_log_prob_entropy_and_labels_by_hand():
+    """`compress_head = "gated"` (per-choice head, 2 UAVs): for the chosen UAV's
+    q = sigmoid(gate), log pi = log pi(c) + [c > 0] (log Beta(rho) + log(1 - q) if eta = 0,
+    log q + log Beta(eta) otherwise); H = H(c) + sum_{c > 0} pi(c) (H(rho_c) + H_b(q_c) +
+    q_c H(eta_c)), worked from the distributions themselves. The teacher's eta = 0 stays 0
+    as a label, and the deterministic eta is 0 where q_c < 1/2."""
+    cfg = mappo.MAPPOConfig(beta_param="mean", compress_head="gated")
+    assoc = np.array([1, 2, 1, 0])
+    x = np.array([[0.3, 0.0], [0.9, 0.6], [0.5, 0.0], [0.4, 0.8]], np.float32)
+
+    @jax.jit
+    def compute(key):
+        k1, k2, k3, k4 = jax.random.split(key, 4)
+        out = {
+            "logits": jax.random.normal(k1, (4, 3)),
+            "raw_alpha": jax.random.normal(k2, (4, 3, 2)),
+            "raw_beta": jax.random.normal(k3, (4, 3, 2)),
+            "gate": 2.0 * jax.random.normal(k4, (4, 3, 1)),
+        }
+        beta = Beta.from_mean(out["raw_alpha"], out["raw_beta"])  # [4, 3, 2]
+        return (
+            out,
+            beta.log_prob(jnp.broadcast_to(x[:, None], (4, 3, 2))),
+            beta.entropy(),
+            {
+                "policy": mappo.mu_policy(cfg, out, None, (jnp.asarray(assoc), jnp.asarray(x))),
+                "point": mappo._point(mappo._mu_continuous(mappo._at_choice(out, assoc), cfg), cfg),
+            },
+        )
+
+    out, lp, ent, r = jax.device_get(compute(jax.random.PRNGKey(5)))
+    logits, gate = out["logits"], out["gate"][..., 0]
+    log_c = logits - np.log(np.exp(logits).sum(-1, keepdims=True))
+    q = 1 / (1 + np.exp(-gate))  # [4, 3]
+    i = np.arange(4)
+    eta_term = np.where(x[:, 1] == 0, np.log1p(-q[i, assoc]), np.log(q[i, assoc]) + lp[i, assoc, 1])
+    want = log_c[i, assoc] + (assoc > 0) * (lp[i, assoc, 0] + eta_term)
+    np.testing.assert_allclose(r["policy"].logp, want, rtol=1e-5, atol=1e-5)
+    h_b = -(q * np.log(q) + (1 - q) * np.log1p(-q))
+    h_choice = ent[..., 0] + h_b + q * ent[..., 1]  # [4, 3]
+    p = np.exp(log_c)
+    h = -(p * log_c).sum(-1) + (p[:, 1:] * h_choice[:, 1:]).sum(-1)
+    np.testing.assert_allclose(r["policy"].entropy, h, rtol=1e-5, atol=1e-5)
+    assert np.all((r["point"][:, 1] == 0) == (q[i, assoc] < 0.5))
+    label = np.asarray(mappo.teacher_x(cfg, jnp.asarray([0.5, 1.0]), jnp.asarray([0.0, 0.25])))
+    np.testing.assert_allclose(label, [[0.5, 0.0], [1 - mappo.BC_EPS, 0.25]])
+    beta_label = mappo.teacher_x(mappo.MAPPOConfig(), jnp.asarray([0.5]), jnp.asarray([0.0]))
+    assert float(beta_label[0, 1]) == pytest.approx(mappo.BC_EPS)  # inside (0, 1) for a Beta
+    with pytest.raises(ValueError, match=r"compress_head = 'gated' needs compress = True"):
+        mappo.MAPPOConfig(compress_head="gated", compress=False)
+    with pytest.raises(ValueError, match=r"compress_head = 'mixture'; allowed: beta, gated"):
+        mappo.MAPPOConfig(compress_head="mixture")

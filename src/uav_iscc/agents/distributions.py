@@ -5,7 +5,8 @@ unimodal; samples live in [0, 1] and map affinely to each action's bounds. Sampl
 log-probs use one shared clamp EPS, so the log-prob stays finite at the bounds.
 Gaussian (Pure-MAPPO): mean from the network, state-independent log-std; the env action
 is the sample clipped to the bounds, the log-prob is that of the unclipped sample.
-Categorical: the association head.
+Categorical: the association head. ZeroInflated: a gate at 0 and a Beta or Gaussian
+level (the gated compression head).
 """
 
 from __future__ import annotations
@@ -133,6 +134,88 @@ class Gaussian(NamedTuple):
 
     def median(self) -> Array:
         return self.mean_
+
+
+class ZeroInflated(NamedTuple):
+    """A gate and a level: x = 0 with probability 1 - q, else a draw of `base` (a Beta or
+    Gaussian over the level), q = sigmoid(gate_logit). The MUs' compression ratio eta with
+    `MAPPOConfig.compress_head = "gated"`: "compress or not" is a coin, "how much" a
+    unimodal density, so one head can put most tasks at eta = 0 and a few at a high eta.
+
+    Densities are with respect to a point mass at 0 plus Lebesgue measure on the level:
+    log p(0) = log(1 - q), log p(x) = log q + log base(x) for x != 0 (a Beta draw is at
+    least `EPS`, a Gaussian one is 0 with probability 0, so x = 0 identifies the gate).
+    Entropy H = H_b(q) + q H(base), the entropy of the pair (gate, level). The point
+    summaries (mean, mode, median) take the more likely branch: 0 if q < 1/2, else the
+    base's summary.
+    """
+
+    gate_logit: Array
+    base: Beta | Gaussian
+
+    def sample(self, key: Array) -> Array:
+        k_gate, k_level = jax.random.split(key)
+        level = self.base.sample(k_level)
+        on = jax.random.uniform(k_gate, level.shape) < jax.nn.sigmoid(self.gate_logit)
+        return jnp.where(on, level, 0.0)
+
+    def log_prob(self, x: Array) -> Array:
+        on = x != 0
+        level = jnp.where(on, x, 0.5)  # any point of the support: the branch is masked
+        return jnp.where(
+            on,
+            jax.nn.log_sigmoid(self.gate_logit) + self.base.log_prob(level),
+            jax.nn.log_sigmoid(-self.gate_logit),
+        )
+
+    def entropy(self) -> Array:
+        q = jax.nn.sigmoid(self.gate_logit)
+        h_gate = -(q * jax.nn.log_sigmoid(self.gate_logit)) - (1.0 - q) * jax.nn.log_sigmoid(
+            -self.gate_logit
+        )
+        return h_gate + q * self.base.entropy()
+
+    def _on(self, point: Array) -> Array:
+        return jnp.where(self.gate_logit >= 0.0, point, 0.0)
+
+    def mean(self) -> Array:
+        return self._on(self.base.mean())
+
+    def mode(self) -> Array:
+        return self._on(self.base.mode())
+
+    def median(self) -> Array:
+        return self._on(self.base.median())
+
+
+class Pair(NamedTuple):
+    """Two independent distributions over the last axis (size 2) of an action: log-probs,
+    entropies, samples and points per component, stacked."""
+
+    first: Beta | Gaussian | ZeroInflated
+    second: Beta | Gaussian | ZeroInflated
+
+    def _both(self, name: str, *args: Array) -> Array:
+        return jnp.stack([getattr(self.first, name)(*args), getattr(self.second, name)(*args)], -1)
+
+    def sample(self, key: Array) -> Array:
+        k1, k2 = jax.random.split(key)
+        return jnp.stack([self.first.sample(k1), self.second.sample(k2)], axis=-1)
+
+    def log_prob(self, x: Array) -> Array:
+        return jnp.stack([self.first.log_prob(x[..., 0]), self.second.log_prob(x[..., 1])], -1)
+
+    def entropy(self) -> Array:
+        return self._both("entropy")
+
+    def mean(self) -> Array:
+        return self._both("mean")
+
+    def mode(self) -> Array:
+        return self._both("mode")
+
+    def median(self) -> Array:
+        return self._both("median")
 
 
 class Categorical(NamedTuple):

@@ -39,13 +39,16 @@ class Actor(nn.Module):
     n_continuous: int
     dist: str  # "beta" or "gaussian"
     log_std_init: float = -0.5  # Gaussian only
+    n_gates: int = 0  # gate logits of zero-inflated dimensions (`ZeroInflated`), out["gate"]
 
     @nn.compact
     def __call__(self, obs: Array) -> dict[str, Array]:
         n_c = self.n_continuous
         heads = self.n_discrete + 2 * n_c if self.dist == "beta" else self.n_discrete + n_c
-        y = MLP(self.hidden, heads, out_scale=0.01)(obs)
+        y = MLP(self.hidden, heads + self.n_gates, out_scale=0.01)(obs)
         out = {"logits": y[..., : self.n_discrete]}
+        if self.n_gates:
+            out["gate"], y = y[..., heads:], y[..., :heads]
         c = y[..., self.n_discrete :]
         if self.dist == "beta":
             out["raw_alpha"], out["raw_beta"] = c[..., :n_c], c[..., n_c:]
@@ -121,6 +124,9 @@ class PairwiseMUActor(nn.Module):
     ([.., K, M+1, 2]), from the chosen UAV's pair embedding (h_k's for local); the policy
     uses the sampled choice's.
 
+    With `gate` the head also gives, per choice, the logit of compressing at all
+    (out["gate"] [.., K, M+1, 1], `ZeroInflated`; MAPPO's `compress_head = "gated"`).
+
     With `committed` > 0 (MAPPO's `assoc = "sequential"`) the pair's second layer also
     takes `committed` features of what the MUs before k committed to UAV m (load
     [.., K, M, committed], `env.committed_load`). `embed` computes everything that does
@@ -133,6 +139,7 @@ class PairwiseMUActor(nn.Module):
     dist: str = "beta"  # or "gaussian": mean and a state-independent log-std
     log_std_init: float = -0.5
     committed: int = 0
+    gate: bool = False
 
     def setup(self) -> None:
         init = nn.initializers.orthogonal(jnp.sqrt(2.0))
@@ -147,6 +154,8 @@ class PairwiseMUActor(nn.Module):
         self.score = nn.Dense(1, kernel_init=small)
         self.local = nn.Dense(1, kernel_init=small)
         self.cont = nn.Dense(4, kernel_init=small)
+        if self.gate:
+            self.gate_logit = nn.Dense(1, kernel_init=small)
         if self.dist != "beta":
             self.log_std = self.param("log_std", nn.initializers.constant(self.log_std_init), (2,))
 
@@ -168,10 +177,11 @@ class PairwiseMUActor(nn.Module):
         choice = jnp.concatenate([nn.relu(g)[..., None, :], z], axis=-2)  # [.., M+1, E]
         c = self.cont(choice)
         logits = jnp.concatenate([self.local(h), score], -1)
+        gate = {"gate": self.gate_logit(choice)} if self.gate else {}
         if self.dist == "beta":
-            return {"logits": logits, "raw_alpha": c[..., :2], "raw_beta": c[..., 2:]}
+            return {"logits": logits, "raw_alpha": c[..., :2], "raw_beta": c[..., 2:], **gate}
         log_std = jnp.broadcast_to(self.log_std, c[..., :2].shape)
-        return {"logits": logits, "mean": c[..., :2], "log_std": log_std}
+        return {"logits": logits, "mean": c[..., :2], "log_std": log_std, **gate}
 
     def __call__(self, own: Array, pair: Array, load: Array | None = None) -> dict[str, Array]:
         return self.head(*self.embed(own, pair), load)

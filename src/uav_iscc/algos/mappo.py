@@ -38,7 +38,7 @@ import optax
 from jax import Array
 
 from uav_iscc import env
-from uav_iscc.agents.distributions import Beta, Categorical, Gaussian
+from uav_iscc.agents.distributions import Beta, Categorical, Gaussian, Pair, ZeroInflated
 from uav_iscc.agents.networks import (
     Actor,
     AttentionCritic,
@@ -68,6 +68,7 @@ ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
 ARCHS = ("paper", "structured")
 MOTIONS = ("acceleration", "velocity")
 ASSOCS = ("parallel", "sequential")
+COMPRESS_HEADS = ("beta", "gated")
 POINTS = ("mean", "mode", "median")  # the deterministic policy's summary of a continuous head
 # Inert without a teacher.
 KICKSTART = ("teacher", "bc_coef", "bc_steps", "teacher_labels", "teacher_every")
@@ -129,6 +130,10 @@ class MAPPOConfig:
     # False: the MU actor does not choose the compression ratio (eta = 0, left out of the
     # log-prob, the entropy and the kickstart term; docs/learning.md).
     compress: bool = True
+    # The eta head: "beta", one unimodal Beta (or Gaussian) like rho's; "gated", a coin
+    # "compress or not" and a Beta level (`distributions.ZeroInflated`), which can put most
+    # tasks at eta = 0 and a few at a high eta (docs/learning.md).
+    compress_head: str = "beta"
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
     # "parallel": every MU chooses its UAV at once (the paper); "sequential": one after
     # another in index order, each seeing what those before it committed to every UAV
@@ -167,6 +172,12 @@ class MAPPOConfig:
                 f"(the concentration parametrisation), not {self.beta_param!r}"
             )
         check_choice(self, "assoc", ASSOCS)
+        check_choice(self, "compress_head", COMPRESS_HEADS)
+        if self.compress_head == "gated" and not self.compress:
+            raise ValueError(
+                "MAPPOConfig.compress_head = 'gated' needs compress = True (the MUs choose eta), "
+                "not compress = False"
+            )
         check_choice(self, "deterministic", POINTS)
         if self.assoc == "sequential" and self.arch != "structured":
             raise ValueError(
@@ -240,8 +251,9 @@ class MAPPOConfig:
         """The fields that decide a run's result (`experiments.specs` hashes them): all of
         them, less the fields at a value that makes them inert (the kickstart fields
         without a teacher, `deterministic` "mean", `teacher_labels` "joint",
-        `teacher_every` 1, `beta_min_conc` 0, `compress` True), so that a stored trial of
-        such a config keeps the hash it had before those fields existed."""
+        `teacher_every` 1, `beta_min_conc` 0, `compress` True, `compress_head` "beta"),
+        so that a stored trial of such a config keeps the hash it had before those fields
+        existed."""
         d = dataclasses.asdict(self)
         drop = (
             (KICKSTART if not self.teacher else ())
@@ -250,6 +262,7 @@ class MAPPOConfig:
             + (("teacher_every",) if self.teacher_every == 1 else ())
             + (("beta_min_conc",) if self.beta_min_conc == 0 else ())
             + (("compress",) if self.compress else ())
+            + (("compress_head",) if self.compress_head == "beta" else ())
         )
         return {k: v for k, v in d.items() if k not in drop}
 
@@ -309,10 +322,14 @@ def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
     M, K = params.num_uavs, params.num_mus
     if cfg.arch == "structured":
         committed = env.COMMITTED_FEATURES if cfg.assoc == "sequential" else 0
-        a_mu = PairwiseMUActor(cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std, committed)
+        gated = cfg.compress_head == "gated"
+        a_mu = PairwiseMUActor(
+            cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std, committed, gated
+        )
         a_uav = SlotUAVActor(cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std)
     else:
-        a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std)
+        gates = int(cfg.compress_head == "gated")
+        a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std, gates)
         a_uav = Actor(cfg.hidden, 0, 2 + K, cfg.dist, cfg.gaussian_log_std)
     if cfg.algo == "atb-mappo":
         c_mu = AttentionCritic(cfg.hidden, cfg.features, cfg.heads, "mu")
@@ -370,7 +387,17 @@ def _continuous(out: dict, cfg: MAPPOConfig) -> Beta | Gaussian:
     return Gaussian(0.5 + out["mean"], out["log_std"])
 
 
-def _point(dist: Beta | Gaussian, cfg: MAPPOConfig) -> Array:
+def _mu_continuous(out: dict, cfg: MAPPOConfig) -> Beta | Gaussian | Pair:
+    """The MU's (rho, eta) distribution: `_continuous`, or with `compress_head = "gated"`
+    rho's component beside a `ZeroInflated` eta on eta's component and the gate logit."""
+    cont = _continuous(out, cfg)
+    if cfg.compress_head == "beta":
+        return cont
+    part = lambda i: jax.tree_util.tree_map(lambda p: p[..., i], cont)  # noqa: E731
+    return Pair(part(0), ZeroInflated(out["gate"][..., 0], part(1)))
+
+
+def _point(dist: Beta | Gaussian | Pair, cfg: MAPPOConfig) -> Array:
     """The deterministic policy's continuous action: `cfg.deterministic` of `dist` (one of
     `POINTS`; a Gaussian's three are its mean)."""
     return getattr(dist, cfg.deterministic)()
@@ -409,18 +436,18 @@ def mu_policy(cfg: MAPPOConfig, out: dict, key: Array | None, raw: Any = None) -
         k1, k2 = jax.random.split(key)
         assoc = cat.sample(k1)
         chosen = _at_choice(out, assoc) if per_choice else out
-        raw = (assoc, _continuous(chosen, cfg).sample(k2))
+        raw = (assoc, _mu_continuous(chosen, cfg).sample(k2))
     assoc, x = raw
     chosen = _at_choice(out, assoc) if per_choice else out
     offl = (assoc > 0).astype(jnp.float32)
     used = jnp.asarray([1.0, 1.0 if cfg.compress else 0.0])  # (rho, eta) that act
-    logp = cat.log_prob(assoc) + offl * jnp.sum(used * _continuous(chosen, cfg).log_prob(x), -1)
+    logp = cat.log_prob(assoc) + offl * jnp.sum(used * _mu_continuous(chosen, cfg).log_prob(x), -1)
     probs = jax.nn.softmax(out["logits"])
     if per_choice:  # H(x | c) for every choice c
-        h_cont = jnp.sum(used * _continuous(out, cfg).entropy(), axis=-1)  # [.., K, M+1]
+        h_cont = jnp.sum(used * _mu_continuous(out, cfg).entropy(), axis=-1)  # [.., K, M+1]
         ent_cont = jnp.sum(probs[..., 1:] * h_cont[..., 1:], axis=-1)
     else:
-        ent_cont = (1.0 - probs[..., 0]) * jnp.sum(used * _continuous(out, cfg).entropy(), -1)
+        ent_cont = (1.0 - probs[..., 0]) * jnp.sum(used * _mu_continuous(out, cfg).entropy(), -1)
     return Sampled(raw, logp, cat.entropy() + ent_cont)
 
 
@@ -459,11 +486,11 @@ def sequential_choice(
         out = nets.actor_mu.apply(w_mu, h_k, g_k, e_k, load, method="head")
         if key is None:
             assoc = Categorical(out["logits"]).mode()
-            x = _point(_continuous(_at_choice(out, assoc), cfg), cfg)
+            x = _point(_mu_continuous(_at_choice(out, assoc), cfg), cfg)
         else:
             k1, k2 = jax.random.split(key_k)
             assoc = Categorical(out["logits"]).sample(k1)
-            x = _continuous(_at_choice(out, assoc), cfg).sample(k2)
+            x = _mu_continuous(_at_choice(out, assoc), cfg).sample(k2)
         one, work_m = env.commitment(assoc, unit(x, cfg)[..., 0], work_k, params)
         return (count + one, committed + work_m), (assoc, x)
 
@@ -507,6 +534,16 @@ def motion_log_prob(cfg: MAPPOConfig, out: dict, motion: Array) -> Array:
     return jnp.sum(cont.log_prob(motion), axis=-1)
 
 
+def teacher_x(cfg: MAPPOConfig, rho: Array, eta: Array) -> Array:
+    """A teacher's (rho, eta) as a label [.., 2] of the MU head: kept in [BC_EPS, 1 - BC_EPS]
+    (a finite Beta log-prob), except that with the gated head an eta of exactly 0 stays 0
+    (the gate's "do not compress")."""
+    x = jnp.clip(jnp.stack([rho, eta], axis=-1), BC_EPS, 1.0 - BC_EPS)
+    if cfg.compress_head == "gated":
+        x = x.at[..., 1].set(jnp.where(eta == 0, 0.0, x[..., 1]))
+    return x
+
+
 def _teacher(cfg: MAPPOConfig, params: EnvParams) -> Any:
     """`teach(states, mu_actions, key, on)`: the teacher's labels of a batch of states, as
     (MU (assoc, x), UAV motion) in the actors' units; the UAV rule sees the MUs' actual
@@ -531,7 +568,7 @@ def _teacher(cfg: MAPPOConfig, params: EnvParams) -> Any:
         uav = jax.vmap(rule.uav, in_axes=(0, 0, 0, None))(
             jax.random.split(k_uav, N), states, mu_actions, p_t
         )
-        x = jnp.clip(jnp.stack([mu.rho, mu.eta], axis=-1), BC_EPS, 1.0 - BC_EPS)
+        x = teacher_x(cfg, mu.rho, mu.eta)
         motion = motion_units(cfg, uav.accel, states.uav_vel, params)
         return (mu.assoc.astype(jnp.int32), x), motion
 
@@ -932,7 +969,7 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
         out = nets.actor_mu.apply(weights["actor_mu"], *mu_inputs(cfg, obs))
         assoc = Categorical(out["logits"]).mode()
         chosen = _at_choice(out, assoc) if _per_choice(out) else out
-        return mu_action(cfg, (assoc, _point(_continuous(chosen, cfg), cfg)))
+        return mu_action(cfg, (assoc, _point(_mu_continuous(chosen, cfg), cfg)))
 
     def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvParams) -> env.UAVAction:
         obs = env.uav_observation(state, m, params)
