@@ -20,6 +20,17 @@ from uav_iscc import env, presets, scenarios
 from uav_iscc.params import EnvParams
 
 PRESETS = {name: scenarios.get("tiny", **presets.env_overrides(name)) for name in presets.NAMES}
+# The tuned observation with the uplink part from the UAVs' interference broadcast.
+PRESETS["tuned-broadcast"] = PRESETS["tuned"].replace(obs_uplink_source="broadcast")
+
+
+def _peer_inputs(params: EnvParams) -> dict[str, frozenset[str]]:
+    """`env.MU_PEER_INPUTS` under `params`' uplink source."""
+    if params.obs_uplink_source == "broadcast":
+        return {**env.MU_PEER_INPUTS, "uav_uplink": env.BROADCAST_UPLINK_INPUTS}
+    return env.MU_PEER_INPUTS
+
+
 _MU_OBS = jax.jit(env.mu_observation, static_argnums=1)
 _UAV_OBS = jax.jit(env.uav_observation, static_argnums=2)
 
@@ -52,7 +63,7 @@ def _perturbations(state: env.EnvState, j: int, params: EnvParams) -> dict[str, 
         "last_assoc": state.replace(
             last_mu_action=last._replace(assoc=last.assoc.at[j].set(1 + last.assoc[j] % M))
         ),
-        "last_rho": state.replace(last_mu_action=last._replace(rho=last.rho.at[j].set(0.9))),
+        "last_rho": state.replace(last_mu_action=last._replace(rho=last.rho.at[j].set(0.0))),
         "last_eta": state.replace(last_mu_action=last._replace(eta=last.eta.at[j].set(0.9))),
     }
 
@@ -63,15 +74,18 @@ def _changed(a: env.MUObservation, b: env.MUObservation, k: int) -> set[str]:
 
 
 def test_declared_inputs_name_parts_and_perturbations() -> None:
-    """`MU_PEER_INPUTS` names MUObservation parts, and only inputs this file changes."""
+    """`MU_PEER_INPUTS` names MUObservation parts, and only inputs this file changes; each
+    part that reads other MUs, and the committed load, names the UAV broadcast that would
+    carry it (`env.BROADCASTS`)."""
     assert set(env.MU_PEER_INPUTS) <= set(env.MUObservation._fields)
     params = PRESETS["paper"]
     known = set(_perturbations(_state(params), 1, params))
-    for part, inputs in env.MU_PEER_INPUTS.items():
+    for part, inputs in (*env.MU_PEER_INPUTS.items(), ("broadcast", env.BROADCAST_UPLINK_INPUTS)):
         assert inputs <= known, (part, inputs - known)
+    assert set(env.BROADCASTS) == {*env.MU_PEER_INPUTS, "committed_load"}
 
 
-@pytest.mark.parametrize("preset", presets.NAMES)
+@pytest.mark.parametrize("preset", list(PRESETS))
 def test_mu_observation_reads_only_declared_peer_state(preset: str) -> None:
     """For every pair (MU j changed, MU k observing), k != j: MU k's parts that change are
     exactly those declared for the changed input, among the parts that are on; under
@@ -84,7 +98,7 @@ def test_mu_observation_reads_only_declared_peer_state(preset: str) -> None:
     for j in range(K):
         for name, moved in _perturbations(state, j, params).items():
             obs = _MU_OBS(moved, params)
-            want = {p for p, inputs in env.MU_PEER_INPUTS.items() if name in inputs} & on
+            want = {p for p, inputs in _peer_inputs(params).items() if name in inputs} & on
             for k in range(K):
                 if k != j:
                     assert _changed(base, obs, k) == want, (preset, name, j, k)
@@ -145,3 +159,47 @@ def test_uav_observation_reads_an_mu_only_through_its_slot_at_its_uav(preset: st
                         assert not np.any(others), (name, j, f)
                     else:
                         assert not np.any(diff), (name, j, f)
+
+
+def test_broadcast_uplink_rates_by_hand_and_below_the_sic_proxy() -> None:
+    """`uplink.broadcast_rates` against numpy: N_km = the broadcast covariance of UAV m
+    (noise, radar, every transmitting MU's expected covariance) less MU k's own, SINR =
+    s^H N^{-1} s by `numpy.linalg.solve`, R = B log2(1 + SINR). With the same transmitters
+    it is at most the SIC proxy `uplink.rate_table` (which also removes the streams decoded
+    before k), and below it somewhere."""
+    from uav_iscc.physics import uplink
+
+    params = PRESETS["tuned-broadcast"]
+    state = _state(params)
+    K, M = params.num_mus, params.num_uavs
+    assoc = state.last_mu_action.assoc
+    transmits = jnp.arange(K) != 2  # MU 2 computes locally
+    assoc = jnp.where(transmits, assoc, 0)
+
+    @jax.jit
+    def compute(state):
+        model = uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
+        heard = uplink.interference_covariance(model, assoc, transmits)
+        return (
+            model,
+            uplink.broadcast_rates(model, heard, assoc, transmits, params),
+            (uplink.rate_table(model, assoc, transmits, params)),
+        )
+
+    model, got, sic = jax.device_get(compute(state))
+    cov, signal, base = (
+        np.asarray(x, np.complex128) for x in (model.cov, model.signal, model.base)
+    )
+    serving = np.clip(np.asarray(assoc) - 1, 0, M - 1)
+    want = np.zeros((K, M))
+    for k in range(K):
+        for m in range(M):
+            N = base[m].copy()
+            for i in range(K):
+                if transmits[i] and i != k:
+                    N += cov[i, serving[i], m]
+            s = signal[k, m]
+            sinr = np.real(np.conj(s) @ np.linalg.solve(N, s))
+            want[k, m] = params.bandwidth_hz * np.log2(1 + sinr)
+    np.testing.assert_allclose(got, want, rtol=2e-4)
+    assert np.all(got <= sic * (1 + 1e-5)) and np.any(got < sic * (1 - 1e-3))

@@ -73,6 +73,23 @@ MU_PEER_INPUTS: dict[str, frozenset[str]] = {
     "uav_load": frozenset({"last_assoc"}),  # how many MUs chose each UAV last slot
     "uav_uplink": frozenset({"mu_pos", "last_assoc"}),  # last slot's offloaders interfere
 }
+# With `obs_uplink_source = "broadcast"` the interferers are last slot's transmitters, so
+# an offloader's rho (0 or not) counts too.
+BROADCAST_UPLINK_INPUTS = frozenset({"mu_pos", "last_assoc", "last_rho"})
+# How each part of `MU_PEER_INPUTS`, and the association round's committed load, reaches
+# MU k: a broadcast from each UAV m of what m knows under eq. (42) (its paired MUs, their
+# tasks and actions) or measures at its own receiver (docs/model.md, "Who knows what").
+BROADCASTS: dict[str, str] = {
+    "uav_load": "UAV m's count |K_m| of the MUs it served last slot",
+    "uav_uplink": (
+        "UAV m's interference-plus-noise covariance at its receiver (W_R x W_R), measured"
+        " over last slot's transmissions (obs_uplink_source = 'broadcast' only)"
+    ),
+    "committed_load": (
+        "UAV m's running count and edge work of the MUs that chose it so far this slot"
+        " (one broadcast per MU of the association round)"
+    ),
+}
 
 
 class UAVOwn(NamedTuple):
@@ -307,9 +324,14 @@ def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
 
 def uplink_share(state: EnvState, params: EnvParams) -> Array:
     """u/(1 + u) [K, M] with u = D_k / (R_km T_k): MU k's whole-task upload time to UAV m
-    (eq. (21) at tau = 1) over its deadline, at the expected-channel rate proxy R_km
-    (`uplink.estimated_rates`) with last slot's offloading MUs as the interferers and
-    SIC order. What an MU can know of its rate before the slot's channels are drawn.
+    (eq. (21) at tau = 1) over its deadline, at an expected-channel rate proxy R_km with
+    last slot's offloading MUs as the interferers, before the slot's channels are drawn.
+
+    `obs_uplink_source = "state"`: `uplink.estimated_rates` from every MU's position and
+    association, with SIC order (not an MU's knowledge under eq. (38)). "broadcast": from
+    each UAV's broadcast of the interference-plus-noise covariance at its receiver
+    (`uplink.interference_covariance`, last slot's transmitters, rho > 0) and MU k's own
+    position (`uplink.broadcast_rates`, no SIC gain; docs/model.md, "Who knows what").
 
     Where the proxy is not finite it counts as no uplink (u/(1 + u) -> 1): with the UAVs
     (nearly) at one point, their radar signals at each other make the noise-plus-radar
@@ -319,7 +341,12 @@ def uplink_share(state: EnvState, params: EnvParams) -> Array:
     model = uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
     serving, offloads = association(state.last_mu_action, params)
     assoc = jnp.where(offloads, serving + 1, 0)
-    rate = uplink.rate_table(model, assoc, offloads, params)  # [K, M]
+    if params.obs_uplink_source == "broadcast":
+        transmits = offloads & (state.last_mu_action.rho > 0)
+        heard = uplink.interference_covariance(model, assoc, transmits)  # each UAV's broadcast
+        rate = uplink.broadcast_rates(model, heard, assoc, transmits, params)
+    else:
+        rate = uplink.rate_table(model, assoc, offloads, params)  # [K, M]
     rate = jnp.where(jnp.isfinite(rate), rate, 0.0)
     u = state.task.bits[:, None] / (jnp.maximum(rate, 1.0) * state.task.deadline[:, None])
     return u / (1.0 + u)

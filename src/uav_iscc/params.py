@@ -84,6 +84,10 @@ class EnvParams:
         False, "-", "ours", static=True,
         doc="MU observations add the expected upload time to each UAV / deadline",
     )  # fmt: skip
+    obs_uplink_source: str = _f(
+        "state", "-", "ours", static=True,
+        doc="obs_uplink from 'state' (every MU's, SIC order) or each UAV's 'broadcast'",
+    )  # fmt: skip
     reward: str = _f(
         "paper", "-", "ours", static=True, doc="'paper' (eqs. (40)-(48)) or 'tuned' rewards"
     )
@@ -298,6 +302,7 @@ INT_BOUNDS: dict[str, tuple[int, int]] = {
 STATIC_CHOICES: dict[str, tuple[str, ...]] = {
     "reward": ("paper", "tuned"),
     "cpu_shares": ("request", "least_energy"),
+    "obs_uplink_source": ("state", "broadcast"),
 }
 F32_MAX = float(np.finfo(np.float32).max)  # a larger float is inf on the device
 

@@ -99,3 +99,30 @@ def rate_table(
     return jax.vmap(lambda k: estimated_rates(k, model, assoc, transmits, params, margin_db))(
         jnp.arange(params.num_mus)
     )
+
+
+def interference_covariance(model: UplinkModel, assoc: Array, transmits: Array) -> Array:
+    """What UAV m's receiver measures [M, W_R, W_R]: noise, the radar signals at m and the
+    expected covariance of every transmitting MU (at its own UAV's beam), in noise units.
+    A UAV can estimate it from its received samples (a sample covariance), so it is the
+    content of the interference broadcast (`env.mu_observation`, obs_uplink_source =
+    "broadcast")."""
+    K, M = model.strength.shape
+    serving = jnp.clip(assoc - 1, 0, M - 1)
+    c = model.cov[jnp.arange(K), serving]  # [K, M (receiver), W, W]
+    return model.base + jnp.sum(scale(c, transmits.astype(jnp.float32)[:, None, None, None]), 0)
+
+
+def broadcast_rates(
+    model: UplinkModel, interference: Array, assoc: Array, transmits: Array, params: EnvParams
+) -> Array:
+    """MU k's expected-SINR rate at every UAV [K, M] bit/s from the UAVs' broadcast
+    `interference_covariance` and its own position: SINR_km = s_km^H N_km^{-1} s_km with
+    N_km the broadcast covariance of m less MU k's own stream (an MU knows its own
+    transmission), and no SIC gain (an MU does not know which streams m decodes before its
+    own): a lower bound of `estimated_rates`' SINR at the same interferers."""
+    K, M = model.strength.shape
+    serving = jnp.clip(assoc - 1, 0, M - 1)
+    own = model.cov[jnp.arange(K), serving]  # [K, M, W, W]
+    N = interference[None] - scale(own, transmits.astype(jnp.float32)[:, None, None, None])
+    return comm.shannon_rate(inverse_quadratic_form(N, model.signal), params)
