@@ -831,8 +831,7 @@ def rewards(
     d_uav = kinematics.pairwise_distance(pos_next)
     p_c = 1.0 + jnp.sum(penalty(params.d_min_m - d_uav, 0.0, params.d_min_m) - 1.0, axis=1)  # (46)
     p_o = 1.0 + info["overshoot"] / params.v_max_mps  # (47)
-    shortfall = jnp.maximum(params.r_rad_min_bps - info["r_rad"], 0.0)
-    p_r = 1.0 + shortfall / params.r_rad_min_bps  # (48)
+    p_r = 1.0 + radar_shortfall(info["r_rad"], params)  # (48)
     r_uav = -(params.k1 * e_bar + params.k2 * p_dist) * p_t * p_o * p_c * p_r
     if params.reward == "tuned":
         return tuned_rewards(info, p_c, params)
@@ -856,18 +855,30 @@ def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewa
     mu_cost = jnp.mean(info["e_mu"] + params.penalty_latency_j * late) * (
         params.num_mus / params.num_uavs
     )
-    # MU k's late term: its own lateness plus late_peer_weight x the number of the other
-    # MUs of its UAV that are late (at a full UAV, one MU's load makes another late).
-    alpha = info["alpha"]  # [M, K]
-    peers = alpha.T @ (alpha @ late) - jnp.sum(alpha, axis=0) * late  # [K]
-    late_mu = late + params.late_peer_weight * peers
+    late_mu = late_credit(late, info["alpha"], params)
     r_mu = -(info["e_mu"] + params.omega * info["e_edge_mu"]) - params.penalty_latency_j * late_mu
-    shortfall = jnp.maximum(params.r_rad_min_bps - info["r_rad"], 0.0) / params.r_rad_min_bps
+    shortfall = radar_shortfall(info["r_rad"], params)
     r_uav = -(params.omega * info["e_uav"] + mu_cost)
     r_uav = r_uav - params.penalty_radar_j * shortfall
     r_uav = r_uav - params.penalty_boundary_j * info["overshoot"] / params.v_max_mps
     r_uav = r_uav - params.penalty_collision_j * (p_c - 1.0)
     return Rewards(r_mu, r_uav)
+
+
+def late_credit(late: Array, alpha: Array, params: EnvParams) -> Array:
+    """MU k's share of the slot's lateness [K] (`tuned_rewards`' late term, and the MU's
+    latency cost of `algos.lagrangian`): its own lateness late_k (0/1) plus
+    `late_peer_weight` x the number of the other MUs of its UAV that are late (at a full
+    UAV, one MU's load makes another late); alpha [M, K] is the slot's membership."""
+    peers = alpha.T @ (alpha @ late) - jnp.sum(alpha, axis=0) * late  # [K]
+    return late + params.late_peer_weight * peers
+
+
+def radar_shortfall(r_rad: Array, params: EnvParams) -> Array:
+    """(R_min - R_rad)^+ / R_min per UAV [M]: 0 when the sensing constraint holds, 1 at
+    R_rad = 0 (the paper's (48) less its 1, `tuned_rewards`' radar term, and the UAV's
+    radar cost of `algos.lagrangian`)."""
+    return jnp.maximum(params.r_rad_min_bps - r_rad, 0.0) / params.r_rad_min_bps
 
 
 @traced_once
