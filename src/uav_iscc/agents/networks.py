@@ -66,9 +66,13 @@ class MLPCritic(nn.Module):
     The first layer is split as W_g s + W_o o_i, the same map as a dense layer on the
     concatenation, so the large global-state product is computed once per sample rather
     than once per agent.
+
+    `outputs` > 1 gives that many values per agent ([.., n, outputs]; MAPPO's reward and
+    constraint-cost values share the network up to the last layer); 1 gives [.., n].
     """
 
     hidden: Sequence[int]
+    outputs: int = 1
 
     @nn.compact
     def __call__(self, global_state: Array, own_obs: Array) -> Array:
@@ -77,7 +81,7 @@ class MLPCritic(nn.Module):
         h = h[..., None, :] + nn.Dense(
             self.hidden[0], use_bias=False, kernel_init=init, name="own"
         )(own_obs)
-        return MLP(tuple(self.hidden[1:]), 1)(nn.relu(h))[..., 0]
+        return _values(MLP(tuple(self.hidden[1:]), self.outputs)(nn.relu(h)))
 
 
 class AttentionCritic(nn.Module):
@@ -86,13 +90,14 @@ class AttentionCritic(nn.Module):
     Per-type MLP encoders map every agent's observation to a `features`-dim vector z.
     Agent i's query is z_i; keys and values are the z of all *other* agents (both types,
     self excluded). Multi-head attention gives E_i, and V_i = MLP([z_i, E_i]).
-    `own` selects which type the critic values: "mu" or "uav".
+    `own` selects which type the critic values: "mu" or "uav". `outputs` as `MLPCritic`'s.
     """
 
     hidden: Sequence[int]
     features: int = 64
     heads: int = 4
     own: str = "mu"
+    outputs: int = 1
 
     @nn.compact
     def __call__(self, mu_obs: Array, uav_obs: Array) -> Array:
@@ -111,7 +116,12 @@ class AttentionCritic(nn.Module):
         attn = nn.MultiHeadDotProductAttention(
             num_heads=self.heads, qkv_features=self.features, out_features=self.features
         )(z_own, z_all, z_all, mask=mask[None])
-        return MLP(self.hidden, 1)(jnp.concatenate([z_own, attn], axis=-1))[..., 0]
+        return _values(MLP(self.hidden, self.outputs)(jnp.concatenate([z_own, attn], axis=-1)))
+
+
+def _values(y: Array) -> Array:
+    """A critic's last layer [.., n, outputs] as its values: [.., n] for one output."""
+    return y[..., 0] if y.shape[-1] == 1 else y
 
 
 class PairwiseMUActor(nn.Module):
