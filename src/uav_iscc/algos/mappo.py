@@ -18,7 +18,9 @@ UAV actor command a velocity, turned into the acceleration that reaches it withi
 minibatches are scans. `make_trainer` exposes the same pieces chunk-wise (init / update)
 for checkpointing.
 Numeric hyperparameters live in the runner state (`hyper`), so configs that differ only
-in them share one compilation (`MAPPOConfig.compile_key`).
+in them share one compilation (`MAPPOConfig.compile_key`). `constraints = "lagrangian"`
+prices the deadline and radar constraints by learned multipliers instead of the env's
+fixed penalties (`algos.lagrangian`: cost value heads, a PID step, combined advantages).
 
 Each update: rollout, then GAE per agent type with the time limit as a truncation (the
 episode's last slot bootstraps from the state it ended in, the UAV critic from the phase-2
@@ -46,6 +48,7 @@ from uav_iscc.agents.networks import (
     PairwiseMUActor,
     SlotUAVActor,
 )
+from uav_iscc.algos import lagrangian
 from uav_iscc.algos.actions import motion_units, mu_action, uav_action, unit
 from uav_iscc.algos.common import (
     EpisodeStats,
@@ -157,6 +160,19 @@ class MAPPOConfig:
     # its "mode" (with beta_param = "mean", the head's m itself) or its "median" (between
     # the two; docs/learning.md). Evaluation only: training samples either way.
     deterministic: str = "mean"
+    # The constraints (deadlines, R_rad >= R_min; docs/learning.md, "Constraints by
+    # Lagrange multipliers"): "penalty", the env's hand-set prices c_T, c_R in the reward
+    # (the paper, `tuned`); "lagrangian", a multiplier per constraint that a PID step
+    # moves after every rollout, critics with a value per cost, and the training env's
+    # c_T = c_R = 0 (`algos.lagrangian`). The fields below act under "lagrangian" only.
+    constraints: str = "penalty"
+    latency_limit: float = 0.01  # d: the late fraction of tasks allowed (the target, 1 %)
+    radar_limit: float = 0.1  # d: the radar-miss fraction of UAV-slots allowed (10 %)
+    lambda_lr: float = 5.0  # Ki, the dual-ascent step: J per unit of violation per update
+    lambda_kp: float = 0.0  # Kp (0 with lambda_kd = 0: plain dual ascent)
+    lambda_kd: float = 0.0  # Kd, on a rising cost only
+    lambda_latency_init: float = 2.0  # J per late task (the `tuned` preset's c_T)
+    lambda_radar_init: float = 1.0  # J per unit of radar shortfall (the env's default c_R)
 
     def __post_init__(self) -> None:
         check_choice(self, "algo", ALGOS)
@@ -242,6 +258,13 @@ class MAPPOConfig:
                 f"MAPPOConfig.bc_coef = {self.bc_coef!r} needs a teacher, one of "
                 f"{', '.join(heuristics.POLICIES)} (teacher = '')"
             )
+        check_choice(self, "constraints", lagrangian.MODES)
+        for name in ("latency_limit", "radar_limit"):  # fractions of tasks, of UAV-slots
+            check_real(self, name, 0.0, 1.0)
+        for name in ("lambda_lr", "lambda_kp", "lambda_kd", "lambda_latency_init",
+                     "lambda_radar_init"):  # fmt: skip
+            check_real(self, name, 0.0)
+        lagrangian.check(self)
 
     @property
     def num_updates(self) -> int:
@@ -251,9 +274,9 @@ class MAPPOConfig:
         """The fields that decide a run's result (`experiments.specs` hashes them): all of
         them, less the fields at a value that makes them inert (the kickstart fields
         without a teacher, `deterministic` "mean", `teacher_labels` "joint",
-        `teacher_every` 1, `beta_min_conc` 0, `compress` True, `compress_head` "beta"),
-        so that a stored trial of such a config keeps the hash it had before those fields
-        existed."""
+        `teacher_every` 1, `beta_min_conc` 0, `compress` True, `compress_head` "beta",
+        `constraints` "penalty" with its fields), so that a stored trial of such a config
+        keeps the hash it had before those fields existed."""
         d = dataclasses.asdict(self)
         drop = (
             (KICKSTART if not self.teacher else ())
@@ -263,6 +286,7 @@ class MAPPOConfig:
             + (("beta_min_conc",) if self.beta_min_conc == 0 else ())
             + (("compress",) if self.compress else ())
             + (("compress_head",) if self.compress_head == "beta" else ())
+            + (() if lagrangian.enabled(self) else ("constraints", *lagrangian.HYPER))
         )
         return {k: v for k, v in d.items() if k not in drop}
 
@@ -271,13 +295,16 @@ class MAPPOConfig:
         return "gaussian" if self.algo == "pure-mappo" else "beta"
 
     def hyper(self) -> dict[str, Array]:
-        """The traced hyperparameters of a runner state."""
-        return {k: jnp.float32(getattr(self, k)) for k in HYPER}
+        """The traced hyperparameters of a runner state (with "lagrangian", also
+        `lagrangian.HYPER`)."""
+        names = HYPER + (lagrangian.HYPER if lagrangian.enabled(self) else ())
+        return {k: jnp.float32(getattr(self, k)) for k in names}
 
     def compile_key(self) -> MAPPOConfig:
         """This config with every traced or host-only field at its default: configs with the
         same key run the same compiled program."""
-        d = {f.name: f.default for f in dataclasses.fields(self) if f.name in HYPER}
+        traced = HYPER + lagrangian.HYPER
+        d = {f.name: f.default for f in dataclasses.fields(self) if f.name in traced}
         # The anneal schedule is compiled in and depends on the number of updates.
         steps = self.total_steps if self.anneal_steps else MAPPOConfig.total_steps
         return dataclasses.replace(self, total_steps=steps, **d)
@@ -331,11 +358,13 @@ def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
         gates = int(cfg.compress_head == "gated")
         a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std, gates)
         a_uav = Actor(cfg.hidden, 0, 2 + K, cfg.dist, cfg.gaussian_log_std)
+    # One value per agent, or with constraints = "lagrangian" also one per cost.
+    out_mu, out_uav = (lagrangian.value_outputs(cfg, t) for t in ("mu", "uav"))
     if cfg.algo == "atb-mappo":
-        c_mu = AttentionCritic(cfg.hidden, cfg.features, cfg.heads, "mu")
-        c_uav = AttentionCritic(cfg.hidden, cfg.features, cfg.heads, "uav")
+        c_mu = AttentionCritic(cfg.hidden, cfg.features, cfg.heads, "mu", out_mu)
+        c_uav = AttentionCritic(cfg.hidden, cfg.features, cfg.heads, "uav", out_uav)
     else:
-        c_mu, c_uav = MLPCritic(cfg.hidden), MLPCritic(cfg.hidden)
+        c_mu, c_uav = MLPCritic(cfg.hidden, out_mu), MLPCritic(cfg.hidden, out_uav)
     return Nets(a_mu, a_uav, c_mu, c_uav)
 
 
@@ -362,7 +391,8 @@ def critic_values(
     uav_lag: env.UAVObservation,
     uav_obs: env.UAVObservation,
 ) -> tuple[Array, Array]:
-    """Normalised values of every MU [.., K] and UAV [.., M].
+    """Normalised values of every MU [.., K] and UAV [.., M] ([.., K, 1 + C] and
+    [.., M, 1 + C], the reward's then the costs', with constraints = "lagrangian").
 
     The MU critic sees the slot's state before the MUs act (UAV observations with the
     previous MU actions); the UAV critic sees it after (with this slot's rho, eta).
@@ -585,16 +615,18 @@ def _teacher(cfg: MAPPOConfig, params: EnvParams) -> Any:
 
 
 class ValueNorm(NamedTuple):
-    """Running mean / second moment of returns with debiasing (MAPPO's ValueNorm)."""
+    """Running mean / second moment of returns with debiasing (MAPPO's ValueNorm). With a
+    `shape` (C,) it keeps C of them, one per value head: returns [.., C], each normalised
+    by its own statistics."""
 
     mean: Array
     mean_sq: Array
     debias: Array
 
     @staticmethod
-    def init() -> ValueNorm:
-        z = jnp.zeros(())
-        return ValueNorm(z, z, z)
+    def init(shape: tuple[int, ...] = ()) -> ValueNorm:
+        z = jnp.zeros(shape)
+        return ValueNorm(z, z, jnp.zeros(()))
 
     def stats(self) -> tuple[Array, Array]:
         d = jnp.maximum(self.debias, 1e-5)
@@ -603,9 +635,10 @@ class ValueNorm(NamedTuple):
         return mu, jnp.sqrt(var)
 
     def update(self, x: Array, beta: float = 0.99999) -> ValueNorm:
+        axes = None if self.mean.ndim == 0 else tuple(range(x.ndim - self.mean.ndim))
         return ValueNorm(
-            beta * self.mean + (1 - beta) * jnp.mean(x),
-            beta * self.mean_sq + (1 - beta) * jnp.mean(x**2),
+            beta * self.mean + (1 - beta) * jnp.mean(x, axis=axes),
+            beta * self.mean_sq + (1 - beta) * jnp.mean(x**2, axis=axes),
             beta * self.debias + (1 - beta),
         )
 
@@ -670,6 +703,7 @@ class RunnerState(NamedTuple):
     hyper: dict
     key: Array
     update: Array
+    lagrange: Any = None  # `lagrangian.Multipliers` with constraints = "lagrangian"
 
 
 class Transition(NamedTuple):
@@ -690,6 +724,8 @@ class Transition(NamedTuple):
     metrics: dict
     teach_mu: Any = None  # the teacher's (assoc, x) per MU, with `cfg.teacher`
     teach_uav: Any = None  # the teacher's motion [.., M, 2] in [0, 1] units
+    cost_mu: Any = None  # the constraints' costs [.., K, 1] (`lagrangian.slot_costs`)
+    cost_uav: Any = None  # [.., M, 2]
 
 
 def _norm(tree: Any) -> Array:
@@ -722,7 +758,9 @@ def minibatch_order(cfg: MAPPOConfig, key: Array) -> Array:
 
 
 def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
-    """The pieces of `algos.make_train`: `init(key, hyper)` and one `update(runner)`."""
+    """The pieces of `algos.make_train`: `init(key, hyper)` and one `update(runner)`. The
+    env plays under `lagrangian.training_params` (with "lagrangian", no c_T, c_R)."""
+    params = lagrangian.training_params(cfg, params)
     nets = make_nets(cfg, params)
     N, T = cfg.num_envs, cfg.rollout_steps
     v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
@@ -749,13 +787,14 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         return RunnerState(
             w,
             optimizer(hyper, eps=ADAM_EPS).init(w),
-            ValueNorm.init(),
-            ValueNorm.init(),
+            ValueNorm.init(lagrangian.value_shape(cfg, "mu")),
+            ValueNorm.init(lagrangian.value_shape(cfg, "uav")),
             env_state,
             EpisodeStats.init(N),
             hyper,
             key,
             jnp.zeros((), jnp.int32),
+            lagrangian.init(cfg, hyper),
         )
 
     def act(w: dict, state: env.EnvState, key: Array) -> tuple:
@@ -812,7 +851,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             done.astype(jnp.float32),
             slot_log(info),
             *labels,
-        )
+        )._replace(**lagrangian.transition_costs(cfg, info, params))
         return (w, env_state, stats.add(rew.mu, rew.uav, done), bc_on), tr
 
     def losses(
@@ -840,14 +879,15 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             vc = hyper["value_clip"]
             v_clip = old + jnp.clip(v - old, -vc, vc)
             l2 = optax.huber_loss(v_clip, tgt, delta=hyper["huber_delta"])
-            return jnp.mean(jnp.where(vc > 0, jnp.maximum(l1, l2), l1))
+            return lagrangian.per_head(cfg, jnp.mean, jnp.where(vc > 0, jnp.maximum(l1, l2), l1))
 
         pi_mu, d_mu = ppo(mu.logp, batch.logp_mu, adv_mu)
         pi_uav, d_uav = ppo(uav.logp, batch.logp_uav, adv_uav)
         ent_mu, ent_uav = jnp.mean(mu.entropy), jnp.mean(uav.entropy)
         vl_mu = value_loss(v_mu, batch.value_mu, tgt_mu)
         vl_uav = value_loss(v_uav, batch.value_uav, tgt_uav)
-        total = pi_mu + pi_uav - hyper["ent_coef"] * (ent_mu + ent_uav) + vl_mu + vl_uav
+        total = pi_mu + pi_uav - hyper["ent_coef"] * (ent_mu + ent_uav)
+        total = total + jnp.sum(vl_mu) + jnp.sum(vl_uav)  # each value head's own term
         aux = {}
         if cfg.teacher:  # kickstarting: -log pi of the teacher's actions at these states
             # The parallel head does not depend on the choices, and reactive labels answer
@@ -869,8 +909,8 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         aux |= {
             "losses/policy_mu": pi_mu,
             "losses/policy_uav": pi_uav,
-            "losses/value_mu": vl_mu,
-            "losses/value_uav": vl_uav,
+            **lagrangian.head_log(cfg, "mu", "losses/value", vl_mu),
+            **lagrangian.head_log(cfg, "uav", "losses/value", vl_uav),
             "losses/entropy_mu": ent_mu,
             "losses/entropy_uav": ent_uav,
         }
@@ -878,19 +918,25 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             aux.update({f"diagnostics/{k}_{typ}": v for k, v in d.items()})
         return total, aux
 
-    def advantages(runner: RunnerState, traj: Transition, last: tuple[Array, Array], typ: str):
-        """(normalised advantages, value targets, log) of one agent type."""
+    def advantages(
+        runner: RunnerState, traj: Transition, last: tuple[Array, Array], typ: str, lag: Any
+    ):
+        """(normalised advantages, value targets, log) of one agent type; with
+        "lagrangian" a GAE per value head, combined by the multipliers `lag`."""
         vn = runner.vnorm_mu if typ == "mu" else runner.vnorm_uav
         den = vn.denormalize if cfg.value_norm else (lambda v: v)
         values = den(getattr(traj, f"value_{typ}"))
-        dones = jnp.broadcast_to(traj.done[..., None], values.shape)
+        done = traj.done.reshape(traj.done.shape + (1,) * (values.ndim - traj.done.ndim))
+        dones = jnp.broadcast_to(done, values.shape)
         nxt = next_values(values, den(last), den(getattr(traj, f"boot_{typ}")), dones)
         h = runner.hyper
         adv, ret = gae(
-            getattr(traj, f"reward_{typ}"), values, nxt, dones, h[f"gamma_{typ}"],
+            lagrangian.rewards(cfg, traj, typ), values, nxt, dones, h[f"gamma_{typ}"],
             h[f"gae_lambda_{typ}"],
         )  # fmt: skip
-        log = {f"diagnostics/explained_variance_{typ}": explained_variance(values, ret)}
+        ev = lagrangian.per_head(cfg, explained_variance, values, ret)
+        log = lagrangian.head_log(cfg, typ, "diagnostics/explained_variance", ev)
+        adv = lagrangian.advantage(lag, adv, typ)
         if cfg.value_norm:
             vn = vn.update(ret)
             tgt = vn.normalize(ret)
@@ -916,10 +962,12 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         w, h = runner.weights, annealed(cfg, runner.hyper, runner.update)
         traj, env_state, stats, (key, k_perm, k_last) = rollout(runner)
         last_mu, last_uav = values_at(w, env_state, k_last)  # after the rollout's last slot
-        adv_mu, tgt_mu, vn_mu, log_mu = advantages(runner, traj, last_mu, "mu")
-        adv_uav, tgt_uav, vn_uav, log_uav = advantages(runner, traj, last_uav, "uav")
+        lag, lag_log = lagrangian.step(runner.lagrange, traj.metrics, h)  # PID on this rollout
+        adv_mu, tgt_mu, vn_mu, log_mu = advantages(runner, traj, last_mu, "mu", lag)
+        adv_uav, tgt_uav, vn_uav, log_uav = advantages(runner, traj, last_uav, "uav", lag)
 
-        data = (traj._replace(metrics={}), adv_mu, adv_uav, tgt_mu, tgt_uav)
+        done_with = dict(metrics={}, cost_mu=None, cost_uav=None)  # the minibatches need none
+        data = (traj._replace(**done_with), adv_mu, adv_uav, tgt_mu, tgt_uav)
         flat = jax.tree_util.tree_map(lambda x: x.reshape(T * N, *x.shape[2:]), data)
         tx = optimizer(h, eps=ADAM_EPS)
 
@@ -943,13 +991,13 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         stats, episode_log = stats.flush()
         metrics = {f"env/{k}": jnp.mean(v) for k, v in traj.metrics.items()}
         metrics.update({k: jnp.mean(v) for k, v in aux.items()})
-        metrics.update({**log_mu, **log_uav, **episode_log})
+        metrics.update({**log_mu, **log_uav, **episode_log, **lag_log})
         metrics["charts/reward_mu"] = jnp.mean(traj.reward_mu)
         metrics["charts/reward_uav"] = jnp.mean(traj.reward_uav)
         if cfg.teacher:
             metrics["charts/bc_coef"] = h["bc_coef"]
         new = RunnerState(
-            w, opt, vn_mu, vn_uav, env_state, stats, runner.hyper, key, runner.update + 1
+            w, opt, vn_mu, vn_uav, env_state, stats, runner.hyper, key, runner.update + 1, lag
         )
         return new, metrics
 
