@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import serialization
 
 from uav_iscc import env, presets, scenarios, training
 from uav_iscc.algos import lagrangian, mappo
@@ -207,6 +208,22 @@ def test_the_multiplier_rises_while_violated_and_falls_to_zero_once_met(tmp_path
     back = training.load_checkpoint(tmp_path, training.runner_template(cfg, PARAMS))
     for a, b in zip(back.lagrange, runner.lagrange, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_penalty_checkpoint_is_the_one_written_before_the_multipliers(tmp_path):
+    """Under "penalty" the runner's `lagrange` is None and is not stored: the payload is
+    the one a runner without that field wrote, and such a checkpoint loads."""
+    cfg = mappo.MAPPOConfig(algo="beta-mappo", num_envs=2, rollout_steps=10, hidden=(8,))
+    template = training.runner_template(cfg, PARAMS)
+    assert template.lagrange is None
+    zeros = lambda t: np.zeros(t.shape, t.dtype)  # noqa: E731
+    runner = jax.tree_util.tree_map(zeros, template)
+    before = {k: v for k, v in runner._asdict().items() if k != "lagrange"}
+    training.save_checkpoint(tmp_path, runner)
+    payload = (tmp_path / training.CHECKPOINT).read_bytes().split(b"\n", 2)[2]
+    assert payload == serialization.to_bytes(before)
+    back = training.load_checkpoint(tmp_path, template)
+    assert back.lagrange is None and int(back.update) == 0
 
 
 # ----------------------------------------------------------------------------- config

@@ -285,11 +285,27 @@ def _template_shapes(template: Any) -> list[list[Any]]:
     return [[jax.tree_util.keystr(p), list(x.shape), str(x.dtype)] for p, x in leaves]
 
 
+def _state_dict(runner: Any) -> Any:
+    """The runner's state dict without its fields that hold None (MAPPO's `lagrange` under
+    "penalty"), so a runner's checkpoint is the one written before such a field existed."""
+    d = serialization.to_state_dict(runner)
+    return {k: v for k, v in d.items() if v is not None} if isinstance(d, dict) else d
+
+
+def _restore(template: Any, payload: bytes) -> Any:
+    """`serialization.from_bytes` of a `_state_dict` payload: the fields that hold None in
+    `template` and are not stored come back as None."""
+    state = serialization.msgpack_restore(payload)
+    if isinstance(state, dict) and hasattr(template, "_asdict"):
+        state = {**{k: None for k, v in template._asdict().items() if v is None}, **state}
+    return serialization.from_state_dict(template, state)
+
+
 def save_checkpoint(run_dir: Path, runner: Any) -> None:
     """The runner state behind a header: MAGIC, then one JSON line with the payload's
     SHA-256 and length, the update count and every array's path, shape and dtype."""
     host = jax.device_get(runner)
-    payload = serialization.to_bytes(host)
+    payload = serialization.msgpack_serialize(_state_dict(host), in_place=True)  # as to_bytes
     header = {
         "sha256": hashlib.sha256(payload).hexdigest(),
         "bytes": len(payload),
@@ -345,7 +361,7 @@ def load_checkpoint(run_dir: Path, template: Any) -> Any:
             else f"{Path(run_dir) / CHECKPOINT} does not match its config: "
             f"{len(header['shapes'])} arrays saved, the config builds {len(want)}"
         )
-    return serialization.from_bytes(template, payload)
+    return _restore(template, payload)
 
 
 class Logger:
