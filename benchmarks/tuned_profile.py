@@ -8,7 +8,8 @@ Times, each jitted on its own and the median of --repeats calls after a first on
 * one rollout slot's pieces for the config's `num_envs` states, as the rollout calls them:
   the MU observation, the UAV observation (lagged and phase 2), the MU actor's sample
   (with `assoc = "sequential"` the association round), the teacher's labels, the critics'
-  values, and the env step; each times `rollout_steps` for its share of a rollout;
+  values, and the env step; each times `rollout_steps` for its share of a rollout (the
+  teacher's times the slots it labels, `mappo.labelled_slots`);
 * XLA's FLOP count of the update and of the rollout (a loop's body counted once, so the
   rollout's is scaled by `rollout_steps` and the epochs' by epochs x minibatches; loops
   inside the rollout's body, the teacher's sweeps, stay counted once).
@@ -82,8 +83,11 @@ def main() -> None:
         "critic_values": (critics, w, mu_obs, uav_obs, uav_obs),
         "env_step": (step, key, states, actions),
     }
+    labelled = len(mappo.labelled_slots(cfg))  # the slots the teacher labels
+    out["labelled_slots"] = labelled
     for name, (f, *a) in pieces.items():
-        out[f"{name}_per_rollout_s"] = T * evaluation.median_wall_s(f, *a, reps=reps)
+        slots = labelled if name == "teacher_labels" else T
+        out[f"{name}_per_rollout_s"] = slots * evaluation.median_wall_s(f, *a, reps=reps)
     print(json.dumps(out, indent=1))
 
 
