@@ -42,6 +42,7 @@ TUNED_MAPPO: dict[str, Any] = {
     "teacher": "energy-min",  # kickstarting: -log pi(energy-min's action) at every state
     "bc_coef": 1.0,
     "bc_steps": 0,  # the kickstart weight stays: PPO alone drifted back to a hedge
+    "teacher_every": 4,  # labels on every 4th slot: the same policy on validation, 1.7x faster
     "deterministic": "median",  # between the mode (m) and the mean pulled towards 0.5
     "compress": False,  # eta = 0: a unimodal Beta cannot copy energy-min's eta (docs/learning.md)
     "total_steps": 48_000,
