@@ -143,7 +143,7 @@ class MAPPOConfig:
     # (`env.committed_load`, `sequential_choice`; needs arch = "structured").
     assoc: str = "parallel"
     # Kickstarting (Schmitt et al. 2018; docs/learning.md): a heuristic of
-    # `algos.heuristics` labels every state the rollout visits, and the loss adds
+    # `algos.heuristics` labels the states the rollout visits, and the loss adds
     # bc_coef x -log pi(teacher's action), the weight falling linearly to 0 over the first
     # `bc_steps` env steps (0: constant). "" = no teacher (the paper).
     teacher: str = ""
