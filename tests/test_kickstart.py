@@ -218,38 +218,37 @@ def test_reactive_labels_leave_a_full_uav():
     assert np.any(np.asarray(joint.assoc) == 1)
 
 
-def test_teacher_every_must_fit_the_rollout_and_the_minibatches():
+def test_teacher_every_must_fit_the_rollout():
     with pytest.raises(ValueError, match=r"teacher_every = 0; allowed: an integer >= 1"):
         mappo.MAPPOConfig(teacher="energy-min", bc_coef=1.0, teacher_every=0)
     with pytest.raises(ValueError, match=r"teacher_every = 30 must be at most rollout_steps = 20"):
         mappo.MAPPOConfig(rollout_steps=20, teacher="energy-min", bc_coef=1.0, teacher_every=30)
-    # rollout_steps 20, every 3: slots 0, 3, .., 18 (7 of them) x 2 envs = 14 labelled samples.
-    with pytest.raises(ValueError, match=r"labels 14 samples .* num_minibatches = 4 must divide"):
-        mappo.MAPPOConfig(
-            num_envs=2, rollout_steps=20, num_minibatches=4, teacher="energy-min", bc_coef=1.0,
-            teacher_every=3,
-        )  # fmt: skip
     cfg = mappo.MAPPOConfig(rollout_steps=20, teacher="energy-min", bc_coef=1.0, teacher_every=3)
     assert mappo.labelled_slots(cfg) == (0, 3, 6, 9, 12, 15, 18)
 
 
-@pytest.mark.parametrize("every", [1, 5])
-def test_minibatch_order_is_a_partition_with_the_labelled_samples_first(every):
+@pytest.mark.parametrize(
+    "every, n_lab, leftover",
+    [(1, 15, 0), (5, 3, 0), (3, 5, 1)],  # 20 slots x 3 envs, 4 minibatches
+)
+def test_minibatch_order_is_a_partition_with_the_labelled_samples_first(every, n_lab, leftover):
     """One epoch's order covers each of the T N samples once; with teacher_every = k, each
-    minibatch's first (T / k) N / num_minibatches entries are exactly samples of labelled
-    slots (t = 0, k, 2k, ..; sample t N + n), and together they are all of them."""
+    minibatch's first n = L // 4 entries are samples of labelled slots (t = 0, k, 2k, ..;
+    sample t N + n), for L = ceil(T / k) N labelled samples: 12 at k = 5 (n = 3, all of
+    them), 21 at k = 3 (n = 5, one left over among the others)."""
     cfg = mappo.MAPPOConfig(
         num_envs=3, rollout_steps=20, num_minibatches=4, teacher="energy-min", bc_coef=1.0,
         teacher_every=every,
     )  # fmt: skip
+    assert mappo.label_layout(cfg) == (n_lab, None)
     order = np.asarray(mappo.minibatch_order(cfg, jax.random.PRNGKey(every)))
     assert order.shape == (4, 15)
     assert sorted(order.ravel()) == list(range(60))
     slot = order // 3
     if every == 1:
         return
-    n_lab = 4 * 3 // 4  # 4 labelled slots x 3 envs over 4 minibatches
-    assert np.all(slot[:, :n_lab] % every == 0) and np.all(slot[:, n_lab:] % every != 0)
+    assert np.all(slot[:, :n_lab] % every == 0)
+    assert np.sum(slot[:, n_lab:] % every == 0) == leftover
     other = np.asarray(mappo.minibatch_order(cfg, jax.random.PRNGKey(99)))
     assert not np.array_equal(order, other)  # a random partition, not a fixed one
 
@@ -277,3 +276,17 @@ def test_teacher_every_labels_only_its_slots_of_the_same_rollout():
         np.testing.assert_array_equal(np.asarray(a)[labelled], np.asarray(b)[labelled])
         assert not np.any(np.asarray(b)[~labelled])
     assert np.all(np.asarray(some.teach_mu[1])[labelled] >= mappo.BC_EPS)  # labels, not zeros
+
+
+def test_fewer_labelled_samples_than_minibatches_weight_the_first_ones():
+    """1 env x 4 slots, teacher_every = 4: one labelled sample (slot 0) for 4 minibatches.
+    The first minibatch starts with it and carries the kickstart term (weight 1), the
+    others carry none (weight 0); the update still traces."""
+    cfg = mappo.MAPPOConfig(
+        num_envs=1, rollout_steps=4, num_minibatches=4, teacher="energy-min", bc_coef=1.0,
+        teacher_every=4,
+    )  # fmt: skip
+    n, w = mappo.label_layout(cfg)
+    assert n == 1 and np.asarray(w).tolist() == [1.0, 0.0, 0.0, 0.0]
+    order = np.asarray(mappo.minibatch_order(cfg, jax.random.PRNGKey(0)))
+    assert order[0, 0] == 0 and sorted(order.ravel()) == [0, 1, 2, 3]

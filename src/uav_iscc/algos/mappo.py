@@ -241,13 +241,6 @@ class MAPPOConfig:
                 f"MAPPOConfig.teacher_every = {self.teacher_every} must be at most rollout_steps "
                 f"= {self.rollout_steps} (the teacher labels slots 0, k, 2k, .. of a rollout)"
             )
-        labelled = -(-self.rollout_steps // self.teacher_every) * self.num_envs
-        if self.teacher_every > 1 and labelled % self.num_minibatches:
-            raise ValueError(
-                f"MAPPOConfig.teacher_every = {self.teacher_every} labels {labelled} samples per "
-                f"update (ceil(rollout_steps / teacher_every) x num_envs), which "
-                f"num_minibatches = {self.num_minibatches} must divide"
-            )
         if self.teacher_labels == "reactive" and self.teacher not in heuristics.REACTIVE:
             raise ValueError(
                 f"MAPPOConfig.teacher_labels = 'reactive' needs a teacher with reactive labels, "
@@ -739,12 +732,27 @@ def labelled_slots(cfg: MAPPOConfig) -> tuple[int, ...]:
     return tuple(range(0, cfg.rollout_steps, cfg.teacher_every))
 
 
+def label_layout(cfg: MAPPOConfig) -> tuple[int, Array | None]:
+    """(n, w): the kickstart term of a minibatch runs on its first n samples (`minibatch_order`),
+    weighted by w [num_minibatches] (None: every minibatch by 1). With every slot labelled,
+    n is the whole minibatch; with L labelled samples per update and B minibatches, n =
+    L // B (the L mod B left over are unlabelled for that epoch); if L < B, n = 1 and only
+    the first L minibatches start with a labelled sample (w = 1 there, 0 elsewhere)."""
+    N, T, n_mb = cfg.num_envs, cfg.rollout_steps, cfg.num_minibatches
+    if not cfg.teacher or cfg.teacher_every == 1:
+        return T * N // n_mb, None
+    labelled = len(labelled_slots(cfg)) * N
+    if labelled >= n_mb:
+        return labelled // n_mb, None
+    return 1, (jnp.arange(n_mb) < labelled).astype(jnp.float32)
+
+
 def minibatch_order(cfg: MAPPOConfig, key: Array) -> Array:
     """One epoch's order of the update's T N samples (slot-major, sample t N + n), as
     [num_minibatches, T N / num_minibatches] indices: a random partition. With
-    `teacher_every` > 1 it is stratified: every minibatch starts with the same number of
-    labelled samples (a random partition of them), then the unlabelled ones, so that the
-    kickstart term runs on a static slice of each minibatch."""
+    `teacher_every` > 1 it is stratified: every minibatch starts with the same number n of
+    labelled samples (`label_layout`; a random partition of them), then the others, so
+    that the kickstart term runs on a static slice of each minibatch."""
     N, T, n_mb = cfg.num_envs, cfg.rollout_steps, cfg.num_minibatches
     if not cfg.teacher or cfg.teacher_every == 1:
         return jax.random.permutation(key, T * N).reshape(n_mb, -1)
@@ -752,9 +760,9 @@ def minibatch_order(cfg: MAPPOConfig, key: Array) -> Array:
     lab = (slots[:, None] * N + jnp.arange(N)[None, :]).reshape(-1)
     unl = jnp.setdiff1d(jnp.arange(T * N), lab, size=T * N - lab.size)
     k1, k2 = jax.random.split(key)
-    lab = jax.random.permutation(k1, lab).reshape(n_mb, -1)
-    unl = jax.random.permutation(k2, unl).reshape(n_mb, -1)
-    return jnp.concatenate([lab, unl], axis=1)
+    pool = jnp.concatenate([jax.random.permutation(k1, lab), jax.random.permutation(k2, unl)])
+    head = label_layout(cfg)[0] * n_mb
+    return jnp.concatenate([pool[:head].reshape(n_mb, -1), pool[head:].reshape(n_mb, -1)], axis=1)
 
 
 def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
@@ -767,7 +775,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
     teach = _teacher(cfg, params)
     # Labelled samples per minibatch (all of it with teacher_every = 1).
-    n_lab = len(labelled_slots(cfg)) * N // cfg.num_minibatches
+    n_lab, bc_weights = label_layout(cfg)
 
     def init(key: Array, hyper: dict | None = None) -> RunnerState:
         hyper = cfg.hyper() if hyper is None else hyper
@@ -855,7 +863,7 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         return (w, env_state, stats.add(rew.mu, rew.uav, done), bc_on), tr
 
     def losses(
-        w: dict, hyper: dict, batch: Transition, adv_mu, adv_uav, tgt_mu, tgt_uav
+        w: dict, hyper: dict, batch: Transition, adv_mu, adv_uav, tgt_mu, tgt_uav, bc_w=1.0
     ) -> tuple[Array, dict]:
         out_mu = mu_outputs(cfg, nets, w["actor_mu"], batch.mu_obs, params, batch.mu_raw)
         mu = mu_policy(cfg, out_mu, None, batch.mu_raw)
@@ -902,8 +910,8 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
             )
             bc_mu = -jnp.mean(mu_policy(cfg, out_t, None, teach_mu).logp)
             bc_uav = -jnp.mean(motion_log_prob(cfg, lab(out_uav), teach_uav))
-            total = total + hyper["bc_coef"] * (bc_mu + bc_uav)
-            on = hyper["bc_coef"] > 0  # after the kickstart the labels are zeros
+            total = total + hyper["bc_coef"] * bc_w * (bc_mu + bc_uav)
+            on = (hyper["bc_coef"] > 0) & (bc_w > 0)  # after the kickstart the labels are 0
             aux = {"losses/bc_mu": jnp.where(on, bc_mu, jnp.nan)}
             aux["losses/bc_uav"] = jnp.where(on, bc_uav, jnp.nan)
         aux |= {
@@ -974,6 +982,8 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
         def epoch(carry: tuple, k: Array) -> tuple[tuple, dict]:
             order = minibatch_order(cfg, k)
             mbs = jax.tree_util.tree_map(lambda x: x[order], flat)
+            if bc_weights is not None:  # fewer labelled samples than minibatches
+                mbs = (*mbs, bc_weights)
 
             def minibatch(carry: tuple, mb: tuple) -> tuple[tuple, dict]:
                 w, opt = carry
