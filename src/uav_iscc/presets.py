@@ -44,7 +44,9 @@ TUNED_MAPPO: dict[str, Any] = {
     "bc_steps": 0,  # the kickstart weight stays: PPO alone drifted back to a hedge
     "teacher_every": 4,  # labels on every 4th slot: the same policy on validation, 1.7x faster
     "deterministic": "median",  # between the mode (m) and the mean pulled towards 0.5
-    "compress": False,  # eta = 0: a unimodal Beta cannot copy energy-min's eta (docs/learning.md)
+    # eta = 0: a unimodal Beta cannot copy energy-min's eta, and the gated head
+    # (compress_head = "gated") was 10 % worse on validation so far (docs/learning.md).
+    "compress": False,
     "total_steps": 48_000,
     "anneal_steps": 16_000,  # the last 10 of 30 updates: learning rates and entropy -> 0
 }
