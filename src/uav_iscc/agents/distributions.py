@@ -140,7 +140,7 @@ class ZeroInflated(NamedTuple):
     """A gate and a level: x = 0 with probability 1 - q, else a draw of `base` (a Beta or
     Gaussian over the level), q = sigmoid(gate_logit). The MUs' compression ratio eta with
     `MAPPOConfig.compress_head = "gated"`: "compress or not" is a coin, "how much" a
-    unimodal density, so one head can put most tasks at eta = 0 and a few at a high eta.
+    unimodal density, so one head can put some tasks at eta = 0 and others at a high eta.
 
     Densities are with respect to a point mass at 0 plus Lebesgue measure on the level:
     log p(0) = log(1 - q), log p(x) = log q + log base(x) for x != 0 (a Beta draw is at

@@ -134,8 +134,8 @@ class MAPPOConfig:
     # log-prob, the entropy and the kickstart term; docs/learning.md).
     compress: bool = True
     # The eta head: "beta", one unimodal Beta (or Gaussian) like rho's; "gated", a coin
-    # "compress or not" and a Beta level (`distributions.ZeroInflated`), which can put most
-    # tasks at eta = 0 and a few at a high eta (docs/learning.md).
+    # "compress or not" and a Beta level (`distributions.ZeroInflated`), which can put some
+    # tasks at eta = 0 and others at a high eta (docs/learning.md).
     compress_head: str = "beta"
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
     # "parallel": every MU chooses its UAV at once (the paper); "sequential": one after
