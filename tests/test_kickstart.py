@@ -257,7 +257,7 @@ def test_teacher_every_labels_only_its_slots_of_the_same_rollout():
     """The teacher does not act, so a rollout with teacher_every = 5 is the rollout with
     every slot labelled, except that the labels of slots t % 5 != 0 are zeros."""
     base = dict(
-        num_envs=2, rollout_steps=10, arch="structured", assoc="sequential",
+        num_envs=2, rollout_steps=10, arch="structured", hidden=(16,), embed=8,
         uav_motion="velocity", teacher="energy-min", bc_coef=1.0, num_minibatches=2,
     )  # fmt: skip
     trajs = []
