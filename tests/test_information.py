@@ -179,10 +179,11 @@ def test_broadcast_uplink_rates_by_hand_and_below_the_sic_proxy() -> None:
     @jax.jit
     def compute(state):
         model = uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
-        heard = uplink.interference_covariance(model, assoc, transmits)
+        stream = uplink.streams(model, assoc)
+        heard = uplink.interference_covariance(model, stream, transmits)
         return (
             model,
-            uplink.broadcast_rates(model, heard, assoc, transmits, params),
+            uplink.broadcast_rates(model, heard, stream, transmits, params),
             (uplink.rate_table(model, assoc, transmits, params)),
         )
 

@@ -217,7 +217,7 @@ def build_config(algo: str, scenario: str, preset: str, extra: list[str]) -> tup
     cfg = algos.make_config(
         algo, **{**presets.train_overrides(preset, algo), **cast_overrides(cls, train_o)}
     )
-    algos.make_trainer(cfg, params)  # refuses a config these params cannot train (no tracing)
+    algos.check_params(cfg, params)  # refuses a config these params cannot train
     return cfg, params
 
 

@@ -343,8 +343,9 @@ def uplink_share(state: EnvState, params: EnvParams) -> Array:
     assoc = jnp.where(offloads, serving + 1, 0)
     if params.obs_uplink_source == "broadcast":
         transmits = offloads & (state.last_mu_action.rho > 0)
-        heard = uplink.interference_covariance(model, assoc, transmits)  # each UAV's broadcast
-        rate = uplink.broadcast_rates(model, heard, assoc, transmits, params)
+        stream = uplink.streams(model, assoc)
+        heard = uplink.interference_covariance(model, stream, transmits)  # each UAV's broadcast
+        rate = uplink.broadcast_rates(model, heard, stream, transmits, params)
     else:
         rate = uplink.rate_table(model, assoc, offloads, params)  # [K, M]
     rate = jnp.where(jnp.isfinite(rate), rate, 0.0)

@@ -732,6 +732,12 @@ def labelled_slots(cfg: MAPPOConfig) -> tuple[int, ...]:
     return tuple(range(0, cfg.rollout_steps, cfg.teacher_every))
 
 
+def _stratified(cfg: MAPPOConfig) -> bool:
+    """Whether the teacher labels only some slots (`teacher_every` > 1), so that minibatches
+    hold the labelled samples in a slice of their own (`minibatch_order`)."""
+    return bool(cfg.teacher) and cfg.teacher_every > 1
+
+
 def label_layout(cfg: MAPPOConfig) -> tuple[int, Array | None]:
     """(n, w): the kickstart term of a minibatch runs on its first n samples (`minibatch_order`),
     weighted by w [num_minibatches] (None: every minibatch by 1). With every slot labelled,
@@ -739,7 +745,7 @@ def label_layout(cfg: MAPPOConfig) -> tuple[int, Array | None]:
     L // B (the L mod B left over are unlabelled for that epoch); if L < B, n = 1 and only
     the first L minibatches start with a labelled sample (w = 1 there, 0 elsewhere)."""
     N, T, n_mb = cfg.num_envs, cfg.rollout_steps, cfg.num_minibatches
-    if not cfg.teacher or cfg.teacher_every == 1:
+    if not _stratified(cfg):
         return T * N // n_mb, None
     labelled = len(labelled_slots(cfg)) * N
     if labelled >= n_mb:
@@ -754,7 +760,7 @@ def minibatch_order(cfg: MAPPOConfig, key: Array) -> Array:
     labelled samples (`label_layout`; a random partition of them), then the others, so
     that the kickstart term runs on a static slice of each minibatch."""
     N, T, n_mb = cfg.num_envs, cfg.rollout_steps, cfg.num_minibatches
-    if not cfg.teacher or cfg.teacher_every == 1:
+    if not _stratified(cfg):
         return jax.random.permutation(key, T * N).reshape(n_mb, -1)
     slots = jnp.asarray(labelled_slots(cfg))
     lab = (slots[:, None] * N + jnp.arange(N)[None, :]).reshape(-1)

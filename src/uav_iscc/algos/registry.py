@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from uav_iscc import env
-from uav_iscc.algos import common, maddpg, mappo
+from uav_iscc.algos import common, lagrangian, maddpg, mappo
 from uav_iscc.algos.common import Trainer
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
@@ -40,6 +40,13 @@ def _module(cfg: Config):
     if isinstance(cfg, mappo.MAPPOConfig):
         return mappo
     raise TypeError(f"not a trainer config: {type(cfg).__name__}")
+
+
+def check_params(cfg: Config, params: EnvParams) -> None:
+    """ValueError if `cfg` cannot train under `params` (MAPPO's "lagrangian" constraints
+    need the tuned reward, `lagrangian.training_params`); nothing is built or traced."""
+    if isinstance(cfg, mappo.MAPPOConfig):
+        lagrangian.training_params(cfg, params)
 
 
 def make_trainer(cfg: Config, params: EnvParams) -> Trainer:

@@ -65,6 +65,14 @@ def uplink_model(
     return UplinkModel(cov, signal, snr, base)
 
 
+def streams(model: UplinkModel, assoc: Array) -> Array:
+    """Each MU's expected covariance at every receiver when it sends to its own UAV
+    (assoc [K]: 0 local, m + 1 UAV m; a local MU's is that of UAV 0, for the caller to
+    weigh out): [K, M (receiver), W_R, W_R]."""
+    K, M = model.strength.shape
+    return model.cov[jnp.arange(K), jnp.clip(assoc - 1, 0, M - 1)]
+
+
 def estimated_rates(
     k: Array,
     model: UplinkModel,
@@ -82,7 +90,7 @@ def estimated_rates(
     """
     K, M = params.num_mus, params.num_uavs
     serving = jnp.clip(assoc - 1, 0, M - 1)
-    c = model.cov[jnp.arange(K), serving]  # [K, M (receiver), W, W]
+    c = streams(model, assoc)
     stronger = model.strength > model.strength[k][None, :]  # [K, M]
     decoded_first = (serving[:, None] == jnp.arange(M)[None, :]) & stronger
     w = (transmits & (jnp.arange(K) != k))[:, None] & ~decoded_first  # [K, M]
@@ -101,28 +109,26 @@ def rate_table(
     )
 
 
-def interference_covariance(model: UplinkModel, assoc: Array, transmits: Array) -> Array:
+def _sent(stream: Array, transmits: Array) -> Array:
+    """`streams` [K, M, W, W] of the MUs that transmit (transmits [K]), zeros elsewhere."""
+    return scale(stream, transmits.astype(jnp.float32)[:, None, None, None])
+
+
+def interference_covariance(model: UplinkModel, stream: Array, transmits: Array) -> Array:
     """What UAV m's receiver measures [M, W_R, W_R]: noise, the radar signals at m and the
-    expected covariance of every transmitting MU (at its own UAV's beam), in noise units.
-    A UAV can estimate it from its received samples (a sample covariance), so it is the
-    content of the interference broadcast (`env.mu_observation`, obs_uplink_source =
-    "broadcast")."""
-    K, M = model.strength.shape
-    serving = jnp.clip(assoc - 1, 0, M - 1)
-    c = model.cov[jnp.arange(K), serving]  # [K, M (receiver), W, W]
-    return model.base + jnp.sum(scale(c, transmits.astype(jnp.float32)[:, None, None, None]), 0)
+    expected covariance of every transmitting MU (`streams`), in noise units. A UAV can
+    estimate it from its received samples (a sample covariance), so it is the content of
+    the interference broadcast (`env.mu_observation`, obs_uplink_source = "broadcast")."""
+    return model.base + jnp.sum(_sent(stream, transmits), axis=0)
 
 
 def broadcast_rates(
-    model: UplinkModel, interference: Array, assoc: Array, transmits: Array, params: EnvParams
+    model: UplinkModel, interference: Array, stream: Array, transmits: Array, params: EnvParams
 ) -> Array:
     """MU k's expected-SINR rate at every UAV [K, M] bit/s from the UAVs' broadcast
     `interference_covariance` and its own position: SINR_km = s_km^H N_km^{-1} s_km with
-    N_km the broadcast covariance of m less MU k's own stream (an MU knows its own
-    transmission), and no SIC gain (an MU does not know which streams m decodes before its
-    own): a lower bound of `estimated_rates`' SINR at the same interferers."""
-    K, M = model.strength.shape
-    serving = jnp.clip(assoc - 1, 0, M - 1)
-    own = model.cov[jnp.arange(K), serving]  # [K, M, W, W]
-    N = interference[None] - scale(own, transmits.astype(jnp.float32)[:, None, None, None])
+    N_km the broadcast covariance of m less MU k's own stream (`streams`; an MU knows its
+    own transmission), and no SIC gain (an MU does not know which streams m decodes before
+    its own): a lower bound of `estimated_rates`' SINR at the same interferers."""
+    N = interference[None] - _sent(stream, transmits)
     return comm.shannon_rate(inverse_quadratic_form(N, model.signal), params)
