@@ -149,6 +149,11 @@ def test_trial_identity():
     p = Trial("atb-mappo", "default", (), 0, "paper")
     assert q.config_hash != p.config_hash
     assert q.train_config().total_steps == specs.BUDGETS["quick"].mappo["total_steps"]
+    # The hash is of the resolved configs: an override at the scenario's own value is no
+    # change, and a preset's environment options change a heuristic's identity too.
+    same = Trial("energy-min", "default", (("num_mus", 25), ("omega", 0.01)), 0, "quick")
+    assert same.config_hash == t.config_hash
+    assert Trial(*dataclasses.astuple(t)[:5], "tuned").config_hash != t.config_hash
 
 
 def test_trials_of_one_program_share_a_shape_key():
@@ -224,8 +229,9 @@ def test_trial_xla_flags_by_budget_and_kind():
     assert trial("energy-min", "quick").xla_flags == runtime.BALANCED_COMPILE_FLAGS
     for method in ("atb-mappo", "maddpg", "energy-min"):
         assert trial(method, "paper").xla_flags == ()
-        assert "xla_flags" not in trial(method, "paper").spec()
-        assert trial(method, "quick").spec()["xla_flags"] == list(trial(method, "quick").xla_flags)
+        for budget in ("paper", "quick"):
+            assert trial(method, budget).spec()["xla_flags"] == list(trial(method, budget).xla_flags)
+        assert trial(method, "paper").config_hash != trial(method, "quick").config_hash
     assert trial("energy-min", "smoke").xla_flags == runtime.FAST_COMPILE_FLAGS  # the tests'
 
 

@@ -170,12 +170,6 @@ def test_reactive_labels_need_a_teacher_that_has_them():
         mappo.MAPPOConfig(teacher="greedy", bc_coef=1.0, teacher_labels="reactive")
     with pytest.raises(ValueError, match=r"teacher_labels = 'dagger'; allowed"):
         mappo.MAPPOConfig(teacher="energy-min", bc_coef=1.0, teacher_labels="dagger")
-    # Inert ("joint") it stays out of the spec, so stored trials keep their hashes.
-    assert "teacher_labels" not in mappo.MAPPOConfig(teacher="energy-min").as_spec()
-    assert (
-        "teacher_labels"
-        in mappo.MAPPOConfig(teacher="energy-min", teacher_labels="reactive").as_spec()
-    )
 
 
 def test_reactive_association_answers_only_the_mus_before():

@@ -224,9 +224,6 @@ def test_config_validation_names_the_value_and_the_range():
     key = cfg.compile_key()
     assert key.constraints == "lagrangian" and key.lambda_lr == mappo.MAPPOConfig.lambda_lr
     assert float(cfg.hyper()["radar_limit"]) == pytest.approx(0.2)
-    # A stored trial's hash: the fields are left out under "penalty", kept under "lagrangian".
-    assert not {"constraints", *lagrangian.HYPER} & set(mappo.MAPPOConfig().as_spec())
-    assert cfg.as_spec()["lambda_lr"] == 3.0
     # Back to "penalty" with the fields at their defaults is valid.
     back = dataclasses.replace(cfg, constraints="penalty", lambda_lr=5.0, radar_limit=0.1)
     assert back == mappo.MAPPOConfig()

@@ -59,8 +59,6 @@ def test_config_validation_names_field_value_and_range():
         maddpg.MADDPGConfig(algo="atb-mappo")
     with pytest.raises(ValueError, match=r"compress = 0; allowed: True or False"):
         maddpg.MADDPGConfig(compress=0)
-    assert "compress" not in maddpg.MADDPGConfig().as_spec()  # inert: stored hashes stay
-    assert maddpg.MADDPGConfig(compress=False).as_spec()["compress"] is False
     x = jnp.array([[0.3, 0.7]])
     np.testing.assert_allclose(actions.acting_x(maddpg.MADDPGConfig(compress=False), x), [[0.3, 0]])
     assert maddpg.MADDPGConfig().num_updates == 30  # 60,000 / (10 x 200)

@@ -197,7 +197,7 @@ def test_config_validation_and_num_updates():
         mappo.MAPPOConfig(beta_min_conc=2.0)
     with pytest.raises(ValueError, match=r"beta_min_conc = -1.0"):
         mappo.MAPPOConfig(beta_param="mean", beta_min_conc=-1.0)
-    assert "beta_min_conc" not in mappo.MAPPOConfig().as_spec()  # inert: stored hashes stay
+
     assert CFG.num_updates == N_UPDATES
     assert mappo.MAPPOConfig(num_envs=2, rollout_steps=20, total_steps=10).num_updates == 1
     assert mappo.MAPPOConfig(algo="pure-mappo").dist == "gaussian"

@@ -112,7 +112,7 @@ def read_config(run_dir: Path) -> tuple[registry.Config, EnvParams, int, str]:
     doc = _config_doc(run_dir)
     try:
         train = dict(doc["train"])
-        cls = registry.config_class(train.get("algo", "atb-mappo"))
+        cls = registry.config_class(train["algo"])
         for f in dataclasses.fields(cls):
             if isinstance(f.default, tuple) and f.name in train:
                 train[f.name] = tuple(train[f.name])
@@ -122,8 +122,11 @@ def read_config(run_dir: Path) -> tuple[registry.Config, EnvParams, int, str]:
 
 
 def read_preset(run_dir: Path) -> str:
-    """The preset a run was started with ("paper" for runs from before presets)."""
-    return _config_doc(run_dir).get("preset", "paper")
+    """The preset a run was started with."""
+    try:
+        return _config_doc(run_dir)["preset"]
+    except KeyError:
+        raise ValueError(f"{Path(run_dir) / CONFIG} names no preset") from None
 
 
 @functools.lru_cache(maxsize=16)
@@ -287,7 +290,7 @@ def _template_shapes(template: Any) -> list[list[Any]]:
 
 def _state_dict(runner: Any) -> Any:
     """The runner's state dict without its fields that hold None (MAPPO's `lagrange` under
-    "penalty"), so a runner's checkpoint is the one written before such a field existed."""
+    "penalty"): a checkpoint holds arrays only, and `_restore` puts the Nones back."""
     d = serialization.to_state_dict(runner)
     return {k: v for k, v in d.items() if v is not None} if isinstance(d, dict) else d
 

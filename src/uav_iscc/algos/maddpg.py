@@ -139,12 +139,6 @@ class MADDPGConfig:
         """Continuous actions are clipped to [0, 1] like Pure-MAPPO's (`actions.unit`)."""
         return "gaussian"
 
-    def as_spec(self) -> dict[str, Any]:
-        """The fields that decide a run's result (`experiments.specs` hashes them), less
-        `compress` at True, so that stored trials keep the hash they had before it existed."""
-        d = dataclasses.asdict(self)
-        return {k: v for k, v in d.items() if k != "compress" or not self.compress}
-
     def hyper(self) -> dict[str, Array]:
         """The traced hyperparameters of a runner state (the warmup and noise-decay lengths
         in env steps among them)."""

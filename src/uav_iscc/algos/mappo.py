@@ -263,26 +263,6 @@ class MAPPOConfig:
     def num_updates(self) -> int:
         return max(1, self.total_steps // (self.num_envs * self.rollout_steps))
 
-    def as_spec(self) -> dict[str, Any]:
-        """The fields that decide a run's result (`experiments.specs` hashes them): all of
-        them, less the fields at a value that makes them inert (the kickstart fields
-        without a teacher, `deterministic` "mean", `teacher_labels` "joint",
-        `teacher_every` 1, `beta_min_conc` 0, `compress` True, `compress_head` "beta",
-        `constraints` "penalty" with its fields), so that a stored trial of such a config
-        keeps the hash it had before those fields existed."""
-        d = dataclasses.asdict(self)
-        drop = (
-            (KICKSTART if not self.teacher else ())
-            + (("deterministic",) if self.deterministic == "mean" else ())
-            + (("teacher_labels",) if self.teacher_labels == "joint" else ())
-            + (("teacher_every",) if self.teacher_every == 1 else ())
-            + (("beta_min_conc",) if self.beta_min_conc == 0 else ())
-            + (("compress",) if self.compress else ())
-            + (("compress_head",) if self.compress_head == "beta" else ())
-            + (() if lagrangian.enabled(self) else ("constraints", *lagrangian.HYPER))
-        )
-        return {k: v for k, v in d.items() if k not in drop}
-
     @property
     def dist(self) -> str:
         return "gaussian" if self.algo == "pure-mappo" else "beta"

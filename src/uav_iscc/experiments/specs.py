@@ -114,20 +114,19 @@ class Trial:
         return algos.make_config(self.method, **overrides)
 
     def spec(self) -> dict[str, Any]:
-        """Everything that determines the result, except the seed."""
+        """Everything that determines the result, except the seed: the resolved
+        environment and trainer configs (after scenario, preset, budget and sweep point),
+        the evaluation and the XLA flags. `config_hash` is its digest."""
         b = BUDGETS[self.budget]
         doc: dict[str, Any] = {
             "method": self.method,
-            "scenario": self.scenario,
-            "env": dict(self.env),
-            **({"preset": self.preset} if self.preset != "paper" else {}),
+            "env": dataclasses.asdict(self.env_params()),
             "eval_episodes": b.eval_episodes,
             "eval_split": EVAL_SPLIT,
+            "xla_flags": list(self.xla_flags),
         }
-        if self.xla_flags:
-            doc["xla_flags"] = list(self.xla_flags)
         if self.learned:
-            doc["train"] = self.train_config().as_spec()
+            doc["train"] = dataclasses.asdict(self.train_config())
         return doc
 
     @property
