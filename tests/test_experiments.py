@@ -230,7 +230,8 @@ def test_trial_xla_flags_by_budget_and_kind():
     for method in ("atb-mappo", "maddpg", "energy-min"):
         assert trial(method, "paper").xla_flags == ()
         for budget in ("paper", "quick"):
-            assert trial(method, budget).spec()["xla_flags"] == list(trial(method, budget).xla_flags)
+            t = trial(method, budget)
+            assert t.spec()["xla_flags"] == list(t.xla_flags)
         assert trial(method, "paper").config_hash != trial(method, "quick").config_hash
     assert trial("energy-min", "smoke").xla_flags == runtime.FAST_COMPILE_FLAGS  # the tests'
 

@@ -702,7 +702,7 @@ def edge_frequencies(
     request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
     f_max = params.uav_cpu_max_hz
     if params.cpu_shares == "least_energy":
-        load = rho * task.bits * (task.cycles_per_bit + eta * j_uav)  # [K]
+        load = compute.edge_cycles(task, rho, eta, j_uav)  # [K]
         budget = task.deadline * (1.0 - 1e-4) - t_off
         y = compute.least_energy_edge_time(task, rho, eta, load, budget, params)
         # No edge work, or none that can finish (no time left after offloading): no CPU.

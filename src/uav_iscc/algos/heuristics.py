@@ -55,7 +55,7 @@ def demand_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> A
     serving, offloads = env.association(mu, params)
     alpha = env.membership(serving, offloads, params)
     t = state.task
-    cycles = mu.rho * t.bits * (t.cycles_per_bit + mu.eta * state.uav_decompress_cycles[serving])
+    cycles = compute.edge_cycles(t, mu.rho, mu.eta, state.uav_decompress_cycles[serving])
     w = alpha * cycles[None, :]
     return w / jnp.maximum(jnp.sum(w, axis=1, keepdims=True), 1e-9)
 
@@ -196,7 +196,7 @@ def _plan(
     broadcast together.
     """
     t_off = compute.offload_latency(task, rho, eta, rate)
-    load = rho * task.bits * (task.cycles_per_bit + eta * j_m)
+    load = compute.edge_cycles(task, rho, eta, j_m)
     offl = load > 0
     t_pre = jnp.where(offl, t_off * (1.0 + rule.offload_slack) + rule.edge_slack_s, 0.0)
     budget = task.deadline - t_pre

@@ -178,12 +178,12 @@ def _model(u: _MU, rho: np.ndarray, eta: np.ndarray, f_edge: np.ndarray) -> dict
     t, p = u.task, u.params
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t_off = compute.offload_latency(t, rho, eta, u.R)
-        load = rho * t.bits * (t.cycles_per_bit + eta * u.Jm)
+        load = compute.edge_cycles(t, rho, eta, u.Jm)
         t_edge = np.where(load > 0, t_off + compute.safe_div(load, f_edge), 0.0)
         f = compute.mu_frequency(t, rho, eta, t_edge, p)
         t_loc = compute.local_latency(t, rho, f)
         t_dc = compute.compression_latency(t, rho, eta, f)
-        latency = t_dc + np.maximum(t_loc, t_edge)  # eq. (24)
+        latency = compute.task_latency(t_dc, t_loc, t_edge)
         e_mu = (
             energy.local_energy(t, rho, f, p)
             + energy.compression_energy(t, rho, eta, f, p)
@@ -210,7 +210,7 @@ def _edge_budget(u: _MU, rho: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, 
     t = u.task
     with np.errstate(divide="ignore", invalid="ignore"):
         t_off = compute.offload_latency(t, rho, eta, u.R)
-    load = rho * t.bits * (t.cycles_per_bit + eta * u.Jm)
+    load = compute.edge_cycles(t, rho, eta, u.Jm)
     return load, t.deadline * (1.0 - TIME_MARGIN) - t_off
 
 
@@ -324,7 +324,7 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float
         X = columns(x)
         r, e, phi = X[:n], X[n : 2 * n], X[2 * n :]
         with np.errstate(all="ignore"):
-            load = r * t.bits * (t.cycles_per_bit + e * u.Jm)
+            load = compute.edge_cycles(t, r, e, u.Jm)
             t_off = compute.offload_latency(t, r, e, u.R)
             t_edge = t_off + load / (phi * f_max)
             f = compute.mu_frequency(t, r, e, t_edge, u.params)

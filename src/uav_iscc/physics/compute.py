@@ -91,6 +91,14 @@ def least_energy_edge_time(
     return xp.minimum(xp.maximum(xp.maximum(y_star, y_bal), y_lo), y_hi)
 
 
+def edge_cycles(task: Task, rho: Array, eta: Array, j_uav: Array) -> Array:
+    """rho D (C + eta J_m): the cycles UAV m runs for MU k, the work of eqs. (22) and (23)
+    (decompression and computing), which the edge CPU share f^e serves. The env's CPU
+    shares, the heuristics' plans, the oracle and the association round's committed load
+    all take the edge load from here."""
+    return rho * task.bits * (task.cycles_per_bit + eta * j_uav)
+
+
 def edge_branch_latency(t_off: Array, t_dd: Array, t_com: Array) -> Array:
     """Eq. (24)'s offloaded branch t_e = t_off + t_dd + t_com."""
     return t_off + t_dd + t_com
@@ -121,7 +129,12 @@ def edge_latency(task: Task, rho: Array, f_edge: Array) -> Array:
     return safe_div(rho * task.bits * task.cycles_per_bit, f_edge)
 
 
+def task_latency(t_dc: Array, t_loc: Array, t_edge: Array) -> Array:
+    """Eq. (24) from its branches: t_dc + max(t_loc, t_e), t_e the offloaded branch."""
+    xp = _namespace(t_dc, t_loc, t_edge)
+    return t_dc + xp.maximum(t_loc, t_edge)
+
+
 def total_latency(t_dc: Array, t_loc: Array, t_off: Array, t_dd: Array, t_com: Array) -> Array:
     """Eqs. (24), (37j): t_dc + max(t_loc, t_off + t_dd + t_com)."""
-    xp = _namespace(t_dc, t_loc, t_off)
-    return t_dc + xp.maximum(t_loc, edge_branch_latency(t_off, t_dd, t_com))
+    return task_latency(t_dc, t_loc, edge_branch_latency(t_off, t_dd, t_com))
