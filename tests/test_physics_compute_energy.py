@@ -58,6 +58,7 @@ def _all_jit() -> dict[str, jax.Array]:
         "t_dd": t_dd,
         "t_com": t_com,
         "total": compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com),
+        "edge_cycles": compute.edge_cycles(TASK, RHO, ETA, J_UAV),
         "tau": compute.transmitted_fraction(RHO, ETA, TASK.ratio),
         "e_dc": energy.compression_energy(TASK, RHO, ETA, f, BASE),
         "e_loc": energy.local_energy(TASK, RHO, f, BASE),
@@ -245,6 +246,21 @@ def test_total_latency_edge_branch_dominates() -> None:
     -> 0.1 + 0.8 = 0.9 s."""
     t = compute.total_latency(*map(jnp.array, (0.1, 0.2, 0.3, 0.1, 0.4)))
     assert float(t) == pytest.approx(0.9, rel=1e-6)
+
+
+def test_task_latency_from_its_branches() -> None:
+    """Eq. (24) from (t_dc, t_loc, t_e): 0.1 + max(0.2, 0.8) = 0.9 s, as the five-term form;
+    in numpy (the oracle's float64) as in jax."""
+    t = compute.task_latency(np.float64(0.1), np.float64(0.2), np.float64(0.8))
+    assert isinstance(t, np.floating) and t == pytest.approx(0.9, rel=1e-12)
+    assert float(compute.task_latency(*map(jnp.array, (0.1, 0.3, 0.2)))) == pytest.approx(0.4)
+
+
+def test_edge_cycles_are_the_work_of_eqs_22_23(r: dict[str, np.ndarray]) -> None:
+    """rho D (C + eta J_m): MU0 0.5 * 1e6 * (1000 + 0.5 * 100) = 5.25e8 cycles, which at
+    f_e = 2e9 Hz take t_dd + t_com = 0.0125 + 0.25 s; MUs computing locally none."""
+    np.testing.assert_allclose(r["edge_cycles"], [5.25e8, 0.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(r["edge_cycles"][0] / 2e9, r["t_dd"][0] + r["t_com"][0], rtol=1e-6)
 
 
 # --------------------------------------------------------------------------- energies
