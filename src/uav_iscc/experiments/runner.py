@@ -8,7 +8,6 @@ interrupted reproduction loses at most the updates since the last checkpoint.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import io
 import json
@@ -33,8 +32,9 @@ def trial_path(out: Path, trial: Trial) -> Path:
 
 
 def _read_curve(path: Path) -> dict[str, list[float]]:
-    with open(path) as fh:
-        rows = list(csv.DictReader(fh))
+    from uav_iscc import plots  # matplotlib: only when a trial is collected
+
+    rows = plots.read_metrics(path)
     return {c: [float(r[c]) for r in rows if r.get(c, "") != ""] for c in CURVE_COLUMNS}
 
 
