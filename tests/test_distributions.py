@@ -12,6 +12,7 @@ from uav_iscc.agents.distributions import (
     Beta,
     Categorical,
     Gaussian,
+    Levels,
     ZeroInflated,
     from_box,
     to_box,
@@ -406,3 +407,43 @@ def test_zero_inflated_points_take_the_more_likely_branch():
     q = 1 / (1 + np.exp(-0.3))
     assert float(g(0.3, 0.0)) == pytest.approx(-q, rel=1e-5)
     assert float(g(0.3, 0.6)) == pytest.approx(1 - q, rel=1e-5)
+
+
+# ----------------------------------------------------------------------------- Levels
+
+LOGITS = np.array([[0.2, -1.0, 0.5, 2.0, -0.3], [3.0, 0.0, 0.0, 0.0, 2.9]], np.float32)
+
+
+def test_levels_log_probs_entropy_and_points_by_hand():
+    """On 5 levels 0, 1/4, .., 1: log p(v_i) = log softmax_i (and a value between levels
+    takes the nearest), the probabilities of the levels sum to 1, H = -sum p log p, mean
+    sum p_i v_i, mode the likeliest level, median the least level with CDF >= 1/2 (worked
+    here from the softmax: row 0 has CDF 0.107, 0.140, 0.285, 0.935 -> 3/4; row 1 has
+    0.487, 0.511 -> 1/4, with its mode at 0 and 0.44 on level 1)."""
+    d = Levels(jnp.asarray(LOGITS))
+    p = np.exp(LOGITS) / np.exp(LOGITS).sum(-1, keepdims=True)
+    v = np.linspace(0, 1, 5)
+    for i, x in enumerate(v):
+        got = np.asarray(d.log_prob(jnp.full(2, x, jnp.float32)))
+        np.testing.assert_allclose(got, np.log(p[:, i]), rtol=1e-5)
+    near = np.asarray(d.log_prob(jnp.asarray([0.3, 0.9], jnp.float32)))  # -> 1/4, 1
+    np.testing.assert_allclose(near, np.log([p[0, 1], p[1, 4]]), rtol=1e-5)
+    total = sum(np.exp(np.asarray(d.log_prob(jnp.full(2, x, jnp.float32)))) for x in v)
+    np.testing.assert_allclose(total, 1.0, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(d.entropy()), -(p * np.log(p)).sum(-1), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(d.mean()), (p * v).sum(-1), rtol=1e-5)
+    np.testing.assert_array_equal(np.asarray(d.mode()), [0.75, 0.0])
+    np.testing.assert_array_equal(np.asarray(d.median()), [0.75, 0.25])
+
+
+def test_levels_samples_are_the_levels_at_their_probabilities():
+    """100k draws of row 0: only the 5 levels occur, each at its softmax probability within
+    4 standard errors."""
+    n = 100_000
+    d = Levels(jnp.broadcast_to(jnp.asarray(LOGITS[0]), (n, 5)))
+    x = np.asarray(jax.jit(d.sample)(jax.random.PRNGKey(1)))
+    v = np.linspace(0, 1, 5)
+    assert np.isin(x, v.astype(np.float32)).all()
+    p = np.exp(LOGITS[0]) / np.exp(LOGITS[0]).sum()
+    freq = np.array([(x == np.float32(level)).mean() for level in v])
+    assert np.all(np.abs(freq - p) < 4 * np.sqrt(p * (1 - p) / n))

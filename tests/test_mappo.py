@@ -826,5 +826,60 @@ def test_gated_compression_head_log_prob_entropy_and_labels_by_hand():
     assert float(beta_label[0, 1]) == pytest.approx(mappo.BC_EPS)  # inside (0, 1) for a Beta
     with pytest.raises(ValueError, match=r"compress_head = 'gated' needs compress = True"):
         mappo.MAPPOConfig(compress_head="gated", compress=False)
-    with pytest.raises(ValueError, match=r"compress_head = 'mixture'; allowed: beta, gated"):
+    with pytest.raises(ValueError, match=r"compress_head = 'mixture'; allowed: beta, gated, lev"):
         mappo.MAPPOConfig(compress_head="mixture")
+
+
+def test_levels_compression_head_log_prob_entropy_labels_and_nets_by_hand():
+    """`compress_head = "levels"` (per-choice head, 2 UAVs): with p_c the softmax of the
+    chosen UAV's ETA_LEVELS logits, log pi = log pi(c) + [c > 0] (log Beta(rho) +
+    log p_c(eta)); H = H(c) + sum_{c > 0} pi(c) (H(rho_c) + H(p_c)). Energy-min's eta
+    labels are its grid values themselves, and the nets give ETA_LEVELS logits per choice."""
+    from uav_iscc.algos import heuristics
+
+    assert len(heuristics.ETA_GRID) == mappo.ETA_LEVELS
+    assert np.allclose(np.linspace(0, 1, mappo.ETA_LEVELS), heuristics.ETA_GRID)
+    cfg = mappo.MAPPOConfig(beta_param="mean", compress_head="levels")
+    L = mappo.ETA_LEVELS
+    assoc = np.array([1, 2, 1, 0])
+    x = np.array([[0.3, 0.0], [0.9, 0.75], [0.5, 1.0], [0.4, 0.25]], np.float32)
+
+    @jax.jit
+    def compute(key):
+        k1, k2, k3, k4 = jax.random.split(key, 4)
+        out = {
+            "logits": jax.random.normal(k1, (4, 3)),
+            "raw_alpha": jax.random.normal(k2, (4, 3, 2)),
+            "raw_beta": jax.random.normal(k3, (4, 3, 2)),
+            "gate": 2.0 * jax.random.normal(k4, (4, 3, L)),
+        }
+        beta = Beta.from_mean(out["raw_alpha"], out["raw_beta"])
+        return (
+            out,
+            beta.log_prob(jnp.broadcast_to(x[:, None], (4, 3, 2))),
+            beta.entropy(),
+            mappo.mu_policy(cfg, out, None, (jnp.asarray(assoc), jnp.asarray(x))),
+        )
+
+    out, lp, ent, pol = jax.device_get(compute(jax.random.PRNGKey(6)))
+    log_c = out["logits"] - np.log(np.exp(out["logits"]).sum(-1, keepdims=True))
+    log_e = out["gate"] - np.log(np.exp(out["gate"]).sum(-1, keepdims=True))  # [4, 3, L]
+    i = np.arange(4)
+    level = np.rint(x[:, 1] * (L - 1)).astype(int)
+    want = log_c[i, assoc] + (assoc > 0) * (lp[i, assoc, 0] + log_e[i, assoc, level])
+    np.testing.assert_allclose(pol.logp, want, rtol=1e-5, atol=1e-5)
+    h_e = -(np.exp(log_e) * log_e).sum(-1)  # [4, 3]
+    p = np.exp(log_c)
+    h = -(p * log_c).sum(-1) + (p[:, 1:] * (ent[..., 0] + h_e)[:, 1:]).sum(-1)
+    np.testing.assert_allclose(pol.entropy, h, rtol=1e-5, atol=1e-5)
+    label = np.asarray(mappo.teacher_x(cfg, jnp.asarray([0.5, 1.0]), jnp.asarray([0.0, 1.0])))
+    np.testing.assert_allclose(label, [[0.5, 0.0], [1 - mappo.BC_EPS, 1.0]])
+    for arch in ("structured", "paper"):
+        c = mappo.MAPPOConfig(arch=arch, compress_head="levels")
+        nets = mappo.make_nets(c, PARAMS)
+        obs, _ = env.reset(jax.random.PRNGKey(0), PARAMS)
+        w = nets.actor_mu.init(jax.random.PRNGKey(1), *mappo.mu_inputs(c, obs.mu))
+        got = nets.actor_mu.apply(w, *mappo.mu_inputs(c, obs.mu))["gate"]
+        assert got.shape[-1] == L
+    with pytest.raises(ValueError, match=r"compress_head = 'levels' needs compress = True"):
+        mappo.MAPPOConfig(compress_head="levels", compress=False)

@@ -6,7 +6,8 @@ log-probs use one shared clamp EPS, so the log-prob stays finite at the bounds.
 Gaussian (Pure-MAPPO): mean from the network, state-independent log-std; the env action
 is the sample clipped to the bounds, the log-prob is that of the unclipped sample.
 Categorical: the association head. ZeroInflated: a gate at 0 and a Beta or Gaussian
-level (the gated compression head).
+level (the gated compression head). Levels: a categorical over evenly spaced values in
+[0, 1] (the levels compression head).
 """
 
 from __future__ import annotations
@@ -188,12 +189,57 @@ class ZeroInflated(NamedTuple):
         return self._on(self.base.median())
 
 
+class Levels(NamedTuple):
+    """A categorical over n evenly spaced values v_i = i / (n - 1) of [0, 1], n = the
+    logits' last axis: the MUs' compression ratio eta with `MAPPOConfig.compress_head =
+    "levels"`, on energy-min's own grid of eta (`heuristics.ETA_GRID` for n = 5), so that
+    "no compression for most tasks, full compression for a few" is one head's choice.
+
+    Probabilities are with respect to counting measure on the levels: log p(x) is the
+    log-softmax at the level nearest x. The entropy is the categorical's; mean sum_i p_i v_i,
+    mode the likeliest level, median the least level whose CDF reaches 1/2.
+    """
+
+    logits: Array
+
+    def _values(self) -> Array:
+        return jnp.linspace(0.0, 1.0, self.logits.shape[-1])
+
+    def _pick(self, index: Array) -> Array:
+        return self._values()[index]
+
+    def index(self, x: Array) -> Array:
+        """The level nearest each x."""
+        n = self.logits.shape[-1]
+        return jnp.clip(jnp.round(x * (n - 1)), 0, n - 1).astype(jnp.int32)
+
+    def sample(self, key: Array) -> Array:
+        return self._pick(jax.random.categorical(key, self.logits))
+
+    def log_prob(self, x: Array) -> Array:
+        logp = jax.nn.log_softmax(self.logits)
+        return jnp.take_along_axis(logp, self.index(x)[..., None], axis=-1)[..., 0]
+
+    def entropy(self) -> Array:
+        return Categorical(self.logits).entropy()
+
+    def mean(self) -> Array:
+        return jnp.sum(jax.nn.softmax(self.logits) * self._values(), axis=-1)
+
+    def mode(self) -> Array:
+        return self._pick(jnp.argmax(self.logits, axis=-1))
+
+    def median(self) -> Array:
+        cdf = jnp.cumsum(jax.nn.softmax(self.logits), axis=-1)
+        return self._pick(jnp.argmax(cdf >= 0.5, axis=-1))
+
+
 class Pair(NamedTuple):
     """Two independent distributions over the last axis (size 2) of an action: log-probs,
     entropies, samples and points per component, stacked."""
 
-    first: Beta | Gaussian | ZeroInflated
-    second: Beta | Gaussian | ZeroInflated
+    first: Beta | Gaussian | ZeroInflated | Levels
+    second: Beta | Gaussian | ZeroInflated | Levels
 
     def _both(self, name: str, *args: Array) -> Array:
         return jnp.stack([getattr(self.first, name)(*args), getattr(self.second, name)(*args)], -1)

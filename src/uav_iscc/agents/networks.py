@@ -39,7 +39,8 @@ class Actor(nn.Module):
     n_continuous: int
     dist: str  # "beta" or "gaussian"
     log_std_init: float = -0.5  # Gaussian only
-    n_gates: int = 0  # gate logits of zero-inflated dimensions (`ZeroInflated`), out["gate"]
+    # Extra logits, out["gate"]: a `ZeroInflated` dimension's gate, or a `Levels` head's.
+    n_gates: int = 0
 
     @nn.compact
     def __call__(self, obs: Array) -> dict[str, Array]:
@@ -134,8 +135,9 @@ class PairwiseMUActor(nn.Module):
     ([.., K, M+1, 2]), from the chosen UAV's pair embedding (h_k's for local); the policy
     uses the sampled choice's.
 
-    With `gate` the head also gives, per choice, the logit of compressing at all
-    (out["gate"] [.., K, M+1, 1], `ZeroInflated`; MAPPO's `compress_head = "gated"`).
+    With `gates` > 0 the head also gives, per choice, that many logits (out["gate"]
+    [.., K, M+1, gates]): the logit of compressing at all (1, `ZeroInflated`; MAPPO's
+    `compress_head = "gated"`) or one per compression level (`Levels`, "levels").
 
     With `committed` > 0 (MAPPO's `assoc = "sequential"`) the pair's second layer also
     takes `committed` features of what the MUs before k committed to UAV m (load
@@ -149,7 +151,7 @@ class PairwiseMUActor(nn.Module):
     dist: str = "beta"  # or "gaussian": mean and a state-independent log-std
     log_std_init: float = -0.5
     committed: int = 0
-    gate: bool = False
+    gates: int = 0
 
     def setup(self) -> None:
         init = nn.initializers.orthogonal(jnp.sqrt(2.0))
@@ -164,8 +166,8 @@ class PairwiseMUActor(nn.Module):
         self.score = nn.Dense(1, kernel_init=small)
         self.local = nn.Dense(1, kernel_init=small)
         self.cont = nn.Dense(4, kernel_init=small)
-        if self.gate:
-            self.gate_logit = nn.Dense(1, kernel_init=small)
+        if self.gates:
+            self.gate_logit = nn.Dense(self.gates, kernel_init=small)
         if self.dist != "beta":
             self.log_std = self.param("log_std", nn.initializers.constant(self.log_std_init), (2,))
 
@@ -187,7 +189,7 @@ class PairwiseMUActor(nn.Module):
         choice = jnp.concatenate([nn.relu(g)[..., None, :], z], axis=-2)  # [.., M+1, E]
         c = self.cont(choice)
         logits = jnp.concatenate([self.local(h), score], -1)
-        gate = {"gate": self.gate_logit(choice)} if self.gate else {}
+        gate = {"gate": self.gate_logit(choice)} if self.gates else {}
         if self.dist == "beta":
             return {"logits": logits, "raw_alpha": c[..., :2], "raw_beta": c[..., 2:], **gate}
         log_std = jnp.broadcast_to(self.log_std, c[..., :2].shape)

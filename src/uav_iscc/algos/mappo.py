@@ -40,7 +40,14 @@ import optax
 from jax import Array
 
 from uav_iscc import env
-from uav_iscc.agents.distributions import Beta, Categorical, Gaussian, Pair, ZeroInflated
+from uav_iscc.agents.distributions import (
+    Beta,
+    Categorical,
+    Gaussian,
+    Levels,
+    Pair,
+    ZeroInflated,
+)
 from uav_iscc.agents.networks import (
     Actor,
     AttentionCritic,
@@ -71,7 +78,9 @@ ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
 ARCHS = ("paper", "structured")
 MOTIONS = ("acceleration", "velocity")
 ASSOCS = ("parallel", "sequential")
-COMPRESS_HEADS = ("beta", "gated")
+COMPRESS_HEADS = ("beta", "gated", "levels")
+# The levels of compress_head = "levels": eta in {0, 1/4, 1/2, 3/4, 1}, energy-min's grid.
+ETA_LEVELS = 5
 POINTS = ("mean", "mode", "median")  # the deterministic policy's summary of a continuous head
 # Inert without a teacher.
 KICKSTART = ("teacher", "bc_coef", "bc_steps", "teacher_labels", "teacher_every")
@@ -135,7 +144,9 @@ class MAPPOConfig:
     compress: bool = True
     # The eta head: "beta", one unimodal Beta (or Gaussian) like rho's; "gated", a coin
     # "compress or not" and a Beta level (`distributions.ZeroInflated`), which can put some
-    # tasks at eta = 0 and others at a high eta (docs/learning.md).
+    # tasks at eta = 0 and others at a high eta; "levels", a categorical over ETA_LEVELS
+    # evenly spaced values of [0, 1] (`distributions.Levels`), energy-min's own grid
+    # (docs/learning.md).
     compress_head: str = "beta"
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
     # "parallel": every MU chooses its UAV at once (the paper); "sequential": one after
@@ -189,10 +200,10 @@ class MAPPOConfig:
             )
         check_choice(self, "assoc", ASSOCS)
         check_choice(self, "compress_head", COMPRESS_HEADS)
-        if self.compress_head == "gated" and not self.compress:
+        if self.compress_head != "beta" and not self.compress:
             raise ValueError(
-                "MAPPOConfig.compress_head = 'gated' needs compress = True (the MUs choose eta), "
-                "not compress = False"
+                f"MAPPOConfig.compress_head = {self.compress_head!r} needs compress = True (the "
+                "MUs choose eta), not compress = False"
             )
         check_choice(self, "deterministic", POINTS)
         if self.assoc == "sequential" and self.arch != "structured":
@@ -317,19 +328,22 @@ def _kickstart_weight(cfg: MAPPOConfig, hyper: dict, update: Array) -> dict:
 # ----------------------------------------------------------------------------- networks
 
 
+def _gates(cfg: MAPPOConfig) -> int:
+    """The MU actor's extra logits per choice for the eta head (`_mu_continuous`)."""
+    return {"beta": 0, "gated": 1, "levels": ETA_LEVELS}[cfg.compress_head]
+
+
 def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
     """MU actor: association (M+1 choices) + (rho, eta); UAV actor: 2-D motion + K shares."""
     M, K = params.num_uavs, params.num_mus
     if cfg.arch == "structured":
         committed = env.COMMITTED_FEATURES if cfg.assoc == "sequential" else 0
-        gated = cfg.compress_head == "gated"
         a_mu = PairwiseMUActor(
-            cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std, committed, gated
+            cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std, committed, _gates(cfg)
         )
         a_uav = SlotUAVActor(cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std)
     else:
-        gates = int(cfg.compress_head == "gated")
-        a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std, gates)
+        a_mu = Actor(cfg.hidden, M + 1, 2, cfg.dist, cfg.gaussian_log_std, _gates(cfg))
         a_uav = Actor(cfg.hidden, 0, 2 + K, cfg.dist, cfg.gaussian_log_std)
     # One value per agent, or with constraints = "lagrangian" also one per cost.
     out_mu, out_uav = (lagrangian.value_outputs(cfg, t) for t in ("mu", "uav"))
@@ -391,12 +405,15 @@ def _continuous(out: dict, cfg: MAPPOConfig) -> Beta | Gaussian:
 
 
 def _mu_continuous(out: dict, cfg: MAPPOConfig) -> Beta | Gaussian | Pair:
-    """The MU's (rho, eta) distribution: `_continuous`, or with `compress_head = "gated"`
-    rho's component beside a `ZeroInflated` eta on eta's component and the gate logit."""
+    """The MU's (rho, eta) distribution: `_continuous`; with `compress_head = "gated"` rho's
+    component beside a `ZeroInflated` eta on eta's component and the gate logit; with
+    "levels" rho's component beside `Levels` on the ETA_LEVELS logits."""
     cont = _continuous(out, cfg)
     if cfg.compress_head == "beta":
         return cont
     part = lambda i: jax.tree_util.tree_map(lambda p: p[..., i], cont)  # noqa: E731
+    if cfg.compress_head == "levels":
+        return Pair(part(0), Levels(out["gate"]))
     return Pair(part(0), ZeroInflated(out["gate"][..., 0], part(1)))
 
 
@@ -540,10 +557,13 @@ def motion_log_prob(cfg: MAPPOConfig, out: dict, motion: Array) -> Array:
 def teacher_x(cfg: MAPPOConfig, rho: Array, eta: Array) -> Array:
     """A teacher's (rho, eta) as a label [.., 2] of the MU head: kept in [BC_EPS, 1 - BC_EPS]
     (a finite Beta log-prob), except that with the gated head an eta of exactly 0 stays 0
-    (the gate's "do not compress")."""
+    (the gate's "do not compress") and with the levels head eta stays as it is (`Levels`
+    takes the nearest level)."""
     x = jnp.clip(jnp.stack([rho, eta], axis=-1), BC_EPS, 1.0 - BC_EPS)
     if cfg.compress_head == "gated":
         x = x.at[..., 1].set(jnp.where(eta == 0, 0.0, x[..., 1]))
+    if cfg.compress_head == "levels":
+        x = x.at[..., 1].set(eta)
     return x
 
 
