@@ -34,7 +34,7 @@ import jax
 import numpy as np
 
 from uav_iscc import algos, evaluation, scenarios
-from uav_iscc.algos import heuristics, mappo
+from uav_iscc.algos import heuristics, mappo, mappo_config
 
 
 def speed(args: argparse.Namespace) -> None:
@@ -192,7 +192,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("mode", choices=["speed", "budget", "quality", "flops"])
     ap.add_argument("--algo", default="atb-mappo", choices=algos.ALGOS)
-    ap.add_argument("--algos", nargs="+", default=list(mappo.ALGOS), choices=algos.ALGOS)
+    ap.add_argument("--algos", nargs="+", default=list(mappo_config.ALGOS), choices=algos.ALGOS)
     ap.add_argument("--scenarios", nargs="+", default=["default", "s4-fixed"])
     ap.add_argument("--num-envs", type=int, nargs="+", default=[10])
     ap.add_argument("--preset", default="paper", choices=["paper", "tuned"])

@@ -9,7 +9,7 @@ Times, each jitted on its own and the median of --repeats calls after a first on
   the MU observation, the UAV observation (lagged and phase 2), the MU actor's sample
   (with `assoc = "sequential"` the association round), the teacher's labels, the critics'
   values, and the env step; each times `rollout_steps` for its share of a rollout (the
-  teacher's times the slots it labels, `mappo.labelled_slots`);
+  teacher's times the slots it labels, `kickstart.labelled_slots`);
 * XLA's FLOP count of the update and of the rollout (a loop's body counted once, so the
   rollout's is scaled by `rollout_steps` and the epochs' by epochs x minibatches; loops
   inside the rollout's body, the teacher's sweeps, stay counted once).
@@ -27,7 +27,7 @@ import os
 import jax
 
 from uav_iscc import env, evaluation, presets, scenarios
-from uav_iscc.algos import mappo
+from uav_iscc.algos import association, heads, kickstart, mappo, mappo_config
 
 
 def main() -> None:
@@ -35,7 +35,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--preset", default="tuned", choices=presets.NAMES)
     ap.add_argument("--scenario", default="default")
-    ap.add_argument("--algo", default="atb-mappo", choices=mappo.ALGOS)
+    ap.add_argument("--algo", default="atb-mappo", choices=mappo_config.ALGOS)
     args = ap.parse_args()
     p = scenarios.get(args.scenario, **presets.env_overrides(args.preset))
     cfg = mappo.MAPPOConfig(**presets.train_overrides(args.preset, args.algo), algo=args.algo)
@@ -61,14 +61,14 @@ def main() -> None:
     v_mu_obs = jax.jit(jax.vmap(env.mu_observation, in_axes=(0, None)))
     v_uav_obs = jax.jit(jax.vmap(env.uav_observation, in_axes=(0, 0, None)))
     mu_obs = v_mu_obs(states, p)
-    sample = jax.jit(lambda w, o, k: mappo.mu_sample(cfg, tr.nets, w, o, p, k))
+    sample = jax.jit(lambda w, o, k: association.mu_sample(cfg, tr.nets, w, o, p, k))
     mu = sample(w["actor_mu"], mu_obs, key)
     mu_act = mappo.mu_action(cfg, mu.raw)
     uav_obs = v_uav_obs(states, mu_act, p)
-    teach = jax.jit(mappo._teacher(cfg, p))
+    teach = jax.jit(kickstart.teacher(cfg, p))
     critics = jax.jit(lambda w, a, b, c: mappo.critic_values(tr.nets, cfg, w, a, b, c))
-    uav_out = tr.nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, uav_obs))
-    uav = mappo.uav_policy(cfg, uav_out, uav_obs.mus.served, key)
+    uav_out = tr.nets.actor_uav.apply(w["actor_uav"], *heads.uav_inputs(cfg, uav_obs))
+    uav = heads.uav_policy(cfg, uav_out, uav_obs.mus.served, key)
     actions = env.Actions(mu_act, mappo.uav_action(cfg, uav.raw, uav_obs, p))
     step = jax.jit(lambda k, s, a: env.batch_step_states(k, s, a, p))
     pieces = {
@@ -83,7 +83,7 @@ def main() -> None:
         "critic_values": (critics, w, mu_obs, uav_obs, uav_obs),
         "env_step": (step, key, states, actions),
     }
-    labelled = len(mappo.labelled_slots(cfg))  # the slots the teacher labels
+    labelled = len(kickstart.labelled_slots(cfg))  # the slots the teacher labels
     out["labelled_slots"] = labelled
     for name, (f, *a) in pieces.items():
         slots = labelled if name == "teacher_labels" else T

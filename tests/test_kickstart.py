@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from uav_iscc import env, presets, scenarios
-from uav_iscc.algos import actions, heuristics, mappo
+from uav_iscc.algos import actions, association, heads, heuristics, kickstart, mappo, mappo_config
 from uav_iscc.params import EnvParams
 
 PARAMS = scenarios.get("tiny", **presets.env_overrides("tuned"))  # M = 2, K = 4
@@ -49,7 +49,7 @@ def test_kickstart_weight_schedule_by_hand():
     assert float(mappo.annealed(const, h, jnp.int32(7))["bc_coef"]) == 2.0
 
 
-@pytest.mark.parametrize("motion", mappo.MOTIONS)
+@pytest.mark.parametrize("motion", mappo_config.MOTIONS)
 def test_motion_units_invert_the_uav_action(motion):
     """`motion_units` is the inverse of `uav_action`'s motion part inside the box: every
     acceleration of norm <= a_max whose command stays in the box comes back exactly."""
@@ -88,7 +88,7 @@ def test_teacher_labels_are_the_heuristics_actions():
         num_envs=N, arch="structured", uav_motion="velocity", teacher="energy-min", bc_coef=1.0
     )
     states, mu_act = _states_and_random_mu_actions(N)
-    teach = jax.jit(mappo._teacher(cfg, PARAMS))
+    teach = jax.jit(kickstart.teacher(cfg, PARAMS))
     key = jax.random.PRNGKey(4)
     (assoc, x), motion = teach(states, mu_act, key, jnp.bool_(True))
     rule, p_t = heuristics.get("energy-min"), heuristics.policy_params("energy-min", PARAMS)
@@ -105,7 +105,7 @@ def test_teacher_labels_are_the_heuristics_actions():
     mu, uav = reference(key, states, mu_act)
     np.testing.assert_array_equal(assoc, mu.assoc)
     assert np.any(np.asarray(assoc) > 0)  # somebody offloads: the labels are not trivial
-    want = np.clip(np.stack([mu.rho, mu.eta], -1), mappo.BC_EPS, 1 - mappo.BC_EPS)
+    want = np.clip(np.stack([mu.rho, mu.eta], -1), kickstart.BC_EPS, 1 - kickstart.BC_EPS)
     np.testing.assert_allclose(x, want, rtol=1e-6)
     v = PARAMS.v_max_mps
     v_cmd = np.clip(np.asarray(states.uav_vel + uav.accel * PARAMS.slot_s), -v, v)
@@ -132,7 +132,7 @@ def test_kickstarting_raises_the_teachers_log_prob():
     key = jax.random.PRNGKey(0)
     with_bc = cfg.hyper()  # bc_coef = 1 (labelled rollouts); every init passes hyper: one program
     n_held = 20
-    teach = mappo._teacher(dataclasses.replace(cfg, num_envs=n_held), PARAMS)
+    teach = kickstart.teacher(dataclasses.replace(cfg, num_envs=n_held), PARAMS)
     states, mu_act = _states_and_random_mu_actions(n_held, seed=9)
 
     @jax.jit
@@ -140,10 +140,10 @@ def test_kickstarting_raises_the_teachers_log_prob():
         mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))(states, PARAMS)
         uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))(states, mu_act, PARAMS)
         teach_mu, teach_uav = teach(states, mu_act, jax.random.PRNGKey(10), jnp.bool_(True))
-        out = mappo.mu_outputs(cfg, tr.nets, w["actor_mu"], mu_obs, PARAMS, teach_mu)
-        mu = -jnp.mean(mappo.mu_policy(cfg, out, None, teach_mu).logp)
-        out_uav = tr.nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, uav_obs))
-        return mu + -jnp.mean(mappo.motion_log_prob(cfg, out_uav, teach_uav))
+        out = association.mu_outputs(cfg, tr.nets, w["actor_mu"], mu_obs, PARAMS, teach_mu)
+        mu = -jnp.mean(heads.mu_policy(cfg, out, None, teach_mu).logp)
+        out_uav = tr.nets.actor_uav.apply(w["actor_uav"], *heads.uav_inputs(cfg, uav_obs))
+        return mu + -jnp.mean(heads.motion_log_prob(cfg, out_uav, teach_uav))
 
     def trained(bc_coef: float) -> dict:
         runner = init(key, {**cfg.hyper(), "bc_coef": jnp.float32(bc_coef)})
@@ -218,7 +218,7 @@ def test_teacher_every_must_fit_the_rollout():
     with pytest.raises(ValueError, match=r"teacher_every = 30 must be at most rollout_steps = 20"):
         mappo.MAPPOConfig(rollout_steps=20, teacher="energy-min", bc_coef=1.0, teacher_every=30)
     cfg = mappo.MAPPOConfig(rollout_steps=20, teacher="energy-min", bc_coef=1.0, teacher_every=3)
-    assert mappo.labelled_slots(cfg) == (0, 3, 6, 9, 12, 15, 18)
+    assert kickstart.labelled_slots(cfg) == (0, 3, 6, 9, 12, 15, 18)
 
 
 @pytest.mark.parametrize(
@@ -234,8 +234,8 @@ def test_minibatch_order_is_a_partition_with_the_labelled_samples_first(every, n
         num_envs=3, rollout_steps=20, num_minibatches=4, teacher="energy-min", bc_coef=1.0,
         teacher_every=every,
     )  # fmt: skip
-    assert mappo.label_layout(cfg) == (n_lab, None)
-    order = np.asarray(mappo.minibatch_order(cfg, jax.random.PRNGKey(every)))
+    assert kickstart.label_layout(cfg) == (n_lab, None)
+    order = np.asarray(kickstart.minibatch_order(cfg, jax.random.PRNGKey(every)))
     assert order.shape == (4, 15)
     assert sorted(order.ravel()) == list(range(60))
     slot = order // 3
@@ -243,7 +243,7 @@ def test_minibatch_order_is_a_partition_with_the_labelled_samples_first(every, n
         return
     assert np.all(slot[:, :n_lab] % every == 0)
     assert np.sum(slot[:, n_lab:] % every == 0) == leftover
-    other = np.asarray(mappo.minibatch_order(cfg, jax.random.PRNGKey(99)))
+    other = np.asarray(kickstart.minibatch_order(cfg, jax.random.PRNGKey(99)))
     assert not np.array_equal(order, other)  # a random partition, not a fixed one
 
 
@@ -269,7 +269,7 @@ def test_teacher_every_labels_only_its_slots_of_the_same_rollout():
     ):
         np.testing.assert_array_equal(np.asarray(a)[labelled], np.asarray(b)[labelled])
         assert not np.any(np.asarray(b)[~labelled])
-    assert np.all(np.asarray(some.teach_mu[1])[labelled] >= mappo.BC_EPS)  # labels, not zeros
+    assert np.all(np.asarray(some.teach_mu[1])[labelled] >= kickstart.BC_EPS)  # labels, not zeros
 
 
 def test_fewer_labelled_samples_than_minibatches_weight_the_first_ones():
@@ -280,7 +280,7 @@ def test_fewer_labelled_samples_than_minibatches_weight_the_first_ones():
         num_envs=1, rollout_steps=4, num_minibatches=4, teacher="energy-min", bc_coef=1.0,
         teacher_every=4,
     )  # fmt: skip
-    n, w = mappo.label_layout(cfg)
+    n, w = kickstart.label_layout(cfg)
     assert n == 1 and np.asarray(w).tolist() == [1.0, 0.0, 0.0, 0.0]
-    order = np.asarray(mappo.minibatch_order(cfg, jax.random.PRNGKey(0)))
+    order = np.asarray(kickstart.minibatch_order(cfg, jax.random.PRNGKey(0)))
     assert order[0, 0] == 0 and sorted(order.ravel()) == [0, 1, 2, 3]

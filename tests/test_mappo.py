@@ -14,8 +14,17 @@ import optax
 import pytest
 
 from uav_iscc import env, evaluation, scenarios
-from uav_iscc.agents.distributions import EPS, Beta
-from uav_iscc.algos import actions, common, heuristics, mappo
+from uav_iscc.agents.distributions import EPS, Beta, Categorical
+from uav_iscc.algos import (
+    actions,
+    association,
+    common,
+    heads,
+    heuristics,
+    kickstart,
+    mappo,
+    mappo_config,
+)
 
 PARAMS = scenarios.get("tiny")  # M = 2 UAVs, K = 4 MUs, 20-slot episodes
 K, M = PARAMS.num_mus, PARAMS.num_uavs
@@ -248,9 +257,9 @@ def test_mu_policy_sample_then_evaluate(algo):
     @jax.jit
     def run(out_key, key):
         out = _mu_out(cfg.dist, out_key)
-        s = mappo.mu_policy(cfg, out, key)
+        s = heads.mu_policy(cfg, out, key)
         # Evaluating the stored raw action, as the PPO loss does.
-        return s, mappo.mu_policy(cfg, out, None, s.raw), actions.mu_action(cfg, s.raw)
+        return s, heads.mu_policy(cfg, out, None, s.raw), actions.mu_action(cfg, s.raw)
 
     s, e, act = jax.device_get(run(jax.random.PRNGKey(0), jax.random.PRNGKey(1)))
     assoc, x = s.raw
@@ -281,12 +290,12 @@ def test_mu_policy_masks_rho_eta_of_local_mus(algo):
         out = _mu_out(cfg.dist, out_key)
         assoc = jnp.array([[0, 1, 2, 0]] * 3)
         x = jnp.full((3, K, 2), 0.3)
-        base = mappo.mu_policy(cfg, out, None, (assoc, x))
-        local = mappo.mu_policy(cfg, out, None, (assoc, x.at[:, 0].set(0.9)))
-        offl = mappo.mu_policy(cfg, out, None, (assoc, x.at[:, 1].set(0.9)))
-        cat = mappo.Categorical(out["logits"])
+        base = heads.mu_policy(cfg, out, None, (assoc, x))
+        local = heads.mu_policy(cfg, out, None, (assoc, x.at[:, 0].set(0.9)))
+        offl = heads.mu_policy(cfg, out, None, (assoc, x.at[:, 1].set(0.9)))
+        cat = Categorical(out["logits"])
         p_local = jax.nn.softmax(out["logits"])[..., 0]
-        h_x = jnp.sum(mappo._continuous(out, cfg).entropy(), -1)
+        h_x = jnp.sum(heads.continuous(out, cfg).entropy(), -1)
         return base, local, offl, cat.entropy() + (1 - p_local) * h_x
 
     base, local, offl, joint_entropy = jax.device_get(compute(jax.random.PRNGKey(0)))
@@ -308,11 +317,11 @@ def test_uav_policy_masks_unserved_shares():
             "raw_alpha": jax.random.normal(k[0], (M, 2 + K)),
             "raw_beta": jax.random.normal(k[1], (M, 2 + K)),
         }
-        s = mappo.uav_policy(cfg, out, served, k[2])
+        s = heads.uav_policy(cfg, out, served, k[2])
         # UAV 0 does not serve MU 1: that share has no effect and must not enter the
         # log-prob; MU 0's share does.
-        same = mappo.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 1].set(0.9))
-        diff = mappo.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 0].set(0.9))
+        same = heads.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 1].set(0.9))
+        diff = heads.uav_policy(cfg, out, served, None, s.raw.at[0, 2 + 0].set(0.9))
         full = Beta.from_raw(out["raw_alpha"], out["raw_beta"]).entropy()
         return s, same, diff, full, actions.uav_action(cfg, s.raw, obs0_uav, PARAMS)
 
@@ -418,22 +427,14 @@ def test_ppo_epochs_lower_the_policy_loss_public_metrics(trained):
         assert (pol < 0).mean() >= 0.6, (typ, pol)
 
 
-def _closure(fn, name):
-    """A variable of make_trainer's closure (the loss function is not exported)."""
-    cells = dict(zip(fn.__code__.co_freevars, fn.__closure__ or (), strict=True))
-    if name not in cells:
-        pytest.fail(f"make_trainer's update no longer closes over {name!r}; update this test")
-    return cells[name].cell_contents
-
-
 def test_ppo_loss_decreases_on_fixed_batch(trainer, trained):
     """The trainer's own loss and optimiser on one fixed batch: the initial runner's reset
     states of the 4 envs, actions sampled from the initial policy, random normalised
     advantages, value targets a noisy shift of the old values. 20 steps lower the total
     loss and both value losses, and the policy moves towards the positive-advantage
     actions (sum A * dlogp > 0), i.e. the PPO loss has the right sign, not only a minimum."""
-    losses = _closure(trainer.update, "losses")
     nets, cfg = trainer.nets, trainer.config
+    losses = functools.partial(mappo.losses, cfg, trainer.params, nets, 0)  # no teacher
     runner = trained[0]  # before any update
     tx = mappo.optimizer(runner.hyper, eps=mappo.ADAM_EPS)
     B = CFG.num_envs
@@ -441,10 +442,10 @@ def test_ppo_loss_decreases_on_fixed_batch(trainer, trained):
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
 
     def logps(w, batch):
-        out_mu = nets.actor_mu.apply(w["actor_mu"], *mappo.mu_inputs(cfg, batch.mu_obs))
-        mu = mappo.mu_policy(cfg, out_mu, None, batch.mu_raw)
-        out_uav = nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, batch.uav_obs))
-        uav = mappo.uav_policy(cfg, out_uav, batch.uav_obs.mus.served, None, batch.uav_raw)
+        out_mu = nets.actor_mu.apply(w["actor_mu"], *heads.mu_inputs(cfg, batch.mu_obs))
+        mu = heads.mu_policy(cfg, out_mu, None, batch.mu_raw)
+        out_uav = nets.actor_uav.apply(w["actor_uav"], *heads.uav_inputs(cfg, batch.uav_obs))
+        uav = heads.uav_policy(cfg, out_uav, batch.uav_obs.mus.served, None, batch.uav_raw)
         return mu.logp, uav.logp
 
     @jax.jit
@@ -454,11 +455,11 @@ def test_ppo_loss_decreases_on_fixed_batch(trainer, trained):
         states = runner.env_state
         mu_obs = v_mu_obs(states, PARAMS)
         uav_lag = v_uav_obs(states, states.last_mu_action, PARAMS)
-        out_mu = nets.actor_mu.apply(w["actor_mu"], *mappo.mu_inputs(cfg, mu_obs))
-        mu = mappo.mu_policy(cfg, out_mu, k[1])
+        out_mu = nets.actor_mu.apply(w["actor_mu"], *heads.mu_inputs(cfg, mu_obs))
+        mu = heads.mu_policy(cfg, out_mu, k[1])
         uav_obs = v_uav_obs(states, actions.mu_action(cfg, mu.raw), PARAMS)
-        out_uav = nets.actor_uav.apply(w["actor_uav"], *mappo.uav_inputs(cfg, uav_obs))
-        uav = mappo.uav_policy(cfg, out_uav, uav_obs.mus.served, k[2])
+        out_uav = nets.actor_uav.apply(w["actor_uav"], *heads.uav_inputs(cfg, uav_obs))
+        uav = heads.uav_policy(cfg, out_uav, uav_obs.mus.served, k[2])
         v_mu, v_uav = mappo.critic_values(nets, cfg, w, mu_obs, uav_lag, uav_obs)
         norm = lambda a: (a - a.mean()) / a.std()  # noqa: E731
         adv_mu, adv_uav = (
@@ -605,7 +606,7 @@ def test_sampling_policy_draws_from_the_actor_distributions(trained):
         mu = jax.vmap(lambda k: pol.mu(k, state, PARAMS))(keys)
         uav = jax.vmap(lambda k: pol.uav(k, state, env.idle_mu_action(PARAMS), PARAMS))(keys[:50])
         out = nets.actor_mu.apply(weights["actor_mu"], env.flat(env.mu_observation(state, PARAMS)))
-        beta_mean = mappo._continuous(out, CFG).mean()
+        beta_mean = heads.continuous(out, CFG).mean()
         freq = jax.nn.one_hot(mu.assoc, PARAMS.num_uavs + 1).mean(0)
         return mu, uav, beta_mean, freq, jax.nn.softmax(out["logits"])
 
@@ -649,7 +650,7 @@ def test_sequential_association_against_a_loop_over_mus():
         load = env.committed_load(assoc, x[..., 0], work, params)
         return nets.actor_mu.apply(w, *env.mu_parts(obs), load)
 
-    assoc, x = jax.jit(lambda: mappo.sequential_choice(cfg, nets, w, obs, params, None))()
+    assoc, x = jax.jit(lambda: association.sequential_choice(cfg, nets, w, obs, params, None))()
 
     @jax.jit
     def loop_choice():  # the reference: the Python loop over MUs (unrolled in one program)
@@ -657,9 +658,9 @@ def test_sequential_association_against_a_loop_over_mus():
         for k in range(K):
             out = at_loads(ref_a, ref_x)
             a_k = jnp.argmax(out["logits"][:, k], axis=-1)
-            chosen = mappo._at_choice({key: v[:, k] for key, v in out.items()}, a_k)
+            chosen = heads.at_choice({key: v[:, k] for key, v in out.items()}, a_k)
             ref_a = ref_a.at[:, k].set(a_k)
-            ref_x = ref_x.at[:, k].set(mappo._continuous(chosen, cfg).mean())
+            ref_x = ref_x.at[:, k].set(heads.continuous(chosen, cfg).mean())
         return ref_a, ref_x
 
     ref_a, ref_x = loop_choice()
@@ -669,7 +670,9 @@ def test_sequential_association_against_a_loop_over_mus():
     alone = jax.jit(lambda x: jnp.argmax(at_loads(jnp.zeros_like(assoc), x)["logits"], axis=-1))(x)
     assert np.any(np.asarray(alone) != np.asarray(assoc))
 
-    s = jax.jit(lambda key: mappo.mu_sample(cfg, nets, w, obs, params, key))(jax.random.PRNGKey(5))
+    s = jax.jit(lambda key: association.mu_sample(cfg, nets, w, obs, params, key))(
+        jax.random.PRNGKey(5)
+    )
 
     @jax.jit
     def loop_logp(raw):
@@ -678,7 +681,7 @@ def test_sequential_association_against_a_loop_over_mus():
         for k in range(K):  # MU k's log-prob with only the choices before it committed
             before = jnp.arange(K) < k
             out = at_loads(jnp.where(before, a_s, 0), jnp.where(before[:, None], x_s, 0.0))
-            loop.append(mappo.mu_policy(cfg, out, None, raw).logp[:, k])
+            loop.append(heads.mu_policy(cfg, out, None, raw).logp[:, k])
         return jnp.stack(loop, -1)
 
     np.testing.assert_allclose(s.logp, loop_logp(s.raw), rtol=1e-5, atol=1e-5)
@@ -702,7 +705,7 @@ def test_deterministic_mode_acts_on_the_heads_m():
         w = jax.tree_util.tree_map(lambda x: 6.0 * x, w)  # off the near-uniform initial heads
         out = nets.actor_mu.apply(w, *env.mu_parts(obs))
         assoc = jnp.argmax(out["logits"], axis=-1)
-        chosen = mappo._at_choice(out, assoc)
+        chosen = heads.at_choice(out, assoc)
         key = jax.random.PRNGKey(seeds[2])
         acts = {
             det: mappo.deterministic_policy(
@@ -710,7 +713,7 @@ def test_deterministic_mode_acts_on_the_heads_m():
             ).mu(key, state, params)
             for det in modes
         }
-        d = mappo._continuous(chosen, base)
+        d = heads.continuous(chosen, base)
         return acts, assoc, jax.nn.sigmoid(chosen["raw_alpha"]), d, d.mean()
 
     acts, assoc, m, d, d_mean = jax.device_get(compute(np.array([3, 4, 0])))
@@ -748,10 +751,10 @@ def test_no_compression_drops_eta_from_the_action_the_log_prob_and_the_entropy()
         rho = Beta.from_mean(out["raw_alpha"][:, 0], out["raw_beta"][:, 0])
         return {
             "logits": out["logits"],
-            "a": mappo.mu_policy(off, out, None, (assoc, x1)),
-            "b": mappo.mu_policy(off, out, None, (assoc, x2)),
-            "on_logp1": mappo.mu_policy(on, out, None, (assoc, x1)).logp,
-            "on_logp2": mappo.mu_policy(on, out, None, (assoc, x2)).logp,
+            "a": heads.mu_policy(off, out, None, (assoc, x1)),
+            "b": heads.mu_policy(off, out, None, (assoc, x2)),
+            "on_logp1": heads.mu_policy(on, out, None, (assoc, x1)).logp,
+            "on_logp2": heads.mu_policy(on, out, None, (assoc, x2)).logp,
             "rho_logp": rho.log_prob(x1[:, 0]),
             "rho_entropy": rho.entropy(),
             "act_off": actions.mu_action(off, (assoc, x1)),
@@ -801,8 +804,8 @@ def test_gated_compression_head_log_prob_entropy_and_labels_by_hand():
             beta.log_prob(jnp.broadcast_to(x[:, None], (4, 3, 2))),
             beta.entropy(),
             {
-                "policy": mappo.mu_policy(cfg, out, None, (jnp.asarray(assoc), jnp.asarray(x))),
-                "point": mappo._point(mappo._mu_continuous(mappo._at_choice(out, assoc), cfg), cfg),
+                "policy": heads.mu_policy(cfg, out, None, (jnp.asarray(assoc), jnp.asarray(x))),
+                "point": heads.point(heads.mu_continuous(heads.at_choice(out, assoc), cfg), cfg),
             },
         )
 
@@ -820,10 +823,10 @@ def test_gated_compression_head_log_prob_entropy_and_labels_by_hand():
     h = -(p * log_c).sum(-1) + (p[:, 1:] * h_choice[:, 1:]).sum(-1)
     np.testing.assert_allclose(r["policy"].entropy, h, rtol=1e-5, atol=1e-5)
     assert np.all((r["point"][:, 1] == 0) == (q[i, assoc] < 0.5))
-    label = np.asarray(mappo.teacher_x(cfg, jnp.asarray([0.5, 1.0]), jnp.asarray([0.0, 0.25])))
-    np.testing.assert_allclose(label, [[0.5, 0.0], [1 - mappo.BC_EPS, 0.25]])
-    beta_label = mappo.teacher_x(mappo.MAPPOConfig(), jnp.asarray([0.5]), jnp.asarray([0.0]))
-    assert float(beta_label[0, 1]) == pytest.approx(mappo.BC_EPS)  # inside (0, 1) for a Beta
+    label = np.asarray(kickstart.teacher_x(cfg, jnp.asarray([0.5, 1.0]), jnp.asarray([0.0, 0.25])))
+    np.testing.assert_allclose(label, [[0.5, 0.0], [1 - kickstart.BC_EPS, 0.25]])
+    beta_label = kickstart.teacher_x(mappo.MAPPOConfig(), jnp.asarray([0.5]), jnp.asarray([0.0]))
+    assert float(beta_label[0, 1]) == pytest.approx(kickstart.BC_EPS)  # inside (0, 1) for a Beta
     with pytest.raises(ValueError, match=r"compress_head = 'gated' needs compress = True"):
         mappo.MAPPOConfig(compress_head="gated", compress=False)
     with pytest.raises(ValueError, match=r"compress_head = 'mixture'; allowed: beta, gated, lev"):
@@ -837,10 +840,10 @@ def test_levels_compression_head_log_prob_entropy_labels_and_nets_by_hand():
     labels are its grid values themselves, and the nets give ETA_LEVELS logits per choice."""
     from uav_iscc.algos import heuristics
 
-    assert len(heuristics.ETA_GRID) == mappo.ETA_LEVELS
-    assert np.allclose(np.linspace(0, 1, mappo.ETA_LEVELS), heuristics.ETA_GRID)
+    assert len(heuristics.ETA_GRID) == mappo_config.ETA_LEVELS
+    assert np.allclose(np.linspace(0, 1, mappo_config.ETA_LEVELS), heuristics.ETA_GRID)
     cfg = mappo.MAPPOConfig(beta_param="mean", compress_head="levels")
-    L = mappo.ETA_LEVELS
+    L = mappo_config.ETA_LEVELS
     assoc = np.array([1, 2, 1, 0])
     x = np.array([[0.3, 0.0], [0.9, 0.75], [0.5, 1.0], [0.4, 0.25]], np.float32)
 
@@ -858,7 +861,7 @@ def test_levels_compression_head_log_prob_entropy_labels_and_nets_by_hand():
             out,
             beta.log_prob(jnp.broadcast_to(x[:, None], (4, 3, 2))),
             beta.entropy(),
-            mappo.mu_policy(cfg, out, None, (jnp.asarray(assoc), jnp.asarray(x))),
+            heads.mu_policy(cfg, out, None, (jnp.asarray(assoc), jnp.asarray(x))),
         )
 
     out, lp, ent, pol = jax.device_get(compute(jax.random.PRNGKey(6)))
@@ -872,14 +875,14 @@ def test_levels_compression_head_log_prob_entropy_labels_and_nets_by_hand():
     p = np.exp(log_c)
     h = -(p * log_c).sum(-1) + (p[:, 1:] * (ent[..., 0] + h_e)[:, 1:]).sum(-1)
     np.testing.assert_allclose(pol.entropy, h, rtol=1e-5, atol=1e-5)
-    label = np.asarray(mappo.teacher_x(cfg, jnp.asarray([0.5, 1.0]), jnp.asarray([0.0, 1.0])))
-    np.testing.assert_allclose(label, [[0.5, 0.0], [1 - mappo.BC_EPS, 1.0]])
+    label = np.asarray(kickstart.teacher_x(cfg, jnp.asarray([0.5, 1.0]), jnp.asarray([0.0, 1.0])))
+    np.testing.assert_allclose(label, [[0.5, 0.0], [1 - kickstart.BC_EPS, 1.0]])
     for arch in ("structured", "paper"):
         c = mappo.MAPPOConfig(arch=arch, compress_head="levels")
         nets = mappo.make_nets(c, PARAMS)
         obs, _ = env.reset(jax.random.PRNGKey(0), PARAMS)
-        w = nets.actor_mu.init(jax.random.PRNGKey(1), *mappo.mu_inputs(c, obs.mu))
-        got = nets.actor_mu.apply(w, *mappo.mu_inputs(c, obs.mu))["gate"]
+        w = nets.actor_mu.init(jax.random.PRNGKey(1), *heads.mu_inputs(c, obs.mu))
+        got = nets.actor_mu.apply(w, *heads.mu_inputs(c, obs.mu))["gate"]
         assert got.shape[-1] == L
     with pytest.raises(ValueError, match=r"compress_head = 'levels' needs compress = True"):
         mappo.MAPPOConfig(compress_head="levels", compress=False)

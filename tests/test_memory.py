@@ -18,7 +18,7 @@ import jax
 import pytest
 
 from uav_iscc import cli, evaluation, memory, presets, scenarios, training
-from uav_iscc.algos import ALGOS, common, mappo, registry
+from uav_iscc.algos import ALGOS, common, mappo, mappo_config, registry
 from uav_iscc.params import INT_BOUNDS, EnvParams
 
 GiB = 2**30
@@ -59,7 +59,7 @@ def test_estimate_matches_a_hand_count_of_a_small_config():
     weights = f * n + 2 * f * n + 4 * f  # weights, Adam's two moments, four step counts
     # Two value normalisers (3 numbers each), episode stats ([N] twice and 3), the traced
     # hyperparameters, the key (2 x uint32) and the update count.
-    other = f * (2 * 3 + (2 * N + 3) + len(mappo.HYPER) + 2 + 1)
+    other = f * (2 * 3 + (2 * N + 3) + len(mappo_config.HYPER) + 2 + 1)
     # A slot of one env in the trajectory: the MU observations, the UAV observations
     # twice (before and after the MUs act), the MU raw action (assoc, rho, eta), the UAV
     # raw action (motion and K shares), log-prob, value, bootstrap value and reward per

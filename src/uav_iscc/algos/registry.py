@@ -10,19 +10,19 @@ from __future__ import annotations
 from typing import Any
 
 from uav_iscc import env
-from uav_iscc.algos import common, lagrangian, maddpg, mappo
+from uav_iscc.algos import common, lagrangian, maddpg, mappo, mappo_config
 from uav_iscc.algos.common import Trainer
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 
-ALGOS = (*mappo.ALGOS, *maddpg.ALGOS)  # atb-mappo, beta-mappo, pure-mappo, maddpg
+ALGOS = (*mappo_config.ALGOS, *maddpg.ALGOS)  # atb-mappo, beta-mappo, pure-mappo, maddpg
 
 Config = mappo.MAPPOConfig | maddpg.MADDPGConfig
 
 
 def config_class(algo: str) -> type:
     """The config dataclass of `algo` (ValueError listing the names if unknown)."""
-    if algo in mappo.ALGOS:
+    if algo in mappo_config.ALGOS:
         return mappo.MAPPOConfig
     if algo in maddpg.ALGOS:
         return maddpg.MADDPGConfig

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from uav_iscc import presets, scenarios
-from uav_iscc.algos.mappo import KICKSTART
+from uav_iscc.algos.kickstart import KICKSTART
 
 EVAL_SPLIT = "validation"  # the ablation is a design tool: it never looks at the test set
 EVAL_EPISODES = 10
