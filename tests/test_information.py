@@ -20,8 +20,9 @@ from uav_iscc import env, presets, scenarios
 from uav_iscc.params import EnvParams
 
 PRESETS = {name: scenarios.get("tiny", **presets.env_overrides(name)) for name in presets.NAMES}
-# The tuned observation with the uplink part from the UAVs' interference broadcast.
-PRESETS["tuned-broadcast"] = PRESETS["tuned"].replace(obs_uplink_source="broadcast")
+# The tuned observation (the uplink part from the UAVs' interference broadcast) with the
+# uplink part computed from the full state instead.
+PRESETS["tuned-state"] = PRESETS["tuned"].replace(obs_uplink_source="state")
 
 
 def _peer_inputs(params: EnvParams) -> dict[str, frozenset[str]]:
@@ -169,7 +170,7 @@ def test_broadcast_uplink_rates_by_hand_and_below_the_sic_proxy() -> None:
     before k), and below it somewhere."""
     from uav_iscc.physics import uplink
 
-    params = PRESETS["tuned-broadcast"]
+    params = PRESETS["tuned"]
     state = _state(params)
     K, M = params.num_mus, params.num_uavs
     assoc = state.last_mu_action.assoc

@@ -779,6 +779,17 @@ def test_no_compression_drops_eta_from_the_action_the_log_prob_and_the_entropy()
         mappo.MAPPOConfig(compress="no")
 
 
+def _per_choice_outputs(key: jax.Array, gates: int) -> dict:
+    """Random per-choice MU head outputs for 4 MUs and 2 UAVs, with `gates` eta logits."""
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    return {
+        "logits": jax.random.normal(k1, (4, 3)),
+        "raw_alpha": jax.random.normal(k2, (4, 3, 2)),
+        "raw_beta": jax.random.normal(k3, (4, 3, 2)),
+        "gate": 2.0 * jax.random.normal(k4, (4, 3, gates)),
+    }
+
+
 def test_gated_compression_head_log_prob_entropy_and_labels_by_hand():
     """`compress_head = "gated"` (per-choice head, 2 UAVs): for the chosen UAV's
     q = sigmoid(gate), log pi = log pi(c) + [c > 0] (log Beta(rho) + log(1 - q) if eta = 0,
@@ -791,13 +802,7 @@ def test_gated_compression_head_log_prob_entropy_and_labels_by_hand():
 
     @jax.jit
     def compute(key):
-        k1, k2, k3, k4 = jax.random.split(key, 4)
-        out = {
-            "logits": jax.random.normal(k1, (4, 3)),
-            "raw_alpha": jax.random.normal(k2, (4, 3, 2)),
-            "raw_beta": jax.random.normal(k3, (4, 3, 2)),
-            "gate": 2.0 * jax.random.normal(k4, (4, 3, 1)),
-        }
+        out = _per_choice_outputs(key, 1)
         beta = Beta.from_mean(out["raw_alpha"], out["raw_beta"])  # [4, 3, 2]
         return (
             out,
@@ -849,13 +854,7 @@ def test_levels_compression_head_log_prob_entropy_labels_and_nets_by_hand():
 
     @jax.jit
     def compute(key):
-        k1, k2, k3, k4 = jax.random.split(key, 4)
-        out = {
-            "logits": jax.random.normal(k1, (4, 3)),
-            "raw_alpha": jax.random.normal(k2, (4, 3, 2)),
-            "raw_beta": jax.random.normal(k3, (4, 3, 2)),
-            "gate": 2.0 * jax.random.normal(k4, (4, 3, L)),
-        }
+        out = _per_choice_outputs(key, L)
         beta = Beta.from_mean(out["raw_alpha"], out["raw_beta"])
         return (
             out,

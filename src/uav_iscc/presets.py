@@ -22,8 +22,12 @@ TUNED_ENV: dict[str, Any] = {
     "reward": "tuned",  # additive penalties that bind, credit by control (env.tuned_rewards)
     "cpu_shares": "least_energy",  # the UAV scales each MU's least-energy edge frequency
     "late_peer_weight": 1.0,  # an MU also pays for the other late MUs of its UAV
-    "obs_uplink": True,  # each MU's expected upload time to each UAV (env.uplink_share)
-    "penalty_latency_j": 2.0,  # c_T = 2 J per late task (1 J: 1.08 % late, docs/learning.md)
+    "obs_uplink": True,  # each MU's expected upload time to each UAV
+    # ... computed from each UAV's broadcast interference covariance (uplink.broadcast_rates),
+    # what an MU could know (docs/model.md, "Who knows what")
+    "obs_uplink_source": "broadcast",
+    # c_T = 2 J per late task: MADDPG's price; the MAPPO variants learn theirs (constraints)
+    "penalty_latency_j": 2.0,
 }
 
 # The trainer side of `tuned`: MAPPO variants, and what MADDPG shares of it.
@@ -41,19 +45,22 @@ TUNED_MAPPO: dict[str, Any] = {
     "num_minibatches": 4,
     "teacher": "energy-min",  # kickstarting: -log pi(energy-min's action) at every state
     "bc_coef": 1.0,
-    "bc_steps": 0,  # the kickstart weight stays: PPO alone drifted back to a hedge
+    # The kickstart weight falls to 0 over training: the multipliers then meet the deadline
+    # (constant weight: 2.5 % late on validation; falling: 0.5 %, docs/learning.md)
+    "bc_steps": 48_000,
     "teacher_every": 4,  # labels on every 4th slot: the same policy on validation, 1.7x faster
     "deterministic": "median",  # between the mode (m) and the mean pulled towards 0.5
-    # eta = 0: a unimodal Beta cannot copy energy-min's eta, and the gated head
-    # (compress_head = "gated") was 10 % worse on validation so far (docs/learning.md).
-    "compress": False,
+    # The MUs choose eta on energy-min's five levels (a unimodal Beta cannot copy its eta)
+    "compress": True,
+    "compress_head": "levels",
+    # Deadlines and R_min by multipliers that a dual step adapts (algos.lagrangian), not c_T
+    "constraints": "lagrangian",
     "total_steps": 48_000,
     "anneal_steps": 16_000,  # the last 10 of 30 updates: learning rates and entropy -> 0
 }
 TUNED_MADDPG: dict[str, Any] = {
     "uav_motion": "velocity",
     "train_every": 4,  # a gradient step per 4 vectorised slots: about MAPPO's cost per env step
-    "compress": False,  # as MAPPO's tuned MUs
 }
 
 

@@ -33,7 +33,10 @@ EVAL_SPLIT = "validation"  # the ablation is a design tool: it never looks at th
 EVAL_EPISODES = 10
 
 # Trainer fields of `tuned` that have a row of their own below.
-_OWN_ROWS = ("arch", "uav_motion", "assoc", "deterministic", "compress", *KICKSTART)
+_OWN_ROWS = (
+    "arch", "uav_motion", "assoc", "deterministic", "compress", "compress_head", "constraints",
+    *KICKSTART,
+)  # fmt: skip
 # (name, EnvParams overrides, trainer overrides): cumulative, in this order.
 STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ("paper", {}, {}),
@@ -52,13 +55,22 @@ STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     (
         "+ kickstart from energy-min",
         {},
-        {k: presets.TUNED_MAPPO[k] for k in KICKSTART if k in presets.TUNED_MAPPO},
+        {k: presets.TUNED_MAPPO[k] for k in KICKSTART if k in presets.TUNED_MAPPO}
+        | {"bc_steps": 0},
     ),
     ("+ no compression action", {}, {"compress": False}),
     ("+ the other late MUs in the MU reward", {"late_peer_weight": 1.0}, {}),
     ("+ expected upload time in the MU observations", {"obs_uplink": True}, {}),
     ("+ c_T = 2 J per late task", {"penalty_latency_j": 2.0}, {}),
-    ("+ the median as the deterministic action (= tuned)", {}, {"deterministic": "median"}),
+    ("+ the median as the deterministic action", {}, {"deterministic": "median"}),
+    ("+ compression on energy-min's levels", {}, {"compress": True, "compress_head": "levels"}),
+    ("+ the uplink part from the UAVs' broadcasts", {"obs_uplink_source": "broadcast"}, {}),
+    ("+ constraints by multipliers", {}, {"constraints": "lagrangian"}),
+    (
+        "+ the kickstart weight falling to 0 over training (= tuned)",
+        {},
+        {"bc_steps": presets.TUNED_MAPPO["bc_steps"]},
+    ),
 )
 RANKING = ("atb-mappo", "beta-mappo", "pure-mappo", "maddpg")
 METRICS = (
