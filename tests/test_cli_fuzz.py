@@ -40,7 +40,7 @@ from hypothesis import strategies as st
 
 import uav_iscc.experiments
 from uav_iscc import cli, evaluation, memory, params, plots, training
-from uav_iscc.algos import common, heuristics, maddpg, mappo
+from uav_iscc.algos import common, heuristics, maddpg, mappo, mappo_config
 from uav_iscc.params import EnvParams
 
 BOUND_S = 5.0  # every refusal comes within this many seconds
@@ -293,7 +293,7 @@ def _config_fields(module: Any, cls: type) -> list[Field]:
 
 FIELDS = [
     *_env_fields(),
-    *_config_fields(mappo, mappo.MAPPOConfig),
+    *_config_fields(mappo_config, mappo.MAPPOConfig),
     *_config_fields(maddpg, maddpg.MADDPGConfig),
 ]
 
