@@ -65,7 +65,8 @@ from uav_iscc.algos.common import (
     optimizer,
     slot_log,
 )
-from uav_iscc.algos.heads import (
+from uav_iscc.algos.heads import (  # actor_inputs: the trainer interface `registry` calls
+    actor_inputs,  # noqa: F401
     at_choice,
     continuous,
     gates,
@@ -477,13 +478,14 @@ def advantages(
 
 
 def epochs(
-    cfg: MAPPOConfig, loss_fn: Any, data: tuple, w: dict, opt: Any, h: dict, key: Array
-) -> tuple[tuple[dict, Any], dict]:
+    cfg: MAPPOConfig, loss_fn: Any, bc_weights: Array | None, data: tuple, w: dict, opt: Any,
+    h: dict, key: Array,
+) -> tuple[tuple[dict, Any], dict]:  # fmt: skip
     """`cfg.epochs` passes of Adam over the update's samples `data` (each [T N, ...]) in
-    `num_minibatches` minibatches (`kickstart.minibatch_order`): ((weights, optimiser
-    state), the losses' logs [epochs, minibatches])."""
+    `num_minibatches` minibatches (`kickstart.minibatch_order`), each minibatch weighted by
+    `bc_weights` in the kickstart term when given (`kickstart.label_layout`): ((weights,
+    optimiser state), the losses' logs [epochs, minibatches])."""
     tx = optimizer(h, eps=ADAM_EPS)
-    bc_weights = kickstart.label_layout(cfg)[1]
 
     def epoch(carry: tuple, k: Array) -> tuple[tuple, dict]:
         order = kickstart.minibatch_order(cfg, k)
@@ -519,8 +521,9 @@ def update(
     done_with = dict(metrics={}, cost_mu=None, cost_uav=None)  # the minibatches need none
     data = (traj._replace(**done_with), adv_mu, adv_uav, tgt_mu, tgt_uav)
     flat = jax.tree_util.tree_map(lambda x: x.reshape(T * N, *x.shape[2:]), data)
-    loss_fn = functools.partial(losses, cfg, params, nets, kickstart.label_layout(cfg)[0])
-    (w, opt), aux = epochs(cfg, loss_fn, flat, w, runner.opt_state, h, k_perm)
+    n_lab, bc_weights = kickstart.label_layout(cfg)
+    loss_fn = functools.partial(losses, cfg, params, nets, n_lab)
+    (w, opt), aux = epochs(cfg, loss_fn, bc_weights, flat, w, runner.opt_state, h, k_perm)
     stats, episode_log = stats.flush()
     metrics = {f"env/{k}": jnp.mean(v) for k, v in traj.metrics.items()}
     metrics.update({k: jnp.mean(v) for k, v in aux.items()})

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from uav_iscc import env
-from uav_iscc.algos import common, heads, lagrangian, maddpg, mappo, mappo_config
+from uav_iscc.algos import common, lagrangian, maddpg, mappo, mappo_config
 from uav_iscc.algos.common import Trainer
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
@@ -73,9 +73,7 @@ def sampling_policy(cfg: Config, params: EnvParams, weights: dict) -> Policy:
 def actor_inputs(cfg: Config, obs: env.Observations) -> tuple[tuple, tuple]:
     """What `cfg`'s MU and UAV actors are applied to at observations obs (their `apply`'s
     positional arguments after the weights)."""
-    if isinstance(cfg, mappo.MAPPOConfig):
-        return heads.actor_inputs(cfg, obs)
-    return maddpg.actor_inputs(cfg, obs)
+    return _module(cfg).actor_inputs(cfg, obs)
 
 
 def is_learned(method: str) -> bool:
