@@ -308,3 +308,104 @@ def test_a_nonfinite_transition_skips_the_step_not_the_weights():
         assert np.all(np.isfinite(np.asarray(leaf)))
     assert float(metrics["charts/nonfinite_share"]) == 1.0
     assert _leaves_equal(after.weights, runner.weights)
+
+
+# ----------------------------------------------------------------------------- kickstart
+
+
+def test_imitation_by_hand():
+    """The kickstart errors of two samples, one labelled: per MU -log softmax(logits)[label]
+    + |(rho, eta) - label|^2, per UAV |motion - label|^2, each the mean over the labelled
+    samples only (the unlabelled one, with wild outputs, does not count)."""
+    logits = jnp.array([[[0.0, jnp.log(3.0)], [0.0, 0.0]], [[9.0, -9.0], [9.0, -9.0]]])
+    x = jnp.array([[[0.5, 0.2], [0.1, 0.9]], [[1.0, 1.0], [0.0, 0.0]]])
+    y = jnp.array([[[0.3, 0.6, 0.5]], [[1.0, 1.0, 0.0]]])  # [B, M = 1, motion 2 + shares]
+    b = maddpg.Transition(
+        *([None] * 10),
+        teach_mu=(
+            jnp.array([[1, 0], [0, 1]]),
+            jnp.array([[[0.4, 0.2], [0.1, 0.5]], [[0.0] * 2] * 2]),
+        ),
+        teach_uav=jnp.array([[[0.5, 0.6]], [[0.0, 0.0]]]),
+        labelled=jnp.array([1.0, 0.0]),
+    )
+    cfg = maddpg.MADDPGConfig(teacher="energy-min", bc_coef=1.0)
+    bc_mu, bc_uav = maddpg.imitation(cfg, b, {"logits": logits, "x": x}, y)
+    # MU 1: p(choice 1) = 3/4, error 0.1^2; MU 2: p(choice 0) = 1/2, error 0.4^2.
+    want_mu = ((-np.log(0.75) + 0.01) + (-np.log(0.5) + 0.16)) / 2
+    np.testing.assert_allclose(float(bc_mu), want_mu, rtol=1e-5)
+    np.testing.assert_allclose(float(bc_uav), 0.2**2, rtol=1e-5)
+    # Without compression eta is no action: its error is not counted.
+    no_eta = dataclasses.replace(cfg, compress=False)
+    want = ((-np.log(0.75) + 0.01) + (-np.log(0.5) + 0.0)) / 2
+    np.testing.assert_allclose(
+        float(maddpg.imitation(no_eta, b, {"logits": logits, "x": x}, y)[0]), want, rtol=1e-5
+    )
+
+
+def test_each_critic_discounts_by_its_own_gamma():
+    """gamma_mu enters the MU critics' targets only and gamma the UAV critics' only: on one
+    replay minibatch, changing gamma_mu moves the MU critic's loss and leaves the UAV
+    critic's, and the other way round."""
+    cfg = dataclasses.replace(CFG, warmup_steps=0, batch_size=16, rollout_steps=4)
+    trainer = algos.make_trainer(cfg, PARAMS)
+    runner = jax.jit(trainer.update)(trainer.init(jax.random.PRNGKey(SEED)))[0]
+    batch = runner.buffer.sample(jax.random.PRNGKey(1), 16)
+
+    @jax.jit
+    def q_losses(gamma_mu, gamma):
+        h = {**runner.hyper, "gamma_mu": gamma_mu, "gamma": gamma}
+        _, aux = maddpg.losses(
+            trainer.nets, cfg, PARAMS, runner.weights, runner.target, h, batch,
+            jax.random.PRNGKey(2),
+        )  # fmt: skip
+        return aux["losses/q_mu"], aux["losses/q_uav"]
+
+    base = q_losses(0.98, 0.98)
+    mu0, uav_kept = q_losses(0.0, 0.98)
+    mu_kept, uav0 = q_losses(0.98, 0.0)
+    assert float(mu0) != float(base[0]) and float(uav_kept) == float(base[1])
+    assert float(uav0) != float(base[1]) and float(mu_kept) == float(base[0])
+
+
+def test_kickstarted_maddpg_labels_its_buffer_and_moves_towards_the_teacher():
+    """With a teacher on every 2nd slot, the buffer flags exactly the transitions of slots
+    0, 2, .. (N at each) and holds zero labels elsewhere; ten updates with bc_coef = 1
+    bring the actors' imitation error on the labelled transitions below its value at init
+    and below ten updates of the same compiled program with the weight at 0."""
+    cfg = dataclasses.replace(
+        CFG, warmup_steps=0, batch_size=32, rollout_steps=4, buffer_size=160, total_steps=160,
+        teacher="energy-min", bc_coef=1.0, teacher_every=2, actor_lr=3e-3,
+    )  # fmt: skip
+    trainer = algos.make_trainer(cfg, PARAMS)
+    init, update = jax.jit(trainer.init), jax.jit(trainer.update)
+    key = jax.random.PRNGKey(SEED)
+    runner = update(init(key))[0]
+    n = cfg.num_envs
+    want = np.repeat(np.arange(cfg.rollout_steps) % 2 == 0, n).astype(np.float32)
+    np.testing.assert_array_equal(runner.buffer.data.labelled[: want.size], want)
+    unlabelled = ~want.astype(bool)
+    assert np.all(np.asarray(runner.buffer.data.teach_uav[: want.size][unlabelled]) == 0)
+    assert np.any(np.asarray(runner.buffer.data.teach_mu[0][: want.size][~unlabelled]) > 0)
+
+    def trained(bc_coef: float):
+        r = init(key, {**cfg.hyper(), "bc_coef": jnp.float32(bc_coef)})
+        for _ in range(10):
+            r, _ = update(r)
+        return r
+
+    kicked = trained(1.0)
+    held = jax.tree_util.tree_map(lambda x: x[: kicked.buffer.capacity], kicked.buffer.data)
+
+    @jax.jit
+    def error(w):
+        mu = trainer.nets.actor_mu.apply(w["actor_mu"], env.flat(held.mu_obs))
+        uav_obs = jax.vmap(maddpg.uav_obs_after, in_axes=(0, 0, 0, None))(
+            held.uav_own, held.mu_obs, held.mu, PARAMS
+        )
+        y = trainer.nets.actor_uav.apply(w["actor_uav"], env.flat(uav_obs))["x"]
+        return sum(maddpg.imitation(cfg, held, mu, y))
+
+    start = float(error(init(key).weights))
+    kick, plain = float(error(kicked.weights)), float(error(trained(0.0).weights))
+    assert kick < 0.8 * start and kick < 0.8 * plain, (start, kick, plain)

@@ -71,3 +71,20 @@ def test_marl_eval_layout() -> None:
     assert list(runs) == ["run_0", "run_1"]
     assert runs["run_1"]["step_0"] == {"step_count": 48_000, "e": [1.0, 2.0]}
     assert runs["run_1"]["absolute_metrics"] == {"e": [1.0, 2.0]}
+
+
+def test_difference_interval_of_two_groups() -> None:
+    """The difference of means with an interval that nearly mirrors when the groups swap, holds
+    the point, excludes 0 for groups far apart beyond their spread and holds 0 for the same
+    group shifted by much less than its spread; constant groups give the point itself."""
+    x, y = np.array([1.0, 1.1, 0.9, 1.05, 0.95]), np.array([2.0, 2.1, 1.9, 2.05, 1.95])
+    d, lo, hi = stats.difference_interval(x, y)
+    assert d == pytest.approx(-1.0) and lo <= d <= hi < 0
+    d2, lo2, hi2 = stats.difference_interval(y, x)
+    assert d2 == pytest.approx(1.0)  # the resamples differ, so the bounds only nearly mirror
+    assert (lo2, hi2) == pytest.approx((-hi, -lo), abs=0.02)
+    _, lo, hi = stats.difference_interval(x + 0.01, x)
+    assert lo < 0 < hi
+    assert stats.difference_interval([3.0, 3.0], [1.0]) == (2.0, 2.0, 2.0)
+    with pytest.raises(ValueError, match="both groups"):
+        stats.difference_interval([], [1.0])

@@ -61,6 +61,13 @@ TUNED_MAPPO: dict[str, Any] = {
 TUNED_MADDPG: dict[str, Any] = {
     "uav_motion": "velocity",
     "train_every": 4,  # a gradient step per 4 vectorised slots: about MAPPO's cost per env step
+    "gamma_mu": 0.0,  # as MAPPO's: an MU's action decides its own slot only
+    # The kickstart of the MAPPO variants (their teacher, weight, schedule and labelled slots)
+    "teacher": "energy-min",
+    "bc_coef": 1.0,
+    "bc_steps": 48_000,
+    "teacher_every": 4,
+    "total_steps": 48_000,  # the MAPPO variants' env steps
 }
 
 

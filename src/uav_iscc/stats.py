@@ -109,3 +109,24 @@ def gap_interval(
     if x.size < 2 or not np.isfinite(point):
         return point, point, point
     return (point, *_percentile_interval((x, y), gap, paired=True))
+
+
+def difference_interval(
+    x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray
+) -> tuple[float, float, float]:
+    """(d, low, high): the difference of means d = mean x - mean y of two independent groups
+    of scores (e.g. two algorithms' per-seed scores) and its 95 % percentile bootstrap
+    interval, each group resampled on its own (seeded). An interval that excludes 0 is a
+    difference beyond the seeds' spread; one that holds 0 is a tie."""
+    x, y = np.asarray(x, np.float64).ravel(), np.asarray(y, np.float64).ravel()
+    if x.size == 0 or y.size == 0:
+        raise ValueError(f"difference_interval: scores in both groups; got {x.size} and {y.size}")
+
+    def diff(a: np.ndarray, b: np.ndarray, axis: int = -1) -> np.ndarray:
+        return np.mean(a, axis=axis) - np.mean(b, axis=axis)
+
+    point = float(diff(x, y))
+    if (x.size < 2 and y.size < 2) or not np.isfinite(point):
+        return point, point, point
+    xs, ys = (a if a.size > 1 else np.repeat(a, 2) for a in (x, y))
+    return (point, *_percentile_interval((xs, ys), diff, paired=False))

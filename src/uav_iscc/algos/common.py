@@ -262,3 +262,35 @@ def check_hidden(cfg: Any) -> None:
             f"{type(cfg).__name__}.hidden = {h!r}; allowed: 1 to {n} comma-separated integers "
             f">= 1 and <= {w}"
         )
+
+
+def check_kickstart(cfg: Any) -> None:
+    """ValueError unless a trainer config's kickstart fields (`algos.kickstart`: teacher,
+    bc_coef, bc_steps, teacher_labels, teacher_every) are allowed and consistent."""
+    from uav_iscc.algos import heuristics
+
+    name = type(cfg).__name__
+    if cfg.teacher not in ("", *heuristics.POLICIES):
+        raise ValueError(
+            f"{name}.teacher = {cfg.teacher!r}; allowed: '' (none) or one of "
+            f"{', '.join(heuristics.POLICIES)}"
+        )
+    check_real(cfg, "bc_coef", 0.0)
+    check_int(cfg, "bc_steps", 0)
+    check_choice(cfg, "teacher_labels", ("joint", "reactive"))
+    check_int(cfg, "teacher_every", 1)
+    if cfg.teacher_every > cfg.rollout_steps:
+        raise ValueError(
+            f"{name}.teacher_every = {cfg.teacher_every} must be at most rollout_steps "
+            f"= {cfg.rollout_steps} (the teacher labels slots 0, k, 2k, .. of a rollout)"
+        )
+    if cfg.teacher_labels == "reactive" and cfg.teacher not in heuristics.REACTIVE:
+        raise ValueError(
+            f"{name}.teacher_labels = 'reactive' needs a teacher with reactive labels, "
+            f"one of {', '.join(heuristics.REACTIVE)} (teacher = {cfg.teacher!r})"
+        )
+    if cfg.bc_coef > 0 and not cfg.teacher:
+        raise ValueError(
+            f"{name}.bc_coef = {cfg.bc_coef!r} needs a teacher, one of "
+            f"{', '.join(heuristics.POLICIES)} (teacher = '')"
+        )

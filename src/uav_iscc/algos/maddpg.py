@@ -29,7 +29,7 @@ One `update` plays `rollout_steps` slots of all `num_envs` environments, one gra
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +38,7 @@ from jax import Array
 
 from uav_iscc import env
 from uav_iscc.agents.networks import DeterministicActor, QCritic
+from uav_iscc.algos import kickstart
 from uav_iscc.algos.actions import acting_x, mu_action, uav_action
 from uav_iscc.algos.common import (
     EpisodeStats,
@@ -47,6 +48,7 @@ from uav_iscc.algos.common import (
     check_choice,
     check_hidden,
     check_int,
+    check_kickstart,
     check_real,
     init_envs,
     joint_state,
@@ -60,6 +62,7 @@ ALGOS = ("maddpg",)
 # Fields that only enter as numbers (traced in `RunnerState.hyper`, not compiled in).
 HYPER = (
     "gamma",
+    "gamma_mu",
     "tau",
     "actor_lr",
     "critic_lr",
@@ -68,6 +71,7 @@ HYPER = (
     "gumbel_tau",
     "logit_reg",
     "max_grad_norm",
+    "bc_coef",
 )
 
 
@@ -83,7 +87,8 @@ class MADDPGConfig:
     batch_size: int = 256
     warmup_steps: int = 2_000  # env steps of uniform random actions before learning starts
     train_every: int = 1  # vectorised env steps (num_envs transitions) per gradient step
-    gamma: float = 0.98  # Table III
+    gamma: float = 0.98  # Table III; the UAV critics' discount
+    gamma_mu: float = 0.98  # the MU critics' (an MU's action decides its own slot: 0 in `tuned`)
     tau: float = 0.01  # Polyak rate of the target networks
     actor_lr: float = 5e-4  # Table III
     critic_lr: float = 1e-3
@@ -96,6 +101,18 @@ class MADDPGConfig:
     max_grad_norm: float = 10.0
     uav_motion: str = "acceleration"  # what the UAV actor commands (as `MAPPOConfig`)
     compress: bool = True  # False: the MUs do not choose eta (eta = 0; as `MAPPOConfig`)
+    # Kickstarting as `MAPPOConfig`'s (`algos.kickstart`): a heuristic labels the slots
+    # t = 0, k, 2k, .. (k = teacher_every) of every update, the labels go to the replay
+    # buffer with their transitions, and the actors' loss adds bc_coef x the imitation
+    # error on the minibatch's labelled samples (`imitation`), the weight constant or
+    # falling linearly to 0 over the first `bc_steps` env steps.
+    teacher: str = ""
+    bc_coef: float = 0.0
+    bc_steps: int = 0
+    teacher_labels: str = "joint"
+    teacher_every: int = 1
+    # The MU actor's eta is a continuous sigmoid output (the teacher's eta is kept as it is).
+    compress_head: ClassVar[str] = "beta"
 
     def __post_init__(self) -> None:
         check_choice(self, "algo", ALGOS)
@@ -118,6 +135,8 @@ class MADDPGConfig:
                 f"{self.num_envs}"
             )
         check_real(self, "gamma", 0.0, 1.0)
+        check_real(self, "gamma_mu", 0.0, 1.0)
+        check_kickstart(self)
         check_real(self, "tau", 0.0, 1.0, open_low=True)
         for name in ("noise_std", "noise_std_final", "logit_reg"):
             check_real(self, name, 0.0)
@@ -231,6 +250,9 @@ class Transition(NamedTuple):
     next_mu_obs: env.MUObservation  # [K, ...] of the state the slot ended in (no reset)
     next_uav_own: env.UAVOwn  # [M, ...]
     done: Array  # [] 1.0 where the slot ended the episode (a time limit)
+    teach_mu: Any = None  # with `cfg.teacher`: its (assoc [K], (rho, eta) [K, 2]) labels
+    teach_uav: Any = None  # its motion [M, 2] in [0, 1] units
+    labelled: Any = None  # [] 1.0 where the teacher labelled the slot
 
 
 class Buffer(NamedTuple):
@@ -333,7 +355,7 @@ def losses(
     ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
     q_next_mu = nets.critic_mu.apply(target["critic_mu"], ts_mu, t_a_mu, nxt_mu_in)
     q_next_uav = nets.critic_uav.apply(target["critic_uav"], ts_uav, t_a_uav, nxt_uav_in)
-    y_mu = jax.lax.stop_gradient(b.reward_mu + hyper["gamma"] * q_next_mu)
+    y_mu = jax.lax.stop_gradient(b.reward_mu + hyper["gamma_mu"] * q_next_mu)
     y_uav = jax.lax.stop_gradient(b.reward_uav + hyper["gamma"] * q_next_uav)
 
     uav_in = env.flat(uav_obs)
@@ -350,10 +372,11 @@ def losses(
     pi_mu = mu_action_vec(onehot, acting_x(cfg, out_mu["x"]))
     l_pi_mu = -jnp.mean(nets.critic_mu.apply(frozen["mu"], s_mu, a_mu, mu_in, pi_mu))
     l_pi_mu = l_pi_mu + hyper["logit_reg"] * jnp.mean(out_mu["logits"] ** 2)
-    pi_uav = uav_action_vec(nets.actor_uav.apply(w["actor_uav"], uav_in)["x"], served)
+    y_pi = nets.actor_uav.apply(w["actor_uav"], uav_in)["x"]
+    pi_uav = uav_action_vec(y_pi, served)
     l_pi_uav = -jnp.mean(nets.critic_uav.apply(frozen["uav"], s_uav, a_uav, uav_in, pi_uav))
     total = l_q_mu + l_q_uav + l_pi_mu + l_pi_uav
-    return total, {
+    aux = {
         "losses/q_mu": l_q_mu,
         "losses/q_uav": l_q_uav,
         "losses/actor_mu": l_pi_mu,
@@ -361,17 +384,41 @@ def losses(
         "charts/q_mean_mu": jnp.mean(q_mu),
         "charts/q_mean_uav": jnp.mean(q_uav),
     }
+    if cfg.teacher:
+        bc_mu, bc_uav = imitation(cfg, b, out_mu, y_pi)
+        total = total + hyper["bc_coef"] * (bc_mu + bc_uav)
+        aux |= {"losses/bc_mu": bc_mu, "losses/bc_uav": bc_uav}
+    return total, aux
 
 
-LOSS_KEYS = (
-    "losses/q_mu",
-    "losses/q_uav",
-    "losses/actor_mu",
-    "losses/actor_uav",
-    "charts/q_mean_mu",
-    "charts/q_mean_uav",
-    "charts/nonfinite_share",
-)
+def imitation(cfg: MADDPGConfig, b: Transition, out_mu: dict, y_uav: Array) -> tuple[Array, Array]:
+    """The kickstart errors of a replay minibatch, each the mean over its labelled samples:
+    per MU the association's cross-entropy -log softmax(logits)[teacher's choice] plus the
+    squared error of (rho, eta) (eta only with `compress`), per UAV the squared error of
+    its motion; the deterministic actors' analogue of MAPPO's -log pi (`kickstart.loss`),
+    as in TD3+BC (Fujimoto & Gu 2021). Returns (MU term, UAV term)."""
+    assoc, x = b.teach_mu
+    logp = jax.nn.log_softmax(out_mu["logits"], axis=-1)
+    ce = -jnp.take_along_axis(logp, assoc[..., None], axis=-1)[..., 0]  # [B, K]
+    err_x = jnp.sum((acting_x(cfg, out_mu["x"]) - acting_x(cfg, x)) ** 2, axis=-1)
+    err_motion = jnp.sum((y_uav[..., :2] - b.teach_uav) ** 2, axis=-1)  # [B, M]
+    n = jnp.maximum(jnp.sum(b.labelled), 1.0)
+    mean = lambda e: jnp.sum(b.labelled * jnp.mean(e, axis=-1)) / n  # noqa: E731
+    return mean(ce + err_x), mean(err_motion)
+
+
+def loss_keys(cfg: MADDPGConfig) -> tuple[str, ...]:
+    """The names `losses` logs (and `charts/nonfinite_share`), with a teacher its terms."""
+    keys = (
+        "losses/q_mu",
+        "losses/q_uav",
+        "losses/actor_mu",
+        "losses/actor_uav",
+        "charts/q_mean_mu",
+        "charts/q_mean_uav",
+        "charts/nonfinite_share",
+    )
+    return (*keys, "losses/bc_mu", "losses/bc_uav") if cfg.teacher else keys
 
 
 def _where(ok: Array, new: Any, old: Any) -> Any:
@@ -405,6 +452,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
     target networks.
     """
     nets = make_nets(cfg, params)
+    teach = kickstart.teacher(cfg, params)
     N, K, M = cfg.num_envs, params.num_mus, params.num_uavs
     v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
     v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
@@ -428,6 +476,11 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
             obs0.mu, obs0.uav.own, idle, idle, a_uav0, jnp.zeros((K,)), jnp.zeros((M,)),
             obs0.mu, obs0.uav.own, jnp.zeros(()),
         )  # fmt: skip
+        if cfg.teacher:
+            labels = ((jnp.zeros((K,), jnp.int32), jnp.zeros((K, 2))), jnp.zeros((M, 2)))
+            example = example._replace(
+                teach_mu=labels[0], teach_uav=labels[1], labelled=jnp.zeros(())
+            )
         return RunnerState(
             w,
             jax.tree_util.tree_map(jnp.copy, w),
@@ -485,6 +538,12 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
             v_own(final, params),
             done.astype(jnp.float32),
         )
+        if cfg.teacher:  # the states the learner visits, labelled as MAPPO's (DAgger)
+            slot = (steps // N) % cfg.rollout_steps
+            on = (h["bc_coef"] > 0) & (slot % cfg.teacher_every == 0)
+            teach_mu, teach_uav = teach(env_state, mu_act, jax.random.fold_in(key, 1), on)
+            labelled = jnp.broadcast_to(on.astype(jnp.float32), (N,))
+            tr = tr._replace(teach_mu=teach_mu, teach_uav=teach_uav, labelled=labelled)
         metrics = slot_log(info)
         metrics["reward_mu"] = jnp.mean(rew.mu)
         metrics["reward_uav"] = jnp.mean(rew.uav)
@@ -523,7 +582,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         # The minibatch is gathered outside the cond, so the buffer is no operand of it.
         k_s, k_g = jax.random.split(k_grad)
         batch = buffer.sample(k_s, cfg.batch_size)
-        zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
+        zeros = {k: jnp.zeros(()) for k in loss_keys(cfg)}
         (w, target, opt, h), aux = jax.lax.cond(
             ready,
             lambda c: grad_step(c, batch, k_g),
@@ -535,8 +594,9 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
     def update(runner: RunnerState) -> tuple[RunnerState, dict]:
         key, k_upd = jax.random.split(runner.key)
         steps = runner.update * (N * cfg.rollout_steps)
-        carry = (runner.weights, runner.target, runner.opt_state, runner.hyper, runner.buffer)
-        (w, target, opt, h, buffer, env_state, stats, _), (info, aux, ready) = jax.lax.scan(
+        h = kickstart.weight(cfg, runner.hyper, runner.update)  # this update's bc_coef
+        carry = (runner.weights, runner.target, runner.opt_state, h, runner.buffer)
+        (w, target, opt, _, buffer, env_state, stats, _), (info, aux, ready) = jax.lax.scan(
             chunk,
             (*carry, runner.env_state, runner.stats, steps),
             jax.random.split(k_upd, cfg.gradient_steps),
@@ -551,7 +611,11 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         metrics["charts/noise_std"] = jnp.mean(info["noise_std"])
         metrics["charts/gradient_steps"] = jnp.sum(ready).astype(jnp.float32)
         metrics["charts/buffer_size"] = buffer.size.astype(jnp.float32)
-        new = RunnerState(w, target, opt, buffer, env_state, stats, h, key, runner.update + 1)
+        if cfg.teacher:
+            metrics["charts/bc_coef"] = h["bc_coef"]
+        new = RunnerState(
+            w, target, opt, buffer, env_state, stats, runner.hyper, key, runner.update + 1
+        )
         return new, metrics
 
     return Trainer(cfg, params, nets, init, update)

@@ -13,7 +13,14 @@ import jax.numpy as jnp
 from jax import Array
 
 from uav_iscc.algos import lagrangian
-from uav_iscc.algos.common import check_bool, check_choice, check_hidden, check_int, check_real
+from uav_iscc.algos.common import (
+    check_bool,
+    check_choice,
+    check_hidden,
+    check_int,
+    check_kickstart,
+    check_real,
+)
 
 ALGOS = ("atb-mappo", "beta-mappo", "pure-mappo")
 ARCHS = ("paper", "structured")
@@ -173,32 +180,7 @@ class MAPPOConfig:
             check_real(self, name, 0.0)
         check_int(self, "anneal_steps", 0)
         check_real(self, "gaussian_log_std", -math.inf)
-        from uav_iscc.algos import heuristics
-
-        if self.teacher not in ("", *heuristics.POLICIES):
-            raise ValueError(
-                f"MAPPOConfig.teacher = {self.teacher!r}; allowed: '' (none) or one of "
-                f"{', '.join(heuristics.POLICIES)}"
-            )
-        check_real(self, "bc_coef", 0.0)
-        check_int(self, "bc_steps", 0)
-        check_choice(self, "teacher_labels", ("joint", "reactive"))
-        check_int(self, "teacher_every", 1)
-        if self.teacher_every > self.rollout_steps:
-            raise ValueError(
-                f"MAPPOConfig.teacher_every = {self.teacher_every} must be at most rollout_steps "
-                f"= {self.rollout_steps} (the teacher labels slots 0, k, 2k, .. of a rollout)"
-            )
-        if self.teacher_labels == "reactive" and self.teacher not in heuristics.REACTIVE:
-            raise ValueError(
-                f"MAPPOConfig.teacher_labels = 'reactive' needs a teacher with reactive labels, "
-                f"one of {', '.join(heuristics.REACTIVE)} (teacher = {self.teacher!r})"
-            )
-        if self.bc_coef > 0 and not self.teacher:
-            raise ValueError(
-                f"MAPPOConfig.bc_coef = {self.bc_coef!r} needs a teacher, one of "
-                f"{', '.join(heuristics.POLICIES)} (teacher = '')"
-            )
+        check_kickstart(self)
         check_choice(self, "constraints", lagrangian.MODES)
         for name in ("latency_limit", "radar_limit"):  # fractions of tasks, of UAV-slots
             check_real(self, name, 0.0, 1.0)
