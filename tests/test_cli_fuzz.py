@@ -255,7 +255,7 @@ def _env_fields() -> list[Field]:
 
 
 # Trainer config fields checked inline rather than by a `check_*` helper.
-INLINE_CHECKS = {"teacher": ("", *heuristics.POLICIES)}  # MAPPOConfig: "" or a heuristic
+INLINE_CHECKS = {"teacher": ("", *heuristics.POLICIES)}  # "" or a heuristic
 
 
 def _config_fields(module: Any, cls: type) -> list[Field]:
@@ -273,14 +273,15 @@ def _config_fields(module: Any, cls: type) -> list[Field]:
     def rec_choice(cfg, n, allowed):
         seen[n] = Field(name, n, "choice", choices=tuple(allowed))
 
-    with mock.patch.multiple(
-        module,
+    recorders = dict(
         check_int=rec_int,
         check_real=rec_real,
         check_choice=rec_choice,
         check_bool=lambda cfg, n: seen.setdefault(n, Field(name, n, "bool")),
         check_hidden=lambda cfg: seen.setdefault("hidden", Field(name, "hidden", "hidden")),
-    ):
+    )
+    # The config module's own checks, and the shared ones of `common` (`check_kickstart`).
+    with mock.patch.multiple(module, **recorders), mock.patch.multiple(common, **recorders):
         cls()
     names = {f.name for f in dataclasses.fields(cls)}
     for n, allowed in INLINE_CHECKS.items():
