@@ -28,16 +28,23 @@ def _rows(d: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def test_runs_mean_std_by_hand_and_cut_to_the_shortest_run(tmp_path):
+def test_runs_band_by_hand_and_cut_to_the_shortest_run(tmp_path):
+    """The mean over runs at each step (cut to the shortest run), its bootstrap interval
+    around it (within the runs' range), the point itself for one run, and a window mean."""
     a = _run(tmp_path / "a", [-1.0, -0.5, -0.2], [4.0, 3.0, 2.0])
     b = _run(tmp_path / "b", [-3.0, -1.5], [6.0, 5.0])
-    x, mean, std = plots.runs_mean_std([_rows(a), _rows(b)], "charts/reward_mu")
+    x, mean, lo, hi = plots.runs_band([_rows(a), _rows(b)], "charts/reward_mu")
     np.testing.assert_array_equal(x, [100.0, 200.0])
     np.testing.assert_allclose(mean, [-2.0, -1.0])
-    np.testing.assert_allclose(std, [1.0, 0.5])  # population std of two values: |a - b| / 2
-    _, m1, s1 = plots.runs_mean_std([_rows(a)], "env/objective")
+    assert np.all(lo <= mean) and np.all(mean <= hi) and np.all(lo < hi)
+    assert np.all(lo >= [-3.0, -1.5]) and np.all(hi <= [-1.0, -0.5])
+    _, m1, lo1, hi1 = plots.runs_band([_rows(a)], "env/objective")
     np.testing.assert_allclose(m1, [4.0, 3.0, 2.0])
-    np.testing.assert_array_equal(s1, 0.0)
+    np.testing.assert_array_equal(lo1, m1)
+    np.testing.assert_array_equal(hi1, m1)
+    xs, ms, _, _ = plots.runs_band([_rows(a)], "env/objective", smooth=2)
+    np.testing.assert_allclose(xs, [150.0, 250.0])
+    np.testing.assert_allclose(ms, [3.5, 2.5])
 
 
 def test_curves_command_writes_a_png_and_refuses_a_non_run(tmp_path, capsys):

@@ -76,13 +76,20 @@ def runs_matrix(
     return x, np.array([[float(r[key]) for r in t[:n]] for t in tables])
 
 
-def runs_mean_std(
-    tables: Sequence[Sequence[dict[str, str]]], key: str
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(env steps, mean, std) of column `key` over runs (`runs_matrix`); std is the
-    population std over runs (0 for one run), as in docs/learning.md's tables."""
+def runs_band(
+    tables: Sequence[Sequence[dict[str, str]]], key: str, smooth: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(env steps, mean, lo, hi) of column `key` over runs (`runs_matrix`): at each step the
+    mean over runs and its 95 % bootstrap interval (`stats.interval`; the point itself for
+    one run). With `smooth` > 1 each point is first the mean over a window of that many
+    updates, drawn at the window's mean env step."""
     x, y = runs_matrix(tables, key)
-    return x, y.mean(axis=0), y.std(axis=0)
+    if smooth > 1 and len(x) >= smooth:
+        w = np.ones(smooth) / smooth
+        x = np.convolve(x, w, "valid")
+        y = np.stack([np.convolve(v, w, "valid") for v in y])
+    band = np.array([stats.interval(y[:, i]) for i in range(len(x))]).reshape(-1, 3)
+    return x, band[:, 0], band[:, 1], band[:, 2]
 
 
 def learning_curves(
@@ -97,15 +104,10 @@ def learning_curves(
     panels = [(k, lab) for k, lab in CURVE_PANELS if all(k in t[0] for t in tables)]
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.4), squeeze=False)
     for ax, (key, label) in zip(axes[0], panels, strict=True):
-        x, y = runs_matrix(tables, key)
-        if smooth > 1 and len(x) >= smooth:
-            w = np.ones(smooth) / smooth
-            x = np.convolve(x, w, "valid")
-            y = np.stack([np.convolve(v, w, "valid") for v in y])
-        band = np.array([stats.interval(y[:, i]) for i in range(len(x))])
-        ax.plot(x, band[:, 0], lw=1.5)
+        x, mean, lo, hi = runs_band(tables, key, smooth)
+        ax.plot(x, mean, lw=1.5)
         if len(tables) > 1:
-            ax.fill_between(x, band[:, 1], band[:, 2], alpha=0.25)
+            ax.fill_between(x, lo, hi, alpha=0.25)
         ax.set(xlabel="env steps", ylabel=label)
         ax.grid(alpha=0.3)
     fig.suptitle(title)

@@ -222,7 +222,8 @@ def markdown(results: list[dict]) -> str:
 
 
 def curves(results: list[dict], path: Path) -> None:
-    """Training objective and latency violations against env steps, mean over seeds."""
+    """Training objective, late tasks and radar misses against env steps: the mean over
+    seeds with its 95 % interval (`plots.runs_band`)."""
     import matplotlib.pyplot as plt
 
     from uav_iscc import plots  # selects the Agg backend
@@ -236,9 +237,9 @@ def curves(results: list[dict], path: Path) -> None:
         data = [plots.read_metrics(d / "metrics.csv") for d in runs]
         style = ("-", "--", ":")[i % 3]  # neighbouring rows differ in colour and dash
         for ax, k in zip(axes, keys, strict=True):
-            x, mean, std = plots.runs_mean_std(data, k)
+            x, mean, lo, hi = plots.runs_band(data, k)
             ax.plot(x, mean, style, color=colors[i], label=f"{i}. {name}")
-            ax.fill_between(x, mean - std, mean + std, color=colors[i], alpha=0.1)
+            ax.fill_between(x, lo, hi, color=colors[i], alpha=0.1)
     for ax, k in zip(axes, keys, strict=True):
         ax.set(xlabel="env steps", title=k)
     axes[0].set_yscale("log")
