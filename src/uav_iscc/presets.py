@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from uav_iscc.algos import registry
+from uav_iscc.algos.kickstart import KICKSTART
 
 NAMES = ("paper", "tuned")
 
@@ -58,16 +59,12 @@ TUNED_MAPPO: dict[str, Any] = {
     "total_steps": 48_000,
     "anneal_steps": 16_000,  # the last 10 of 30 updates: learning rates and entropy -> 0
 }
+# What MADDPG takes of TUNED_MAPPO where it has the field: the UAV's velocity command, the
+# MUs' discount, the kickstart (teacher, weight, schedule, labelled slots) and the env steps.
+_SHARED_WITH_MADDPG = ("uav_motion", "gamma_mu", *KICKSTART, "total_steps")
 TUNED_MADDPG: dict[str, Any] = {
-    "uav_motion": "velocity",
+    **{k: TUNED_MAPPO[k] for k in _SHARED_WITH_MADDPG if k in TUNED_MAPPO},
     "train_every": 4,  # a gradient step per 4 vectorised slots: about MAPPO's cost per env step
-    "gamma_mu": 0.0,  # as MAPPO's: an MU's action decides its own slot only
-    # The kickstart of the MAPPO variants (their teacher, weight, schedule and labelled slots)
-    "teacher": "energy-min",
-    "bc_coef": 1.0,
-    "bc_steps": 48_000,
-    "teacher_every": 4,
-    "total_steps": 48_000,  # the MAPPO variants' env steps
 }
 
 

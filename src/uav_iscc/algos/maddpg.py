@@ -540,7 +540,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         )
         if cfg.teacher:  # the states the learner visits, labelled as MAPPO's (DAgger)
             slot = (steps // N) % cfg.rollout_steps
-            on = (h["bc_coef"] > 0) & (slot % cfg.teacher_every == 0)
+            on = kickstart.labelling(cfg, h["bc_coef"] > 0, slot)
             teach_mu, teach_uav = teach(env_state, mu_act, jax.random.fold_in(key, 1), on)
             labelled = jnp.broadcast_to(on.astype(jnp.float32), (N,))
             tr = tr._replace(teach_mu=teach_mu, teach_uav=teach_uav, labelled=labelled)
