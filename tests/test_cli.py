@@ -193,3 +193,17 @@ def test_every_option_says_what_it_takes():
                 assert re.search(r">=|integer|N\b|seconds|steps|episodes", action.help), where
             checked += 1
     assert checked > 30  # every command's options were seen
+
+
+def test_every_help_page_prints(capsys):
+    """`uav-iscc --help` and each command's `--help` print and exit 0: argparse expands
+    %-formats in help strings, so a bare "95 % interval" broke the top-level page."""
+    import argparse
+
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for argv in [["--help"], *([name, "--help"] for name in sub.choices)]:
+        with pytest.raises(SystemExit) as exit_:
+            parser.parse_args(argv)
+        assert exit_.value.code == 0, argv
+        assert "usage:" in capsys.readouterr().out, argv

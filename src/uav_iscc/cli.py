@@ -561,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
         "learned rows' gap to it (>= 0; 0: off)",
     )  # fmt: skip
 
-    c = sub.add_parser("curves", help="learning curves of runs: their mean, 95 % interval band")
+    c = sub.add_parser("curves", help="learning curves of runs: their mean, 95 %% interval band")
     c.add_argument("run_dir", nargs="+", help="run folders (their metrics.csv)")
     c.add_argument(
         "--out", default="runs/curves.png", help="image file to write (.png, .pdf, .svg, ...)"
