@@ -108,6 +108,23 @@ def test_dual_ascent_without_the_p_and_d_terms():
     np.testing.assert_allclose([s.lam[0] for s in got], [0.15, 0.05, 0.0, 0.0, 0.5], atol=1e-6)
 
 
+def test_the_upper_bound_clamps_lambda_and_its_integral():
+    """lambda_max = 1, Ki = 2, d = 0.1, lambda_0 = I_0 = 0.5: J = 0.5 three times gives
+    I = min(1, 0.5 + 0.8) = 1 and stays there (not 2.1, 2.9: no windup), lambda = 1; then
+    J = 0 gives I = lambda = 1 - 0.2 = 0.8 at once. Kp = 1 adds e = 0.4 on top of I = 1,
+    and the bound still holds lambda at 1. Without a bound (0) the integral winds up."""
+    kw = dict(**LAGR, latency_limit=0.1, lambda_lr=2.0, lambda_latency_init=0.5)
+    got = _run(mappo.MAPPOConfig(**kw, lambda_max=1.0), [(0.5, 0.0)] * 3 + [(0.0, 0.0)])
+    np.testing.assert_allclose([s.lam[0] for s in got], [1.0, 1.0, 1.0, 0.8], atol=1e-6)
+    np.testing.assert_allclose([s.integral[0] for s in got], [1.0, 1.0, 1.0, 0.8], atol=1e-6)
+    got = _run(mappo.MAPPOConfig(**kw, lambda_max=1.0, lambda_kp=1.0), [(0.5, 0.0)] * 2)
+    np.testing.assert_allclose([s.lam[0] for s in got], [1.0, 1.0], atol=1e-6)
+    got = _run(mappo.MAPPOConfig(**kw), [(0.5, 0.0)] * 3)
+    np.testing.assert_allclose([s.lam[0] for s in got], [1.3, 2.1, 2.9], atol=1e-6)
+    with pytest.raises(ValueError, match=r"lambda_max = 0.25 is below an initial multiplier"):
+        mappo.MAPPOConfig(**kw, lambda_max=0.25)
+
+
 def test_combined_advantage_by_hand():
     """A = (A_r - sum lambda_c A_c) / (1 + sum lambda_c). UAV: (A_r, A_lat, A_rad) = (1, 2,
     -1), lambda = (0.5, 2): (1 - (1 - 2)) / 3.5 = 4/7. An MU uses lambda_latency alone:
@@ -217,6 +234,8 @@ def test_config_validation_names_the_value_and_the_range():
         mappo.MAPPOConfig(**LAGR, lambda_kd=float("nan"))
     with pytest.raises(ValueError, match=r"lambda_radar_init = inf; allowed"):
         mappo.MAPPOConfig(**LAGR, lambda_radar_init=float("inf"))
+    with pytest.raises(ValueError, match=r"lambda_max = -1.0; allowed: a finite value >= 0"):
+        mappo.MAPPOConfig(**LAGR, lambda_max=-1.0)
     with pytest.raises(ValueError, match=r"latency_limit = 0.05 needs constraints = 'lagrangian'"):
         mappo.MAPPOConfig(latency_limit=0.05)
     cfg = mappo.MAPPOConfig(**LAGR, lambda_lr=3.0, radar_limit=0.2)

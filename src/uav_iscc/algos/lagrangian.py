@@ -47,6 +47,7 @@ HYPER = (
     "lambda_kd",
     "lambda_latency_init",
     "lambda_radar_init",
+    "lambda_max",
 )
 
 
@@ -165,17 +166,25 @@ def pid_update(state: Multipliers, cost: Array, hyper: dict[str, Array]) -> Mult
     """One PID step on the violation e = J - d (J = `cost`, d the limits; Stooke et al.'s
     Algorithm 2 without its smoothing):
 
-        I      <- max(0, I + Ki e)                 (anti-windup: never below 0)
-        lambda <- max(0, Kp e + I + Kd max(0, J - J_prev))
+        I      <- clip(I + Ki e, 0, lambda_max)                (anti-windup)
+        lambda <- clip(Kp e + I + Kd max(0, J - J_prev), 0, lambda_max)
 
-    Ki = `lambda_lr`, Kp = `lambda_kp`, Kd = `lambda_kd`. The derivative term only acts on
-    a rising cost; J_prev starts at 0, so the first update's derivative is J itself (as in
-    Stooke et al.'s code). With Kp = Kd = 0 this is projected dual ascent,
-    lambda <- max(0, lambda + lr (J - d))."""
+    Ki = `lambda_lr`, Kp = `lambda_kp`, Kd = `lambda_kd`; `lambda_max` = 0 is no upper
+    bound. The derivative term only acts on a rising cost; J_prev starts at 0, so the first
+    update's derivative is J itself (as in Stooke et al.'s code). With Kp = Kd = 0 this is
+    projected dual ascent, lambda <- clip(lambda + lr (J - d), 0, lambda_max).
+
+    The upper clamp is integrator clamping, the usual anti-windup of a PID loop (and the
+    `lagrangian_upper_bound` of OmniSafe's Lagrange multipliers): where the policy cannot
+    meet a limit (a congested scenario in which no scheme does, docs/learning.md) the
+    integral would otherwise grow every update, and the trainer becomes the penalty method
+    at the price lambda_max instead of one that ever rises. Clamping the integral as well
+    lets lambda fall as soon as the cost does."""
     e = cost - jnp.stack([hyper["latency_limit"], hyper["radar_limit"]])
-    integral = jnp.maximum(state.integral + hyper["lambda_lr"] * e, 0.0)
+    top = jnp.where(hyper["lambda_max"] > 0, hyper["lambda_max"], jnp.inf)
+    integral = jnp.clip(state.integral + hyper["lambda_lr"] * e, 0.0, top)
     deriv = jnp.maximum(cost - state.prev, 0.0)
-    lam = jnp.maximum(hyper["lambda_kp"] * e + integral + hyper["lambda_kd"] * deriv, 0.0)
+    lam = jnp.clip(hyper["lambda_kp"] * e + integral + hyper["lambda_kd"] * deriv, 0.0, top)
     return Multipliers(lam, integral, cost)
 
 

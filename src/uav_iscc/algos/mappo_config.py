@@ -128,6 +128,7 @@ class MAPPOConfig:
     lambda_kd: float = 0.0  # Kd, on a rising cost only
     lambda_latency_init: float = 2.0  # J per late task (the `tuned` preset's c_T)
     lambda_radar_init: float = 1.0  # J per unit of radar shortfall (the env's default c_R)
+    lambda_max: float = 0.0  # the multipliers' upper bound (anti-windup); 0: none
 
     def __post_init__(self) -> None:
         check_choice(self, "algo", ALGOS)
@@ -185,8 +186,16 @@ class MAPPOConfig:
         for name in ("latency_limit", "radar_limit"):  # fractions of tasks, of UAV-slots
             check_real(self, name, 0.0, 1.0)
         for name in ("lambda_lr", "lambda_kp", "lambda_kd", "lambda_latency_init",
-                     "lambda_radar_init"):  # fmt: skip
+                     "lambda_radar_init", "lambda_max"):  # fmt: skip
             check_real(self, name, 0.0)
+        if self.lambda_max and max(self.lambda_latency_init, self.lambda_radar_init) > (
+            self.lambda_max
+        ):
+            raise ValueError(
+                f"MAPPOConfig.lambda_max = {self.lambda_max!r} is below an initial multiplier "
+                f"(lambda_latency_init = {self.lambda_latency_init!r}, lambda_radar_init = "
+                f"{self.lambda_radar_init!r}); allowed: 0 (no bound) or >= both"
+            )
         lagrangian.check(self)
 
     @property
