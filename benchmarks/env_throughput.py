@@ -20,6 +20,8 @@ import subprocess
 import sys
 import time
 
+from uav_iscc import mdp
+
 
 def normals_per_step(K: int, M: int, WR: int, WT: int) -> int:
     """Gaussian draws of one slot: serving-pair matrices, other pairs' vectors, mobility."""
@@ -34,7 +36,7 @@ def measure_one(scenario: str, batch: int, steps: int, repeats: int) -> dict:
 
     p = scenarios.get(scenario)
     _, state = env.batch_reset(jax.random.key(0), p, batch)
-    acts = jax.vmap(env.random_actions, in_axes=(0, None))(
+    acts = jax.vmap(mdp.random_actions, in_axes=(0, None))(
         jax.random.split(jax.random.key(1), batch), p
     )
 

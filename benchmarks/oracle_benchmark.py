@@ -5,7 +5,7 @@
 For each scheme, `evaluation.oracle_gap` on `default` (the scheme's own association,
 positions and fading in every `every`-th slot), and the oracle's solve time per slot on
 `default` and `tiny` (median over the visited slots; it includes the two jitted
-`env.slot_metrics` calls of `solve_slot`).
+`slot.slot_metrics` calls of `solve_slot`).
 """
 
 from __future__ import annotations

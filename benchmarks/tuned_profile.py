@@ -26,7 +26,7 @@ import os
 
 import jax
 
-from uav_iscc import env, evaluation, presets, scenarios
+from uav_iscc import env, evaluation, observations, presets, scenarios
 from uav_iscc.algos import association, heads, kickstart, mappo, mappo_config
 
 
@@ -58,8 +58,8 @@ def main() -> None:
 
     w, states = runner.weights, runner.env_state
     key = jax.random.PRNGKey(1)
-    v_mu_obs = jax.jit(jax.vmap(env.mu_observation, in_axes=(0, None)))
-    v_uav_obs = jax.jit(jax.vmap(env.uav_observation, in_axes=(0, 0, None)))
+    v_mu_obs = jax.jit(jax.vmap(observations.mu_observation, in_axes=(0, None)))
+    v_uav_obs = jax.jit(jax.vmap(observations.uav_observation, in_axes=(0, 0, None)))
     mu_obs = v_mu_obs(states, p)
     sample = jax.jit(lambda w, o, k: association.mu_sample(cfg, tr.nets, w, o, p, k))
     mu = sample(w["actor_mu"], mu_obs, key)

@@ -1,6 +1,6 @@
 """The package's structure (issue "one owner per idea"): no import cycles, every layer
-imports only layers below it, and the observation layout has one owner (env.py), so
-adding observation parts leaves every consumer working.
+imports only layers below it, and the observation layout has one owner
+(observations.py), so adding observation parts leaves every consumer working.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import jax
 import numpy as np
 import pytest
 
-from uav_iscc import env, scenarios
+from uav_iscc import env, mdp, observations, scenarios
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "uav_iscc"
 
@@ -21,7 +21,10 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "uav_iscc"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("params", "scenarios", "spaces", "runtime", "metrics", "seeds", "stats"),
     ("physics",),
-    ("env",),
+    ("mdp",),  # the state and action types every env module speaks in
+    ("slot",),  # one slot's physics
+    ("observations", "rewards"),
+    ("env",),  # reset / step: draws episodes and tasks, moves the state on
     ("agents", "wrappers", "plots"),
     ("algos",),
     ("presets", "training", "evaluation"),
@@ -121,10 +124,11 @@ EXTRA = scenarios.get("tiny", obs_relative=True, obs_load=True, obs_uplink=True)
 
 def test_adding_observation_parts_leaves_every_consumer_working():
     """Switch on the optional observation parts (a wider layout; `obs_uplink`'s part was
-    added after these consumers were written, touching only env.py) and run every consumer:
-    both MAPPO actor architectures and MADDPG through init and one update, the deterministic
-    policy's evaluation, and the PettingZoo wrapper (Gymnasium spaces, the API test). None
-    of them knows an offset: each asks env.py for named parts, sizes or spaces.
+    added after these consumers were written, touching only the observation module) and
+    run every consumer: both MAPPO actor architectures and MADDPG through init and one
+    update, the deterministic policy's evaluation, and the PettingZoo wrapper (Gymnasium
+    spaces, the API test). None of them knows an offset: each asks observations.py for
+    named parts, sizes or spaces.
 
     The trainers and the evaluation are traced (`jax.eval_shape`), not compiled: a wrong
     offset or size is a shape error at trace time, and compiling them would only repeat
@@ -135,7 +139,7 @@ def test_adding_observation_parts_leaves_every_consumer_working():
     from uav_iscc.algos import maddpg, mappo
     from uav_iscc.wrappers import UavIsccParallelEnv
 
-    plain, wide = env.obs_sizes(scenarios.get("tiny")), env.obs_sizes(EXTRA)
+    plain, wide = observations.obs_sizes(scenarios.get("tiny")), observations.obs_sizes(EXTRA)
     assert wide[0] > plain[0] and wide[1] > plain[1]
     small = {"num_envs": 1, "rollout_steps": 20, "epochs": 1, "num_minibatches": 1}
     for cfg in (
@@ -173,16 +177,17 @@ _STEP = jax.jit(env.step)
 
 @pytest.mark.parametrize("name", ["tiny", "default"])
 def test_spaces_hold_what_reset_and_step_return(name):
-    """env.observation_space / action_space are the bounds of everything the env produces:
-    observations at reset and after random steps lie in them, sampled actions too."""
+    """observations.observation_space / mdp.action_space are the bounds of everything the
+    env produces: observations at reset and after random steps lie in them, sampled
+    actions too."""
     params = scenarios.get(name, obs_relative=True, obs_load=True, obs_uplink=True)
-    mu_box, uav_box = env.flat_observation_space(params)
-    mu_act, uav_act = env.action_space(params)
+    mu_box, uav_box = observations.flat_observation_space(params)
+    mu_act, uav_act = mdp.action_space(params)
     key = jax.random.PRNGKey(0)
     obs, state = env.reset(key, params)
     for _ in range(3):
-        assert mu_box.contains(np.asarray(env.flat(obs.mu)))
-        assert uav_box.contains(np.asarray(env.flat(obs.uav)))
+        assert mu_box.contains(np.asarray(observations.flat(obs.mu)))
+        assert uav_box.contains(np.asarray(observations.flat(obs.uav)))
         key, k1, k2 = jax.random.split(key, 3)
         a = env.Actions(mu_act.sample(k1), uav_act.sample(k2))
         assert mu_act.contains(a.mu) and uav_act.contains(a.uav)

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uav_iscc import env, scenarios
+from uav_iscc import env, observations, rewards, scenarios, slot
 from uav_iscc.physics.compute import Task
 
 P = scenarios.get("tiny", uav_antennas=2, mu_antennas=2)
@@ -44,18 +44,18 @@ def _play(key, state, actions, params):
 
 _PLAY = jax.jit(_play)
 _RESET = jax.jit(env.reset)
-_UAV_OBS = jax.jit(lambda s, mu, p: env.flat(env.uav_observation(s, mu, p)))
-_OBSERVE = jax.jit(lambda s, p: flat_obs(env.observe(s, p)))
-_FLAT_OBS = jax.jit(lambda obs: flat_obs(obs))  # `env.flat` would run op by op
-_FEATURES = jax.jit(env.task_features, static_argnums=1)
+_UAV_OBS = jax.jit(lambda s, mu, p: observations.flat(observations.uav_observation(s, mu, p)))
+_OBSERVE = jax.jit(lambda s, p: flat_obs(observations.observe(s, p)))
+_FLAT_OBS = jax.jit(lambda obs: flat_obs(obs))  # `observations.flat` would run op by op
+_FEATURES = jax.jit(observations.task_features, static_argnums=1)
 
 
-def flat_obs(obs: env.Observations) -> env.Observations:
-    """Both observations as the flat vectors actors see (`env.flat`)."""
-    return env.Observations(env.flat(obs.mu), env.flat(obs.uav))
+def flat_obs(obs: observations.Observations) -> observations.Observations:
+    """Both observations as the flat vectors actors see (`observations.flat`)."""
+    return observations.Observations(observations.flat(obs.mu), observations.flat(obs.uav))
 
 
-# The paper's flat layout (`env.flat` with the optional parts off): UAV rows are the own
+# The paper's flat layout (`observations.flat` with the optional parts off): UAV rows are the own
 # part, 7 + 2 (M - 1) wide, then 10 per MU (served, position, task (5), rho, eta).
 UAV_OWN = 7 + 2 * (M - 1)
 PER_MU = 10
@@ -64,8 +64,8 @@ N_ENVS = 3
 
 @functools.cache
 def obs_sizes() -> tuple[int, int]:
-    """(MU_SIZE, UAV_SIZE), `env.obs_sizes(P)`: it runs op by op, so not at import."""
-    return env.obs_sizes(P)
+    """(MU_SIZE, UAV_SIZE), `observations.obs_sizes(P)`: it runs op by op, so not at import."""
+    return observations.obs_sizes(P)
 
 
 def _batch(key, states, actions, params):
@@ -161,7 +161,7 @@ def mu_reward_np(state, info, assoc, p=P):
 
 
 def uav_reward_np(state, next_uav_pos, info, assoc, p=P):
-    """Eq. (44) with penalties (45)-(48), written out independently of env.rewards."""
+    """Eq. (44) with penalties (45)-(48), written out independently of rewards.rewards."""
     alpha = alpha_of(assoc)
     mu_pos = np.asarray(state.mu_pos, np.float64)
     d = np.asarray(state.task.deadline)
@@ -268,8 +268,10 @@ def test_reset_state_has_the_dtypes_step_returns():
 
 def test_step_returns_and_info_keys():
     (obs, nxt, rew, done, info), _, _ = play(GEN_STATE, GEN_ACTIONS)
-    assert isinstance(obs, env.Observations) and isinstance(rew, env.Rewards)
-    assert isinstance(obs.mu, env.MUObservation) and isinstance(obs.uav, env.UAVObservation)
+    assert isinstance(obs, observations.Observations) and isinstance(rew, rewards.Rewards)
+    assert isinstance(obs.mu, observations.MUObservation) and isinstance(
+        obs.uav, observations.UAVObservation
+    )
     assert isinstance(nxt, env.EnvState)
     obs = to_np(_FLAT_OBS(obs))
     MU_SIZE, UAV_SIZE = obs_sizes()
@@ -320,7 +322,7 @@ def test_info_totals_are_consistent():
 
 
 def test_penalty_function_values():
-    penalty = jax.jit(env.penalty)  # one compile per shape instead of op by op
+    penalty = jax.jit(rewards.penalty)  # one compile per shape instead of op by op
     # Inside the limit (x <= zeta) the penalty is exactly 1.
     assert float(penalty(0.5, 1.0, 1.0)) == 1.0
     assert float(penalty(1.0, 1.0, 1.0)) == 1.0
@@ -638,8 +640,8 @@ def test_global_state_is_the_concatenation():
 
     @jax.jit
     def observe(state):  # one program: the global state and the flat vectors it joins
-        obs = env.observe(state, P)
-        return env.global_state(obs), flat_obs(obs)
+        obs = observations.observe(state, P)
+        return observations.global_state(obs), flat_obs(obs)
 
     g, flat = to_np(observe(GEN_STATE))
     assert g.shape == (K * MU_SIZE + M * UAV_SIZE,)
@@ -787,8 +789,8 @@ def test_max_mus_per_uav_cap_keeps_the_first_in_index_order():
 
     @functools.partial(jax.jit, static_argnums=1)
     def association(mu, p):  # with the membership, in one program
-        serving, offloads = env.association(mu, p)
-        return serving, offloads, env.membership(serving, offloads, p)
+        serving, offloads = slot.association(mu, p)
+        return serving, offloads, slot.membership(serving, offloads, p)
 
     serving, offloads, alpha = association(mu, capped)
     np.testing.assert_array_equal(offloads, [True, True, False, False])

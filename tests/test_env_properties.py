@@ -26,7 +26,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uav_iscc import env, scenarios
+from uav_iscc import env, mdp, scenarios
 from uav_iscc.params import EnvParams
 from uav_iscc.physics.compute import Task
 
@@ -404,14 +404,14 @@ def test_reset_clustered_mus_are_clustered(name: str, clusters: int, std: float)
 
 
 def _preset_rollout(key: jax.Array, params: EnvParams, slots: int = 4):
-    """Reset, then `slots` auto-reset steps with `env.random_actions`: (reset state, per-slot
+    """Reset, then `slots` auto-reset steps with `mdp.random_actions`: (reset state, per-slot
     (observation, next state, rewards, info)), one jitted scan."""
     k0, k1 = jax.random.split(key)
     _, s0 = env.reset(k0, params)
 
     def body(s, k):
         k_act, k_step = jax.random.split(k)
-        obs, nxt, rew, _, info = env.step(k_step, s, env.random_actions(k_act, params), params)
+        obs, nxt, rew, _, info = env.step(k_step, s, mdp.random_actions(k_act, params), params)
         return nxt, (obs, nxt, rew, info)
 
     _, out = jax.lax.scan(body, s0, jax.random.split(k1, slots))
@@ -466,11 +466,11 @@ def test_start_layouts_share_one_program_and_keep_their_draws() -> None:
     @jax.jit
     def starts(key: jax.Array, p: EnvParams) -> tuple[jax.Array, jax.Array]:
         traces.append(p.num_mus)
-        return env.initial_uav_positions(key, p), env.initial_mu_positions(key, p)
+        return env._initial_uav_positions(key, p), env._initial_mu_positions(key, p)
 
     # The Python branch: the params static, one program per scenario.
     branch = jax.jit(
-        lambda key, p: (env.initial_uav_positions(key, p), env.initial_mu_positions(key, p)),
+        lambda key, p: (env._initial_uav_positions(key, p), env._initial_mu_positions(key, p)),
         static_argnums=1,
     )
 

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from test_env import MUS, P, f32, make_actions, make_state, to_np
 
-from uav_iscc import env
+from uav_iscc import env, observations, rewards, slot
+from uav_iscc.algos import association
 from uav_iscc.physics import compute
 from uav_iscc.physics.compute import Task
 
@@ -25,7 +26,7 @@ TUNED = P.replace(obs_relative=True, obs_load=True, cpu_shares="least_energy", r
 KEY = jax.random.PRNGKey(7)
 K, M, X = P.num_mus, P.num_uavs, P.area_side_m
 _STEP = jax.jit(env.step_env)
-_OBS = jax.jit(env.observe)
+_OBS = jax.jit(observations.observe)
 
 
 def test_optional_observation_parts_by_hand():
@@ -45,18 +46,20 @@ def test_optional_observation_parts_by_hand():
     np.testing.assert_allclose(obs.mu.uav_load[:, :, 0], [[0.25, 0.5]] * K, rtol=1e-6)
     np.testing.assert_allclose(obs.uav.own.target_offset[0], [0.05, -0.12], rtol=1e-5)
     mu = env.MUAction(jnp.array([0, 1, 2, 0], jnp.int32), f32(0.5, (K,)), f32(0.0, (K,)))
-    slots = to_np(jax.jit(env.uav_observation)(state, mu, TUNED).mus)
+    slots = to_np(jax.jit(observations.uav_observation)(state, mu, TUNED).mus)
     np.testing.assert_allclose(slots.offset[0, 1], [0.05, -0.12], rtol=1e-5)
     np.testing.assert_array_equal(slots.offset[0, [0, 2, 3]], 0.0)  # not served by UAV 0
     plain = to_np(_OBS(state, P))
     assert plain.mu.uav_offset.shape == (K, M, 0) and plain.uav.own.target_offset.shape == (M, 0)
     # The paper's parts are the same with the options on; the flat vector only grows.
-    assert env.flat(obs.mu).shape[-1] == env.flat(plain.mu).shape[-1] + 4 * M
-    np.testing.assert_array_equal(env.flat(obs.mu)[:, :12], env.flat(plain.mu))
-    sizes = env.obs_sizes(TUNED)
+    assert observations.flat(obs.mu).shape[-1] == observations.flat(plain.mu).shape[-1] + 4 * M
+    np.testing.assert_array_equal(observations.flat(obs.mu)[:, :12], observations.flat(plain.mu))
+    sizes = observations.obs_sizes(TUNED)
     assert sizes == (12 + 8, 49 + 2 + 2 * K)
-    mu_box, uav_box = env.flat_observation_space(TUNED)
-    assert mu_box.contains(env.flat(obs.mu)) and uav_box.contains(env.flat(obs.uav))
+    mu_box, uav_box = observations.flat_observation_space(TUNED)
+    assert mu_box.contains(observations.flat(obs.mu)) and uav_box.contains(
+        observations.flat(obs.uav)
+    )
 
 
 def test_least_energy_cpu_shares_by_hand():
@@ -83,7 +86,7 @@ def test_least_energy_cpu_shares_by_hand():
 def test_least_energy_shares_admit_the_most_mus_when_oversubscribed():
     """Four heavy MUs (D = 1.5e6, C = 1500: 2.25e9 cycles each) on UAV 0 with T = 0.7 s need
     3.3-4.0 GHz each (2.25e9 / (0.7 - t_off)), 14.5 GHz in all, more than f_max = 10 GHz.
-    `env.admit` admits them in order of least need while the sum fits (two here), each at
+    `slot.admit` admits them in order of least need while the sum fits (two here), each at
     its need, and the others share what is left: those on time, the rest late, f_max used
     in all (37g). Proportional scaling would have made all four late."""
     state = make_state([(200.0, 200.0), (900.0, 900.0)], bits=1.5e6, cpb=1500.0, deadline=0.7)
@@ -107,7 +110,7 @@ def test_admit_by_hand():
     (3 GHz), their extras (1 + 1) fit in the 3 left (2 used), the late MU 2 gets the last 1."""
     want = np.array([[2.0, 3.0, 6.0]], np.float32)
     need = np.array([[1.0, 2.0, 5.0]], np.float32)
-    admit = jax.jit(env.admit)  # one compile: f_max is an argument
+    admit = jax.jit(slot.admit)  # one compile: f_max is an argument
     for f_max, expected in (
         (8.0, [1.0, 2.0, 5.0]),
         (10.0, [5 / 3, 8 / 3, 17 / 3]),
@@ -117,7 +120,7 @@ def test_admit_by_hand():
 
 
 def test_tuned_rewards_by_hand():
-    """reward = "tuned" (env.tuned_rewards): MU k gets -(e_k + omega e^edge_k) - c_T [late];
+    """reward = "tuned" (rewards.tuned_rewards): MU k gets -(e_k + omega e^edge_k) - c_T [late];
     UAV m gets -(omega e_m + (K/M) mean_k (e_k + c_T [late_k])) - c_R shortfall/R_min
     - c_O overshoot/v_max - c_C (P_C - 1), recomputed here from the slot's info with
     c = 1 J. UAV 1 is 700 m from its target (no R_min) and flies into the wall (overshoot)."""
@@ -154,10 +157,10 @@ def test_late_peer_weight_by_hand():
     }  # fmt: skip
     p_c = np.ones(M, np.float32)
     with_peers = TUNED.replace(late_peer_weight=0.5, penalty_latency_j=2.0)
-    rewards = jax.jit(env.tuned_rewards, static_argnums=2)
-    got = to_np(rewards(info, p_c, with_peers))
+    tuned = jax.jit(rewards.tuned_rewards, static_argnums=2)
+    got = to_np(tuned(info, p_c, with_peers))
     np.testing.assert_allclose(got.mu, [-3.0, -3.0, -2.0, 0.0], rtol=1e-6)
-    alone = to_np(rewards(info, p_c, with_peers.replace(late_peer_weight=0.0)))
+    alone = to_np(tuned(info, p_c, with_peers.replace(late_peer_weight=0.0)))
     np.testing.assert_allclose(alone.mu, [-2.0, -2.0, -2.0, 0.0], rtol=1e-6)
     np.testing.assert_allclose(got.uav, alone.uav, rtol=1e-6)
     with pytest.raises(ValueError, match="late_peer_weight"):
@@ -238,14 +241,14 @@ def test_mu_positions_used_are_the_test_envs():  # guards the hand values above
 
 
 def test_committed_load_by_hand():
-    """The association round's view (env.committed_load), K = 4 MUs and M = 2 UAVs choosing
+    """The association round's view (association.committed_load), K = 4 MUs and M = 2 UAVs choosing
     assoc = [2, 0, 2, 1] (UAV 1, local, UAV 1, UAV 0) with rho = [0.5, 1, 0.25, 1] and edge
     work [0.2, 0.4, 0.1, 0.3]. MU k sees the MUs j < k: counts x M/K = x 0.5 and
     sum rho_j work_j per UAV.
       k = 0: nothing;  k = 1: UAV 1 has MU 0: count 0.5, work 0.5 * 0.2 = 0.1
       k = 2: the same (MU 1 is local);  k = 3: UAV 1 has MUs 0, 2: 1.0, 0.1 + 0.025."""
     p = P.replace(num_mus=4, num_uavs=2)
-    got = jax.jit(env.committed_load, static_argnums=3)(
+    got = jax.jit(association.committed_load, static_argnums=3)(
         np.array([2, 0, 2, 1], np.int32), np.array([0.5, 1.0, 0.25, 1.0], np.float32),
         np.array([0.2, 0.4, 0.1, 0.3], np.float32), p,
     )  # fmt: skip
@@ -262,7 +265,7 @@ def test_edge_work_by_hand():
     """D = 1 Mbit, C = 1000 cycles/bit, T = 0.5 s: D C / (T f_max) = 1e9 / (0.5 x 10 GHz)
     = 0.2 of a UAV's CPU, from the scaled task features an MU observes."""
     task = Task(*(np.array([v], np.float32) for v in (1e6, 1000.0, 100.0, 0.3, 0.5)))
-    got = jax.jit(lambda task: env.edge_work(env.task_features(task, P), P))(task)
+    got = jax.jit(lambda task: association.edge_work(observations.task_features(task, P), P))(task)
     want = 1e6 * 1000.0 / (0.5 * P.uav_cpu_max_hz)
     np.testing.assert_allclose(got, [want], rtol=1e-6)
     assert P.uav_cpu_max_hz == 10e9 and want == pytest.approx(0.2)

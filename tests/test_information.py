@@ -5,7 +5,7 @@ Eq. (38) gives MU k its own index, task and position and every UAV's position, n
 the other MUs. On the `tiny` scenario, every MU offloading last slot, each test changes one
 thing of ONE other MU j (its position, task, motion, or last-slot association, rho or eta)
 and compares MU k's observation part by part: under the `paper` env params no part
-changes; under `tuned` exactly the parts that `env.MU_PEER_INPUTS` declares for that input
+changes; under `tuned` exactly the parts that `observations.MU_PEER_INPUTS` declares for that input
 change. A new part that reads other MUs without being declared there fails here.
 """
 
@@ -16,7 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uav_iscc import env, presets, scenarios
+from uav_iscc import env, observations, presets, scenarios
+from uav_iscc.algos import association
 from uav_iscc.params import EnvParams
 
 PRESETS = {name: scenarios.get("tiny", **presets.env_overrides(name)) for name in presets.NAMES}
@@ -26,14 +27,14 @@ PRESETS["tuned-state"] = PRESETS["tuned"].replace(obs_uplink_source="state")
 
 
 def _peer_inputs(params: EnvParams) -> dict[str, frozenset[str]]:
-    """`env.MU_PEER_INPUTS` under `params`' uplink source."""
+    """`observations.MU_PEER_INPUTS` under `params`' uplink source."""
     if params.obs_uplink_source == "broadcast":
-        return {**env.MU_PEER_INPUTS, "uav_uplink": env.BROADCAST_UPLINK_INPUTS}
-    return env.MU_PEER_INPUTS
+        return {**observations.MU_PEER_INPUTS, "uav_uplink": observations.BROADCAST_UPLINK_INPUTS}
+    return observations.MU_PEER_INPUTS
 
 
-_MU_OBS = jax.jit(env.mu_observation, static_argnums=1)
-_UAV_OBS = jax.jit(env.uav_observation, static_argnums=2)
+_MU_OBS = jax.jit(observations.mu_observation, static_argnums=1)
+_UAV_OBS = jax.jit(observations.uav_observation, static_argnums=2)
 
 
 def _state(params: EnvParams) -> env.EnvState:
@@ -69,7 +70,7 @@ def _perturbations(state: env.EnvState, j: int, params: EnvParams) -> dict[str, 
     }
 
 
-def _changed(a: env.MUObservation, b: env.MUObservation, k: int) -> set[str]:
+def _changed(a: observations.MUObservation, b: observations.MUObservation, k: int) -> set[str]:
     """The parts of MU k's observation that differ between a and b (any bit)."""
     return {f for f in a._fields if not np.array_equal(getattr(a, f)[k], getattr(b, f)[k])}
 
@@ -77,13 +78,16 @@ def _changed(a: env.MUObservation, b: env.MUObservation, k: int) -> set[str]:
 def test_declared_inputs_name_parts_and_perturbations() -> None:
     """`MU_PEER_INPUTS` names MUObservation parts, and only inputs this file changes; each
     part that reads other MUs, and the committed load, names the UAV broadcast that would
-    carry it (`env.BROADCASTS`)."""
-    assert set(env.MU_PEER_INPUTS) <= set(env.MUObservation._fields)
+    carry it (`observations.BROADCASTS`)."""
+    assert set(observations.MU_PEER_INPUTS) <= set(observations.MUObservation._fields)
     params = PRESETS["paper"]
     known = set(_perturbations(_state(params), 1, params))
-    for part, inputs in (*env.MU_PEER_INPUTS.items(), ("broadcast", env.BROADCAST_UPLINK_INPUTS)):
+    for part, inputs in (
+        *observations.MU_PEER_INPUTS.items(),
+        ("broadcast", observations.BROADCAST_UPLINK_INPUTS),
+    ):
         assert inputs <= known, (part, inputs - known)
-    assert set(env.BROADCASTS) == {*env.MU_PEER_INPUTS, "committed_load"}
+    assert set(observations.BROADCASTS) == {*observations.MU_PEER_INPUTS, "committed_load"}
 
 
 @pytest.mark.parametrize("preset", list(PRESETS))
@@ -115,10 +119,12 @@ def test_committed_load_reads_only_earlier_mus() -> None:
     j > k."""
     params = PRESETS["tuned"]
     K, M = params.num_mus, params.num_uavs
-    feats = env.task_features(_state(params).task, params)
+    feats = observations.task_features(_state(params).task, params)
     assoc = (1 + jnp.arange(K) % M).astype(jnp.int32)
     rho = jnp.full((K,), 0.5)
-    load = jax.jit(lambda a, r, t: env.committed_load(a, r, env.edge_work(t, params), params))
+    load = jax.jit(
+        lambda a, r, t: association.committed_load(a, r, association.edge_work(t, params), params)
+    )
     base = np.asarray(load(assoc, rho, feats))
     for j in range(K):
         changes = {
@@ -126,7 +132,7 @@ def test_committed_load_reads_only_earlier_mus() -> None:
             "rho": (assoc, rho.at[j].set(0.9), feats),
             "task": (assoc, rho, feats.at[j].multiply(0.9)),
         }
-        assert set(changes) == env.COMMITTED_PEER_INPUTS
+        assert set(changes) == association.COMMITTED_PEER_INPUTS
         for name, args in changes.items():
             new = np.asarray(load(*args))
             for k in range(K):

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uav_iscc import env, presets, scenarios
+from uav_iscc import env, mdp, observations, presets, scenarios
 from uav_iscc.algos import actions, association, heads, heuristics, kickstart, mappo, mappo_config
 from uav_iscc.params import EnvParams
 
@@ -70,7 +70,7 @@ def test_motion_units_invert_the_uav_action(motion):
 @jax.jit
 def _reset_and_random_mu(keys_s: jax.Array, keys_a: jax.Array, params: EnvParams):
     states = jax.vmap(lambda k: env.reset(k, params)[1])(keys_s)
-    return states, jax.vmap(lambda k: env.random_actions(k, params).mu)(keys_a)
+    return states, jax.vmap(lambda k: mdp.random_actions(k, params).mu)(keys_a)
 
 
 def _states_and_random_mu_actions(n: int, seed: int = 2, params: EnvParams = PARAMS):
@@ -137,8 +137,10 @@ def test_kickstarting_raises_the_teachers_log_prob():
 
     @jax.jit
     def bc_loss(w: dict) -> jax.Array:  # -log pi(labels) per MU and per UAV, on held states
-        mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))(states, PARAMS)
-        uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))(states, mu_act, PARAMS)
+        mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))(states, PARAMS)
+        uav_obs = jax.vmap(observations.uav_observation, in_axes=(0, 0, None))(
+            states, mu_act, PARAMS
+        )
         teach_mu, teach_uav = teach(states, mu_act, jax.random.PRNGKey(10), jnp.bool_(True))
         out = association.mu_outputs(cfg, tr.nets, w["actor_mu"], mu_obs, PARAMS, teach_mu)
         mu = -jnp.mean(heads.mu_policy(cfg, out, None, teach_mu).logp)

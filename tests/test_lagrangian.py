@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from uav_iscc import env, presets, scenarios, training
+from uav_iscc import env, observations, presets, rewards, scenarios, training
 from uav_iscc.algos import lagrangian, mappo
 
 PARAMS = scenarios.get("tiny", **presets.env_overrides("tuned"))  # M = 2, K = 4
@@ -48,7 +48,7 @@ def test_slot_costs_by_hand_and_the_tuned_reward_prices_them():
     assert mu.shape == (K, 1) and uav.shape == (M, 2)
     np.testing.assert_allclose(mu[:, 0], [1.5, 1.5, 0.0, 1.0], rtol=1e-6)
     np.testing.assert_allclose(uav, [[1.5, 0.25], [1.5, 0.0]], rtol=1e-6)
-    rew = env.tuned_rewards(info, jnp.ones(M), p)
+    rew = rewards.tuned_rewards(info, jnp.ones(M), p)
     np.testing.assert_allclose(rew.mu, -2.0 * mu[:, 0], rtol=1e-6)
     np.testing.assert_allclose(rew.uav, -(2.0 * uav[:, 0] + 3.0 * uav[:, 1]), rtol=1e-6)
     # The trainer's env leaves the two prices out; the paper's rewards cannot.
@@ -149,7 +149,7 @@ def test_value_norm_per_head_and_the_cost_value_heads():
         one = mappo.ValueNorm.init().update(x[..., c]).update(2 * x[..., c])
         np.testing.assert_allclose(vn.normalize(x)[..., c], one.normalize(x[..., c]), rtol=1e-5)
     obs = env.reset(jax.random.PRNGKey(0), PARAMS)[0]
-    mu, uav = env.flat(obs.mu), env.flat(obs.uav)
+    mu, uav = observations.flat(obs.mu), observations.flat(obs.uav)
     key = jax.random.PRNGKey(1)
     for algo in ("atb-mappo", "beta-mappo"):
         for constraints, want in (("penalty", ((K,), (M,))), ("lagrangian", ((K, 2), (M, 3)))):

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uav_iscc import algos, cli, env, scenarios, training
+from uav_iscc import algos, cli, env, mdp, observations, scenarios, training
 from uav_iscc.agents.networks import QCritic
 from uav_iscc.algos import actions, maddpg, mappo
 
@@ -196,14 +196,16 @@ def test_uav_obs_after_matches_env_observation():
     @jax.jit
     def compute(seeds):
         _, state = env.reset(jax.random.PRNGKey(seeds[0]), PARAMS)
-        act = env.random_actions(jax.random.PRNGKey(seeds[1]), PARAMS).mu
-        mu_obs = env.mu_observation(state, PARAMS)
-        want = env.uav_observation(state, act, PARAMS)
-        got = maddpg.uav_obs_after(env.uav_own_observation(state, PARAMS), mu_obs, act, PARAMS)
+        act = mdp.random_actions(jax.random.PRNGKey(seeds[1]), PARAMS).mu
+        mu_obs = observations.mu_observation(state, PARAMS)
+        want = observations.uav_observation(state, act, PARAMS)
+        got = maddpg.uav_obs_after(
+            observations.uav_own_observation(state, PARAMS), mu_obs, act, PARAMS
+        )
         # A different MU action (every association shifted by one).
         other = act._replace(assoc=(act.assoc + 1) % (M + 1))
         moved = maddpg.uav_obs_after(want.own, mu_obs, other, PARAMS)
-        return env.flat(got), env.flat(want), env.flat(moved)
+        return observations.flat(got), observations.flat(want), observations.flat(moved)
 
     got, want, moved = jax.device_get(compute(np.array([5, 6])))
     np.testing.assert_allclose(got, want, rtol=1e-6)
@@ -399,11 +401,11 @@ def test_kickstarted_maddpg_labels_its_buffer_and_moves_towards_the_teacher():
 
     @jax.jit
     def error(w):
-        mu = trainer.nets.actor_mu.apply(w["actor_mu"], env.flat(held.mu_obs))
+        mu = trainer.nets.actor_mu.apply(w["actor_mu"], observations.flat(held.mu_obs))
         uav_obs = jax.vmap(maddpg.uav_obs_after, in_axes=(0, 0, 0, None))(
             held.uav_own, held.mu_obs, held.mu, PARAMS
         )
-        y = trainer.nets.actor_uav.apply(w["actor_uav"], env.flat(uav_obs))["x"]
+        y = trainer.nets.actor_uav.apply(w["actor_uav"], observations.flat(uav_obs))["x"]
         return sum(maddpg.imitation(cfg, held, mu, y))
 
     start = float(error(init(key).weights))

@@ -13,7 +13,7 @@ import numpy as np
 import optax
 import pytest
 
-from uav_iscc import env, evaluation, scenarios
+from uav_iscc import env, evaluation, mdp, observations, scenarios
 from uav_iscc.agents.distributions import EPS, Beta, Categorical
 from uav_iscc.algos import (
     actions,
@@ -356,7 +356,7 @@ def test_velocity_command_by_hand():
 def test_pure_mappo_initial_log_std_from_config():
     cfg = mappo.MAPPOConfig(algo="pure-mappo", gaussian_log_std=-1.0)
     nets = mappo.make_nets(cfg, PARAMS)
-    obs = np.zeros((K, env.obs_sizes(PARAMS)[0]), np.float32)
+    obs = np.zeros((K, observations.obs_sizes(PARAMS)[0]), np.float32)
     w = jax.jit(nets.actor_mu.init)(jax.random.PRNGKey(1), obs)
     np.testing.assert_allclose(w["params"]["log_std"], cfg.gaussian_log_std)
 
@@ -438,8 +438,8 @@ def test_ppo_loss_decreases_on_fixed_batch(trainer, trained):
     runner = trained[0]  # before any update
     tx = mappo.optimizer(runner.hyper, eps=mappo.ADAM_EPS)
     B = CFG.num_envs
-    v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
-    v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
+    v_mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))
+    v_uav_obs = jax.vmap(observations.uav_observation, in_axes=(0, 0, None))
 
     def logps(w, batch):
         out_mu = nets.actor_mu.apply(w["actor_mu"], *heads.mu_inputs(cfg, batch.mu_obs))
@@ -541,8 +541,8 @@ def test_rollout_truncation_bootstraps_from_the_final_state(trainer, trained):
 
     @jax.jit
     def reset_values(weights, env_state):  # one program, not op by op
-        mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))(env_state, PARAMS)
-        lag = jax.vmap(env.uav_observation, in_axes=(0, 0, None))(
+        mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))(env_state, PARAMS)
+        lag = jax.vmap(observations.uav_observation, in_axes=(0, 0, None))(
             env_state, env_state.last_mu_action, PARAMS
         )
         return mappo.critic_values(nets, cfg, weights, mu_obs, lag, lag)[0]
@@ -604,8 +604,10 @@ def test_sampling_policy_draws_from_the_actor_distributions(trained):
         pol = mappo.sampling_policy(CFG, PARAMS, weights)
         keys = jax.random.split(jax.random.PRNGKey(seeds[1]), 4000)
         mu = jax.vmap(lambda k: pol.mu(k, state, PARAMS))(keys)
-        uav = jax.vmap(lambda k: pol.uav(k, state, env.idle_mu_action(PARAMS), PARAMS))(keys[:50])
-        out = nets.actor_mu.apply(weights["actor_mu"], env.flat(env.mu_observation(state, PARAMS)))
+        uav = jax.vmap(lambda k: pol.uav(k, state, mdp.idle_mu_action(PARAMS), PARAMS))(keys[:50])
+        out = nets.actor_mu.apply(
+            weights["actor_mu"], observations.flat(observations.mu_observation(state, PARAMS))
+        )
         beta_mean = heads.continuous(out, CFG).mean()
         freq = jax.nn.one_hot(mu.assoc, PARAMS.num_uavs + 1).mean(0)
         return mu, uav, beta_mean, freq, jax.nn.softmax(out["logits"])
@@ -620,7 +622,7 @@ def test_sampling_policy_draws_from_the_actor_distributions(trained):
 
 def test_sequential_association_against_a_loop_over_mus():
     """assoc = "sequential": MU k chooses after MUs 0..k-1 and sees what they committed
-    (env.committed_load). Reference: a Python loop that runs the whole actor once per MU on
+    (association.committed_load). Reference: a Python loop that runs the whole actor once per MU on
     the loads of the choices made so far and keeps MU k's output. The scan's deterministic
     choice must equal the loop's, and the log-prob of a sequential sample, evaluated for
     all MUs at once (teacher-forced, as the PPO loss does), must equal each MU's log-prob
@@ -634,21 +636,21 @@ def test_sequential_association_against_a_loop_over_mus():
         states = jax.vmap(lambda k: env.reset(k, params)[1])(
             jax.random.split(jax.random.PRNGKey(3), 6)
         )
-        obs = jax.vmap(env.mu_observation, in_axes=(0, None))(states, params)
-        w = nets.actor_mu.init(jax.random.PRNGKey(4), *env.mu_parts(obs))
+        obs = jax.vmap(observations.mu_observation, in_axes=(0, None))(states, params)
+        w = nets.actor_mu.init(jax.random.PRNGKey(4), *observations.mu_parts(obs))
         # Scale the (small-initialised) scores up and the loads' layer too, so that the
         # loads visibly change the choices.
         w = {"params": dict(w["params"])}
         for name, f in (("score", 300.0), ("local", 300.0), ("load_in", 10.0)):
             w["params"][name] = jax.tree_util.tree_map(lambda x, f=f: f * x, w["params"][name])
-        return obs, w, env.edge_work(obs.task, params)
+        return obs, w, association.edge_work(obs.task, params)
 
     obs, w, work = prepare()
 
     @jax.jit
     def at_loads(assoc, x):  # the full actor under the loads of (assoc, x)
-        load = env.committed_load(assoc, x[..., 0], work, params)
-        return nets.actor_mu.apply(w, *env.mu_parts(obs), load)
+        load = association.committed_load(assoc, x[..., 0], work, params)
+        return nets.actor_mu.apply(w, *observations.mu_parts(obs), load)
 
     assoc, x = jax.jit(lambda: association.sequential_choice(cfg, nets, w, obs, params, None))()
 
@@ -700,10 +702,10 @@ def test_deterministic_mode_acts_on_the_heads_m():
     @jax.jit
     def compute(seeds):
         state = env.reset(jax.random.PRNGKey(seeds[0]), params)[1]
-        obs = env.mu_observation(state, params)
-        w = nets.actor_mu.init(jax.random.PRNGKey(seeds[1]), *env.mu_parts(obs))
+        obs = observations.mu_observation(state, params)
+        w = nets.actor_mu.init(jax.random.PRNGKey(seeds[1]), *observations.mu_parts(obs))
         w = jax.tree_util.tree_map(lambda x: 6.0 * x, w)  # off the near-uniform initial heads
-        out = nets.actor_mu.apply(w, *env.mu_parts(obs))
+        out = nets.actor_mu.apply(w, *observations.mu_parts(obs))
         assoc = jnp.argmax(out["logits"], axis=-1)
         chosen = heads.at_choice(out, assoc)
         key = jax.random.PRNGKey(seeds[2])

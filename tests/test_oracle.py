@@ -1,6 +1,6 @@
 """The optimisation reference (`algos.oracle`) against the heuristics and a brute force.
 
-All objectives are the env's own (`env.slot_metrics` at the returned actions and the same
+All objectives are the env's own (`slot.slot_metrics` at the returned actions and the same
 fading key), so every comparison is between achievable values of the same slot.
 """
 
@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uav_iscc import env, evaluation, scenarios, seeds
+from uav_iscc import env, evaluation, scenarios, seeds, slot
 from uav_iscc.algos import heuristics, oracle
 from uav_iscc.metrics import summarize
 
@@ -97,7 +97,7 @@ SMALL = scenarios.get("tiny").replace(num_uavs=1, num_mus=2)
 
 @jax.jit
 def _mu_table(key, state, j, rho, eta, req, params):
-    """MU j at every (rho, eta, CPU request) point, through env.slot_metrics; the other MU
+    """MU j at every (rho, eta, CPU request) point, through slot.slot_metrics; the other MU
     transmits (rho = 0.5) with request 0, so it neither changes MU j's rate nor adds edge
     energy. Returns (MU j's energy + omega edge energy, MU j late)."""
     K, M = params.num_mus, params.num_uavs
@@ -107,7 +107,7 @@ def _mu_table(key, state, j, rho, eta, req, params):
             jnp.ones(K, jnp.int32), jnp.full(K, 0.5).at[j].set(r), jnp.zeros(K).at[j].set(e)
         )
         uav = env.UAVAction(jnp.zeros((M, 2)), jnp.zeros((M, K)).at[0, j].set(c))
-        m, _ = env.slot_metrics(key, state, env.Actions(mu, uav), params)
+        m, _ = slot.slot_metrics(key, state, env.Actions(mu, uav), params)
         return m["e_mu"][j] + params.omega * jnp.sum(m["e_con"] + m["e_dd"]), m[
             "latency_violation"
         ][j]

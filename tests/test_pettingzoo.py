@@ -10,7 +10,7 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from uav_iscc import env as fenv
-from uav_iscc import scenarios
+from uav_iscc import observations, scenarios
 from uav_iscc.wrappers import UavIsccParallelEnv
 
 T = 5
@@ -61,7 +61,7 @@ def test_spaces_and_agents() -> None:
     assert env.metadata["name"] == "uav_iscc_v0"
     assert env.possible_agents == [f"mu_{k}" for k in range(K)] + [f"uav_{m}" for m in range(M)]
     mu_sp, uav_sp = env.observation_space("mu_0"), env.observation_space("uav_0")
-    mu_size, uav_size = fenv.obs_sizes(PARAMS)
+    mu_size, uav_size = observations.obs_sizes(PARAMS)
     assert mu_sp.shape == (mu_size,) and mu_sp.dtype == np.float32
     assert uav_sp.shape == (uav_size,) and uav_sp.dtype == np.float32
     for sp in (mu_sp, uav_sp, env.state_space):
@@ -180,7 +180,10 @@ def test_rewards_match_functional_env() -> None:
     step_env = jax.jit(fenv.step_env)
     mu_sp, uav_sp = env.observation_space("mu_0"), env.observation_space("uav_0")
     for t in range(T):
-        f_mu, f_uav = np.asarray(fenv.flat(f_obs.mu)), np.asarray(fenv.flat(f_obs.uav))
+        f_mu, f_uav = (
+            np.asarray(observations.flat(f_obs.mu)),
+            np.asarray(observations.flat(f_obs.uav)),
+        )
         # the raw functional observation lies in the box up to float32 rounding
         for raw, sp in ((f_mu, mu_sp), (f_uav, uav_sp)):
             assert np.all(raw >= sp.low - 1e-5) and np.all(raw <= sp.high + 1e-5)

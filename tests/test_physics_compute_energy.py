@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uav_iscc import env
+from uav_iscc import env, mdp, slot
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import compute, energy
 from uav_iscc.physics.compute import MAX_LATENCY_S, Task
@@ -298,7 +298,7 @@ def _f32(x: object) -> jnp.ndarray:
 
 
 def test_mu_energy_eq28_through_the_env() -> None:
-    """Eq. (28) e_k = e_loc + e_dc + e_off as the env assembles it (`env.slot_metrics`), for
+    """Eq. (28) e_k = e_loc + e_dc + e_off as the env assembles it (`slot.slot_metrics`), for
     a hand-built slot whose every term is worked by hand, the uplink rate included.
 
     M = 2, K = 3, W_R = W_T = 4; pure LOS (epsilon = 1e10) and the radar capped at 1e-12 W
@@ -328,7 +328,7 @@ def test_mu_energy_eq28_through_the_env() -> None:
 
     @jax.jit
     def run(task: Task) -> dict[str, jax.Array]:
-        """The hand-built slot and `env.slot_metrics` on it, as one compiled program."""
+        """The hand-built slot and `slot.slot_metrics` on it, as one compiled program."""
         state = env.EnvState(
             t=jnp.asarray(0, jnp.int32),
             uav_pos=_f32(uav),
@@ -340,13 +340,13 @@ def test_mu_energy_eq28_through_the_env() -> None:
             mu_mean_dir=_f32([0.0] * 3),
             task=task,
             uav_decompress_cycles=_f32([100.0, 100.0]),
-            last_mu_action=env.idle_mu_action(p),
+            last_mu_action=mdp.idle_mu_action(p),
         )
         actions = env.Actions(
             env.MUAction(jnp.asarray([1, 0, 0], jnp.int32), _f32([0.5, 0.7, 0.0]), _f32([0.5] * 3)),
             env.UAVAction(_f32(np.zeros((2, 2))), _f32(np.ones((2, 3)))),
         )
-        return env.slot_metrics(jax.random.PRNGKey(3), state, actions, p)[0]
+        return slot.slot_metrics(jax.random.PRNGKey(3), state, actions, p)[0]
 
     info = {k: np.asarray(v, np.float64) for k, v in run(task).items()}
     rate = 1e7 * math.log2(1 + 0.5 * 4e-7 / 10**-9.5)

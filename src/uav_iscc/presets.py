@@ -20,7 +20,7 @@ NAMES = ("paper", "tuned")
 TUNED_ENV: dict[str, Any] = {
     "obs_relative": True,  # offsets to UAVs, MUs and the target in the observations
     "obs_load": True,  # each UAV's last-slot load in the MU observations
-    "reward": "tuned",  # additive penalties that bind, credit by control (env.tuned_rewards)
+    "reward": "tuned",  # additive penalties that bind, credit by control (rewards.tuned_rewards)
     "cpu_shares": "least_energy",  # the UAV scales each MU's least-energy edge frequency
     "late_peer_weight": 1.0,  # an MU also pays for the other late MUs of its UAV
     "obs_uplink": True,  # each MU's expected upload time to each UAV

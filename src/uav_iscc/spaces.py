@@ -1,6 +1,6 @@
 """Observation and action spaces for the functional API, in the style of Gymnax's `spaces`.
 
-`env.observation_space(params)` and `env.action_space(params)` build these. A space has
+`observations.observation_space(params)` and `mdp.action_space(params)` build these. A space has
 `sample(key)` (jittable) and `contains(x)`; the PettingZoo wrapper turns them into
 Gymnasium spaces (`to_gymnasium`), so bounds live in one place. A `Tuple` holds named
 parts as a NamedTuple of spaces, sampled into the same NamedTuple of arrays.

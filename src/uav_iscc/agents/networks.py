@@ -128,7 +128,7 @@ def _values(y: Array) -> Array:
 class PairwiseMUActor(nn.Module):
     """The MU policy with an association head shared over UAVs (docs/learning.md).
 
-    own [.., K, D] and pair [.., K, M, F] (`env.mu_parts`): h_k = MLP(own_k); the score of
+    own [.., K, D] and pair [.., K, M, F] (`observations.mu_parts`): h_k = MLP(own_k); the score of
     UAV m is a shared MLP of [h_k, pair_km] (width `embed`), and "local" has its own linear
     score, so the head is equivariant to UAV indices and can express "nearest, least
     loaded". The (rho, eta) parameters are given for every choice c in 0..M
@@ -141,9 +141,9 @@ class PairwiseMUActor(nn.Module):
 
     With `committed` > 0 (MAPPO's `assoc = "sequential"`) the pair's second layer also
     takes `committed` features of what the MUs before k committed to UAV m (load
-    [.., K, M, committed], `env.committed_load`). `embed` computes everything that does
-    not depend on them once, so a sampler that lets the MUs choose one after another
-    runs only `head` per MU.
+    [.., K, M, committed], `algos.association.committed_load`). `embed` computes
+    everything that does not depend on them once, so a sampler that lets the MUs choose
+    one after another runs only `head` per MU.
     """
 
     hidden: Sequence[int]
@@ -202,7 +202,7 @@ class PairwiseMUActor(nn.Module):
 class SlotUAVActor(nn.Module):
     """The UAV policy over its MU slots (docs/learning.md).
 
-    own [.., M, D], slots [.., M, K, F] and served [.., M, K] (`env.uav_parts`): every
+    own [.., M, D], slots [.., M, K, F] and served [.., M, K] (`observations.uav_parts`): every
     slot is embedded by a shared MLP (width `embed`), the served ones are averaged (a deep
     set over the UAV's MUs), and a trunk on [MLP(own), mean, |K_m|/K] gives the motion's
     parameters. The CPU share of MU k comes from a shared head on [trunk, slot_k]: one

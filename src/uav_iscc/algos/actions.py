@@ -12,7 +12,7 @@ from typing import Any
 import jax.numpy as jnp
 from jax import Array
 
-from uav_iscc import env
+from uav_iscc import env, observations
 from uav_iscc.agents.distributions import from_box, to_box
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import kinematics
@@ -36,7 +36,9 @@ def acting_x(cfg: Any, x: Array) -> Array:
     return x if cfg.compress else x.at[..., 1].set(0.0)
 
 
-def uav_action(cfg: Any, raw: Array, obs: env.UAVObservation, params: EnvParams) -> env.UAVAction:
+def uav_action(
+    cfg: Any, raw: Array, obs: observations.UAVObservation, params: EnvParams
+) -> env.UAVAction:
     """The env action of a UAV sample in [0, 1] units: the acceleration (or, with
     `uav_motion = "velocity"`, a velocity command v* in [-v_max, v_max]^2 turned into
     a = (v* - v)/dt, which `kinematics.fly` then scales to a_max) and the CPU requests."""

@@ -18,7 +18,7 @@ The search:
    nearest UAVs, the others fixed, and takes the best move if it lowers the score; a
    pass without such a move tries swapping the UAVs of two MUs instead. The
    slot's rates of all the candidate associations of one MU come from one vmapped call of
-   `env.slot_metrics` (the rates depend on the association through the SIC sets and the
+   `slot.slot_metrics` (the rates depend on the association through the SIC sets and the
    MUs' transmit beams, `comm.effective_channels`); each UAV's allocation is
    `oracle._solve_uav` on the coarse `SEARCH_GRID`.
 3. The best association found and every start are solved again by `oracle.solve_slot`
@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from uav_iscc import env
+from uav_iscc import env, slot
 from uav_iscc.algos import oracle
 from uav_iscc.params import EnvParams
 
@@ -56,7 +56,7 @@ def _rate_batch(key: Array, state: env.EnvState, assocs: Array, params: EnvParam
     def rates(a: Array) -> Array:
         mu = env.MUAction(a, (a > 0).astype(jnp.float32), jnp.zeros(K))
         uav = env.UAVAction(jnp.zeros((M, 2)), jnp.zeros((M, K)))
-        return env.slot_metrics(key, state, env.Actions(mu, uav), params)[0]["rate"]
+        return slot.slot_metrics(key, state, env.Actions(mu, uav), params)[0]["rate"]
 
     return jax.vmap(rates)(assocs)
 

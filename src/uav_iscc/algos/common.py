@@ -19,7 +19,7 @@ import numpy as np
 import optax
 from jax import Array
 
-from uav_iscc import env
+from uav_iscc import env, observations
 from uav_iscc.params import F32_MAX, EnvParams
 
 
@@ -102,7 +102,7 @@ def slot_log(info: dict[str, Array]) -> dict[str, Array]:
 
 def init_envs(
     key: Array, params: EnvParams, n: int
-) -> tuple[tuple[Array, ...], env.EnvState, env.Observations]:
+) -> tuple[tuple[Array, ...], env.EnvState, observations.Observations]:
     """Trainer start: (4 network-init keys + the runner key), n reset environments, and one
     environment's observations (the UAV's lagged) to size the networks with."""
     k_env, k_a1, k_a2, k_c1, k_c2, key = jax.random.split(key, 6)

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from uav_iscc import env
+from uav_iscc import observations
 from uav_iscc.agents.distributions import Beta, Categorical, Gaussian, Levels, Pair, ZeroInflated
 from uav_iscc.algos.mappo_config import ETA_LEVELS, MAPPOConfig
 
@@ -27,17 +27,17 @@ def gates(cfg: MAPPOConfig) -> int:
     return {"beta": 0, "gated": 1, "levels": ETA_LEVELS}[cfg.compress_head]
 
 
-def mu_inputs(cfg: MAPPOConfig, obs: env.MUObservation) -> tuple[Array, ...]:
+def mu_inputs(cfg: MAPPOConfig, obs: observations.MUObservation) -> tuple[Array, ...]:
     """What the MU actor is applied to: the flat vector, or the (own, pair) parts."""
-    return env.mu_parts(obs) if cfg.arch == "structured" else (env.flat(obs),)
+    return observations.mu_parts(obs) if cfg.arch == "structured" else (observations.flat(obs),)
 
 
-def uav_inputs(cfg: MAPPOConfig, obs: env.UAVObservation) -> tuple[Array, ...]:
+def uav_inputs(cfg: MAPPOConfig, obs: observations.UAVObservation) -> tuple[Array, ...]:
     """What the UAV actor is applied to: the flat vector, or the (own, slots, served) parts."""
-    return env.uav_parts(obs) if cfg.arch == "structured" else (env.flat(obs),)
+    return observations.uav_parts(obs) if cfg.arch == "structured" else (observations.flat(obs),)
 
 
-def actor_inputs(cfg: MAPPOConfig, obs: env.Observations) -> tuple[tuple, tuple]:
+def actor_inputs(cfg: MAPPOConfig, obs: observations.Observations) -> tuple[tuple, tuple]:
     """(MU actor's inputs, UAV actor's inputs) at observations obs."""
     return mu_inputs(cfg, obs.mu), uav_inputs(cfg, obs.uav)
 

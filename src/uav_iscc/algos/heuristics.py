@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from uav_iscc import env
+from uav_iscc import env, mdp, slot
 from uav_iscc.algos.policy import Policy
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import compute, energy, kinematics, uplink
@@ -43,8 +43,8 @@ def _seek(state: env.EnvState, goal: Array, params: EnvParams, gain: float = 0.2
 
 def served_centroid(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
     """Centroid of each UAV's associated MUs, or the UAV's own position if it has none."""
-    serving, offloads = env.association(mu, params)
-    alpha = env.membership(serving, offloads, params)
+    serving, offloads = slot.association(mu, params)
+    alpha = slot.membership(serving, offloads, params)
     n = jnp.sum(alpha, axis=1, keepdims=True)
     c = (alpha @ state.mu_pos) / jnp.maximum(n, 1.0)
     return jnp.where(n > 0, c, state.uav_pos)
@@ -52,8 +52,8 @@ def served_centroid(state: env.EnvState, mu: env.MUAction, params: EnvParams) ->
 
 def demand_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
     """CPU requests proportional to each served MU's edge cycles rho D (C + eta J_m): [M, K]."""
-    serving, offloads = env.association(mu, params)
-    alpha = env.membership(serving, offloads, params)
+    serving, offloads = slot.association(mu, params)
+    alpha = slot.membership(serving, offloads, params)
     t = state.task
     cycles = compute.edge_cycles(t, mu.rho, mu.eta, state.uav_decompress_cycles[serving])
     w = alpha * cycles[None, :]
@@ -62,8 +62,8 @@ def demand_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> A
 
 def even_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
     """CPU requests 1/|K_m| for each of UAV m's associated MUs: [M, K]."""
-    serving, offloads = env.association(mu, params)
-    alpha = env.membership(serving, offloads, params)
+    serving, offloads = slot.association(mu, params)
+    alpha = slot.membership(serving, offloads, params)
     return alpha / jnp.maximum(jnp.sum(alpha, axis=1, keepdims=True), 1.0)
 
 
@@ -71,7 +71,7 @@ def cpu_action(shares: Array, params: EnvParams) -> Array:
     """A scheme's UAV CPU action [M, K] from its requests `shares` (units of f_m^max).
 
     Under `cpu_shares = "request"` the requests are the action. Under "least_energy" the
-    action r raises each MU's least-energy edge frequency by (1 + r) (`env.edge_frequencies`);
+    action r raises each MU's least-energy edge frequency by (1 + r) (`slot._edge_frequencies`);
     a scheme that only knows requests asks for nothing more, r = 0, so that it runs under
     the same rule as a learner of that environment.
     """
@@ -97,13 +97,13 @@ def _centroid_uav(
 
 
 def _random_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
-    return env.random_actions(key, params).mu
+    return mdp.random_actions(key, params).mu
 
 
 def _random_uav(
     key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
 ) -> env.UAVAction:
-    return env.random_actions(jax.random.fold_in(key, 1), params).uav
+    return mdp.random_actions(jax.random.fold_in(key, 1), params).uav
 
 
 # --------------------------------------------------------------------------- energy-min
@@ -460,8 +460,8 @@ def deadline_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) ->
     """
     K = params.num_mus
     f_max = params.uav_cpu_max_hz
-    serving, offloads = env.association(mu, params)
-    alpha = env.membership(serving, offloads, params)
+    serving, offloads = slot.association(mu, params)
+    alpha = slot.membership(serving, offloads, params)
     rho = jnp.where(offloads, jnp.clip(mu.rho, 0.0, 1.0), 0.0)
     eta = jnp.where(offloads, jnp.clip(mu.eta, 0.0, 1.0), 0.0)
     model = uplink_model(state, params)
@@ -518,7 +518,7 @@ def _energy_min_uav(
 
 def _local_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
     """Every MU computes locally: assoc 0, rho 0, eta 0."""
-    return env.idle_mu_action(params)
+    return mdp.idle_mu_action(params)
 
 
 def _full_offload_nearest_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:

@@ -3,7 +3,7 @@
 docs/learning.md).
 
 The paper states two constraints, which the `tuned` reward prices with hand-set penalties
-(`env.tuned_rewards`: c_T = `penalty_latency_j` per late task, c_R = `penalty_radar_j` per
+(`rewards.tuned_rewards`: c_T = `penalty_latency_j` per late task, c_R = `penalty_radar_j` per
 unit of radar shortfall). Here each gets a multiplier lambda_c that is learned instead:
 
     latency   every task meets its deadline: J = the late fraction of the rollout's tasks
@@ -31,8 +31,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from uav_iscc import env
 from uav_iscc.params import EnvParams
+from uav_iscc.rewards import late_credit, radar_shortfall
 
 MODES = ("penalty", "lagrangian")
 CONSTRAINTS = ("latency", "radar")
@@ -104,19 +104,19 @@ def slot_costs(info: dict[str, Array], params: EnvParams) -> tuple[Array, Array]
     in `COSTS` order. These are the terms `tuned_rewards` prices, without the price:
 
     MU k, latency: its own lateness plus `late_peer_weight` x the late other MUs of its
-    UAV (`env.late_credit`), the MU's late term of the tuned reward.
+    UAV (`rewards.late_credit`), the MU's late term of the tuned reward.
     UAV m, latency: (1/M) sum_k late_k, its equal share of every MU's lateness (the tuned
     UAV reward shares every MU's energy and lateness: its position sets rates, its CPU
     shares deadlines); K/M x the mean MU lateness.
-    UAV m, radar: the shortfall (R_min - R_rad)^+ / R_min (`env.radar_shortfall`), 0
+    UAV m, radar: the shortfall (R_min - R_rad)^+ / R_min (`rewards.radar_shortfall`), 0
     exactly when the sensing constraint holds and graded below it, rather than the 0/1
     miss `info["radar_violation"]` that the constraint's J counts: a UAV short of R_min
     learns how far it is short."""
     late = info["latency_violation"].astype(jnp.float32)
     M = params.num_uavs
-    mu = env.late_credit(late, info["alpha"], params)[:, None]
+    mu = late_credit(late, info["alpha"], params)[:, None]
     share = jnp.broadcast_to(jnp.mean(late) * (params.num_mus / M), (M,))
-    uav = jnp.stack([share, env.radar_shortfall(info["r_rad"], params)], axis=-1)
+    uav = jnp.stack([share, radar_shortfall(info["r_rad"], params)], axis=-1)
     return mu, uav
 
 

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import optax
 from jax import Array
 
-from uav_iscc import env
+from uav_iscc import env, mdp, observations
 from uav_iscc.agents.networks import DeterministicActor, QCritic
 from uav_iscc.algos import kickstart
 from uav_iscc.algos.actions import acting_x, mu_action, uav_action
@@ -225,13 +225,18 @@ def uav_action_vec(y: Array, served: Array) -> Array:
 
 
 def uav_obs_after(
-    own: env.UAVOwn, mu_obs: env.MUObservation, mu: env.MUAction, params: EnvParams
-) -> env.UAVObservation:
-    """`env.uav_observation(state, mu)` rebuilt from the UAVs' own parts and the MU
-    observations (`env.mu_slots`): how the replay buffer stores UAV observations compactly,
+    own: observations.UAVOwn,
+    mu_obs: observations.MUObservation,
+    mu: env.MUAction,
+    params: EnvParams,
+) -> observations.UAVObservation:
+    """`observations.uav_observation(state, mu)` rebuilt from the UAVs' own parts and the MU
+    observations (`observations.mu_slots`): how the replay buffer stores UAV observations compactly,
     and how the UAV critic's target sees phase 2 of the next slot under the target MU
     actor's association."""
-    return env.UAVObservation(own, env.mu_slots(own, mu_obs.position, mu_obs.task, mu, params))
+    return observations.UAVObservation(
+        own, observations.mu_slots(own, mu_obs.position, mu_obs.task, mu, params)
+    )
 
 
 # ----------------------------------------------------------------------------- replay buffer
@@ -240,15 +245,15 @@ def uav_obs_after(
 class Transition(NamedTuple):
     """One slot of one environment, stored compactly (UAV observations are rebuilt)."""
 
-    mu_obs: env.MUObservation  # [K, ...]
-    uav_own: env.UAVOwn  # [M, ...]
+    mu_obs: observations.MUObservation  # [K, ...]
+    uav_own: observations.UAVOwn  # [M, ...]
     last_mu: env.MUAction  # previous slot's MU action (the lagged UAV observation)
     mu: env.MUAction  # this slot's MU action (assoc int, rho, eta)
     uav: Array  # [M, 2 + K] UAV action in [0, 1] units
     reward_mu: Array  # [K]
     reward_uav: Array  # [M]
-    next_mu_obs: env.MUObservation  # [K, ...] of the state the slot ended in (no reset)
-    next_uav_own: env.UAVOwn  # [M, ...]
+    next_mu_obs: observations.MUObservation  # [K, ...] of the state the slot ended in (no reset)
+    next_uav_own: observations.UAVOwn  # [M, ...]
     done: Array  # [] 1.0 where the slot ended the episode (a time limit)
     teach_mu: Any = None  # with `cfg.teacher`: its (assoc [K], (rho, eta) [K, 2]) labels
     teach_uav: Any = None  # its motion [M, 2] in [0, 1] units
@@ -297,21 +302,23 @@ def soft_update(online: Any, target: Any, tau: Array | float) -> Any:
 # ----------------------------------------------------------------------------- losses
 
 
-def actor_inputs(cfg: MADDPGConfig, obs: env.Observations) -> tuple[tuple, tuple]:
+def actor_inputs(cfg: MADDPGConfig, obs: observations.Observations) -> tuple[tuple, tuple]:
     """(MU actor's inputs, UAV actor's inputs) at observations obs: the flat vectors."""
-    return (env.flat(obs.mu),), (env.flat(obs.uav),)
+    return (observations.flat(obs.mu),), (observations.flat(obs.uav),)
 
 
 def critic_inputs(
-    mu_obs: env.MUObservation,
-    uav_lag: env.UAVObservation,
-    uav_obs: env.UAVObservation,
+    mu_obs: observations.MUObservation,
+    uav_lag: observations.UAVObservation,
+    uav_obs: observations.UAVObservation,
     a_mu: Array,
 ) -> tuple[Array, Array]:
     """(MU critic state, UAV critic state) of a batch: every MU observation with the lagged
     UAV observations, and every observation after phase 2 with the MU actions."""
-    mu = env.flat(mu_obs)
-    return joint_state(mu, env.flat(uav_lag)), joint_state(mu, env.flat(uav_obs), a_mu)
+    mu = observations.flat(mu_obs)
+    return joint_state(mu, observations.flat(uav_lag)), joint_state(
+        mu, observations.flat(uav_obs), a_mu
+    )
 
 
 def losses(
@@ -341,14 +348,14 @@ def losses(
     served = uav_obs.mus.served
     a_mu = mu_action_vec(jax.nn.one_hot(b.mu.assoc, M + 1), jnp.stack([b.mu.rho, b.mu.eta], -1))
     a_uav = uav_action_vec(b.uav, served)
-    mu_in, nxt_mu_in = env.flat(b.mu_obs), env.flat(b.next_mu_obs)
+    mu_in, nxt_mu_in = observations.flat(b.mu_obs), observations.flat(b.next_mu_obs)
 
     # Critic targets from the target actors (deterministic: argmax association).
     t_mu = nets.actor_mu.apply(target["actor_mu"], nxt_mu_in)
     t_assoc = jnp.argmax(t_mu["logits"], axis=-1)
     t_mu_act = mu_action(cfg, (t_assoc, t_mu["x"]))
     nxt_uav_obs = v_after(b.next_uav_own, b.next_mu_obs, t_mu_act, params)
-    nxt_uav_in = env.flat(nxt_uav_obs)
+    nxt_uav_in = observations.flat(nxt_uav_obs)
     t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_in)["x"]
     t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), acting_x(cfg, t_mu["x"]))
     t_a_uav = uav_action_vec(t_y, nxt_uav_obs.mus.served)
@@ -358,7 +365,7 @@ def losses(
     y_mu = jax.lax.stop_gradient(b.reward_mu + hyper["gamma_mu"] * q_next_mu)
     y_uav = jax.lax.stop_gradient(b.reward_uav + hyper["gamma"] * q_next_uav)
 
-    uav_in = env.flat(uav_obs)
+    uav_in = observations.flat(uav_obs)
     s_mu, s_uav = critic_inputs(b.mu_obs, uav_lag, uav_obs, a_mu)
     q_mu = nets.critic_mu.apply(w["critic_mu"], s_mu, a_mu, mu_in)
     q_uav = nets.critic_uav.apply(w["critic_uav"], s_uav, a_uav, uav_in)
@@ -454,14 +461,14 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
     nets = make_nets(cfg, params)
     teach = kickstart.teacher(cfg, params)
     N, K, M = cfg.num_envs, params.num_mus, params.num_uavs
-    v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
-    v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
-    v_own = jax.vmap(env.uav_own_observation, in_axes=(0, None))
+    v_mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))
+    v_uav_obs = jax.vmap(observations.uav_observation, in_axes=(0, 0, None))
+    v_own = jax.vmap(observations.uav_own_observation, in_axes=(0, None))
 
     def init(key: Array, hyper: dict | None = None) -> RunnerState:
         hyper = cfg.hyper() if hyper is None else hyper
         (k_a1, k_a2, k_c1, k_c2, key), env_state, obs0 = init_envs(key, params, N)
-        mu0, uav0 = env.flat(obs0.mu), env.flat(obs0.uav)
+        mu0, uav0 = observations.flat(obs0.mu), observations.flat(obs0.uav)
         a_mu0 = jnp.zeros((K, M + 3))
         a_uav0 = jnp.zeros((M, 2 + K))
         s_mu0, s_uav0 = critic_inputs(obs0.mu, obs0.uav, obs0.uav, a_mu0)
@@ -471,7 +478,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
             "critic_mu": nets.critic_mu.init(k_c1, s_mu0, a_mu0, mu0),
             "critic_uav": nets.critic_uav.init(k_c2, s_uav0, a_uav0, uav0),
         }
-        idle = env.idle_mu_action(params)  # a reset state's last MU action
+        idle = mdp.idle_mu_action(params)  # a reset state's last MU action
         example = Transition(
             obs0.mu, obs0.uav.own, idle, idle, a_uav0, jnp.zeros((K,)), jnp.zeros((M,)),
             obs0.mu, obs0.uav.own, jnp.zeros(()),
@@ -502,7 +509,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         kr = jax.random.split(k_r, 3)
         # Phase 1: MUs observe and act.
         mu_obs = v_mu_obs(env_state, params)
-        out_mu = nets.actor_mu.apply(w["actor_mu"], env.flat(mu_obs))
+        out_mu = nets.actor_mu.apply(w["actor_mu"], observations.flat(mu_obs))
         g = jax.random.gumbel(k_gum, out_mu["logits"].shape)
         assoc = jnp.where(
             explore,
@@ -517,7 +524,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         mu_act = mu_action(cfg, (assoc, jnp.clip(x, 0.0, 1.0)))
         # Phase 2: UAVs observe their MUs' rho and eta, then act.
         uav_obs = v_uav_obs(env_state, mu_act, params)
-        y_out = nets.actor_uav.apply(w["actor_uav"], env.flat(uav_obs))["x"]
+        y_out = nets.actor_uav.apply(w["actor_uav"], observations.flat(uav_obs))["x"]
         y = jnp.where(
             explore,
             y_out + std * jax.random.normal(k_y, y_out.shape),
@@ -555,7 +562,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         """One step on `batch`, skipped (weights and optimiser kept) where the loss or a
         gradient is not finite: one NaN transition in the buffer would otherwise make every
         weight NaN for good, and NaN actors decode to local-only and hovering UAVs
-        (`env.sanitize_actions`). `charts/nonfinite_share` logs the skipped share."""
+        (`slot.sanitize_actions`). `charts/nonfinite_share` logs the skipped share."""
         w, target, opt, h = carry
         (loss, aux), grads = jax.value_and_grad(losses, argnums=3, has_aux=True)(
             nets, cfg, params, w, target, h, batch, key
@@ -630,12 +637,14 @@ def deterministic_policy(cfg: MADDPGConfig, params: EnvParams, weights: dict) ->
     nets = make_nets(cfg, params)
 
     def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
-        out = nets.actor_mu.apply(weights["actor_mu"], env.flat(env.mu_observation(state, params)))
+        out = nets.actor_mu.apply(
+            weights["actor_mu"], observations.flat(observations.mu_observation(state, params))
+        )
         return mu_action(cfg, (jnp.argmax(out["logits"], axis=-1), out["x"]))
 
     def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvParams) -> env.UAVAction:
-        obs = env.uav_observation(state, m, params)
-        out = nets.actor_uav.apply(weights["actor_uav"], env.flat(obs))
+        obs = observations.uav_observation(state, m, params)
+        out = nets.actor_uav.apply(weights["actor_uav"], observations.flat(obs))
         return uav_action(cfg, out["x"], obs, params)
 
     return Policy(mu, uav)

@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import optax
 from jax import Array
 
-from uav_iscc import env
+from uav_iscc import env, observations
 from uav_iscc.agents.distributions import Categorical
 from uav_iscc.agents.networks import (
     Actor,
@@ -55,7 +55,12 @@ from uav_iscc.agents.networks import (
 )
 from uav_iscc.algos import kickstart, lagrangian
 from uav_iscc.algos.actions import mu_action, uav_action
-from uav_iscc.algos.association import mu_outputs, mu_sample, sequential_choice
+from uav_iscc.algos.association import (
+    COMMITTED_FEATURES,
+    mu_outputs,
+    mu_sample,
+    sequential_choice,
+)
 from uav_iscc.algos.common import (
     EpisodeStats,
     Nets,
@@ -112,7 +117,7 @@ def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
     """MU actor: association (M+1 choices) + (rho, eta); UAV actor: 2-D motion + K shares."""
     M, K = params.num_uavs, params.num_mus
     if cfg.arch == "structured":
-        committed = env.COMMITTED_FEATURES if cfg.assoc == "sequential" else 0
+        committed = COMMITTED_FEATURES if cfg.assoc == "sequential" else 0
         a_mu = PairwiseMUActor(
             cfg.hidden, cfg.embed, cfg.dist, cfg.gaussian_log_std, committed, gates(cfg)
         )
@@ -134,9 +139,9 @@ def critic_values(
     nets: Nets,
     cfg: MAPPOConfig,
     w: dict,
-    mu_obs: env.MUObservation,
-    uav_lag: env.UAVObservation,
-    uav_obs: env.UAVObservation,
+    mu_obs: observations.MUObservation,
+    uav_lag: observations.UAVObservation,
+    uav_obs: observations.UAVObservation,
 ) -> tuple[Array, Array]:
     """Normalised values of every MU [.., K] and UAV [.., M] ([.., K, 1 + C] and
     [.., M, 1 + C], the reward's then the costs', with constraints = "lagrangian").
@@ -144,7 +149,7 @@ def critic_values(
     The MU critic sees the slot's state before the MUs act (UAV observations with the
     previous MU actions); the UAV critic sees it after (with this slot's rho, eta).
     """
-    mu, lag, uav = env.flat(mu_obs), env.flat(uav_lag), env.flat(uav_obs)
+    mu, lag, uav = observations.flat(mu_obs), observations.flat(uav_lag), observations.flat(uav_obs)
     if cfg.algo == "atb-mappo":
         return (
             nets.critic_mu.apply(w["critic_mu"], mu, lag),
@@ -252,9 +257,9 @@ class RunnerState(NamedTuple):
 
 
 class Transition(NamedTuple):
-    mu_obs: env.MUObservation
-    uav_lag: env.UAVObservation
-    uav_obs: env.UAVObservation
+    mu_obs: observations.MUObservation
+    uav_lag: observations.UAVObservation
+    uav_obs: observations.UAVObservation
     mu_raw: Any
     uav_raw: Array
     logp_mu: Array
@@ -285,7 +290,7 @@ def init_runner(
     hyper = cfg.hyper() if hyper is None else hyper
     N = cfg.num_envs
     (k_a1, k_a2, k_c1, k_c2, key), env_state, obs0 = init_envs(key, params, N)
-    mu0, uav0 = env.flat(obs0.mu), env.flat(obs0.uav)
+    mu0, uav0 = observations.flat(obs0.mu), observations.flat(obs0.uav)
     w = {
         "actor_mu": nets.actor_mu.init(k_a1, *mu_inputs(cfg, obs0.mu)),
         "actor_uav": nets.actor_uav.init(k_a2, *uav_inputs(cfg, obs0.uav)),
@@ -314,8 +319,8 @@ def init_runner(
 def act(cfg: MAPPOConfig, params: EnvParams, nets: Nets, w: dict, state: env.EnvState, key: Array):
     """Both phases of a slot for a batch of states: (MU obs, lagged UAV obs, MU sample,
     UAV obs, UAV sample, env actions)."""
-    v_mu_obs = jax.vmap(env.mu_observation, in_axes=(0, None))
-    v_uav_obs = jax.vmap(env.uav_observation, in_axes=(0, 0, None))
+    v_mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))
+    v_uav_obs = jax.vmap(observations.uav_observation, in_axes=(0, 0, None))
     k_mu, k_uav = jax.random.split(key)
     mu_obs = v_mu_obs(state, params)
     uav_lag = v_uav_obs(state, state.last_mu_action, params)
@@ -559,7 +564,7 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
     nets = make_nets(cfg, params)
 
     def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
-        obs = env.mu_observation(state, params)
+        obs = observations.mu_observation(state, params)
         if stochastic:
             return mu_action(cfg, mu_sample(cfg, nets, weights["actor_mu"], obs, params, key).raw)
         if cfg.assoc == "sequential":
@@ -571,7 +576,7 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
         return mu_action(cfg, (assoc, point(mu_continuous(chosen, cfg), cfg)))
 
     def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvParams) -> env.UAVAction:
-        obs = env.uav_observation(state, m, params)
+        obs = observations.uav_observation(state, m, params)
         out = nets.actor_uav.apply(weights["actor_uav"], *uav_inputs(cfg, obs))
         if stochastic:
             raw = uav_policy(cfg, out, obs.mus.served, key).raw

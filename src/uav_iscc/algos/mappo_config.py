@@ -95,7 +95,7 @@ class MAPPOConfig:
     uav_motion: str = "acceleration"  # what the UAV actor commands: acceleration or velocity
     # "parallel": every MU chooses its UAV at once (the paper); "sequential": one after
     # another in index order, each seeing what those before it committed to every UAV
-    # (`env.committed_load`, `sequential_choice`; needs arch = "structured").
+    # (`association.committed_load`, `sequential_choice`; needs arch = "structured").
     assoc: str = "parallel"
     # Kickstarting (Schmitt et al. 2018; docs/learning.md): a heuristic of
     # `algos.heuristics` labels the states the rollout visits, and the loss adds

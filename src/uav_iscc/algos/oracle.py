@@ -3,17 +3,17 @@
 Given the UAV positions, the association and the slot's fading, `solve_slot` chooses the
 MUs' offloading and compression shares (rho, eta) and the edge-CPU requests of every UAV
 so that the slot's weighted energy (37a) is least under the deadlines (37j). It returns
-env actions, and its objective is the env's own (`env.slot_metrics` at those actions and
+env actions, and its objective is the env's own (`slot.slot_metrics` at those actions and
 the same fading key), so it is an achievable value for that slot, not a model estimate.
 docs/baselines.md, "Optimisation reference (oracle)", states what is fixed, what is
 relaxed and how the solver works.
 
-What the solver uses (all verified in `env.slot_metrics`):
+What the solver uses (all verified in `slot.slot_metrics`):
 
 * The uplink rate of an offloading MU depends on the transmit set (MUs with assoc > 0 and
   rho > 0), the association, the positions and the fading key, not on the values of rho
   or eta. With the association fixed and every associated MU given rho > 0, the rates are
-  constants; the oracle reads them from `env.slot_metrics` (it sees the slot's fading:
+  constants; the oracle reads them from `slot.slot_metrics` (it sees the slot's fading:
   a reference, not a causal policy).
 * The MU CPU frequency is the env's DVFS (`compute.mu_frequency`, model notes item 12):
   the least f that meets the deadline on both branches of (24) given the offloaded
@@ -60,7 +60,7 @@ import scipy
 from jax import Array
 from scipy import optimize
 
-from uav_iscc import env, seeds
+from uav_iscc import env, seeds, slot
 from uav_iscc.algos import heuristics
 from uav_iscc.algos.policy import Policy
 from uav_iscc.metrics import summarize
@@ -119,7 +119,7 @@ def _one_blas_thread() -> Iterator[None]:
 
 @jax.jit
 def _metrics(key: Array, state: env.EnvState, actions: env.Actions, params: EnvParams) -> dict:
-    return env.slot_metrics(key, state, actions, params)[0]
+    return slot.slot_metrics(key, state, actions, params)[0]
 
 
 def effective_assoc(mu: env.MUAction, params: EnvParams) -> np.ndarray:
@@ -128,7 +128,7 @@ def effective_assoc(mu: env.MUAction, params: EnvParams) -> np.ndarray:
     An MU with assoc > 0 but rho = 0 sends nothing and computes everything locally, which
     is exactly assoc = 0; the per-UAV cap (`max_mus_per_uav`) is applied as in the env.
     """
-    serving, offloads = env.association(mu, params)
+    serving, offloads = slot.association(mu, params)
     rho = np.asarray(mu.rho)
     active = np.asarray(offloads) & (rho > 0)
     return np.where(active, np.asarray(serving) + 1, 0).astype(np.int32)
@@ -446,12 +446,12 @@ def solve_slot(
 
     state: the slot's state (positions, tasks); assoc: [K] ints in 0..M (0 = local) or an
     `MUAction` (its rho = 0 MUs count as local, see `effective_assoc`); key: the key that
-    `env.slot_metrics` gets in this slot (in `env.step_env`: the first of
+    `slot.slot_metrics` gets in this slot (in `env.step_env`: the first of
     `jax.random.split(k_env, 3)`); accel: the UAV accelerations [M, 2] (zeros if None),
     only for the flight energy of the reported objective.
 
     Returns (mu_action, cpu [M, K], info) with info["objective"] the env's objective of
-    the slot at these actions, info["metrics"] all of `env.slot_metrics` (numpy),
+    the slot at these actions, info["metrics"] all of `slot.slot_metrics` (numpy),
     info["late"] [K] the MUs the solver could not fit on time, info["lam"] [M] the
     CPU price of each UAV, info["solve_s"] the wall time.
     """
@@ -503,7 +503,7 @@ def solve_slot(
 
 
 def slot_key(k_env: Array) -> Array:
-    """The fading key `env.step_env(k_env, ...)` hands to `env.slot_metrics`."""
+    """The fading key `env.step_env(k_env, ...)` hands to `slot.slot_metrics`."""
     return jax.random.split(k_env, 3)[0]
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from uav_iscc import env
+from uav_iscc import observations
 from uav_iscc.algos import common, lagrangian, maddpg, mappo, mappo_config
 from uav_iscc.algos.common import Trainer
 from uav_iscc.algos.policy import Policy
@@ -70,7 +70,7 @@ def sampling_policy(cfg: Config, params: EnvParams, weights: dict) -> Policy:
     return _module(cfg).sampling_policy(cfg, params, weights)
 
 
-def actor_inputs(cfg: Config, obs: env.Observations) -> tuple[tuple, tuple]:
+def actor_inputs(cfg: Config, obs: observations.Observations) -> tuple[tuple, tuple]:
     """What `cfg`'s MU and UAV actors are applied to at observations obs (their `apply`'s
     positional arguments after the weights)."""
     return _module(cfg).actor_inputs(cfg, obs)

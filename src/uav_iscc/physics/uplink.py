@@ -4,7 +4,7 @@ Eq. (14)'s MMSE-SIC rates with every MU's channel replaced by its expected covar
 the Rician model of eqs. (6)-(9) (no fading draw), so that a policy or an observation can
 estimate what each MU would get at each UAV before the slot's channels are drawn. The
 heuristics plan with it (`algos.heuristics`), and with `obs_uplink` the MU observations
-carry it (`env.mu_observation`).
+carry it (`observations.mu_observation`).
 """
 
 from __future__ import annotations
@@ -118,7 +118,7 @@ def interference_covariance(model: UplinkModel, stream: Array, transmits: Array)
     """What UAV m's receiver measures [M, W_R, W_R]: noise, the radar signals at m and the
     expected covariance of every transmitting MU (`streams`), in noise units. A UAV can
     estimate it from its received samples (a sample covariance), so it is the content of
-    the interference broadcast (`env.mu_observation`, obs_uplink_source = "broadcast")."""
+    the interference broadcast (`observations.mu_observation`, obs_uplink_source = "broadcast")."""
     return model.base + jnp.sum(_sent(stream, transmits), axis=0)
 
 

@@ -11,7 +11,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from uav_iscc import env as fenv
-from uav_iscc import scenarios
+from uav_iscc import mdp, observations, scenarios
 from uav_iscc.params import EnvParams
 from uav_iscc.spaces import to_gymnasium
 
@@ -19,7 +19,7 @@ from uav_iscc.spaces import to_gymnasium
 _reset = jax.jit(fenv.reset)
 _step_env = jax.jit(fenv.step_env)
 _split = jax.jit(jax.random.split)
-_flat = jax.jit(lambda obs: (fenv.flat(obs.mu), fenv.flat(obs.uav)))
+_flat = jax.jit(lambda obs: (observations.flat(obs.mu), observations.flat(obs.uav)))
 
 MU_INFO_KEYS = ("e_mu", "latency", "latency_violation", "offloads")
 UAV_INFO_KEYS = ("e_uav", "r_rad", "radar_violation", "collision", "boundary_violation")
@@ -44,7 +44,7 @@ class UavIsccParallelEnv(ParallelEnv):
 
     The functional env is two-phase (MUs choose, then UAVs see the MU choices). PettingZoo
     is simultaneous, so a UAV's observation holds the *previous* slot's MU association,
-    rho and eta (`state.last_mu_action`, as in `env.observe`); after reset it shows no
+    rho and eta (`state.last_mu_action`, as in `observations.observe`); after reset it shows no
     association. Observations are float32 and lie inside `observation_space(agent)`
     (values are clipped to the box only to absorb float32 rounding at its edges).
 
@@ -79,10 +79,11 @@ class UavIsccParallelEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.mu_agents)}
         self._index.update({a: i for i, a in enumerate(self.uav_agents)})
 
-        # Every space comes from the env (`env.flat_observation_space`, `env.action_space`).
-        mu_box, uav_box = fenv.flat_observation_space(p)
+        # Every space comes from the env's modules (`observations.flat_observation_space`,
+        # `mdp.action_space`).
+        mu_box, uav_box = observations.flat_observation_space(p)
         self._mu_bounds, self._uav_bounds = (mu_box.low, mu_box.high), (uav_box.low, uav_box.high)
-        mu_act, uav_act = fenv.action_space(p)
+        mu_act, uav_act = mdp.action_space(p)
         self.observation_spaces: dict[str, spaces.Space] = {}
         self.action_spaces: dict[str, spaces.Space] = {}
         for i, a in enumerate(self.mu_agents):
@@ -171,7 +172,7 @@ class UavIsccParallelEnv(ParallelEnv):
         return obs_d, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        """Global state S = all observations concatenated (`env.global_state`)."""
+        """Global state S = all observations concatenated (`observations.global_state`)."""
         if self._obs is None:
             raise RuntimeError("call reset() before state()")
         return np.concatenate([self._obs[0].reshape(-1), self._obs[1].reshape(-1)])
@@ -185,7 +186,7 @@ class UavIsccParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ helpers
 
-    def _obs_dict(self, obs: fenv.Observations) -> dict[str, np.ndarray]:
+    def _obs_dict(self, obs: observations.Observations) -> dict[str, np.ndarray]:
         mu, uav = jax.device_get(_flat(obs))
         mu = np.clip(np.asarray(mu, np.float32), *self._mu_bounds)
         uav = np.clip(np.asarray(uav, np.float32), *self._uav_bounds)
