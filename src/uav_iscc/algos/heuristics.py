@@ -210,7 +210,7 @@ def _plan(
         + energy.transmit_energy(t_off, p)
     )
     freq = jnp.where(offl, load / jnp.where(y > 0, y, 1.0), 0.0)
-    mu_ok = t_dc + jnp.maximum(t_loc, t_pre + y) <= task.deadline * (1.0 + _DEADLINE_TOL)
+    mu_ok = compute.task_latency(t_dc, t_loc, t_pre + y) <= task.deadline * (1.0 + _DEADLINE_TOL)
     ok = mu_ok & (~offl | ((budget > 0) & (y > 0) & (freq <= p.uav_cpu_max_hz * (1 + 1e-6))))
     freq = jnp.where(ok, freq, 0.0)
     e_edge = p.kappa_uav * freq**2 * load
@@ -224,7 +224,7 @@ def _latency_at(o: _Plan, task: Task, rho: Array, eta: Array, f_edge: Array, p: 
     f_mu = compute.mu_frequency(task, rho, eta, t_edge, p)
     t_loc = compute.local_latency(task, rho, f_mu)
     t_dc = compute.compression_latency(task, rho, eta, f_mu)
-    return t_dc + jnp.maximum(t_loc, t_edge)
+    return compute.task_latency(t_dc, t_loc, t_edge)
 
 
 class _Choice(NamedTuple):
