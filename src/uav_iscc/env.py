@@ -26,15 +26,14 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from uav_iscc import observations, rewards
-from uav_iscc.mdp import Actions, EnvState, MUAction, UAVAction, idle_mu_action
+from uav_iscc import mdp, observations, rewards, slot
+from uav_iscc.mdp import Actions, EnvState, MUAction, UAVAction
 from uav_iscc.observations import Observations
 from uav_iscc.params import EnvParams, choice_is, start_grid_cells
 from uav_iscc.physics import mobility
 from uav_iscc.physics.compute import Task
 from uav_iscc.rewards import Rewards
 from uav_iscc.runtime import traced_once
-from uav_iscc.slot import sanitize_actions, slot_metrics
 
 __all__ = [
     "Actions",
@@ -142,7 +141,7 @@ def reset(key: Array, params: EnvParams) -> tuple[Observations, EnvState]:
         mu_mean_dir=direction,
         task=task,
         uav_decompress_cycles=j_uav,
-        last_mu_action=idle_mu_action(params),
+        last_mu_action=mdp.idle_mu_action(params),
     )
     return observations.observe(state, params), state
 
@@ -153,8 +152,8 @@ def _next_state(
 ) -> tuple[EnvState, Rewards, Array, dict[str, Array]]:
     """One slot without reset: (next state, rewards, done, info)."""
     k_ch, k_mob, k_task = jax.random.split(key, 3)
-    info, flight = slot_metrics(k_ch, state, actions, params)
-    actions, _, _ = sanitize_actions(actions, params)
+    info, flight = slot.slot_metrics(k_ch, state, actions, params)
+    actions, _, _ = slot.sanitize_actions(actions, params)
     rew = rewards.rewards(state, info, flight, params)
     mu_pos, mu_speed, mu_dir, mu_mean_dir = mobility.move(
         k_mob, state.mu_pos, state.mu_speed, state.mu_dir, state.mu_mean_dir, params
