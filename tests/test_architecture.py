@@ -19,7 +19,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "uav_iscc"
 
 # Layers, lowest first; a module may import its own layer's modules and lower layers only.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("params", "scenarios", "spaces", "runtime", "metrics", "seeds", "stats"),
+    ("params", "scenarios", "spaces", "runtime", "metrics", "runlog", "seeds", "stats"),
     ("physics",),
     ("env",),
     ("agents", "wrappers", "plots"),

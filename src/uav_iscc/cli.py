@@ -353,7 +353,7 @@ def _title(option: str, text: str) -> str:
 
 
 def _curves(args: argparse.Namespace) -> int:
-    from uav_iscc import plots
+    from uav_iscc import plots, runlog
 
     _in_range("--smooth", args.smooth, 1)
     _title("--title", args.title)
@@ -361,11 +361,11 @@ def _curves(args: argparse.Namespace) -> int:
     csvs = []
     for d in args.run_dir:
         _path_text("RUN_DIR", d)
-        f = Path(d) / "metrics.csv"
+        f = Path(d) / runlog.FILE
         if not f.is_file():
-            raise UsageError(f"RUN_DIR = {d!r} has no metrics.csv (not a run directory?)")
+            raise UsageError(f"RUN_DIR = {d!r} has no {runlog.FILE} (not a run directory?)")
         with _about("RUN_DIR", Path(d)):
-            rows = plots.read_metrics(f)
+            rows = runlog.read(f)
         if not rows or "env_steps" not in rows[0]:
             raise UsageError(f"RUN_DIR = {d!r}: {f} has no rows (empty or damaged)")
         csvs.append(f)
@@ -378,7 +378,7 @@ def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     """The main job: a short training run of the tuned preset, its curves, and an
     evaluation on test episodes beside energy-min as planned for the run's CPU rule,
     greedy and random (--env.X / --train.X apply too)."""
-    from uav_iscc import algos, evaluation, plots, training
+    from uav_iscc import algos, evaluation, plots, runlog, training
     from uav_iscc.algos.common import MAX_STEPS
 
     _in_range("--steps", args.steps, 1, MAX_STEPS)
@@ -408,7 +408,7 @@ def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     )  # fmt: skip
     print(f"trained in {time.perf_counter() - t0:.1f} s (compile included)")
     png = plots.learning_curves(
-        run_dir / "metrics.csv",
+        run_dir / runlog.FILE,
         run_dir / "learning_curves.png",
         f"{cfg.algo} ({args.preset}) on {args.scenario}, seed {args.seed}",
     )

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from uav_iscc import stats
+from uav_iscc import runlog, stats
 from uav_iscc.params import EnvParams
 
 
@@ -58,14 +58,6 @@ CURVE_PANELS = (
 )
 
 
-def read_metrics(csv_path: Path) -> list[dict[str, str]]:
-    """The rows of a run's metrics.csv (one per update), as strings."""
-    import csv
-
-    with open(csv_path) as fh:
-        return list(csv.DictReader(fh))
-
-
 def runs_matrix(
     tables: Sequence[Sequence[dict[str, str]]], key: str
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -100,7 +92,7 @@ def learning_curves(
     `smooth` > 1 each point is the mean over a window of that many updates, drawn at the
     window's mean env step. Columns a run did not log are skipped."""
     paths = [csv_paths] if isinstance(csv_paths, str | Path) else list(csv_paths)
-    tables = [read_metrics(p) for p in paths]
+    tables = [runlog.read(p) for p in paths]
     panels = [(k, lab) for k, lab in CURVE_PANELS if all(k in t[0] for t in tables)]
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.4), squeeze=False)
     for ax, (key, label) in zip(axes[0], panels, strict=True):

@@ -2,7 +2,7 @@
 
 A run directory holds:
     config.json         full environment and trainer configuration, preset, versions, git sha
-    metrics.csv         one row per update (appended on resume)
+    metrics.csv         one row per update (appended on resume; `runlog`)
     tb/                 TensorBoard event files
     checkpoint.msgpack  latest runner state (flax msgpack, no pickle) behind a header with
                         its SHA-256, length and array shapes; written atomically, refused
@@ -16,7 +16,6 @@ update before the process exits.
 from __future__ import annotations
 
 import contextlib
-import csv
 import dataclasses
 import functools
 import hashlib
@@ -34,6 +33,7 @@ import jax
 import numpy as np
 from flax import serialization
 
+from uav_iscc import runlog
 from uav_iscc.algos import registry
 from uav_iscc.params import EnvParams
 
@@ -368,47 +368,29 @@ def load_checkpoint(run_dir: Path, template: Any) -> Any:
 
 
 class Logger:
-    """CSV + TensorBoard, one row per update."""
+    """`runlog` (metrics.csv) + TensorBoard, one row per update."""
 
     def __init__(self, run_dir: Path, resume: bool) -> None:
         from tensorboardX import SummaryWriter
 
-        self.path = Path(run_dir) / "metrics.csv"
-        self.resume = resume and self.path.exists()
+        self.path = Path(run_dir) / runlog.FILE
         self.fields: list[str] | None = None
-        if self.resume:
-            with open(self.path) as fh:
-                self.fields = next(csv.reader(fh))
+        if resume and self.path.exists():
+            rows = runlog.read(self.path)
+            self.fields = list(rows[0]) if rows else None
         self.tb = SummaryWriter(str(Path(run_dir) / "tb"))
 
     def log(self, step: int, row: dict[str, float]) -> None:
         if self.fields is None:
             self.fields = list(row)
-            with open(self.path, "w", newline="") as fh:
-                csv.writer(fh).writerow(self.fields)
-        with open(self.path, "a", newline="") as fh:
-            csv.writer(fh).writerow([row.get(k, "") for k in self.fields])
+            runlog.start(self.path, self.fields)
+        runlog.append(self.path, self.fields, row)
         for k, v in row.items():
             if "/" in k and np.isfinite(v):
                 self.tb.add_scalar(k, v, step)
 
     def close(self) -> None:
         self.tb.close()
-
-
-def truncate_csv(path: Path, max_update: int) -> None:
-    """Drop rows logged after the checkpoint (an interrupted run may have logged more)."""
-    if not path.exists():
-        return
-    with open(path) as fh:
-        rows = list(csv.reader(fh))
-    if not rows:
-        return
-    head, body = rows[0], rows[1:]
-    col = head.index("update")
-    body = [r for r in body if int(float(r[col])) <= max_update]
-    with open(path, "w", newline="") as fh:
-        csv.writer(fh).writerows([head, *body])
 
 
 class TrainingInterruptedError(Exception):
@@ -504,7 +486,7 @@ def train_run(
         # The numbers come from `cfg` (an extended run may change e.g. total_steps, on
         # which a schedule depends); from the CLI it is the run's own config.json.
         runner = runner._replace(hyper=cfg.hyper())
-        truncate_csv(run_dir / "metrics.csv", int(runner.update))
+        runlog.truncate(run_dir / runlog.FILE, int(runner.update))
     else:
         write_config(run_dir, cfg, params, seed, scenario, preset)
         runner = init(jax.random.PRNGKey(seed), params)

@@ -226,7 +226,7 @@ def curves(results: list[dict], path: Path) -> None:
     seeds with its 95 % interval (`plots.runs_band`)."""
     import matplotlib.pyplot as plt
 
-    from uav_iscc import plots  # selects the Agg backend
+    from uav_iscc import plots, runlog  # plots selects the Agg backend
 
     fig, axes = plt.subplots(1, 3, figsize=(17, 4.2))
     keys = ("env/objective", "env/latency_violation", "env/radar_violation")
@@ -234,7 +234,7 @@ def curves(results: list[dict], path: Path) -> None:
     colors = plt.get_cmap("turbo")(np.linspace(0.05, 0.95, len(names)))
     for i, name in enumerate(names):
         runs = [Path(r["run_dir"]) for r in results if r["name"] == name]
-        data = [plots.read_metrics(d / "metrics.csv") for d in runs]
+        data = [runlog.read(d / runlog.FILE) for d in runs]
         style = ("-", "--", ":")[i % 3]  # neighbouring rows differ in colour and dash
         for ax, k in zip(axes, keys, strict=True):
             x, mean, lo, hi = plots.runs_band(data, k)

@@ -19,7 +19,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from uav_iscc import runtime
+from uav_iscc import runlog, runtime
 from uav_iscc.algos import registry
 from uav_iscc.experiments.specs import BUDGETS, EVAL_SPLIT, Trial
 
@@ -32,9 +32,7 @@ def trial_path(out: Path, trial: Trial) -> Path:
 
 
 def _read_curve(path: Path) -> dict[str, list[float]]:
-    from uav_iscc import plots  # matplotlib: only when a trial is collected
-
-    rows = plots.read_metrics(path)
+    rows = runlog.read(path)
     return {c: [float(r[c]) for r in rows if r.get(c, "") != ""] for c in CURVE_COLUMNS}
 
 
@@ -93,7 +91,7 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         summary, traj = evaluation.evaluate_learned(
             cfg, params, runner.weights, budget.eval_episodes, EVAL_SPLIT
         )
-        curve = _read_curve(run_dir / "metrics.csv")
+        curve = _read_curve(run_dir / runlog.FILE)
         if measure_cost:
             row.update(evaluation.decision_cost(cfg, params, runner.weights))
     else:
