@@ -407,9 +407,11 @@ def test_signal_writes_a_checkpoint_and_resume_is_bit_exact(reference, tmp_path,
 # ----------------------------------------------------------------------------- paths
 
 
-def test_pure_mappo_and_two_minibatches_train_through_make_train():
+def test_pure_mappo_and_two_minibatches_train_through_make_train(tmp_path):
     """Pure-MAPPO (Gaussian actor) with num_minibatches = 2 through `make_train`, the one
-    jittable call: finite metrics every update, weights moved, the log-std learned."""
+    jittable call: finite metrics every update, weights moved, the log-std learned. It is
+    the training `train_run` runs resumably: both end at the same weights (to float32
+    rounding: two programs, tests/conftest.py)."""
     cfg = mappo.MAPPOConfig(
         algo="pure-mappo", num_envs=2, rollout_steps=20, total_steps=120, epochs=2,
         num_minibatches=2,
@@ -421,6 +423,11 @@ def test_pure_mappo_and_two_minibatches_train_through_make_train():
     # The log-std starts at cfg.gaussian_log_std everywhere (test_mappo.py checks the init).
     log_std = np.asarray(final.weights["actor_mu"]["params"]["log_std"])
     assert not np.allclose(log_std, cfg.gaussian_log_std)
+    run = training.train_run(cfg, PARAMS, tmp_path / "run", 0, "tiny", progress=False)
+    assert int(run.update) == int(final.update)
+    pairs = zip(*(jax.tree_util.tree_leaves(r.weights) for r in (final, run)), strict=True)
+    for a, b in pairs:
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
 
 
 def test_demo_command_end_to_end(tmp_path, capsys):

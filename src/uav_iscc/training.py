@@ -471,6 +471,12 @@ def train_run(
 
     `cfg` is any registered trainer config (`registry.ALGOS`); the returned runner state
     has `.weights` and `.update`.
+
+    This is the one way a run trains (CLI, demo, reproduction). It runs the trainer's
+    `init` and `update` (`registry.make_trainer`) from the host, one compiled update per
+    step of the loop, so that it can log, checkpoint and stop between updates;
+    `registry.make_train` is the same training as one pure program (no files), which
+    benchmarks and tests jit or vmap over seeds.
     """
     from tqdm import tqdm
 

@@ -45,6 +45,14 @@ def make_train(tr: Trainer, num_updates: int):
     """PureJaxRL-style `train(key) -> (final runner, metrics [num_updates])`, one jittable
     call; `jax.vmap` it over keys to train several seeds in one program.
 
+    This is the pure form of a training run: `tr.init`, then `tr.update` num_updates times
+    inside one program, nothing on disk. `training.train_run` is the resumable form of the
+    same training, the one the CLI and the reproduction use: it runs the same `tr.init`
+    and `tr.update` from the host, one compiled update at a time, so that it can log,
+    checkpoint and stop between updates (`tests/test_training.py` checks that both end at
+    the same weights). Benchmarks and tests use this one to time a whole run as one call
+    and to vmap seeds.
+
     Under `vmap` the initialisation runs seed by seed (`sequential_vmap`): batching it
     turns the orthogonal initialisers' QR factorisations into batched LAPACK calls, and on
     XLA:CPU (jax 0.10.2) about 16 of those scheduled at once deadlock the intra-op thread

@@ -56,7 +56,8 @@ def make_trainer(cfg: Config, params: EnvParams) -> Trainer:
 
 def make_train(cfg: Config, params: EnvParams):
     """`train(key) -> (final runner, metrics [num_updates])`, one jittable call; vmap it
-    over keys for several seeds (`common.make_train`)."""
+    over keys for several seeds (`common.make_train`: the pure form of the training that
+    `training.train_run` runs resumably)."""
     return common.make_train(make_trainer(cfg, params), cfg.num_updates)
 
 
