@@ -24,93 +24,83 @@ from uav_iscc.experiments.specs import Figure, Trend, Trial
 def test_ablation_rows_add_one_group_each_and_end_at_the_tuned_preset():
     """docs/learning.md's ablation: row 0 is `paper` (no overrides), each later row is the
     previous one with its own fields set (a new field, or a new value of one: the median
-    replaces the mode), and the last row is exactly the `tuned` preset."""
-    from uav_iscc import presets
+    replaces the mode), and the last row is exactly the `tuned` preset: its trial trains
+    and plays what the ranking's ATB-MAPPO trial does. The ranking runs the four learners
+    under `tuned`, MADDPG with the preset's MADDPG fields."""
+    from uav_iscc import algos, presets
     from uav_iscc.experiments import ablation
 
-    rows = ablation.variants("ablation")
+    fig = specs.STUDIES["ablation"]
+    rows = [(v.name, v.env, v.train) for v in fig.variants]
     assert [r[0] for r in rows] == [s[0] for s in ablation.STEPS]
-    assert rows[0][2:] == ({}, {})
+    assert rows[0][1:] == ({}, {})
     pairs = zip(itertools.pairwise(rows), ablation.STEPS[1:], strict=True)
-    for ((_, _, env0, tr0), (_, _, env1, tr1)), (_, e, t) in pairs:
+    for ((_, env0, tr0), (_, env1, tr1)), (_, e, t) in pairs:
         assert env1 == {**env0, **e} and tr1 == {**tr0, **t}
         assert (env1, tr1) != (env0, tr0)  # every row changes something
-    assert rows[-1][2] == presets.env_overrides("tuned")
-    assert rows[-1][3] == presets.train_overrides("tuned", "atb-mappo")
-    ranking = ablation.variants("ranking")
-    assert [r[1] for r in ranking] == list(ablation.RANKING)
-    assert ranking[3][3] == presets.train_overrides("tuned", "maddpg")
+    assert rows[-1][1] == presets.env_overrides("tuned")
+    assert rows[-1][2] == presets.train_overrides("tuned", "atb-mappo")
+    last = fig.trials("paper", 1)[-1]
+    learned = [t for t in specs.STUDIES["ranking"].trials("paper", 1) if t.learned]
+    assert [t.method for t in learned] == list(specs.LEARNED)
+    assert last.train_config() == learned[0].train_config()
+    assert last.env_params() == learned[0].env_params()
+    tuned_maddpg = algos.make_config("maddpg", **presets.train_overrides("tuned", "maddpg"))
+    assert learned[3].train_config() == tuned_maddpg
+    # Every row trains the tuned preset's length at the paper budget; a short budget's
+    # fields win over a row's, as over a preset's.
+    assert {t.train_config().total_steps for t in fig.trials("paper", 1)} == {48_000}
+    quick = {
+        (c.num_envs, c.total_steps) for c in (t.train_config() for t in fig.trials("quick", 1))
+    }
+    assert quick == {(4, 2_000)}
 
 
-def test_ablation_refuses_unknown_rows_and_a_run_dir_of_another_configuration(tmp_path):
-    """`--only` names rows that exist; a run directory found in place is reused only if its
-    config.json is the row's configuration (a stale one is an error, not a silent reuse)."""
-    from uav_iscc import algos, scenarios, training
-    from uav_iscc.experiments import ablation
+def test_a_run_dir_of_another_configuration_is_refused(tmp_path):
+    """`--figure` names figures that exist; a run directory found in place is reused only
+    if its config.json is the trial's training (a stale one is an error, not a silent
+    reuse). An evaluation-only field may differ: training never reads it."""
+    from uav_iscc import training
 
-    n = len(ablation.STEPS)
-    with pytest.raises(ValueError, match=rf"--only \[{n}\]: allowed row indices are 0..{n - 1}"):
-        ablation.run("ablation", 1, 2000, tmp_path, only=(n,))
-    _, algo, env_o, train_o = ablation.variants("ablation")[1]  # row 1's configuration
-    stale = tmp_path / "row0-atb-mappo-s0"
-    stale.mkdir()
-    cfg = algos.make_config(algo, **train_o, total_steps=2000)
-    training.write_config(stale, cfg, scenarios.get("default", **env_o), 0, "default")
+    with pytest.raises(ValueError, match=r"unknown figure 'nope'; allowed: all, 3, .*ablation"):
+        specs.select("ablation,nope")
+    row0, row1 = specs.STUDIES["ablation"].trials("smoke", 1)[:2]
+    stale = tmp_path / "runs" / row0.run_id
+    stale.mkdir(parents=True)
+    training.write_config(stale, row1.train_config(), row1.env_params(), 0, "default")
     (stale / training.CHECKPOINT).write_bytes(b"")
-    with pytest.raises(ValueError, match=r"row0-atb-mappo-s0 holds a run of another config"):
-        ablation.run("ablation", 1, 2000, tmp_path, only=(0,))
-    _, algo, env_o, train_o = ablation.variants("ablation")[0]  # row 0's, but seed 1
-    cfg = algos.make_config(algo, **train_o, total_steps=2000)
-    training.write_config(stale, cfg, scenarios.get("default", **env_o), 1, "default")
-    with pytest.raises(ValueError, match=r"row0-atb-mappo-s0 holds a run of another config"):
-        ablation.run("ablation", 1, 2000, tmp_path, only=(0,))
-    # An evaluation-only field may differ: training never reads it (same weights).
-    params = scenarios.get("default", **env_o)
-    ablation._check_reused(stale, dataclasses.replace(cfg, deterministic="median"), params, 1)
+    with pytest.raises(ValueError, match=rf"{row0.run_id} holds a run of another config"):
+        runner.run_trial(row0, tmp_path)
+    cfg, params = row0.train_config(), row0.env_params()
+    training.write_config(stale, cfg, params, 1, "default")  # row 0's, but seed 1
+    with pytest.raises(ValueError, match=rf"{row0.run_id} holds a run of another config"):
+        runner.run_trial(row0, tmp_path)
+    runner.check_reused(stale, dataclasses.replace(cfg, deterministic="median"), params, 1)
     with pytest.raises(ValueError, match=r"holds a run of another config"):
-        ablation._check_reused(stale, dataclasses.replace(cfg, epochs=3), params, 1)
+        runner.check_reused(stale, dataclasses.replace(cfg, epochs=3), params, 1)
 
 
-def test_ablation_evaluates_a_run_once_per_checkpoint(tmp_path, monkeypatch):
-    """The held-out metrics are cached in the run directory, keyed by the evaluation seed,
-    the episode count and the checkpoint's update: a second collection reads the cache,
-    and a run trained further (a later update) is evaluated again."""
-    from types import SimpleNamespace
-
-    from uav_iscc import evaluation, training
-    from uav_iscc.experiments import ablation
-
-    calls, loads = [], []
-
-    def load_run(run_dir):
-        loads.append(run_dir)
-        return None, None, SimpleNamespace(weights={}), 0, "default"
-
-    def evaluate_learned(cfg, params, weights, n, seed):
-        calls.append((n, seed))
-        return {k: float(len(calls)) for k in ablation.METRICS}, None
-
-    monkeypatch.setattr(training, "load_run", load_run)
-    monkeypatch.setattr(evaluation, "evaluate_learned", evaluate_learned)
-    first = ablation._evaluation(None, None, tmp_path, 3)
-    assert calls == [(ablation.EVAL_EPISODES, "validation")]  # design: never the test set
-    assert ablation._evaluation(None, None, tmp_path, 3) == first and len(calls) == 1
-    assert len(loads) == 1  # a cached evaluation does not load the checkpoint
-    again = ablation._evaluation(None, None, tmp_path, 4)
-    assert len(calls) == 2 and again != first
-    key = json.loads((tmp_path / ablation.EVAL_CACHE).read_text())["key"]
-    want = {"split": "validation", "episodes": ablation.EVAL_EPISODES, "update": 4}
-    assert key == {**want, "deterministic": None}  # a config without the field (MADDPG)
-    # The deterministic point is part of the key.
-    from uav_iscc.algos import mappo
-
-    mode = mappo.MAPPOConfig(deterministic="mode")
-    cached = {**want, "deterministic": "mode"}
-    (tmp_path / ablation.EVAL_CACHE).write_text(json.dumps({"key": cached, "metrics": first}))
-    assert ablation._evaluation(mode, None, tmp_path, 4) == first and len(calls) == 2
-    median = dataclasses.replace(mode, deterministic="median")
-    assert ablation._evaluation(median, None, tmp_path, 4) != first and len(calls) == 3
-    assert ablation._evaluation(median, None, tmp_path, 4) and len(calls) == 3
+def test_studies_evaluate_on_their_episode_sets_and_share_runs_that_differ_in_evaluation():
+    """The ablation is a design tool: its trials are evaluated on validation episodes (10
+    at the paper budget), never on the test set; the ranking reports on the test set (the
+    headline's 50 episodes). The deterministic point is part of a trial's identity, not of
+    its training run's: rows 7 and 8 (the mode) and rows 13 and 14 (the median) each share
+    one run, which one worker trains and then evaluates twice."""
+    ablation = specs.STUDIES["ablation"]
+    trials = ablation.variant_trials("paper", 2)
+    assert {(t.split, t.eval_episodes) for _, t in trials} == {("validation", 10)}
+    ranking = specs.STUDIES["ranking"].trials("paper", 2)
+    assert {(t.split, t.eval_episodes) for t in ranking} == {("test", 50)}
+    names = [v.name for v in ablation.variants]
+    by_row = {(names.index(n), t.seed): t for n, t in trials}
+    for a, b in ((7, 8), (13, 14)):
+        for seed in (0, 1):
+            ta, tb = by_row[a, seed], by_row[b, seed]
+            assert ta.trial_id != tb.trial_id and ta.run_id == tb.run_id
+            assert ta.shape_key == tb.shape_key
+    assert len({t.run_id for _, t in trials}) == len(trials) - 2 * 2
+    # A trial whose evaluation-only fields are at their defaults names its run by its id.
+    assert all(t.run_id == t.trial_id for t in specs.plan(specs.select("all"), "quick", 1))
 
 
 def test_every_paper_figure_is_declared():
@@ -356,6 +346,49 @@ def test_plots_and_report_on_synthetic_table(tmp_path):
     assert "| s | y grows | yes |" in text and "| s | y falls | **no** |" in text
 
 
+RANKING = Figure(
+    "r", "synthetic ranking", "ranking", ("a", "b"), ("y",), "a lowest",
+    (Trend("a lowest", "lowest", "y", ("a", "b")),), scenarios=("tiny",),
+    comparisons=(("a", "b"),), curves=("r",),
+)  # fmt: skip
+ABLATION = Figure(
+    "v", "synthetic ablation", "ablation", ("a",), ("y",), "y falls",
+    (Trend("y falls", "decreases", "y"),), scenarios=("tiny",),
+    variants=(specs.Variant("first"), specs.Variant("second", env={"omega": 2.0})),
+    curves=("r",),
+)  # fmt: skip
+
+
+def test_study_tables_checks_and_curves_on_synthetic_rows(tmp_path):
+    """A ranking: each method's mean over seeds with its interval, and the difference of
+    means with its bootstrap interval; an ablation: its rows (variants, named through the
+    trial ids) as mean +- the seeds' spread, checked from the first row to the last."""
+    rows = _synthetic_rows()
+    df, cur = table.results_frame(rows), table.curves_frame(rows)
+    base = figures.sweep_data(df, RANKING)  # x = 1: a scores 11 and 12, b 2 and 3
+    assert set(base["trial_id"]) == {"a-1.0-s0", "a-1.0-s1", "b-1.0-s0", "b-1.0-s1"}
+    assert report.check(RANKING.trends[0], RANKING, df, cur) == (
+        False, "means over seeds: a 11.5, b 2.5"
+    )  # fmt: skip
+    text = report.ranking_table(df, RANKING)
+    assert "| a | 11.5 [11, 12] | 2 |" in text
+    diff = next(line for line in text.splitlines() if line.startswith("| a − b |"))
+    assert diff.startswith("| a − b | +9 [") and "tie" not in diff
+    names = {f"a-{x}-s{s}": name for x, name in ((1.0, "first"), (2.0, "second")) for s in (0, 1)}
+    ab, ab_cur = figures.of_figure(df, names), figures.of_figure(cur, names)
+    assert report.ablation_table(ab, ABLATION).splitlines()[2:] == [
+        "| 0 | first | 11.500 ± 0.500 |", "| 1 | second | 12.500 ± 0.500 |"
+    ]  # fmt: skip
+    assert report.check(ABLATION.trends[0], ABLATION, ab, ab_cur) == (False, "a: 11.5 -> 12.5")
+    frames = {"r": (df, cur), "v": (ab, ab_cur)}
+    images = {f.id: figures.draw(f, *frames[f.id], tmp_path, {}) for f in (RANKING, ABLATION)}
+    assert all(p.stat().st_size > 5_000 for p in images.values())
+    path = report.write_report([RANKING, ABLATION], df, cur, images, tmp_path, "s", frames)
+    text = path.read_text()
+    assert "## synthetic ablation" in text and "**Claim:** y falls" in text
+    assert "| 0 | first | 11.500 ± 0.500 |" in text and "| a − b | +9 [" in text
+
+
 # --------------------------------------------------------------------------- end to end
 
 TINY = Figure(
@@ -454,6 +487,35 @@ def test_reproduce_writes_table_figures_and_report(local_run, monkeypatch, capsy
     text = (out / "report.md").read_text()
     assert "4 trials (4 done before)" in text and "energy vs omega" in text
     assert "report:" in capsys.readouterr().out
+
+
+TINY_STUDY = Figure(
+    "ta", "tiny ablation", "ablation", ("beta-mappo",),
+    ("weighted_energy_per_slot", "latency_violation_pct"), "-",
+    (Trend("energy falls", "decreases", "weighted_energy_per_slot"),), scenarios=("tiny",),
+    variants=(specs.Variant("base"), specs.Variant("+ the mode", train={"deterministic": "mode"})),
+    preset="paper", eval_split="validation", curves=("env/objective", "env/latency_violation"),
+)  # fmt: skip
+
+
+def test_a_study_runs_and_reports_through_the_reproduction(tmp_path, monkeypatch):
+    """A study of `STUDIES` runs through the shared runner and report: its trials are
+    evaluated on its episode set, the row that only evaluates differently (the mode) reuses
+    the other's run, and the report holds its table, figure and check."""
+    from uav_iscc import experiments
+
+    monkeypatch.setitem(specs.STUDIES, "ta", TINY_STUDY)
+    out = tmp_path / "study"
+    assert experiments.reproduce("ta", "smoke", 1, "local", "", out, workers=1) == 0
+    df = pd.read_csv(out / "results.csv")
+    assert len(df) == 2 and set(df["eval_split"]) == {"validation"}
+    assert len(list((out / "runs").iterdir())) == 1 and sorted(df["resumed"]) == [False, True]
+    assert set(df["train_overrides"]) == {"{}", '{"deterministic": "mode"}'}
+    text = (out / "report.md").read_text()
+    assert "| 0 | base |" in text and "| 1 | + the mode |" in text
+    assert "![Fig. ta](figta.png)" in text and "evaluated on the validation episodes" in text
+    assert (out / "figta.png").stat().st_size > 5_000
+    assert "env/latency_violation" in set(pd.read_csv(out / "curves.csv")["metric"])
 
 
 def test_failed_trials_are_retried_and_reported(local_run, tmp_path, monkeypatch):

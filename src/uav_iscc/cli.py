@@ -463,7 +463,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             largest[t.method] = (size, t, p)
     if not args.address:
         groups = len({t.xla_flags for t in trials}) if args.backend == "local" else 1
-        episodes = specs.BUDGETS[args.budget].eval_episodes
+        episodes = max(t.eval_episodes for t in trials)
         for _, t, p in largest.values():
             _fits(p, t.train_config() if t.learned else None, episodes, args.workers * groups)
     failed = reproduce(
@@ -569,8 +569,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--smooth", type=int, default=1, help="moving average over N updates (>= 1)")
     c.add_argument("--title", default="", help="figure title (text; default none)")
 
-    r = sub.add_parser("reproduce", help="run the declared experiments of Sec. IV and report")
-    r.add_argument("--figure", default="all", help=f"all, or ids among: {', '.join(specs.FIGURES)}")
+    r = sub.add_parser(
+        "reproduce", help="run the declared experiments (Sec. IV, the studies) and report"
+    )
+    r.add_argument(
+        "--figure", default="all",
+        help=f"all (Sec. IV), or ids among: {', '.join([*specs.FIGURES, *specs.STUDIES])} "
+        "(comma-separated)",
+    )  # fmt: skip
     r.add_argument(
         "--seeds", type=int, default=None,
         help=f"seeds per point (an integer in 1..{MAX_SEEDS}; default: the budget's)",

@@ -7,6 +7,7 @@ runner state with `.weights`, `.hyper` and `.update`, a `deterministic_policy` a
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from uav_iscc import env
@@ -18,6 +19,11 @@ from uav_iscc.params import EnvParams
 ALGOS = (*mappo_config.ALGOS, *maddpg.ALGOS)  # atb-mappo, beta-mappo, pure-mappo, maddpg
 
 Config = mappo.MAPPOConfig | maddpg.MADDPGConfig
+
+
+# Trainer fields that change only the evaluation: training never reads them, so runs that
+# differ only in them train the same weights bit for bit (MAPPO's deterministic point).
+EVAL_ONLY = ("deterministic",)
 
 
 def config_class(algo: str) -> type:
@@ -40,6 +46,13 @@ def _module(cfg: Config):
     if isinstance(cfg, mappo.MAPPOConfig):
         return mappo
     raise TypeError(f"not a trainer config: {type(cfg).__name__}")
+
+
+def training_config(cfg: Config) -> Config:
+    """`cfg` with its evaluation-only fields (`EVAL_ONLY`) at their defaults: the part of
+    it that decides the trained weights."""
+    fields = {f.name: f.default for f in dataclasses.fields(cfg) if f.name in EVAL_ONLY}
+    return dataclasses.replace(cfg, **fields)
 
 
 def check_params(cfg: Config, params: EnvParams) -> None:

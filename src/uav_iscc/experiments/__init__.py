@@ -1,8 +1,11 @@
-"""Reproduce Sec. IV: declared figure specs -> trials (local or Ray) -> tidy table -> plots.
+"""Reproduce Sec. IV and run the studies of docs/learning.md: declared figure specs ->
+trials (local or Ray) -> tidy table -> plots -> report.
 
 `reproduce(...)` is what `uav-iscc reproduce` runs:
 
-    specs.py    one `Figure` per paper figure/table, the budgets and the trial identity
+    specs.py    one `Figure` per paper figure/table and per study (the ablation, the
+                ranking), the budgets and the trial identity
+    ablation.py the ablation's rows
     runner.py   one trial = train + evaluate, written atomically; local pool or Ray tasks
     table.py    the tidy results table and curves, aggregation over seeds
     figures.py  the plots (mean over seeds, 95 % interval bands)
@@ -43,6 +46,31 @@ def _trajectories(out: Path, trials: list[specs.Trial], fig: specs.Figure) -> di
     return trajs
 
 
+def _frames(
+    figs: list[specs.Figure], named: dict[str, dict[str, str]], results: Any, curves: Any
+) -> dict[str, tuple[Any, Any]]:
+    """Each figure's (results, curves). A study reads its own trials only, with their
+    variant names (`figures.of_figure`); a figure of Sec. IV reads every trial of the
+    reproduction but those that only the studies run (it picks its rows by method,
+    scenario and sweep point, `figures._select`)."""
+    from uav_iscc.experiments import figures
+
+    def ids(studies: bool) -> set[str]:
+        return set().union(*(named[f.id] for f in figs if (f.kind in specs.STUDY_KINDS) == studies))
+
+    theirs = ids(True) - ids(False)
+    out = {}
+    for f in figs:
+        if f.kind in specs.STUDY_KINDS:
+            out[f.id] = (figures.of_figure(results, named[f.id]),
+                         figures.of_figure(curves, named[f.id]))  # fmt: skip
+        else:
+            out[f.id] = tuple(
+                df if df.empty else df[~df["trial_id"].isin(theirs)] for df in (results, curves)
+            )
+    return out
+
+
 def reproduce(
     figure: str = "all",
     budget: str = "quick",
@@ -71,11 +99,14 @@ def reproduce(
     elapsed = time.perf_counter() - t0
     results_csv, curves_csv = table.write(res.rows, out)
     results, curves = table.results_frame(res.rows), table.curves_frame(res.rows)
+    named = {f.id: {t.trial_id: v for v, t in f.variant_trials(budget, seeds, preset)}
+             for f in figs}  # fmt: skip
+    frames = _frames(figs, named, results, curves)
     images: dict[str, Path | None] = {}
     if not results.empty:
         for f in figs:
             trajs = _trajectories(out, trials, f) if f.kind == "trajectories" else {}
-            images[f.id] = figures.draw(f, results, curves, out, trajs)
+            images[f.id] = figures.draw(f, *frames[f.id], out, trajs)
     header = (
         f"Preset `{preset}`, budget `{budget}`, {seeds} seed(s), backend `{backend}`: "
         f"{len(trials)} trials "
@@ -84,7 +115,7 @@ def reproduce(
     )
     if res.failed:
         header += f" **{len(res.failed)} trial(s) failed:** " + ", ".join(sorted(res.failed))
-    path = report.write_report(figs, results, curves, images, out, header)
+    path = report.write_report(figs, results, curves, images, out, header, frames)
     (out / "failures.json").write_text(json.dumps(res.failed, indent=1))
     print(f"{len(res.rows)} of {len(trials)} trials done in {elapsed:.0f} s; report: {path}")
     for tid, err in sorted(res.failed.items()):

@@ -1,5 +1,5 @@
 """Draw each declared figure from the tidy tables: the mean over seeds with its 95 %
-bootstrap interval as a band."""
+bootstrap interval as a band (`table.curve_stats`, `table.sweep`)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pandas as pd
 
 from uav_iscc import plots, scenarios
 from uav_iscc.experiments import table
-from uav_iscc.experiments.specs import Figure
+from uav_iscc.experiments.specs import STUDY_KINDS, Figure
 
 LABELS = {
     "charts/reward_mu": "MU reward per slot",
@@ -24,12 +24,25 @@ LABELS = {
     "mu_energy_per_slot_J": "MU energy per slot (J)",
     "uav_energy_per_slot_J": "UAV energy per slot (J)",
     "total_radar_rate_bps": "total radar rate (bit/s)",
+    "env/objective": "weighted energy / slot (J), training",
+    "env/latency_violation": "late tasks (share), training",
+    "env/radar_violation": "radar misses (share), training",
 }
 
 
+def of_figure(df: pd.DataFrame, names: dict[str, str]) -> pd.DataFrame:
+    """The rows of `df` whose trial is one of a figure's (`names`: trial_id -> variant
+    name, `Figure.variant_trials`), with the column "variant"."""
+    if df.empty:
+        return df
+    keep = df[df["trial_id"].isin(names)]
+    return keep.assign(variant=keep["trial_id"].map(names))
+
+
 def _select(df: pd.DataFrame, fig: Figure) -> pd.DataFrame:
-    """The rows of `df` that belong to `fig`: its methods, scenarios and x overrides."""
-    allowed = {fig.x} if fig.x else set()
+    """The rows of `df` that belong to `fig`: its methods, scenarios, and x and variant
+    overrides."""
+    allowed = ({fig.x} if fig.x else set()).union(*(v.env for v in fig.variants))
     overrides = df["env_overrides"].map(lambda s: set(json.loads(s)) <= allowed)
     keep = df["method"].isin(fig.methods) & df["scenario"].isin(fig.scenarios) & overrides
     return df[keep]
@@ -44,11 +57,29 @@ def curve_data(curves: pd.DataFrame, fig: Figure) -> pd.DataFrame:
     return _select(curves, fig) if not curves.empty else curves
 
 
-def _band(ax, s: pd.DataFrame, x: str, label: str) -> None:
+def _band(ax, s: pd.DataFrame, x: str, label: str, alpha: float = 0.2, **style) -> None:
     """The mean over seeds with its 95 % interval as a band (`table.sweep` columns)."""
     xs = s[x].to_numpy()
-    (line,) = ax.plot(xs, s["mean"], marker="o" if len(xs) < 12 else None, lw=1.6, label=label)
-    ax.fill_between(xs, s["lo"], s["hi"], color=line.get_color(), alpha=0.2)
+    marker = "o" if len(xs) < 12 else None
+    (line,) = ax.plot(xs, s["mean"], marker=marker, lw=1.6, label=label, **style)
+    ax.fill_between(xs, s["lo"], s["hi"], color=line.get_color(), alpha=alpha)
+
+
+def _row_curves(ax, c: pd.DataFrame, fig: Figure, metric: str) -> None:
+    """One band per row of a study (`STUDY_KINDS`): its variants (numbered as in the report's
+    table), or else its methods; neighbouring rows differ in colour and dash."""
+    by = "variant" if fig.variants else "method"
+    names = [v.name for v in fig.variants] if fig.variants else list(fig.methods)
+    colors = plt.get_cmap("turbo")(np.linspace(0.05, 0.95, len(names)))
+    for i, name in enumerate(names):
+        if c.empty or by not in c.columns:
+            break
+        s = table.curve_stats(c[c[by] == name], metric, by)
+        if not s.empty:
+            label = f"{i}. {name}" if fig.variants else name
+            _band(ax, s, "env_steps", label, 0.1, color=colors[i], ls=("-", "--", ":")[i % 3])
+    if metric == "env/objective":
+        ax.set_yscale("log")
 
 
 def _focus(ax, late: list) -> None:
@@ -77,9 +108,10 @@ def draw(
             else:
                 ax.set_title(f"({'abcd'[i]}) {s}: no result")
     else:
-        n = len(fig.metrics)
+        panels = fig.curves if fig.kind in STUDY_KINDS else fig.metrics
+        n = len(panels)
         f, axes = plt.subplots(1, n, figsize=(5.2 * n, 3.8), squeeze=False)
-        for ax, metric in zip(axes[0], fig.metrics, strict=True):
+        for ax, metric in zip(axes[0], panels, strict=True):
             if fig.kind == "sweep":
                 data = sweep_data(results, fig)
                 for method in fig.methods:
@@ -110,11 +142,19 @@ def draw(
                 for seed, g in c.groupby("seed"):
                     ax.plot(g["env_steps"], g["value"], lw=1.4, label=f"seed {seed}")
                 ax.set_xlabel("env steps")
+            elif fig.kind in STUDY_KINDS:
+                _row_curves(ax, curve_data(curves, fig), fig, metric)
+                ax.set_xlabel("env steps")
             ax.set_ylabel(LABELS.get(metric, metric))
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
-    f.suptitle(f"Fig. {fig.id}: {fig.title}", fontsize=10)
-    f.tight_layout()
+            if fig.kind not in STUDY_KINDS:
+                ax.legend(fontsize=7)
+    f.suptitle(fig.heading, fontsize=10)
+    if fig.kind in STUDY_KINDS:  # one legend for the panels, right of them
+        f.legend(*axes[0][0].get_legend_handles_labels(), loc="center right", fontsize=7)
+        f.tight_layout(rect=(0, 0, 0.78, 1))
+    else:
+        f.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     f.savefig(path, dpi=110)
     plt.close(f)

@@ -2,8 +2,10 @@
 
 `run_trial(trial, out)` trains (learned methods) and evaluates, then writes
 `out/trials/<trial_id>.json` atomically. A trial whose file exists is skipped, and an
-interrupted training run resumes from its checkpoint in `out/runs/<trial_id>/`, so an
-interrupted reproduction loses at most the updates since the last checkpoint.
+interrupted training run resumes from its checkpoint in `out/runs/<run_id>/`, so an
+interrupted reproduction loses at most the updates since the last checkpoint. Trials
+that differ only in how they evaluate share that run (`Trial.run_id`): the first one
+trains it, the others find it finished.
 """
 
 from __future__ import annotations
@@ -21,9 +23,12 @@ from typing import Any
 
 from uav_iscc import runlog, runtime
 from uav_iscc.algos import registry
-from uav_iscc.experiments.specs import BUDGETS, EVAL_SPLIT, Trial
+from uav_iscc.experiments.specs import Trial
 
-CURVE_COLUMNS = ("env_steps", "charts/reward_mu", "charts/reward_uav", "env/objective")
+CURVE_COLUMNS = (
+    "env_steps", "charts/reward_mu", "charts/reward_uav", "env/objective",
+    "env/latency_violation", "env/radar_violation",
+)  # fmt: skip
 BACKENDS = ("local", "ray")
 
 
@@ -34,6 +39,21 @@ def trial_path(out: Path, trial: Trial) -> Path:
 def _read_curve(path: Path) -> dict[str, list[float]]:
     rows = runlog.read(path)
     return {c: [float(r[c]) for r in rows if r.get(c, "") != ""] for c in CURVE_COLUMNS}
+
+
+def check_reused(run_dir: Path, cfg: Any, params: Any, seed: int) -> None:
+    """A run directory found in place must hold the trial's training: its configuration
+    (but for the evaluation-only fields, `registry.EVAL_ONLY`), params and seed, not a
+    stale run; ValueError naming it otherwise."""
+    from uav_iscc import training
+
+    got_cfg, got_params, got_seed, _ = training.read_config(run_dir)
+    same = registry.training_config(got_cfg) == registry.training_config(cfg)
+    if not same or got_params != params or got_seed != seed:
+        raise ValueError(
+            f"{run_dir} holds a run of another configuration or seed than its trial; move it "
+            "away or use another --out"
+        )
 
 
 def _setup_jax() -> None:
@@ -56,7 +76,6 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
     from uav_iscc.algos import heuristics
 
     params = trial.env_params()
-    budget = BUDGETS[trial.budget]
     if measure_cost is None:  # Table I: seed 0 of each learned method's base point
         measure_cost = trial.learned and trial.seed == 0 and not trial.env
     row: dict[str, Any] = {
@@ -69,6 +88,7 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         "budget": trial.budget,
         "preset": trial.preset,
         "env_overrides": json.dumps(dict(trial.env), sort_keys=True),
+        "train_overrides": json.dumps(dict(trial.train), sort_keys=True, default=str),
         "num_uavs": params.num_uavs,
         "num_mus": params.num_mus,
         "r_rad_min_bps": float(params.r_rad_min_bps),
@@ -78,8 +98,10 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
     t0, c0 = time.perf_counter(), time.process_time()
     if trial.learned:
         cfg = trial.train_config()
-        run_dir = out / "runs" / trial.trial_id
+        run_dir = out / "runs" / trial.run_id
         resume = (run_dir / training.CHECKPOINT).exists()
+        if resume:
+            check_reused(run_dir, cfg, params, trial.seed)
         runner = training.train_run(
             cfg, params, run_dir, trial.seed, trial.scenario, resume=resume,
             checkpoint_every=5, progress=False, preset=trial.preset,
@@ -89,7 +111,7 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         row["resumed"] = resume
         t1 = time.perf_counter()
         summary, traj = evaluation.evaluate_learned(
-            cfg, params, runner.weights, budget.eval_episodes, EVAL_SPLIT
+            cfg, params, runner.weights, trial.eval_episodes, trial.split
         )
         curve = _read_curve(run_dir / runlog.FILE)
         if measure_cost:
@@ -98,11 +120,11 @@ def run_trial(trial: Trial, out: str | Path, measure_cost: bool | None = None) -
         policy = heuristics.get(trial.method)
         scheme_params = heuristics.policy_params(trial.method, params)
         t1 = time.perf_counter()
-        # Every method and seed meets the same test episodes.
-        summary, traj = evaluation.evaluate(policy, scheme_params, budget.eval_episodes, EVAL_SPLIT)
+        # Every method and seed meets the same episodes.
+        summary, traj = evaluation.evaluate(policy, scheme_params, trial.eval_episodes, trial.split)
         curve = {}
     row["eval_s"] = time.perf_counter() - t1
-    row["eval_split"] = EVAL_SPLIT
+    row["eval_split"] = trial.split
     row.update(summary)
     row["wall_s"] = time.perf_counter() - t0
     row["cpu_s"] = time.process_time() - c0  # every thread of the process (XLA's too)
@@ -153,7 +175,7 @@ def chunk_cost(chunk: list[Trial]) -> float:
     t = chunk[0]
     p = t.env_params()
     if not t.learned:
-        kind, length = "heuristic", BUDGETS[t.budget].eval_episodes / 2
+        kind, length = "heuristic", t.eval_episodes / 2
     else:
         kind = "replay" if registry.uses_replay(t.method) else "mappo"
         length = t.train_config().total_steps / 2_000
@@ -256,6 +278,19 @@ def _local(
     return results
 
 
+def _run_groups(trials: list[Trial]) -> list[list[Trial]]:
+    """The trials by training run (`Trial.run_id`), in order."""
+    groups: dict[str, list[Trial]] = {}
+    for t in trials:
+        groups.setdefault(t.run_id, []).append(t)
+    return list(groups.values())
+
+
+def _run_in_order(trials: list[Trial], out: str) -> list[dict[str, Any]]:
+    """`run_trial` of each trial in turn (the trials of one training run: a Ray task)."""
+    return [run_trial(t, out) for t in trials]
+
+
 def _ray(
     trials: list[Trial], out: Path, address: str, workers: int, retries: int, report: Callable
 ) -> dict[str, tuple[dict | None, str]]:
@@ -267,23 +302,30 @@ def _ray(
     if started:
         kw: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
         ray.init(**kw, include_dashboard=False, log_to_driver=False)
-    task = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=True)(run_trial)
+    task = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=True)(_run_in_order)
+    where = str(Path(out).resolve())
     refs = {}
     for flags, group in _flag_groups(trials).items():  # a worker reads them when JAX starts
         env = {"env_vars": {"XLA_FLAGS": runtime.xla_flags_with(flags)}}
-        for t in group:
-            refs[task.options(runtime_env=env).remote(t, str(Path(out).resolve()))] = t.trial_id
+        for same_run in _run_groups(group):  # one task: they must not train it at once
+            refs[task.options(runtime_env=env).remote(same_run, where)] = same_run
     results: dict[str, tuple[dict | None, str]] = {}
     try:
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            tid = refs[done[0]]
             try:
-                results[tid] = (ray.get(done[0]), "")
-            except Exception as e:  # the trial failed after its retries
-                results[tid] = (None, f"{type(e).__name__}: {e}")
-            report(tid, *results[tid])
+                rows = dict(zip((t.trial_id for t in refs[done[0]]), ray.get(done[0]), strict=True))
+                err = ""
+            except Exception as e:  # a trial failed after its retries
+                rows, err = {}, f"{type(e).__name__}: {e}"
+            for t in refs[done[0]]:
+                path = trial_path(out, t)
+                row = rows.get(t.trial_id) or (
+                    json.loads(path.read_text()) if path.exists() else None
+                )
+                results[t.trial_id] = (row, "" if row else err)
+                report(t.trial_id, *results[t.trial_id])
     finally:
         if started:
             ray.shutdown()

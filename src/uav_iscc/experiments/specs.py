@@ -1,10 +1,12 @@
-"""The evaluation of Sec. IV declared as data: one `Figure` per paper figure or table.
+"""The experiments declared as data: one `Figure` per paper figure or table of Sec. IV
+(`FIGURES`), and the studies of docs/learning.md, the ablation and the ranking (`STUDIES`).
 
-A figure is a grid of trials (method x sweep point x seed), a kind of plot and the trend
-the paper states, written as checks (`Trend`) that the report evaluates on our numbers.
-A `Trial` is one training run plus its evaluation (learned methods) or one evaluation
-(heuristic schemes). Trials are identified by a hash of everything that determines
-their result except the seed, so figures that need the same run share it.
+A figure is a grid of trials (method x sweep point x variant x seed), a kind of plot and
+the trend the paper (or our study) states, written as checks (`Trend`) that the report
+evaluates on our numbers. A `Trial` is one training run plus its evaluation (learned
+methods) or one evaluation (heuristic schemes). Trials are identified by a hash of
+everything that determines their result except the seed, so figures that need the same
+run share it.
 
 Budgets: `paper` is Table III's training length (300 episodes of 200 slots, 10
 environments per update); `quick` is a smoke-test budget sized so that `--figure all`
@@ -23,10 +25,14 @@ import jax
 
 from uav_iscc import algos, presets, runtime, scenarios
 from uav_iscc.algos import registry
+from uav_iscc.experiments import ablation
 from uav_iscc.params import EnvParams
 
 LEARNED = registry.ALGOS  # atb-mappo, beta-mappo, pure-mappo, maddpg
-EVAL_SPLIT = "test"  # every trial is evaluated on the first episodes of the test set (`seeds`)
+# A trial is evaluated on the first episodes of an episode set (`seeds`): the test set for
+# reported results (every figure of Sec. IV, the ranking), the validation set for design
+# choices (the ablation). Every method and seed of a figure meets the same episodes.
+EVAL_SPLIT = "test"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,12 +54,16 @@ class Budget:
     heuristic_xla_flags: tuple[str, ...] = ()
     maddpg_xla_flags: tuple[str, ...] | None = None  # None: xla_flags
 
-    def train_overrides(self, algo: str, preset: str = "paper") -> dict[str, Any]:
-        """The preset's trainer overrides, then this budget's (on-policy or replay)."""
+    def own(self, algo: str, preset: str = "paper") -> dict[str, Any]:
+        """This budget's trainer overrides for `algo` (on-policy or replay) under `preset`."""
         mine = dict(self.maddpg if registry.uses_replay(algo) else self.mappo)
         if preset in self.own_length_presets:
             mine.pop("total_steps", None)
-        return {**presets.train_overrides(preset, algo), **mine}
+        return mine
+
+    def train_overrides(self, algo: str, preset: str = "paper") -> dict[str, Any]:
+        """The preset's trainer overrides, then this budget's (`own`)."""
+        return {**presets.train_overrides(preset, algo), **self.own(algo, preset)}
 
 
 BUDGETS: dict[str, Budget] = {
@@ -100,10 +110,18 @@ class Trial:
     seed: int
     budget: str
     preset: str = "paper"
+    # Trainer overrides, sorted by name, applied last (after the preset and the budget).
+    train: tuple[tuple[str, Any], ...] = ()
+    split: str = EVAL_SPLIT  # the episode set it is evaluated on
+    episodes: int = 0  # evaluation episodes; 0: the budget's
 
     @property
     def learned(self) -> bool:
         return registry.is_learned(self.method)
+
+    @property
+    def eval_episodes(self) -> int:
+        return self.episodes or BUDGETS[self.budget].eval_episodes
 
     def env_params(self) -> EnvParams:
         env = {**presets.env_overrides(self.preset), **dict(self.env)}
@@ -111,18 +129,17 @@ class Trial:
 
     def train_config(self) -> Any:
         overrides = BUDGETS[self.budget].train_overrides(self.method, self.preset)
-        return algos.make_config(self.method, **overrides)
+        return algos.make_config(self.method, **{**overrides, **dict(self.train)})
 
     def spec(self) -> dict[str, Any]:
         """Everything that determines the result, except the seed: the resolved
-        environment and trainer configs (after scenario, preset, budget and sweep point),
-        the evaluation and the XLA flags. `config_hash` is its digest."""
-        b = BUDGETS[self.budget]
+        environment and trainer configs (after scenario, preset, budget, sweep point and
+        variant), the evaluation and the XLA flags. `config_hash` is its digest."""
         doc: dict[str, Any] = {
             "method": self.method,
             "env": dataclasses.asdict(self.env_params()),
-            "eval_episodes": b.eval_episodes,
-            "eval_split": EVAL_SPLIT,
+            "eval_episodes": self.eval_episodes,
+            "eval_split": self.split,
             "xla_flags": list(self.xla_flags),
         }
         if self.learned:
@@ -141,34 +158,56 @@ class Trial:
 
     @property
     def config_hash(self) -> str:
-        blob = json.dumps(self.spec(), sort_keys=True, default=str).encode()
-        return hashlib.sha256(blob).hexdigest()[:12]
+        return _digest(self.spec())
 
     @property
     def trial_id(self) -> str:
         return f"{self.method}-{self.scenario}-{self.config_hash}-s{self.seed}"
 
     @property
+    def run_id(self) -> str:
+        """The name of this trial's training run: its `trial_id` with the trainer's
+        evaluation-only fields at their defaults (`registry.EVAL_ONLY`), so that trials
+        that differ only in how they evaluate (the ablation's deterministic point) share
+        one run. A trial with those fields at their defaults has its own id."""
+        doc = self.spec()
+        if self.learned:
+            doc["train"] = dataclasses.asdict(registry.training_config(self.train_config()))
+        return f"{self.method}-{self.scenario}-{_digest(doc)}-s{self.seed}"
+
+    @property
     def shape_key(self) -> tuple:
-        """Trials with the same key share compiled code: method, budget, preset and the
-        params' static fields (their pytree structure, what a jit cache keys on)."""
+        """Trials with the same key share compiled code, and trials of one training run
+        (`run_id`) have the same key: method, budget, preset, the params' static fields
+        (their pytree structure, what a jit cache keys on) and the training config's
+        compile key."""
+        compiled = None
+        if self.learned:
+            compiled = registry.training_config(self.train_config()).compile_key()
         return (
             self.method,
             self.budget,
             self.preset,
             jax.tree_util.tree_structure(self.env_params()),
+            compiled,
         )
+
+
+def _digest(doc: dict[str, Any]) -> str:
+    blob = json.dumps(doc, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:12]
 
 
 @dataclasses.dataclass(frozen=True)
 class Trend:
     """One claim of the paper, checked on our aggregate numbers by the report.
 
-    kind: "increases" / "decreases" (a sweep's y between the first and last x, for each
-    method), "lowest" / "highest" (method's y against every other method, at every x or
-    at the end of training), "rises" (a curve's last fifth above its first fifth),
-    "converges" (the spread over seeds at the end below that at the start), "equals"
-    (y equal to `target(x)` within 10 %).
+    kind: "increases" / "decreases" (a sweep's y between the first and last x, or a
+    figure's y between its first and last variant, for each method), "lowest" /
+    "highest" (method's y against every other method, at every x, at the end of
+    training, or over seeds in a ranking), "rises" (a curve's last fifth above its first
+    fifth), "converges" (the spread over seeds at the end below that at the start),
+    "equals" (y equal to `target(x)` within 10 %).
     """
 
     text: str
@@ -178,16 +217,35 @@ class Trend:
     target: str = ""  # "x_times_M": x times the number of UAVs (Fig. 8)
 
 
+# The kinds of docs/learning.md's studies (`STUDIES`): a table of their rows (variants, or
+# else methods) beside those rows' training curves; their statement is ours, not the paper's.
+STUDY_KINDS = ("ablation", "ranking")
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """A named row of a figure: EnvParams and trainer overrides on top of its preset (the
+    ablation's rows). A budget's trainer fields win over a variant's, as over a preset's,
+    so a short budget shortens every row alike."""
+
+    name: str
+    env: dict[str, Any] = dataclasses.field(default_factory=dict)
+    train: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
 @dataclasses.dataclass(frozen=True)
 class Figure:
     """A declared experiment: which trials, which plot, which trends."""
 
     id: str
     title: str
-    kind: str  # "curves" | "sweep" | "seeds" | "trajectories" | "cost"
+    # "curves" | "sweep" | "seeds" | "trajectories" | "cost" (Sec. IV); "ablation" (a table
+    # of its variants, mean +- std over seeds) | "ranking" (a table of its methods with 95 %
+    # intervals, and the differences of means of `comparisons`)
+    kind: str
     methods: tuple[str, ...]
     metrics: tuple[str, ...]
-    paper_trend: str
+    paper_trend: str  # the paper's statement; for a study of `STUDIES`, ours
     trends: tuple[Trend, ...] = ()
     scenarios: tuple[str, ...] = ("default",)
     x: str = ""  # the swept EnvParams field
@@ -196,23 +254,60 @@ class Figure:
     log_x: bool = False
     max_seeds: int = 0  # 0: all seeds; else at most this many
     budget_methods: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+    variants: tuple[Variant, ...] = ()  # rows, each of every method; () : one row, no name
+    preset: str = ""  # the preset of every trial; "": the reproduction's --preset
+    eval_split: str = EVAL_SPLIT
+    eval_episodes: dict[str, int] = dataclasses.field(default_factory=dict)  # budget -> n
+    # budget -> trainer overrides of every learned trial, after the budget's (a length)
+    train: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    curves: tuple[str, ...] = ()  # kinds "ablation" / "ranking": training curves drawn
+    comparisons: tuple[tuple[str, str], ...] = ()  # kind "ranking": (a, b): mean a - mean b
+
+    @property
+    def heading(self) -> str:
+        """How the figure and the report name it: "Fig. <id>: <title>", a study its title."""
+        return self.title if self.kind in STUDY_KINDS else f"Fig. {self.id}: {self.title}"
 
     def methods_for(self, budget: str) -> tuple[str, ...]:
         """The methods run under `budget` (a budget may run a subset to save compiles)."""
         return self.budget_methods.get(budget, self.methods)
 
     def trials(self, budget: str, seeds: int, preset: str = "paper") -> list[Trial]:
+        return [t for _, t in self.variant_trials(budget, seeds, preset)]
+
+    def variant_trials(
+        self, budget: str, seeds: int, preset: str = "paper"
+    ) -> list[tuple[str, Trial]]:
+        """(variant name, trial) of every trial ("" without variants), in declared order."""
         n = min(seeds, self.max_seeds) if self.max_seeds else seeds
+        preset = self.preset or preset
+        episodes = self.eval_episodes.get(budget, 0)
         out = []
         for scenario in self.scenarios:
             base = scenarios.get(scenario)
             for x in self.points.get(budget, (None,)):
                 # The scenario's own value is the base point: no override, a shared trial.
                 same = x is None or getattr(base, self.x) == x
-                env = () if same else ((self.x, x),)
-                for method in self.methods_for(budget):
-                    out += [Trial(method, scenario, env, s, budget, preset) for s in range(n)]
+                point = {} if same else {self.x: x}
+                for v in self.variants or (Variant(""),):
+                    env = tuple(sorted({**v.env, **point}.items()))
+                    for method in self.methods_for(budget):
+                        train = self._train(v, method, budget, preset)
+                        out += [
+                            (v.name, Trial(method, scenario, env, s, budget, preset, train,
+                                           self.eval_split, episodes))
+                            for s in range(n)
+                        ]  # fmt: skip
         return out
+
+    def _train(self, v: Variant, method: str, budget: str, preset: str) -> tuple:
+        """A learned trial's trainer overrides: the variant's, less the fields the budget
+        sets (`Budget.own`), then the figure's own for the budget."""
+        if not registry.is_learned(method):
+            return ()
+        own = BUDGETS[budget].own(method, preset)
+        fields = {k: val for k, val in v.train.items() if k not in own}
+        return tuple(sorted({**fields, **self.train.get(budget, {})}.items()))
 
 
 _CONVERGENCE = "default: M = 5 UAVs, K = 25 MUs"
@@ -408,15 +503,92 @@ FIGURES: dict[str, Figure] = {
 }
 
 
+# The studies of docs/learning.md, run and reported as the figures are.
+_ROW_CURVES = ("env/objective", "env/latency_violation", "env/radar_violation")
+STUDIES: dict[str, Figure] = {
+    f.id: f
+    for f in [
+        Figure(
+            "ablation",
+            "Ablation: from the `paper` preset to `tuned`, one change at a time "
+            "(ATB-MAPPO, default)",
+            "ablation",
+            ("atb-mappo",),
+            (
+                "weighted_energy_per_slot",
+                "latency_violation_pct",
+                "radar_violation_pct",
+                "mu_reward_per_slot",
+                "uav_reward_per_slot",
+            ),
+            "Each row adds one group of the tuned preset's fields to the row above; from "
+            "the paper's design to `tuned` the weighted energy and the late tasks fall, "
+            "most of it at the structured actors and at the kickstart (docs/learning.md).",
+            (
+                Trend(
+                    "weighted energy falls from `paper` to `tuned`",
+                    "decreases",
+                    "weighted_energy_per_slot",
+                ),
+                Trend(
+                    "late tasks fall from `paper` to `tuned`", "decreases", "latency_violation_pct"
+                ),
+            ),
+            variants=tuple(Variant(name, env, train) for name, env, train in ablation.rows()),
+            preset="paper",  # the rows start from it; the last row is `tuned`
+            eval_split="validation",  # a design tool: it never looks at the test set
+            eval_episodes={"paper": 10},
+            # Every row at the tuned preset's length (30 updates), as docs/learning.md's table.
+            train={"paper": {"total_steps": presets.TUNED_MAPPO["total_steps"]}},
+            curves=_ROW_CURVES,
+        ),
+        Figure(
+            "ranking",
+            "Ranking under `tuned`: the learned schemes beside the heuristics (default)",
+            "ranking",
+            (*LEARNED, "energy-min", "energy-min-le", "nearest-offload", "local-only"),
+            ("weighted_energy_per_slot", "latency_violation_pct", "radar_violation_pct"),
+            "The paper's order of the learned schemes: ATB-MAPPO, then Beta-MAPPO, "
+            "Pure-MAPPO and MADDPG; every learner under the same `tuned` help.",
+            (
+                Trend(
+                    "ATB-MAPPO lowest weighted energy of the learned schemes",
+                    "lowest",
+                    "weighted_energy_per_slot",
+                    LEARNED,
+                ),
+                Trend(
+                    "ATB-MAPPO fewest late tasks of the learned schemes",
+                    "lowest",
+                    "latency_violation_pct",
+                    LEARNED,
+                ),
+            ),
+            preset="tuned",
+            eval_episodes={"paper": 50},  # the headline's test episodes
+            curves=_ROW_CURVES,
+            comparisons=(
+                ("atb-mappo", "beta-mappo"),  # the critic
+                ("beta-mappo", "pure-mappo"),  # the actor
+                ("atb-mappo", "pure-mappo"),
+                ("atb-mappo", "maddpg"),
+            ),
+        ),
+    ]
+}
+
+
 def select(figures: str) -> list[Figure]:
-    """`"all"`, one id, or a comma-separated list of ids."""
+    """`"all"` (every figure of Sec. IV), one id of `FIGURES` or `STUDIES`, or a
+    comma-separated list of ids."""
     if figures == "all":
         return list(FIGURES.values())
+    known = {**FIGURES, **STUDIES}
     out = []
     for fid in figures.split(","):
-        if fid not in FIGURES:
-            raise ValueError(f"unknown figure {fid!r}; allowed: all, {', '.join(FIGURES)}")
-        out.append(FIGURES[fid])
+        if fid not in known:
+            raise ValueError(f"unknown figure {fid!r}; allowed: all, {', '.join(known)}")
+        out.append(known[fid])
     return out
 
 

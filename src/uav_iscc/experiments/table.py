@@ -20,6 +20,7 @@ ID_COLUMNS = [
     "seed",
     "budget",
     "env_overrides",
+    "train_overrides",
     "num_uavs",
     "num_mus",
     "r_rad_min_bps",
@@ -84,16 +85,22 @@ def _stats(g: Any) -> pd.DataFrame:
     return out.join(ci.unstack()).reset_index()
 
 
+def summary(df: pd.DataFrame, by: list[str], metric: str) -> pd.DataFrame:
+    """Mean, std, count and 95 % interval (lo, hi) of `metric` over seeds, per group of
+    the columns `by` (e.g. method, or method and variant)."""
+    return _stats(df.groupby(by)[metric])
+
+
 def sweep(df: pd.DataFrame, x: str, metric: str) -> pd.DataFrame:
-    """Mean, std, count and 95 % interval (lo, hi) of `metric` over seeds, per (method, x)."""
-    return _stats(df.groupby(["method", x])[metric])
+    """`summary` of `metric` per (method, x)."""
+    return summary(df, ["method", x], metric)
 
 
-def curve_stats(curves: pd.DataFrame, metric: str) -> pd.DataFrame:
-    """`sweep`'s statistics over seeds of a training curve of the long-format
-    `curves_frame`, per (method, env_steps)."""
+def curve_stats(curves: pd.DataFrame, metric: str, by: str = "method") -> pd.DataFrame:
+    """`summary`'s statistics over seeds of a training curve of the long-format
+    `curves_frame`, per (`by`, env_steps): the one curve statistic of the figures."""
     c = curves[curves["metric"] == metric]
-    return _stats(c.groupby(["method", "env_steps"])["value"])
+    return summary(c, [by, "env_steps"], "value")
 
 
 def comparable(df: pd.DataFrame) -> pd.DataFrame:
