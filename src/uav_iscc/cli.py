@@ -353,7 +353,7 @@ def _title(option: str, text: str) -> str:
 
 
 def _curves(args: argparse.Namespace) -> int:
-    from uav_iscc import plots
+    from uav_iscc import plots, runlog
 
     _in_range("--smooth", args.smooth, 1)
     _title("--title", args.title)
@@ -361,11 +361,11 @@ def _curves(args: argparse.Namespace) -> int:
     csvs = []
     for d in args.run_dir:
         _path_text("RUN_DIR", d)
-        f = Path(d) / "metrics.csv"
+        f = Path(d) / runlog.FILE
         if not f.is_file():
-            raise UsageError(f"RUN_DIR = {d!r} has no metrics.csv (not a run directory?)")
+            raise UsageError(f"RUN_DIR = {d!r} has no {runlog.FILE} (not a run directory?)")
         with _about("RUN_DIR", Path(d)):
-            rows = plots.read_metrics(f)
+            rows = runlog.read(f)
         if not rows or "env_steps" not in rows[0]:
             raise UsageError(f"RUN_DIR = {d!r}: {f} has no rows (empty or damaged)")
         csvs.append(f)
@@ -378,7 +378,7 @@ def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     """The main job: a short training run of the tuned preset, its curves, and an
     evaluation on test episodes beside energy-min as planned for the run's CPU rule,
     greedy and random (--env.X / --train.X apply too)."""
-    from uav_iscc import algos, evaluation, plots, training
+    from uav_iscc import algos, evaluation, plots, runlog, training
     from uav_iscc.algos.common import MAX_STEPS
 
     _in_range("--steps", args.steps, 1, MAX_STEPS)
@@ -408,7 +408,7 @@ def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     )  # fmt: skip
     print(f"trained in {time.perf_counter() - t0:.1f} s (compile included)")
     png = plots.learning_curves(
-        run_dir / "metrics.csv",
+        run_dir / runlog.FILE,
         run_dir / "learning_curves.png",
         f"{cfg.algo} ({args.preset}) on {args.scenario}, seed {args.seed}",
     )
@@ -463,7 +463,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             largest[t.method] = (size, t, p)
     if not args.address:
         groups = len({t.xla_flags for t in trials}) if args.backend == "local" else 1
-        episodes = specs.BUDGETS[args.budget].eval_episodes
+        episodes = max(t.eval_episodes for t in trials)
         for _, t, p in largest.values():
             _fits(p, t.train_config() if t.learned else None, episodes, args.workers * groups)
     failed = reproduce(
@@ -569,8 +569,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--smooth", type=int, default=1, help="moving average over N updates (>= 1)")
     c.add_argument("--title", default="", help="figure title (text; default none)")
 
-    r = sub.add_parser("reproduce", help="run the declared experiments of Sec. IV and report")
-    r.add_argument("--figure", default="all", help=f"all, or ids among: {', '.join(specs.FIGURES)}")
+    r = sub.add_parser(
+        "reproduce", help="run the declared experiments (Sec. IV, the studies) and report"
+    )
+    r.add_argument(
+        "--figure", default="all",
+        help=f"all (Sec. IV), or ids among: {', '.join([*specs.FIGURES, *specs.STUDIES])} "
+        "(comma-separated)",
+    )  # fmt: skip
     r.add_argument(
         "--seeds", type=int, default=None,
         help=f"seeds per point (an integer in 1..{MAX_SEEDS}; default: the budget's)",
