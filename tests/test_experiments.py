@@ -15,6 +15,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from uav_iscc import presets
+from uav_iscc.algos import registry
 from uav_iscc.experiments import figures, report, runner, specs, table
 from uav_iscc.experiments.specs import Figure, Trend, Trial
 
@@ -112,6 +114,20 @@ def test_every_paper_figure_is_declared():
                 assert len(pts) >= 3 and list(pts) == sorted(pts)
                 # The default scenario's own value is a sweep point (a shared trial).
                 assert getattr(specs.scenarios.get("default"), f.x) in pts
+
+
+@pytest.mark.parametrize("budget", list(specs.BUDGETS))
+def test_every_trial_of_every_preset_and_budget_builds_its_configs(budget):
+    """Every trial that `reproduce` can plan (each figure and study, both presets, this
+    budget) resolves to a valid environment and trainer config: a budget's overrides on
+    top of a preset's must pass the config's own checks (under `tuned`, MADDPG's
+    `train_every` 4 must divide the budget's rollout), before anything trains."""
+    figures = [*specs.FIGURES.values(), *specs.STUDIES.values()]
+    for preset in presets.NAMES:
+        for trial in specs.plan(figures, budget, 1, preset):
+            trial.env_params()
+            if registry.is_learned(trial.method):
+                trial.train_config()
 
 
 def test_plan_shares_trials_between_figures():

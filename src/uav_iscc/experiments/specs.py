@@ -77,7 +77,8 @@ BUDGETS: dict[str, Budget] = {
         "quick",
         {"num_envs": 4, "rollout_steps": 50, "total_steps": 2_000, "epochs": 2,
          "num_minibatches": 1},
-        {"num_envs": 4, "rollout_steps": 50, "total_steps": 2_000, "warmup_steps": 400,
+        # MADDPG's rollout: 48 slots, which the tuned preset's train_every 4 divides
+        {"num_envs": 4, "rollout_steps": 48, "total_steps": 2_000, "warmup_steps": 400,
          "buffer_size": 5_000, "batch_size": 128},
         2,
         2,
