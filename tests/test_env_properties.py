@@ -11,7 +11,7 @@ One jitted `step` for one fixed tiny shape (M = 2, K = 3, 2x2 antennas); hypothe
 it numpy arrays of fixed dtype, so it compiles once.
 
 Then the reset layouts (fixed UAV starts by hand, clustered MUs against a Gaussian's mean
-distance) and every scenario preset: a reset and a few random slots per preset, one jitted
+distance) and every scenario: a reset and a few random slots per scenario, one jitted
 scan each (one compile per preset shape; `slow`: ~70 s on a cold JAX cache, ~8 s warm).
 """
 
@@ -424,7 +424,7 @@ _PRESET_ROLLOUT = jax.jit(_preset_rollout)
 @pytest.mark.slow
 @pytest.mark.parametrize("name", scenarios.names())
 def test_every_preset_rollout_keeps_invariants(name: str) -> None:
-    """Every scenario preset, 4 slots of random actions from a reset: reset UAVs >= d_min
+    """Every scenario, 4 slots of random actions from a reset: reset UAVs >= d_min
     apart and inside the area; every info value and reward finite; energies, latencies,
     rates >= 0; radar power <= P_max; each UAV grants <= f_max; ||v|| <= v_max; UAVs and
     MUs inside [0, X]^2; the next observations finite; rewards <= 0 (the paper's rewards,

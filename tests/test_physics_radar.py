@@ -417,7 +417,7 @@ def test_radar_covariance_at_uav_receivers() -> None:
 # --------------------------------------------------------------------------- calibration (item 8)
 
 
-@pytest.mark.parametrize("M", calibration.PRESET_UAVS)
+@pytest.mark.parametrize("M", calibration.SCENARIO_UAVS)
 def test_calibration_hovering_meets_and_far_cannot(M: int) -> None:
     """docs/model.md item 8, with the other UAVs' clutter: every UAV hovering over its own
     target meets R_min in >= 95 % of random layouts (measured 99.5-100 %), and at 400 m from

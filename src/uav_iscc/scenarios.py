@@ -1,4 +1,7 @@
-"""Named presets: the default network and the four trajectory scenarios of Fig. 11."""
+"""The named scenarios (networks): the default one and the four trajectory scenarios of Fig. 11.
+
+A scenario is a set of `EnvParams` values (the network: M, K, layouts, starts); a preset
+(`presets.py`) is a set of design choices on top of it."""
 
 from __future__ import annotations
 
@@ -6,7 +9,7 @@ from typing import Any
 
 from uav_iscc.params import EnvParams
 
-_PRESETS: dict[str, dict[str, Any]] = {
+_SCENARIOS: dict[str, dict[str, Any]] = {
     # Sec. IV: M = 5 UAVs, K = 25 MUs spread over the area.
     "default": {"num_uavs": 5, "num_mus": 25},
     # Fig. 11(a): random UAV starts, MUs densely clustered.
@@ -43,12 +46,12 @@ _PRESETS: dict[str, dict[str, Any]] = {
 
 
 def names() -> list[str]:
-    """The preset names."""
-    return list(_PRESETS)
+    """The scenario names."""
+    return list(_SCENARIOS)
 
 
 def get(name: str, **overrides: Any) -> EnvParams:
     """The preset `name` with `overrides` applied, validated."""
-    if name not in _PRESETS:
-        raise ValueError(f"unknown scenario {name!r}; allowed: {', '.join(_PRESETS)}")
-    return EnvParams(**{**_PRESETS[name], **overrides})
+    if name not in _SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; allowed: {', '.join(_SCENARIOS)}")
+    return EnvParams(**{**_SCENARIOS[name], **overrides})

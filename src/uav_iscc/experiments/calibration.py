@@ -59,7 +59,7 @@ def radar_feasibility(
     }
 
 
-PRESET_UAVS = (3, 5, 7, 10)  # M of the scenario presets and of Fig. 6's sweep
+SCENARIO_UAVS = (3, 5, 7, 10)  # M of the scenarios and of Fig. 6's sweep
 DISTANCES_M = (0.0, 100.0, 200.0, 300.0, 350.0, 400.0, 500.0)
 
 
@@ -68,7 +68,7 @@ def table(supp_db: tuple[float, ...] = (0.0, -30.0, -40.0)) -> str:
     rows = ["| suppression | M | " + " | ".join(f"{d:.0f} m" for d in DISTANCES_M) + " |"]
     rows.append("|---|---|" + "---:|" * len(DISTANCES_M))
     for s in supp_db:
-        for M in PRESET_UAVS:
+        for M in SCENARIO_UAVS:
             p = scenarios.get("default", num_uavs=M, clutter_suppression_db=s)
             cells = []
             for d in DISTANCES_M:
