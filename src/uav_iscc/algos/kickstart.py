@@ -11,7 +11,7 @@ so that the kickstart term (`loss`) runs on a static slice of every minibatch.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -27,10 +27,28 @@ from uav_iscc.params import EnvParams
 
 # The config fields of kickstarting, inert without a teacher.
 KICKSTART = ("teacher", "bc_coef", "bc_steps", "teacher_labels", "teacher_every")
+
+
+class KickstartConfig(Protocol):
+    """What the kickstart's shared pieces (`weight`, `teacher`, `teacher_x`,
+    `labelled_slots`, `labelling`) read of a trainer config: `MAPPOConfig` and
+    `MADDPGConfig` both have it. The minibatch layout and `loss` are MAPPO's own."""
+
+    teacher: str
+    bc_coef: float
+    bc_steps: int
+    teacher_labels: str
+    teacher_every: int
+    num_envs: int
+    rollout_steps: int
+    compress_head: str
+    uav_motion: str
+
+
 BC_EPS = 1e-2  # a teacher's rho, eta are kept in [BC_EPS, 1 - BC_EPS] (finite Beta log-prob)
 
 
-def weight(cfg: MAPPOConfig, hyper: dict, update: Array) -> dict:
+def weight(cfg: KickstartConfig, hyper: dict, update: Array) -> dict:
     """bc_coef at update `update`: falling linearly from its base to 0 over the first
     B = bc_steps / (num_envs * rollout_steps) updates (update 0 at the full base, update
     B and later at 0); constant when bc_steps = 0."""
@@ -41,7 +59,7 @@ def weight(cfg: MAPPOConfig, hyper: dict, update: Array) -> dict:
     return {**hyper, "bc_coef": hyper["bc_coef"] * f}
 
 
-def teacher_x(cfg: MAPPOConfig, rho: Array, eta: Array) -> Array:
+def teacher_x(cfg: KickstartConfig, rho: Array, eta: Array) -> Array:
     """A teacher's (rho, eta) as a label [.., 2] of the MU head: kept in [BC_EPS, 1 - BC_EPS]
     (a finite Beta log-prob), except that with the gated head an eta of exactly 0 stays 0
     (the gate's "do not compress") and with the levels head eta stays as it is (`Levels`
@@ -54,7 +72,7 @@ def teacher_x(cfg: MAPPOConfig, rho: Array, eta: Array) -> Array:
     return x
 
 
-def teacher(cfg: MAPPOConfig, params: EnvParams) -> Any:
+def teacher(cfg: KickstartConfig, params: EnvParams) -> Any:
     """`teach(states, mu_actions, key, on)`: the teacher's labels of a batch of states, as
     (MU (assoc, x), UAV motion) in the actors' units; the UAV rule sees the MUs' actual
     actions (the states the learner visits are labelled, as in DAgger). Computed only
@@ -91,7 +109,7 @@ def teacher(cfg: MAPPOConfig, params: EnvParams) -> Any:
     return teach
 
 
-def labelled_slots(cfg: MAPPOConfig) -> tuple[int, ...]:
+def labelled_slots(cfg: KickstartConfig) -> tuple[int, ...]:
     """The rollout slots the teacher labels: 0, k, 2k, .. < rollout_steps (k =
     `teacher_every`)."""
     return tuple(range(0, cfg.rollout_steps, cfg.teacher_every))
@@ -136,7 +154,7 @@ def minibatch_order(cfg: MAPPOConfig, key: Array) -> Array:
     return jnp.concatenate([pool[:head].reshape(n_mb, -1), pool[head:].reshape(n_mb, -1)], axis=1)
 
 
-def labelling(cfg: MAPPOConfig, bc_on: Array, t: Array) -> Array:
+def labelling(cfg: KickstartConfig, bc_on: Array, t: Array) -> Array:
     """Whether the teacher labels rollout slot t: while the kickstart is on, at the slots
     of `labelled_slots`."""
     every = cfg.teacher_every
