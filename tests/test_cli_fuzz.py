@@ -116,7 +116,7 @@ BASE: dict[str, list[str]] = {
     "evaluate": ["evaluate", "--scenario", "tiny", "--episodes", "2", "--out", "new"],
     "curves": ["curves", "curves", "--out", "new.png"],
     "reproduce": [
-        "reproduce", "--budget", "smoke", "--figure", "10", "--seeds", "1", "--out", "new",
+        "reproduce", "--budget", "smoke", "--figure", "9", "--seeds", "1", "--out", "new",
     ],
 }  # fmt: skip
 

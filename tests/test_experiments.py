@@ -131,9 +131,9 @@ def test_every_trial_of_every_preset_and_budget_builds_its_configs(budget):
 
 
 def test_plan_shares_trials_between_figures():
-    f3, f4, f10 = (specs.FIGURES[i] for i in ("3", "4", "10"))
+    f3, f4, f9 = (specs.FIGURES[i] for i in ("3", "4", "9"))
     a = specs.plan([f3], "quick", 2)
-    assert {t.trial_id for t in specs.plan([f3, f4, f10], "quick", 2)} == {t.trial_id for t in a}
+    assert {t.trial_id for t in specs.plan([f3, f4, f9], "quick", 2)} == {t.trial_id for t in a}
     assert len(a) == 4 * 2
     # Fig. 5's K = 25 point is the default trial of Fig. 3 (no override).
     fig5 = specs.FIGURES["5"]

@@ -138,7 +138,7 @@ def _cli(argv: list[str], root: Path, available: int) -> tuple[int, str]:
         (["train", "--algo", "maddpg", "--scenario", "tiny", "--quiet"], "--train.buffer_size"),
         (["demo", "--scenario", "tiny", "--quiet", "--steps", "40"], "--train.num_envs"),
         (["evaluate", "--scenario", "tiny", "--episodes", "1000"], "--episodes"),
-        (["reproduce", "--budget", "smoke", "--figure", "10", "--workers", "4"], "processes"),
+        (["reproduce", "--budget", "smoke", "--figure", "9", "--workers", "4"], "processes"),
     ],
 )
 def test_a_run_too_large_for_the_memory_is_refused_before_it_starts(argv, drivers, tmp_path):

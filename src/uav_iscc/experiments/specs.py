@@ -444,6 +444,18 @@ FIGURES: dict[str, Figure] = {
         ),
         Figure(
             "9",
+            "ATB-MAPPO convergence across training seeds",
+            "seeds",
+            ("atb-mappo",),
+            ("charts/reward_mu", "charts/reward_uav"),
+            "Seeds start apart and converge to the same range.",
+            (
+                Trend("MU rewards of the seeds converge", "converges", "charts/reward_mu"),
+                Trend("UAV rewards of the seeds converge", "converges", "charts/reward_uav"),
+            ),
+        ),
+        Figure(
+            "10",
             "MU and UAV energy against the weight factor omega",
             "sweep",
             ("atb-mappo", "energy-min"),
@@ -467,18 +479,6 @@ FIGURES: dict[str, Figure] = {
             points={"paper": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2), "quick": (1e-4, 1e-3, 1e-2)},
             x_label="weight factor omega",
             log_x=True,
-        ),
-        Figure(
-            "10",
-            "ATB-MAPPO convergence across training seeds",
-            "seeds",
-            ("atb-mappo",),
-            ("charts/reward_mu", "charts/reward_uav"),
-            "Seeds start apart and converge to the same range.",
-            (
-                Trend("MU rewards of the seeds converge", "converges", "charts/reward_mu"),
-                Trend("UAV rewards of the seeds converge", "converges", "charts/reward_uav"),
-            ),
         ),
         Figure(
             "11",
