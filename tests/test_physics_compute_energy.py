@@ -59,6 +59,8 @@ def _all_jit() -> dict[str, jax.Array]:
         "t_com": t_com,
         "total": compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com),
         "edge_cycles": compute.edge_cycles(TASK, RHO, ETA, J_UAV),
+        "c_loc": compute.local_cycles(TASK, RHO),
+        "c_dc": compute.compression_cycles(TASK, RHO, ETA),
         "tau": compute.transmitted_fraction(RHO, ETA, TASK.ratio),
         "e_dc": energy.compression_energy(TASK, RHO, ETA, f, BASE),
         "e_loc": energy.local_energy(TASK, RHO, f, BASE),
@@ -254,6 +256,32 @@ def test_task_latency_from_its_branches() -> None:
     t = compute.task_latency(np.float64(0.1), np.float64(0.2), np.float64(0.8))
     assert isinstance(t, np.floating) and t == pytest.approx(0.9, rel=1e-12)
     assert float(compute.task_latency(*map(jnp.array, (0.1, 0.3, 0.2)))) == pytest.approx(0.4)
+
+
+def test_local_cycles_are_the_work_of_eq19(r: dict[str, np.ndarray]) -> None:
+    """c_loc = (1 - rho) D C: MU0 0.5 * 1e6 * 1000 = 5e8; MU1 1e6 * 800 = 8e8; MU2
+    1.5e6 * 1500 = 2.25e9 cycles, which at the DVFS frequency take t_loc (eq. (19))."""
+    np.testing.assert_allclose(r["c_loc"], [5e8, 8e8, 2.25e9], rtol=1e-6)
+    np.testing.assert_allclose(r["c_loc"] / r["f"], r["t_loc"], rtol=1e-6)
+
+
+def test_compression_cycles_are_the_work_of_eq20(r: dict[str, np.ndarray]) -> None:
+    """c_dc = rho eta D J: MU0 0.5 * 0.5 * 1e6 * 200 = 5e7 cycles, which at the DVFS
+    frequency take t_dc (eq. (20)); rho = 0 compresses nothing (MU1's eta = 0.7 too)."""
+    np.testing.assert_allclose(r["c_dc"], [5e7, 0.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(r["c_dc"][0] / r["f"][0], r["t_dc"][0], rtol=1e-6)
+
+
+def test_cycle_counts_numpy_in_numpy_out() -> None:
+    """The oracle's SLSQP constraints call them on float64 numpy arrays: D = 1e6, C = 1000,
+    J = 200, rho = 0.25, eta = 0.5 -> c_loc = 7.5e8, c_dc = 2.5e7 cycles, in float64."""
+    t = Task(*(np.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 0.8)))
+    c_loc = compute.local_cycles(t, np.array([0.25]))
+    c_dc = compute.compression_cycles(t, np.array([0.25]), np.array([0.5]))
+    assert isinstance(c_loc, np.ndarray) and c_loc.dtype == np.float64
+    assert isinstance(c_dc, np.ndarray) and c_dc.dtype == np.float64
+    assert c_loc[0] == pytest.approx(7.5e8, rel=1e-12)
+    assert c_dc[0] == pytest.approx(2.5e7, rel=1e-12)
 
 
 def test_edge_cycles_are_the_work_of_eqs_22_23(r: dict[str, np.ndarray]) -> None:

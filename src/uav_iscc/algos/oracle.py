@@ -334,8 +334,8 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float
                 + energy.transmit_energy(t_off, u.params)
             )
             edge = u.omega * u.k2 * (phi * f_max) ** 2 * load
-            c_dc = r * e * t.bits * t.compress_cycles
-            c_loc = (1.0 - r) * t.bits * t.cycles_per_bit
+            c_dc = compute.compression_cycles(t, r, e)
+            c_loc = compute.local_cycles(t, r)
             f_cap = float(u.params.mu_cpu_max_hz)
             g_edge = (T[:, None] - t_edge) / T[:, None]  # offloaded branch in time
             g_comp = (f_cap * (T[:, None] - t_edge) - c_dc) / (f_cap * T[:, None])

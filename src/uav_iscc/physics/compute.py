@@ -57,8 +57,8 @@ def mu_frequency(task: Task, rho: Array, eta: Array, t_edge: Array, params: EnvP
     the heuristics all call this; numpy inputs give a numpy (float64) result.
     """
     xp = _namespace(task.bits, rho, eta, t_edge)
-    c_dc = rho * eta * task.bits * task.compress_cycles
-    c_loc = (1.0 - rho) * task.bits * task.cycles_per_bit
+    c_dc = compression_cycles(task, rho, eta)
+    c_loc = local_cycles(task, rho)
     slack = task.deadline - t_edge
     late = slack <= 0
     f = xp.maximum((c_dc + c_loc) / task.deadline, c_dc / xp.where(late, 1.0, slack))
@@ -80,8 +80,8 @@ def least_energy_edge_time(
     oracle's edge DVFS plan).
     """
     xp = _namespace(task.bits, rho, eta, load, budget)
-    c_dc = rho * eta * task.bits * task.compress_cycles
-    work = c_dc + (1.0 - rho) * task.bits * task.cycles_per_bit
+    c_dc = compression_cycles(task, rho, eta)
+    work = c_dc + local_cycles(task, rho)
     a = params.kappa_mu * work * c_dc**2
     w = params.omega * params.kappa_uav * load**3
     y_star = budget / (1.0 + xp.cbrt(a / xp.maximum(w, 1e-30)))
@@ -89,6 +89,18 @@ def least_energy_edge_time(
     y_lo = load / params.uav_cpu_max_hz
     y_hi = budget - c_dc / params.mu_cpu_max_hz
     return xp.minimum(xp.maximum(xp.maximum(y_star, y_bal), y_lo), y_hi)
+
+
+def local_cycles(task: Task, rho: Array) -> Array:
+    """c_loc = (1 - rho) D C: the MU's local computing cycles, the work of eqs. (19) and
+    (26). Plain arithmetic: numpy in, numpy out (the oracle's SLSQP constraints)."""
+    return (1.0 - rho) * task.bits * task.cycles_per_bit
+
+
+def compression_cycles(task: Task, rho: Array, eta: Array) -> Array:
+    """c_dc = rho eta D J: the MU's compression cycles, the work of eqs. (20) and (25).
+    Plain arithmetic: numpy in, numpy out (the oracle's SLSQP constraints)."""
+    return rho * eta * task.bits * task.compress_cycles
 
 
 def edge_cycles(task: Task, rho: Array, eta: Array, j_uav: Array) -> Array:
@@ -106,12 +118,12 @@ def edge_branch_latency(t_off: Array, t_dd: Array, t_com: Array) -> Array:
 
 def local_latency(task: Task, rho: Array, f: Array) -> Array:
     """Eq. (19): t_loc = (1 - rho) D C / f."""
-    return safe_div((1.0 - rho) * task.bits * task.cycles_per_bit, f)
+    return safe_div(local_cycles(task, rho), f)
 
 
 def compression_latency(task: Task, rho: Array, eta: Array, f: Array) -> Array:
     """Eq. (20): t_dc = rho eta D J / f."""
-    return safe_div(rho * eta * task.bits * task.compress_cycles, f)
+    return safe_div(compression_cycles(task, rho, eta), f)
 
 
 def offload_latency(task: Task, rho: Array, eta: Array, rate: Array) -> Array:
