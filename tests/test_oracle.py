@@ -16,6 +16,7 @@ import pytest
 from uav_iscc import env, evaluation, scenarios, seeds, slot
 from uav_iscc.algos import heuristics, oracle
 from uav_iscc.metrics import summarize
+from uav_iscc.physics import compute
 
 PARAMS = scenarios.get("tiny")
 HEURISTICS = ["energy-min", "greedy", "nearest-offload", "local-only", "no-computation"]
@@ -88,6 +89,46 @@ def test_rho_zero_counts_as_local() -> None:
     K = PARAMS.num_mus
     mu = env.MUAction(jnp.array([1, 2, 1, 0]), jnp.array([0.0, 0.5, 0.3, 0.9]), jnp.zeros(K))
     np.testing.assert_array_equal(oracle.effective_assoc(mu, PARAMS), [0, 2, 1, 0])
+
+
+def _random_model_inputs(seed: int, n: int = 1000) -> tuple[oracle._MU, tuple]:
+    """n random MUs over `PARAMS`' task ranges, as the oracle's float64 `_MU` rows, and
+    random (rho, eta, edge frequency) [n, 1] within the solver's bounds."""
+    rng = np.random.default_rng(seed)
+    p = PARAMS
+    u = object.__new__(oracle._MU)
+    u.task = compute.Task(
+        *(
+            rng.uniform(lo, hi, (n, 1))
+            for lo, hi in (
+                (p.task_bits_min, p.task_bits_max),
+                (p.cycles_per_bit_min, p.cycles_per_bit_max),
+                (p.compress_cycles_min, p.compress_cycles_max),
+                (0.1, 0.9),
+                (0.2, 1.0),
+            )
+        )
+    )
+    u.Jm = rng.uniform(p.decompress_cycles_min, p.decompress_cycles_max, (n, 1))
+    u.R = rng.uniform(1e6, 1e8, (n, 1))
+    u.params = p
+    rho = rng.uniform(oracle.RHO_MIN, 1.0, (n, 1))
+    eta = rng.uniform(0.0, 1.0, (n, 1))
+    f_edge = rng.uniform(1e-6, 1.0, (n, 1)) * p.uav_cpu_max_hz
+    return u, (rho, eta, f_edge)
+
+
+def test_polish_edge_branch_mirrors_the_physics() -> None:
+    """`oracle._polish_edge_branch` (the polish's t_off + L / f^e) is the offloaded branch
+    of `compute.offloaded_branch` (t_off + t_dd + t_com, eqs. (22)-(24)) but for float64
+    rounding, on random MUs and random points of the polish's bounds."""
+    u, (rho, eta, f_edge) = _random_model_inputs(0)
+    t_off = compute.offload_latency(u.task, rho, eta, u.R)
+    load = compute.edge_cycles(u.task, rho, eta, u.Jm)
+    twin = oracle._polish_edge_branch(load, t_off, f_edge)
+    owner = compute.offloaded_branch(u.task, rho, eta, u.Jm, t_off, f_edge)
+    assert twin.dtype == owner.dtype == np.float64
+    np.testing.assert_allclose(twin, owner, rtol=1e-14, atol=0.0)
 
 
 # --------------------------------------------------------------------------- brute force

@@ -59,6 +59,7 @@ def _all_jit() -> dict[str, jax.Array]:
         "t_com": t_com,
         "total": compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com),
         "edge_cycles": compute.edge_cycles(TASK, RHO, ETA, J_UAV),
+        "t_e": compute.offloaded_branch(TASK, RHO, ETA, J_UAV, t_off, F_EDGE),
         "c_loc": compute.local_cycles(TASK, RHO),
         "c_dc": compute.compression_cycles(TASK, RHO, ETA),
         "tau": compute.transmitted_fraction(RHO, ETA, TASK.ratio),
@@ -241,6 +242,24 @@ def test_total_latency_eq24(r: dict[str, np.ndarray]) -> None:
     """Eq. (24): t = t_dc + max(t_loc, t_off + t_dd + t_com).
     MU0: 0.0727273 + max(0.727273, 0.035 + 0.0125 + 0.25 = 0.2975) = 0.8 s; MU1 1 s; MU2 2.25 s."""
     np.testing.assert_allclose(r["total"], [0.8, 1.0, 2.25], rtol=1e-6)
+
+
+def test_offloaded_branch_eqs_21_to_24(r: dict[str, np.ndarray]) -> None:
+    """Eq. (24)'s offloaded branch at the edge frequency f_e, t_off + t_dd + t_com with
+    eqs. (21)-(23): MU0 0.35e6/1e7 + 0.25e6*100/2e9 + 0.5e9/2e9 = 0.035 + 0.0125 + 0.25
+    = 0.2975 s; MU1 and MU2 offload nothing (rho = 0; f_e = 0 too) -> 0 s."""
+    np.testing.assert_allclose(r["t_e"], [0.2975, 0.0, 0.0], rtol=1e-6)
+
+
+def test_offloaded_branch_numpy_in_numpy_out() -> None:
+    """The oracle calls it on float64 numpy arrays: the full offload (rho = 1, eta = 0.5,
+    J_m = 100) at f_e = 2e9 Hz after t_off = 0.07 s: 0.07 + 0.5e6*100/2e9 + 1e9/2e9
+    = 0.07 + 0.025 + 0.5 = 0.595 s, in float64."""
+    t = Task(*(np.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 0.8)))
+    one = np.ones(1)
+    t_e = compute.offloaded_branch(t, one, 0.5 * one, 100.0 * one, 0.07 * one, 2e9 * one)
+    assert isinstance(t_e, np.ndarray) and t_e.dtype == np.float64
+    assert t_e[0] == pytest.approx(0.595, rel=1e-12)
 
 
 def test_total_latency_edge_branch_dominates() -> None:

@@ -179,7 +179,7 @@ def _model(u: _MU, rho: np.ndarray, eta: np.ndarray, f_edge: np.ndarray) -> dict
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t_off = compute.offload_latency(t, rho, eta, u.R)
         load = compute.edge_cycles(t, rho, eta, u.Jm)
-        t_edge = np.where(load > 0, t_off + compute.safe_div(load, f_edge), 0.0)
+        t_edge = np.where(load > 0, compute.offloaded_branch(t, rho, eta, u.Jm, t_off, f_edge), 0.0)
         f = compute.mu_frequency(t, rho, eta, t_edge, p)
         t_loc = compute.local_latency(t, rho, f)
         t_dc = compute.compression_latency(t, rho, eta, f)
@@ -295,6 +295,16 @@ def _dual(cost: np.ndarray, fe: np.ndarray, cap: float) -> tuple[np.ndarray, flo
     return pick(hi), hi
 
 
+def _polish_edge_branch(load: np.ndarray, t_off: np.ndarray, f_edge: np.ndarray) -> np.ndarray:
+    """The offloaded branch in `_polish`'s constraints: t_off + L / f^e, the edge cycles L
+    (`compute.edge_cycles`) in one division. It mirrors `compute.offloaded_branch`
+    (t_off + t_dd + t_com, eqs. (22)-(24), the env's and `_model`'s form), equal to it but
+    for float64 rounding (tests/test_oracle.py). It stays a twin because the polish's
+    central differences (h = 1e-6) and its feasibility boundary turn that last-bit
+    difference into other SLSQP iterates: polished objectives up to 0.2 % apart."""
+    return t_off + compute.safe_div(load, f_edge)
+
+
 def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float):
     """SLSQP in (rho, eta, f_edge / f_max) from a feasible start; None if it fails to
     improve. The model is the env's (`_model`), with central-difference derivatives (one
@@ -326,7 +336,7 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float
         with np.errstate(all="ignore"):
             load = compute.edge_cycles(t, r, e, u.Jm)
             t_off = compute.offload_latency(t, r, e, u.R)
-            t_edge = t_off + load / (phi * f_max)
+            t_edge = _polish_edge_branch(load, t_off, phi * f_max)
             f = compute.mu_frequency(t, r, e, t_edge, u.params)
             e_mu = (
                 energy.local_energy(t, r, f, u.params)

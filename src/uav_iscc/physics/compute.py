@@ -141,6 +141,16 @@ def edge_latency(task: Task, rho: Array, f_edge: Array) -> Array:
     return safe_div(rho * task.bits * task.cycles_per_bit, f_edge)
 
 
+def offloaded_branch(
+    task: Task, rho: Array, eta: Array, j_uav: Array, t_off: Array, f_edge: Array
+) -> Array:
+    """Eq. (24)'s offloaded branch t_e = t_off + t_dd + t_com with the edge work run at
+    f_edge: t_dd from eq. (22), t_com from eq. (23), as the env's `slot_metrics` has them.
+    The heuristics and the oracle plan with it; numpy inputs give a numpy result."""
+    t_dd = decompression_latency(task, rho, eta, j_uav, f_edge)
+    return edge_branch_latency(t_off, t_dd, edge_latency(task, rho, f_edge))
+
+
 def task_latency(t_dc: Array, t_loc: Array, t_edge: Array) -> Array:
     """Eq. (24) from its branches: t_dc + max(t_loc, t_e), t_e the offloaded branch."""
     xp = _namespace(t_dc, t_loc, t_edge)
