@@ -16,7 +16,7 @@ import pytest
 from uav_iscc import env, evaluation, scenarios, seeds, slot
 from uav_iscc.algos import heuristics, oracle
 from uav_iscc.metrics import summarize
-from uav_iscc.physics import compute
+from uav_iscc.physics import compute, energy
 
 PARAMS = scenarios.get("tiny")
 HEURISTICS = ["energy-min", "greedy", "nearest-offload", "local-only", "no-computation"]
@@ -118,17 +118,28 @@ def _random_model_inputs(seed: int, n: int = 1000) -> tuple[oracle._MU, tuple]:
     return u, (rho, eta, f_edge)
 
 
-def test_polish_edge_branch_mirrors_the_physics() -> None:
-    """`oracle._polish_edge_branch` (the polish's t_off + L / f^e) is the offloaded branch
-    of `compute.offloaded_branch` (t_off + t_dd + t_com, eqs. (22)-(24)) but for float64
-    rounding, on random MUs and random points of the polish's bounds."""
+def test_polish_twins_mirror_the_physics() -> None:
+    """The polish's own forms equal the physics functions they mirror but for float64
+    rounding, on random MUs and random points of the polish's bounds:
+    `oracle._polish_edge_branch` (t_off + L / f^e) is `compute.offloaded_branch`
+    (t_off + t_dd + t_com, eqs. (22)-(24)), and `oracle._polish_edge_cost`
+    (omega kappa_2 f^2 L) is omega `energy.edge_energy` (eqs. (29) + (30))."""
     u, (rho, eta, f_edge) = _random_model_inputs(0)
     t_off = compute.offload_latency(u.task, rho, eta, u.R)
     load = compute.edge_cycles(u.task, rho, eta, u.Jm)
-    twin = oracle._polish_edge_branch(load, t_off, f_edge)
-    owner = compute.offloaded_branch(u.task, rho, eta, u.Jm, t_off, f_edge)
-    assert twin.dtype == owner.dtype == np.float64
-    np.testing.assert_allclose(twin, owner, rtol=1e-14, atol=0.0)
+    pairs = [
+        (
+            oracle._polish_edge_branch(load, t_off, f_edge),
+            compute.offloaded_branch(u.task, rho, eta, u.Jm, t_off, f_edge),
+        ),
+        (
+            oracle._polish_edge_cost(load, f_edge, PARAMS),
+            PARAMS.omega * energy.edge_energy(u.task, rho, eta, u.Jm, f_edge, PARAMS),
+        ),
+    ]
+    for twin, owner in pairs:
+        assert twin.dtype == owner.dtype == np.float64
+        np.testing.assert_allclose(twin, owner, rtol=1e-14, atol=0.0)
 
 
 # --------------------------------------------------------------------------- brute force

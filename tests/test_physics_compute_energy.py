@@ -68,6 +68,7 @@ def _all_jit() -> dict[str, jax.Array]:
         "e_off": energy.transmit_energy(t_off, BASE),
         "e_con": energy.edge_compute_energy(TASK, RHO, F_EDGE, BASE),
         "e_dd": energy.decompression_energy(TASK, RHO, ETA, J_UAV, F_EDGE, BASE),
+        "e_edge": energy.edge_energy(TASK, RHO, ETA, J_UAV, F_EDGE, BASE),
     }
     return out
 
@@ -338,6 +339,23 @@ def test_edge_compute_energy_eq29(r: dict[str, np.ndarray]) -> None:
 def test_decompression_energy_eq30(r: dict[str, np.ndarray]) -> None:
     """Eq. (30), one MU's term: kappa_2 f_e^2 rho eta D J_m = 1e-27 * 4e18 * 2.5e7 = 0.1 J (MU0)."""
     np.testing.assert_allclose(r["e_dd"], [0.1, 0.0, 0.0], rtol=1e-5)
+
+
+def test_edge_energy_eqs_29_30(r: dict[str, np.ndarray]) -> None:
+    """Eqs. (29) + (30), one MU's terms: kappa_2 f_e^2 rho D (C + eta J_m) = 1e-27 * 4e18
+    * 0.5e6 * (1000 + 0.5 * 100) = 2.1 J (MU0: 2.0 J computing + 0.1 J decompression);
+    no edge work, no edge energy."""
+    np.testing.assert_allclose(r["e_edge"], [2.1, 0.0, 0.0], rtol=1e-5)
+
+
+def test_edge_energy_numpy_in_numpy_out() -> None:
+    """The oracle calls it on float64 numpy arrays: the full offload (rho = 1, eta = 0.5,
+    J_m = 100) at f_e = 2e9 Hz: 1e-27 * 4e18 * 1e6 * (1000 + 50) = 4.2 J, in float64."""
+    t = Task(*(np.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 0.8)))
+    one = np.ones(1)
+    e = energy.edge_energy(t, one, 0.5 * one, 100.0 * one, 2e9 * one, BASE)
+    assert isinstance(e, np.ndarray) and e.dtype == np.float64
+    assert e[0] == pytest.approx(4.2, rel=1e-12)
 
 
 def _f32(x: object) -> jnp.ndarray:

@@ -103,9 +103,7 @@ def association_costs(
             sol = oracle._solve_uav(u, False, grid)
             m = oracle._model(u, sol["rho"][:, None], sol["eta"][:, None], sol["f"][:, None])
             late[c] += int(sol["late"].sum())
-            cost[c] += float(
-                np.sum(m["e_mu"] + u.omega * u.k2 * sol["f"][:, None] ** 2 * m["load"])
-            )
+            cost[c] += float(np.sum(m["e_mu"] + u.omega * m["e_edge"]))
     return late, cost
 
 

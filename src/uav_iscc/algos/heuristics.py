@@ -172,7 +172,7 @@ class _Plan(NamedTuple):
     e_mu: Array  # e_loc + e_dc + e_off, eqs. (25)-(28)
     load: Array  # edge cycles rho D (C + eta J_m); 0 for local
     freq: Array  # edge frequency that finishes the load within the budget (0 if not ok)
-    e_edge: Array  # the UAV energy it causes, kappa_2 f^2 load, eqs. (29)-(30)
+    e_edge: Array  # the UAV energy it causes, eqs. (29)-(30) (`energy.edge_energy`)
     ok: Array  # meets the deadline on its own (f <= f_max, MU time within T)
     t_off: Array
 
@@ -213,7 +213,7 @@ def _plan(
     mu_ok = compute.task_latency(t_dc, t_loc, t_pre + y) <= task.deadline * (1.0 + _DEADLINE_TOL)
     ok = mu_ok & (~offl | ((budget > 0) & (y > 0) & (freq <= p.uav_cpu_max_hz * (1 + 1e-6))))
     freq = jnp.where(ok, freq, 0.0)
-    e_edge = p.kappa_uav * freq**2 * load
+    e_edge = energy.edge_energy(task, rho, eta, j_m, freq, p)
     return _Plan(*jnp.broadcast_arrays(e_mu, load, freq, e_edge, ok, t_off))
 
 

@@ -156,7 +156,7 @@ class _MU:
         self.R = np.asarray(rate, np.float64)[idx][:, None]
         self.params = p
         self.f_uav = float(p.uav_cpu_max_hz)
-        self.omega, self.k2 = float(p.omega), float(p.kappa_uav)
+        self.omega = float(p.omega)
 
     def take(self, idx: np.ndarray | slice) -> _MU:
         """The MUs `idx` (rows) of this set."""
@@ -193,11 +193,13 @@ def _model(u: _MU, rho: np.ndarray, eta: np.ndarray, f_edge: np.ndarray) -> dict
         # keeps TIME_MARGIN in hand for the env's float32 rounding.
         on_time = (t_edge <= t.deadline * (1.0 - TIME_MARGIN)) & (latency <= t.deadline)
         ok = on_time & (f_edge <= u.f_uav)
-        cost = e_mu + u.omega * u.k2 * f_edge**2 * load
+        e_edge = energy.edge_energy(t, rho, eta, u.Jm, f_edge, p)
+        cost = e_mu + u.omega * e_edge
     return {
         "t_off": t_off,
         "t_dc": t_dc,
         "e_mu": e_mu,
+        "e_edge": e_edge,
         "load": load,
         "latency": latency,
         "ok": ok,
@@ -295,27 +297,43 @@ def _dual(cost: np.ndarray, fe: np.ndarray, cap: float) -> tuple[np.ndarray, flo
     return pick(hi), hi
 
 
+# The SLSQP polish's own forms of two model terms, written with the edge cycles L
+# (`compute.edge_cycles`) as one quantity. Each mirrors a physics function that `_model`
+# and the env use, and equals it but for float64 rounding (tests/test_oracle.py). They
+# stay twins because the polish turns last-bit differences into other results: its
+# central differences (h = 1e-6) and its iterates on the feasibility boundary move. With
+# the physics functions in their place, 8 of 19 polished slots (tiny, s1-random, default)
+# came out up to 0.2 % apart, mostly lower, once higher; the grid solution did not move.
+
+
 def _polish_edge_branch(load: np.ndarray, t_off: np.ndarray, f_edge: np.ndarray) -> np.ndarray:
-    """The offloaded branch in `_polish`'s constraints: t_off + L / f^e, the edge cycles L
-    (`compute.edge_cycles`) in one division. It mirrors `compute.offloaded_branch`
-    (t_off + t_dd + t_com, eqs. (22)-(24), the env's and `_model`'s form), equal to it but
-    for float64 rounding (tests/test_oracle.py). It stays a twin because the polish's
-    central differences (h = 1e-6) and its feasibility boundary turn that last-bit
-    difference into other SLSQP iterates: polished objectives up to 0.2 % apart."""
+    """t_off + L / f^e: mirrors `compute.offloaded_branch` (t_off + t_dd + t_com with
+    eqs. (22), (23) term by term)."""
     return t_off + compute.safe_div(load, f_edge)
+
+
+def _polish_edge_cost(load: np.ndarray, f_edge: np.ndarray, params: EnvParams) -> np.ndarray:
+    """omega kappa_2 (f^e)^2 L: mirrors omega `energy.edge_energy` (eqs. (29) + (30) term
+    by term)."""
+    return float(params.omega) * float(params.kappa_uav) * f_edge**2 * load
 
 
 def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float):
     """SLSQP in (rho, eta, f_edge / f_max) from a feasible start; None if it fails to
-    improve. The model is the env's (`_model`), with central-difference derivatives (one
-    vectorised model call per Jacobian). Constraints: the edge branch and the MU's own work
-    within T (1 - TIME_MARGIN) (the DVFS then meets the deadline, item 12), and the
-    frequencies within `cap`."""
+    improve. The model is the env's (`_model`'s physics functions, the offloaded branch
+    and the edge energy in the polish's own forms above), with central-difference
+    derivatives (one vectorised model call per Jacobian). Constraints: the edge branch and
+    the MU's own work within T (1 - TIME_MARGIN) (the DVFS then meets the deadline, item
+    12), and the frequencies within `cap`."""
     n = rho.shape[0]
     f_max = u.f_uav
     m0 = _model(u, rho[:, None], eta[:, None], fe[:, None])
     c0 = float(np.sum(m0["cost"]))
-    scale = max(c0, 1e-12)
+    # The objective's scale: the start's cost in the polish's own form (the start is on
+    # the grid's Pareto fronts, so feasible).
+    scale = max(
+        float(np.sum(m0["e_mu"] + _polish_edge_cost(m0["load"], fe[:, None], u.params))), 1e-12
+    )
     t = u.task
     T = t.deadline[:, 0] * (1.0 - TIME_MARGIN)
     h = 1e-6
@@ -343,7 +361,7 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float
                 + energy.compression_energy(t, r, e, f, u.params)
                 + energy.transmit_energy(t_off, u.params)
             )
-            edge = u.omega * u.k2 * (phi * f_max) ** 2 * load
+            edge = _polish_edge_cost(load, phi * f_max, u.params)
             c_dc = compute.compression_cycles(t, r, e)
             c_loc = compute.local_cycles(t, r)
             f_cap = float(u.params.mu_cpu_max_hz)
@@ -434,7 +452,7 @@ def _solve_uav(
         for i in np.flatnonzero(late):
             ui = u.take(slice(i, i + 1))
             mi = _model(ui, rg, eg, np.full_like(rg, share))
-            e = mi["e_mu"][0] + ui.omega * ui.k2 * share**2 * mi["load"][0]
+            e = mi["e_mu"][0] + ui.omega * mi["e_edge"][0]
             g = np.lexsort((e, mi["latency"][0]))[0]
             rho[i], eta[i], f[i] = rg[0, g], eg[0, g], share
     return {"rho": rho, "eta": eta, "f": f, "late": late, "lam": lam, "polished": polished}

@@ -36,6 +36,17 @@ def decompression_energy(
     return params.kappa_uav * f_edge**2 * rho * eta * task.bits * j_uav
 
 
+def edge_energy(
+    task: Task, rho: Array, eta: Array, j_uav: Array, f_edge: Array, params: EnvParams
+) -> Array:
+    """Eqs. (29) + (30), one MU's terms: kappa_2 (f^e)^2 rho D C + kappa_2 (f^e)^2 rho eta D
+    J_m, the UAV computing energy of MU k's offloaded work (the env's `e_edge_mu`). The
+    heuristics and the oracle price the edge with it; numpy in, numpy out."""
+    return edge_compute_energy(task, rho, f_edge, params) + decompression_energy(
+        task, rho, eta, j_uav, f_edge, params
+    )
+
+
 def flight_power(speed: Array, params: EnvParams) -> Array:
     """Eq. (34), Zeng 2019's rotary-wing model (the paper's 4 v0^2 read as 4 v0^4).
 
