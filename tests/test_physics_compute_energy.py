@@ -311,6 +311,25 @@ def test_edge_cycles_are_the_work_of_eqs_22_23(r: dict[str, np.ndarray]) -> None
     np.testing.assert_allclose(r["edge_cycles"][0] / 2e9, r["t_dd"][0] + r["t_com"][0], rtol=1e-6)
 
 
+def test_edge_frequency_inverts_eqs_22_23(r: dict[str, np.ndarray]) -> None:
+    """Edge DVFS f^e = L / y: MU0's 5.25e8 edge cycles in y = t_dd + t_com = 0.0125 + 0.25
+    = 0.2625 s need 5.25e8 / 0.2625 = 2e9 Hz, the f_e they were timed at; no load, or no
+    time (y <= 0), asks for no frequency."""
+    y = r["t_dd"] + r["t_com"]
+    f = compute.edge_frequency(jnp.asarray(r["edge_cycles"], jnp.float32), jnp.asarray(y))
+    np.testing.assert_allclose(np.asarray(f), [2e9, 0.0, 0.0], rtol=1e-6)
+    f = compute.edge_frequency(jnp.array([5.25e8, 5.25e8, 0.0]), jnp.array([0.0, -0.1, 0.5]))
+    np.testing.assert_array_equal(np.asarray(f), [0.0, 0.0, 0.0])
+
+
+def test_edge_frequency_numpy_in_numpy_out() -> None:
+    """The oracle's grid calls it on float64 numpy arrays: 1.05e9 cycles (the full offload,
+    rho = 1, eta = 0.5, J_m = 100: 1e6 * (1000 + 50)) in 0.525 s -> 2e9 Hz."""
+    f = compute.edge_frequency(np.array([1.05e9]), np.array([0.525]))
+    assert isinstance(f, np.ndarray) and f.dtype == np.float64
+    assert f[0] == pytest.approx(2e9, rel=1e-12)
+
+
 # --------------------------------------------------------------------------- energies
 
 

@@ -106,7 +106,7 @@ def _edge_frequencies(
         budget = task.deadline * (1.0 - 1e-4) - t_off
         y = compute.least_energy_edge_time(task, rho, eta, load, budget, params)
         # No edge work, or none that can finish (no time left after offloading): no CPU.
-        need = jnp.where((load > 0) & (y > 0), load / jnp.where(y > 0, y, 1.0), 0.0)
+        need = compute.edge_frequency(load, y)
         want = alpha * (1.0 + request) * jnp.minimum(need, f_max)[None, :]  # [M, K]
         return admit(want, alpha * need[None, :] * (load > 0)[None, :], f_max)
     scale = 1.0 / jnp.maximum(1.0, jnp.sum(request, axis=1, keepdims=True))

@@ -209,7 +209,7 @@ def _plan(
         + energy.compression_energy(task, rho, eta, f_mu, p)
         + energy.transmit_energy(t_off, p)
     )
-    freq = jnp.where(offl, load / jnp.where(y > 0, y, 1.0), 0.0)
+    freq = compute.edge_frequency(load, y)
     mu_ok = compute.task_latency(t_dc, t_loc, t_pre + y) <= task.deadline * (1.0 + _DEADLINE_TOL)
     ok = mu_ok & (~offl | ((budget > 0) & (y > 0) & (freq <= p.uav_cpu_max_hz * (1 + 1e-6))))
     freq = jnp.where(ok, freq, 0.0)
@@ -409,7 +409,8 @@ def _as_choice(
         rule,
     )  # fmt: skip
     late = jnp.minimum(
-        o.load / jnp.maximum(state.task.deadline - o.t_off, 1e-3), params.uav_cpu_max_hz
+        compute.edge_frequency(o.load, jnp.maximum(state.task.deadline - o.t_off, 1e-3)),
+        params.uav_cpu_max_hz,
     )
     return _Choice(assoc, option, jnp.where(offl, jnp.where(o.ok, o.freq, late), 0.0)), rate
 

@@ -238,7 +238,8 @@ def _grid_model(
     eta = np.tile(eg, (1, len(fracs)))
     load, budget = np.tile(load, (1, len(fracs))), np.tile(budget, (1, len(fracs)))
     with np.errstate(divide="ignore", invalid="ignore"):
-        f_edge = np.where(budget > 0, load / (frac * np.where(budget > 0, budget, 1.0)), np.inf)
+        y = frac * np.where(budget > 0, budget, 1.0)
+        f_edge = np.where(budget > 0, compute.edge_frequency(load, y), np.inf)
     rho, eta = np.broadcast_to(rho, f_edge.shape), np.broadcast_to(eta, f_edge.shape)
     return _model(u, rho, eta, f_edge), rho, eta, f_edge
 

@@ -111,6 +111,15 @@ def edge_cycles(task: Task, rho: Array, eta: Array, j_uav: Array) -> Array:
     return rho * task.bits * (task.cycles_per_bit + eta * j_uav)
 
 
+def edge_frequency(load: Array, y: Array) -> Array:
+    """Edge DVFS: the frequency f^e = L / y that runs MU k's edge cycles L (`edge_cycles`)
+    in the time y, eqs. (22) + (23) solved for f^e (t_dd + t_com = y); 0 without load or
+    without time. The env's least-energy CPU shares, the heuristics' plans and the oracle's
+    grid set edge frequencies with it; numpy in, numpy out."""
+    xp = _namespace(load, y)
+    return xp.where((load > 0) & (y > 0), load / xp.where(y > 0, y, 1.0), 0.0)
+
+
 def edge_branch_latency(t_off: Array, t_dd: Array, t_com: Array) -> Array:
     """Eq. (24)'s offloaded branch t_e = t_off + t_dd + t_com."""
     return t_off + t_dd + t_com
