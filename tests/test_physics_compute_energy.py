@@ -59,12 +59,16 @@ def _all_jit() -> dict[str, jax.Array]:
         "t_com": t_com,
         "total": compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com),
         "edge_cycles": compute.edge_cycles(TASK, RHO, ETA, J_UAV),
+        "t_e": compute.offloaded_branch(TASK, RHO, ETA, J_UAV, t_off, F_EDGE),
+        "c_loc": compute.local_cycles(TASK, RHO),
+        "c_dc": compute.compression_cycles(TASK, RHO, ETA),
         "tau": compute.transmitted_fraction(RHO, ETA, TASK.ratio),
         "e_dc": energy.compression_energy(TASK, RHO, ETA, f, BASE),
         "e_loc": energy.local_energy(TASK, RHO, f, BASE),
         "e_off": energy.transmit_energy(t_off, BASE),
         "e_con": energy.edge_compute_energy(TASK, RHO, F_EDGE, BASE),
         "e_dd": energy.decompression_energy(TASK, RHO, ETA, J_UAV, F_EDGE, BASE),
+        "e_edge": energy.edge_energy(TASK, RHO, ETA, J_UAV, F_EDGE, BASE),
     }
     return out
 
@@ -241,6 +245,24 @@ def test_total_latency_eq24(r: dict[str, np.ndarray]) -> None:
     np.testing.assert_allclose(r["total"], [0.8, 1.0, 2.25], rtol=1e-6)
 
 
+def test_offloaded_branch_eqs_21_to_24(r: dict[str, np.ndarray]) -> None:
+    """Eq. (24)'s offloaded branch at the edge frequency f_e, t_off + t_dd + t_com with
+    eqs. (21)-(23): MU0 0.35e6/1e7 + 0.25e6*100/2e9 + 0.5e9/2e9 = 0.035 + 0.0125 + 0.25
+    = 0.2975 s; MU1 and MU2 offload nothing (rho = 0; f_e = 0 too) -> 0 s."""
+    np.testing.assert_allclose(r["t_e"], [0.2975, 0.0, 0.0], rtol=1e-6)
+
+
+def test_offloaded_branch_numpy_in_numpy_out() -> None:
+    """The oracle calls it on float64 numpy arrays: the full offload (rho = 1, eta = 0.5,
+    J_m = 100) at f_e = 2e9 Hz after t_off = 0.07 s: 0.07 + 0.5e6*100/2e9 + 1e9/2e9
+    = 0.07 + 0.025 + 0.5 = 0.595 s, in float64."""
+    t = Task(*(np.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 0.8)))
+    one = np.ones(1)
+    t_e = compute.offloaded_branch(t, one, 0.5 * one, 100.0 * one, 0.07 * one, 2e9 * one)
+    assert isinstance(t_e, np.ndarray) and t_e.dtype == np.float64
+    assert t_e[0] == pytest.approx(0.595, rel=1e-12)
+
+
 def test_total_latency_edge_branch_dominates() -> None:
     """Eq. (24) other branch: t_dc = 0.1, t_loc = 0.2, t_off + t_dd + t_com = 0.3 + 0.1 + 0.4
     -> 0.1 + 0.8 = 0.9 s."""
@@ -256,11 +278,56 @@ def test_task_latency_from_its_branches() -> None:
     assert float(compute.task_latency(*map(jnp.array, (0.1, 0.3, 0.2)))) == pytest.approx(0.4)
 
 
+def test_local_cycles_are_the_work_of_eq19(r: dict[str, np.ndarray]) -> None:
+    """c_loc = (1 - rho) D C: MU0 0.5 * 1e6 * 1000 = 5e8; MU1 1e6 * 800 = 8e8; MU2
+    1.5e6 * 1500 = 2.25e9 cycles, which at the DVFS frequency take t_loc (eq. (19))."""
+    np.testing.assert_allclose(r["c_loc"], [5e8, 8e8, 2.25e9], rtol=1e-6)
+    np.testing.assert_allclose(r["c_loc"] / r["f"], r["t_loc"], rtol=1e-6)
+
+
+def test_compression_cycles_are_the_work_of_eq20(r: dict[str, np.ndarray]) -> None:
+    """c_dc = rho eta D J: MU0 0.5 * 0.5 * 1e6 * 200 = 5e7 cycles, which at the DVFS
+    frequency take t_dc (eq. (20)); rho = 0 compresses nothing (MU1's eta = 0.7 too)."""
+    np.testing.assert_allclose(r["c_dc"], [5e7, 0.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(r["c_dc"][0] / r["f"][0], r["t_dc"][0], rtol=1e-6)
+
+
+def test_cycle_counts_numpy_in_numpy_out() -> None:
+    """The oracle's SLSQP constraints call them on float64 numpy arrays: D = 1e6, C = 1000,
+    J = 200, rho = 0.25, eta = 0.5 -> c_loc = 7.5e8, c_dc = 2.5e7 cycles, in float64."""
+    t = Task(*(np.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 0.8)))
+    c_loc = compute.local_cycles(t, np.array([0.25]))
+    c_dc = compute.compression_cycles(t, np.array([0.25]), np.array([0.5]))
+    assert isinstance(c_loc, np.ndarray) and c_loc.dtype == np.float64
+    assert isinstance(c_dc, np.ndarray) and c_dc.dtype == np.float64
+    assert c_loc[0] == pytest.approx(7.5e8, rel=1e-12)
+    assert c_dc[0] == pytest.approx(2.5e7, rel=1e-12)
+
+
 def test_edge_cycles_are_the_work_of_eqs_22_23(r: dict[str, np.ndarray]) -> None:
     """rho D (C + eta J_m): MU0 0.5 * 1e6 * (1000 + 0.5 * 100) = 5.25e8 cycles, which at
     f_e = 2e9 Hz take t_dd + t_com = 0.0125 + 0.25 s; MUs computing locally none."""
     np.testing.assert_allclose(r["edge_cycles"], [5.25e8, 0.0, 0.0], rtol=1e-6)
     np.testing.assert_allclose(r["edge_cycles"][0] / 2e9, r["t_dd"][0] + r["t_com"][0], rtol=1e-6)
+
+
+def test_edge_frequency_inverts_eqs_22_23(r: dict[str, np.ndarray]) -> None:
+    """Edge DVFS f^e = L / y: MU0's 5.25e8 edge cycles in y = t_dd + t_com = 0.0125 + 0.25
+    = 0.2625 s need 5.25e8 / 0.2625 = 2e9 Hz, the f_e they were timed at; no load, or no
+    time (y <= 0), asks for no frequency."""
+    y = r["t_dd"] + r["t_com"]
+    f = compute.edge_frequency(jnp.asarray(r["edge_cycles"], jnp.float32), jnp.asarray(y))
+    np.testing.assert_allclose(np.asarray(f), [2e9, 0.0, 0.0], rtol=1e-6)
+    f = compute.edge_frequency(jnp.array([5.25e8, 5.25e8, 0.0]), jnp.array([0.0, -0.1, 0.5]))
+    np.testing.assert_array_equal(np.asarray(f), [0.0, 0.0, 0.0])
+
+
+def test_edge_frequency_numpy_in_numpy_out() -> None:
+    """The oracle's grid calls it on float64 numpy arrays: 1.05e9 cycles (the full offload,
+    rho = 1, eta = 0.5, J_m = 100: 1e6 * (1000 + 50)) in 0.525 s -> 2e9 Hz."""
+    f = compute.edge_frequency(np.array([1.05e9]), np.array([0.525]))
+    assert isinstance(f, np.ndarray) and f.dtype == np.float64
+    assert f[0] == pytest.approx(2e9, rel=1e-12)
 
 
 # --------------------------------------------------------------------------- energies
@@ -291,6 +358,23 @@ def test_edge_compute_energy_eq29(r: dict[str, np.ndarray]) -> None:
 def test_decompression_energy_eq30(r: dict[str, np.ndarray]) -> None:
     """Eq. (30), one MU's term: kappa_2 f_e^2 rho eta D J_m = 1e-27 * 4e18 * 2.5e7 = 0.1 J (MU0)."""
     np.testing.assert_allclose(r["e_dd"], [0.1, 0.0, 0.0], rtol=1e-5)
+
+
+def test_edge_energy_eqs_29_30(r: dict[str, np.ndarray]) -> None:
+    """Eqs. (29) + (30), one MU's terms: kappa_2 f_e^2 rho D (C + eta J_m) = 1e-27 * 4e18
+    * 0.5e6 * (1000 + 0.5 * 100) = 2.1 J (MU0: 2.0 J computing + 0.1 J decompression);
+    no edge work, no edge energy."""
+    np.testing.assert_allclose(r["e_edge"], [2.1, 0.0, 0.0], rtol=1e-5)
+
+
+def test_edge_energy_numpy_in_numpy_out() -> None:
+    """The oracle calls it on float64 numpy arrays: the full offload (rho = 1, eta = 0.5,
+    J_m = 100) at f_e = 2e9 Hz: 1e-27 * 4e18 * 1e6 * (1000 + 50) = 4.2 J, in float64."""
+    t = Task(*(np.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 0.8)))
+    one = np.ones(1)
+    e = energy.edge_energy(t, one, 0.5 * one, 100.0 * one, 2e9 * one, BASE)
+    assert isinstance(e, np.ndarray) and e.dtype == np.float64
+    assert e[0] == pytest.approx(4.2, rel=1e-12)
 
 
 def _f32(x: object) -> jnp.ndarray:

@@ -57,8 +57,8 @@ def mu_frequency(task: Task, rho: Array, eta: Array, t_edge: Array, params: EnvP
     the heuristics all call this; numpy inputs give a numpy (float64) result.
     """
     xp = _namespace(task.bits, rho, eta, t_edge)
-    c_dc = rho * eta * task.bits * task.compress_cycles
-    c_loc = (1.0 - rho) * task.bits * task.cycles_per_bit
+    c_dc = compression_cycles(task, rho, eta)
+    c_loc = local_cycles(task, rho)
     slack = task.deadline - t_edge
     late = slack <= 0
     f = xp.maximum((c_dc + c_loc) / task.deadline, c_dc / xp.where(late, 1.0, slack))
@@ -80,8 +80,8 @@ def least_energy_edge_time(
     oracle's edge DVFS plan).
     """
     xp = _namespace(task.bits, rho, eta, load, budget)
-    c_dc = rho * eta * task.bits * task.compress_cycles
-    work = c_dc + (1.0 - rho) * task.bits * task.cycles_per_bit
+    c_dc = compression_cycles(task, rho, eta)
+    work = c_dc + local_cycles(task, rho)
     a = params.kappa_mu * work * c_dc**2
     w = params.omega * params.kappa_uav * load**3
     y_star = budget / (1.0 + xp.cbrt(a / xp.maximum(w, 1e-30)))
@@ -89,6 +89,18 @@ def least_energy_edge_time(
     y_lo = load / params.uav_cpu_max_hz
     y_hi = budget - c_dc / params.mu_cpu_max_hz
     return xp.minimum(xp.maximum(xp.maximum(y_star, y_bal), y_lo), y_hi)
+
+
+def local_cycles(task: Task, rho: Array) -> Array:
+    """c_loc = (1 - rho) D C: the MU's local computing cycles, the work of eqs. (19) and
+    (26). Plain arithmetic: numpy in, numpy out (the oracle's SLSQP constraints)."""
+    return (1.0 - rho) * task.bits * task.cycles_per_bit
+
+
+def compression_cycles(task: Task, rho: Array, eta: Array) -> Array:
+    """c_dc = rho eta D J: the MU's compression cycles, the work of eqs. (20) and (25).
+    Plain arithmetic: numpy in, numpy out (the oracle's SLSQP constraints)."""
+    return rho * eta * task.bits * task.compress_cycles
 
 
 def edge_cycles(task: Task, rho: Array, eta: Array, j_uav: Array) -> Array:
@@ -99,6 +111,15 @@ def edge_cycles(task: Task, rho: Array, eta: Array, j_uav: Array) -> Array:
     return rho * task.bits * (task.cycles_per_bit + eta * j_uav)
 
 
+def edge_frequency(load: Array, y: Array) -> Array:
+    """Edge DVFS: the frequency f^e = L / y that runs MU k's edge cycles L (`edge_cycles`)
+    in the time y, eqs. (22) + (23) solved for f^e (t_dd + t_com = y); 0 without load or
+    without time. The env's least-energy CPU shares, the heuristics' plans and the oracle's
+    grid set edge frequencies with it; numpy in, numpy out."""
+    xp = _namespace(load, y)
+    return xp.where((load > 0) & (y > 0), load / xp.where(y > 0, y, 1.0), 0.0)
+
+
 def edge_branch_latency(t_off: Array, t_dd: Array, t_com: Array) -> Array:
     """Eq. (24)'s offloaded branch t_e = t_off + t_dd + t_com."""
     return t_off + t_dd + t_com
@@ -106,12 +127,12 @@ def edge_branch_latency(t_off: Array, t_dd: Array, t_com: Array) -> Array:
 
 def local_latency(task: Task, rho: Array, f: Array) -> Array:
     """Eq. (19): t_loc = (1 - rho) D C / f."""
-    return safe_div((1.0 - rho) * task.bits * task.cycles_per_bit, f)
+    return safe_div(local_cycles(task, rho), f)
 
 
 def compression_latency(task: Task, rho: Array, eta: Array, f: Array) -> Array:
     """Eq. (20): t_dc = rho eta D J / f."""
-    return safe_div(rho * eta * task.bits * task.compress_cycles, f)
+    return safe_div(compression_cycles(task, rho, eta), f)
 
 
 def offload_latency(task: Task, rho: Array, eta: Array, rate: Array) -> Array:
@@ -127,6 +148,16 @@ def decompression_latency(task: Task, rho: Array, eta: Array, j_uav: Array, f_ed
 def edge_latency(task: Task, rho: Array, f_edge: Array) -> Array:
     """Eq. (23): t_com = rho D C / f^e."""
     return safe_div(rho * task.bits * task.cycles_per_bit, f_edge)
+
+
+def offloaded_branch(
+    task: Task, rho: Array, eta: Array, j_uav: Array, t_off: Array, f_edge: Array
+) -> Array:
+    """Eq. (24)'s offloaded branch t_e = t_off + t_dd + t_com with the edge work run at
+    f_edge: t_dd from eq. (22), t_com from eq. (23), as the env's `slot_metrics` has them.
+    The heuristics and the oracle plan with it; numpy inputs give a numpy result."""
+    t_dd = decompression_latency(task, rho, eta, j_uav, f_edge)
+    return edge_branch_latency(t_off, t_dd, edge_latency(task, rho, f_edge))
 
 
 def task_latency(t_dc: Array, t_loc: Array, t_edge: Array) -> Array:
