@@ -167,6 +167,63 @@ def test_late_peer_weight_by_hand():
         TUNED.replace(late_peer_weight=1.5)
 
 
+def test_late_caused_by_hand():
+    """`slot.late_caused`, the lateness an MU's own edge load causes: MUs 0-2 offload all
+    their work (rho = 1, eta = 0, no upload time) to UAV 0, MU 3 computes locally; each
+    task of MUs 0-2 is L = D C = 1e8 cycles, deadline 2.5 L / f_max; CPU shares as requests.
+    (a) Requests 1, 1, 1: each MU gets f_max / 3, latency 3 L / f_max, all three late; with
+    any one of them gone the other two get f_max / 2, latency 2 L / f_max, on time: each
+    caused 2, the local MU 0. (b) Requests 1, 1, 0.2: shares f_max / 2.2, f_max / 2.2 and
+    0.2 f_max / 2.2, latencies 2.2, 2.2 and 11 L / f_max: only MU 2 is late, and with MU 0
+    (or 1) gone it still gets 0.2 f_max / 1.2 (6 L / f_max): no MU caused any lateness,
+    while `late_credit = "count"` charges MUs 0 and 1 one late peer each."""
+    f_max, L = P.uav_cpu_max_hz, 1e8
+    bits = jnp.array([1e5, 1e5, 1e5, 1.0])  # MU 3's one local bit is on time
+    task = Task(bits, f32(1e3, (K,)), f32(1e3, (K,)), f32(0.5, (K,)), f32(2.5 * L / f_max, (K,)))
+    alpha = jnp.array([[1.0, 1.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    rho, eta, zero = f32(1.0, (K,)) * alpha[0], f32(0.0, (K,)), f32(0.0, (K,))
+    caused = jax.jit(slot.late_caused, static_argnums=8)
+    for requests, late, want, count in [
+        ([1.0, 1.0, 1.0, 0.0], [1, 1, 1, 0], [2, 2, 2, 0], [2, 2, 2, 0]),
+        ([1.0, 1.0, 0.2, 0.0], [0, 0, 1, 0], [0, 0, 0, 0], [1, 1, 0, 0]),
+    ]:
+        cpu = jnp.array([requests, [0.0] * K])
+        f = slot._edge_frequencies(cpu, alpha, task, rho, eta, zero, zero, P)
+        latency = slot._latencies(task, rho, eta, zero, zero, f, P)[-1]
+        np.testing.assert_array_equal(to_np(slot._late(latency, task)), np.array(late, bool))
+        got = caused(alpha, jnp.array(late, bool), cpu, task, rho, eta, zero, zero, P)
+        np.testing.assert_array_equal(to_np(got), want)
+        info = {"alpha": alpha, "late_caused": got}
+        late_f = jnp.array(late, jnp.float32)
+        for credit, peers in (("count", count), ("caused", want)):
+            p = P.replace(late_credit=credit, late_peer_weight=1.0)
+            np.testing.assert_allclose(
+                to_np(rewards.late_credit(late_f, info, p)), np.array(late) + np.array(peers)
+            )
+
+
+def test_late_caused_is_a_subset_of_the_late_peers():
+    """On oversubscribed slots (three MUs' least-energy frequencies at UAV 1 exceed f_max,
+    as in the `admit` test above; MU 3 local) with `late_credit = "caused"`: an MU is
+    charged only for late MUs of its own UAV (caused <= the count of its late peers), none
+    when it computes locally, and some lateness is caused; the info holds the field only
+    under "caused"."""
+    p = TUNED.replace(late_credit="caused")
+    state = make_state([(200.0, 200.0), (900.0, 900.0)], bits=1.5e6, cpb=1500.0, deadline=0.7)
+    caused_any = False
+    for rho, cpu in ((1.0, 0.0), (0.9, 0.5), (0.8, 1.0)):
+        acts = make_actions([1, 1, 1, 0], rho=rho, eta=0.0, cpu=cpu)
+        _, _, _, _, i = to_np(_STEP(KEY, state, acts, p))
+        late = i["latency_violation"].astype(np.float32)
+        count = i["alpha"].T @ (i["alpha"] @ late) - i["alpha"].sum(axis=0) * late
+        assert late.sum() >= 1
+        assert np.all(i["late_caused"] <= count + 1e-6) and i["late_caused"][3] == 0
+        caused_any |= bool(i["late_caused"].sum() > 0)
+    assert caused_any
+    _, _, _, _, plain = _STEP(KEY, state, acts, TUNED)
+    assert "late_caused" not in plain
+
+
 def test_invalid_actions_are_repaired_and_flagged():
     """NaN rho, eta 1.5, assoc 7 (M = 2), NaN acceleration, CPU -0.5: the slot's values stay
     finite, the actions are repaired (NaN -> 0, clipped into the space), and the agents are

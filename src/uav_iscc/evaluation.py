@@ -584,7 +584,7 @@ def evaluate_table(
 
 
 # The environment's rules that are not Table II's physics, named in the table's header.
-RULE_FIELDS = ("cpu_shares", "reward", "penalty_latency_j", "late_peer_weight")
+RULE_FIELDS = ("cpu_shares", "reward", "penalty_latency_j", "late_peer_weight", "late_credit")
 
 
 __all__ = [

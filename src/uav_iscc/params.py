@@ -170,6 +170,11 @@ class EnvParams:
     late_peer_weight: float = _f(
         0.0, "-", "ours", doc="tuned reward: weight of the other late MUs at an MU's UAV"
     )
+    late_credit: str = _f(
+        "count", "-", "ours", static=True,
+        doc="which other late MUs an MU pays for: 'count' (all of its UAV's) or 'caused' "
+        "(those its own edge load makes late)",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         # Validate concrete values (Python or numpy scalars, 0-d arrays). Inside jit the
@@ -302,6 +307,7 @@ INT_BOUNDS: dict[str, tuple[int, int]] = {
 STATIC_CHOICES: dict[str, tuple[str, ...]] = {
     "reward": ("paper", "tuned"),
     "cpu_shares": ("request", "least_energy"),
+    "late_credit": ("count", "caused"),
     "obs_uplink_source": ("state", "broadcast"),
 }
 F32_MAX = float(np.finfo(np.float32).max)  # a larger float is inf on the device

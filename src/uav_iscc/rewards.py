@@ -67,7 +67,7 @@ def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewa
 
     MU k: r_k = -(e_k + omega e^edge_k) - c_T [late_k], its own energy and the edge energy
     it causes (29)-(30); with `late_peer_weight` w the last term is c_T ([late_k] + w n_k),
-    n_k the number of the other MUs of k's UAV that are late.
+    n_k the other late MUs of k's UAV that k pays for (`late_credit`).
     UAV m: r_m = -(omega e_m + (1/M) sum_k (e_k + c_T [late_k]))
     - c_R (R_min - R_rad)^+ / R_min - c_O overshoot / v_max - c_C (P_C - 1): its own
     weighted energy, an equal share of every MU's energy and lateness (its position sets
@@ -78,7 +78,7 @@ def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewa
     mu_cost = jnp.mean(info["e_mu"] + params.penalty_latency_j * late) * (
         params.num_mus / params.num_uavs
     )
-    late_mu = late_credit(late, info["alpha"], params)
+    late_mu = late_credit(late, info, params)
     r_mu = -(info["e_mu"] + params.omega * info["e_edge_mu"]) - params.penalty_latency_j * late_mu
     shortfall = radar_shortfall(info["r_rad"], params)
     r_uav = -(params.omega * info["e_uav"] + mu_cost)
@@ -88,12 +88,18 @@ def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewa
     return Rewards(r_mu, r_uav)
 
 
-def late_credit(late: Array, alpha: Array, params: EnvParams) -> Array:
+def late_credit(late: Array, info: dict[str, Array], params: EnvParams) -> Array:
     """MU k's share of the slot's lateness [K] (`tuned_rewards`' late term, and the MU's
     latency cost of `algos.lagrangian`): its own lateness late_k (0/1) plus
-    `late_peer_weight` x the number of the other MUs of its UAV that are late (at a full
-    UAV, one MU's load makes another late); alpha [M, K] is the slot's membership."""
-    peers = alpha.T @ (alpha @ late) - jnp.sum(alpha, axis=0) * late  # [K]
+    `late_peer_weight` x the other late MUs of its UAV that it pays for (at a full UAV, one
+    MU's load makes another late). `late_credit = "count"`: every one of them, from the
+    slot's membership info["alpha"] [M, K]; `"caused"`: those its own edge load makes late
+    (info["late_caused"], `slot.late_caused`), none for an MU that computes locally."""
+    if params.late_credit == "caused":
+        peers = info["late_caused"]
+    else:
+        alpha = info["alpha"]
+        peers = alpha.T @ (alpha @ late) - jnp.sum(alpha, axis=0) * late  # [K]
     return late + params.late_peer_weight * peers
 
 

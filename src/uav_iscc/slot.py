@@ -12,6 +12,7 @@ module only wires them together for one slot.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -135,6 +136,56 @@ def admit(want: Array, need: Array, f_max: Array | float) -> Array:
     return jnp.sum(f, axis=0)
 
 
+def _latencies(
+    task: Task, rho: Array, eta: Array, j_uav: Array, t_off: Array, f_edge: Array, p: EnvParams
+) -> tuple[Array, Array, Array, Array, Array, Array]:
+    """Eqs. (19)-(24) from the edge frequencies: (t_dd, t_com, f_mu, t_loc, t_dc, latency),
+    the offloaded branch first, then the MU's DVFS meets the deadline on both branches
+    (item 12)."""
+    t_dd = compute.decompression_latency(task, rho, eta, j_uav, f_edge)
+    t_com = compute.edge_latency(task, rho, f_edge)
+    t_edge = compute.edge_branch_latency(t_off, t_dd, t_com)
+    f_mu = compute.mu_frequency(task, rho, eta, t_edge, p)
+    t_loc = compute.local_latency(task, rho, f_mu)
+    t_dc = compute.compression_latency(task, rho, eta, f_mu)
+    return t_dd, t_com, f_mu, t_loc, t_dc, compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com)
+
+
+def _late(latency: Array, task: Task) -> Array:
+    """The deadline constraint (37c) violated, with a relative tolerance for float32."""
+    return latency > task.deadline * (1 + 1e-6)
+
+
+def late_caused(
+    alpha: Array,
+    late: Array,
+    cpu: Array,
+    task: Task,
+    rho: Array,
+    eta: Array,
+    j_uav: Array,
+    t_off: Array,
+    params: EnvParams,
+) -> Array:
+    """The lateness MU k's own edge load causes [K]: the number of the other MUs of its UAV
+    that are late (`late`, [K]) and would be on time if k's load left the UAV, its CPU
+    shared again among the rest (`_edge_frequencies` with alpha[:, k] = 0) and every
+    rate held (the uplink interference k adds is not undone). 0 for an MU that computes
+    locally. A counterfactual ("difference") credit: Wolpert and Tumer 2002; Foerster et
+    al. 2018 (COMA) for MARL. `rewards.late_credit` charges it under `late_credit =
+    "caused"`. Cost: K re-shares of every UAV's CPU per slot."""
+    K = params.num_mus
+
+    def late_without(k: Array) -> Array:  # [K]
+        a = alpha * (jnp.arange(K) != k)[None, :]
+        f = _edge_frequencies(cpu, a, task, rho, eta, j_uav, t_off, params)
+        return _late(_latencies(task, rho, eta, j_uav, t_off, f, params)[-1], task)
+
+    without = jax.vmap(late_without)(jnp.arange(K))  # [k, j]
+    peers = (alpha.T @ alpha > 0) & ~jnp.eye(K, dtype=bool)  # [k, j]: j another MU of k's UAV
+    return jnp.sum(peers & late[None, :] & ~without, axis=1).astype(jnp.float32)
+
+
 def slot_metrics(
     key: Array, state: EnvState, actions: Actions, params: EnvParams
 ) -> tuple[dict[str, Array], kinematics.Flight]:
@@ -170,13 +221,10 @@ def slot_metrics(
     # deadline on both branches (item 12).
     t_off = compute.offload_latency(task, rho, eta, rate)
     f_edge = _edge_frequencies(actions.uav.cpu, alpha, task, rho, eta, j_uav, t_off, params)
-    t_dd = compute.decompression_latency(task, rho, eta, j_uav, f_edge)
-    t_com = compute.edge_latency(task, rho, f_edge)
-    t_edge = compute.edge_branch_latency(t_off, t_dd, t_com)
-    f_mu = compute.mu_frequency(task, rho, eta, t_edge, params)
-    t_loc = compute.local_latency(task, rho, f_mu)
-    t_dc = compute.compression_latency(task, rho, eta, f_mu)
-    latency = compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com)
+    t_dd, t_com, f_mu, t_loc, t_dc, latency = _latencies(
+        task, rho, eta, j_uav, t_off, f_edge, params
+    )
+    late = _late(latency, task)
 
     # Energies, eqs. (25)-(30), (34)-(36).
     e_dc = energy.compression_energy(task, rho, eta, f_mu, params)
@@ -192,7 +240,11 @@ def slot_metrics(
     e_uav = e_fly + e_dd + e_con + e_rad
 
     dist = kinematics.pairwise_distance(flight.pos)
-    return {
+    extra = {}
+    if params.late_credit == "caused":
+        cf = (actions.uav.cpu, task, rho, eta, j_uav, t_off)
+        extra["late_caused"] = late_caused(alpha, late, *cf, params)
+    return extra | {
         "serving": serving,
         "offloads": offloads,
         "alpha": alpha,
@@ -224,7 +276,7 @@ def slot_metrics(
         "uav_speed": flight.mean_speed,
         "overshoot": flight.overshoot,
         "min_uav_distance": jnp.min(dist, axis=1),
-        "latency_violation": latency > task.deadline * (1 + 1e-6),
+        "latency_violation": late,
         "radar_violation": r_rad < params.r_rad_min_bps * (1 - 1e-3),
         "collision": jnp.min(dist, axis=1) < params.d_min_m,
         "boundary_violation": flight.overshoot > 0,

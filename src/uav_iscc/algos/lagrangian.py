@@ -114,7 +114,7 @@ def slot_costs(info: dict[str, Array], params: EnvParams) -> tuple[Array, Array]
     learns how far it is short."""
     late = info["latency_violation"].astype(jnp.float32)
     M = params.num_uavs
-    mu = late_credit(late, info["alpha"], params)[:, None]
+    mu = late_credit(late, info, params)[:, None]
     share = jnp.broadcast_to(jnp.mean(late) * (params.num_mus / M), (M,))
     uav = jnp.stack([share, radar_shortfall(info["r_rad"], params)], axis=-1)
     return mu, uav
