@@ -411,3 +411,23 @@ def test_kickstarted_maddpg_labels_its_buffer_and_moves_towards_the_teacher():
     start = float(error(init(key).weights))
     kick, plain = float(error(kicked.weights)), float(error(trained(0.0).weights))
     assert kick < 0.8 * start and kick < 0.8 * plain, (start, kick, plain)
+
+
+# ----------------------------------------------------------------------------- MATD3
+
+
+def test_matd3_options_are_validated_and_cast_from_the_cli():
+    bad = {
+        "policy_delay": (0, r"policy_delay = 0; allowed: an integer >= 1 and <= 2147483647"),
+        "target_noise": (-0.1, r"target_noise = -0.1; allowed: a finite value >= 0"),
+        "target_noise_clip": (1.5, r"target_noise_clip = 1.5; allowed: a finite value \[0, 1\]"),
+        "twin_critics": (1, r"twin_critics = 1; allowed: True or False"),
+    }
+    for name, (value, msg) in bad.items():
+        with pytest.raises(ValueError, match=rf"MADDPGConfig\.{msg}"):
+            maddpg.MADDPGConfig(**{name: value})
+    over = {"twin_critics": "true", "target_noise": "0.2", "policy_delay": "2"}
+    cast = cli.cast_overrides(maddpg.MADDPGConfig, over)
+    assert cast == {"twin_critics": True, "target_noise": 0.2, "policy_delay": 2}
+    cfg = maddpg.MADDPGConfig(**cast)
+    assert cfg.smoothing and cfg.twin_critics and cfg.policy_delay == 2

@@ -217,7 +217,7 @@ INT_BOUNDS: dict[str, int] = {
     "epochs": 1000,
     **dict.fromkeys(
         ("total_steps", "anneal_steps", "bc_steps", "warmup_steps", "noise_decay_steps",
-         "num_minibatches", "train_every"),
+         "num_minibatches", "train_every", "policy_delay"),
         MAX_STEPS,
     ),
 }  # fmt: skip

@@ -73,6 +73,9 @@ HYPER = (
     "max_grad_norm",
     "bc_coef",
 )
+# Target policy smoothing's numbers, traced (in `RunnerState.hyper`) where it is on only, so
+# that a runner state without it is the one from before these fields.
+SMOOTHING = ("target_noise", "target_noise_clip")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,6 +114,12 @@ class MADDPGConfig:
     bc_steps: int = 0
     teacher_labels: str = "joint"
     teacher_every: int = 1
+    # MATD3 (Ackermann et al. 2019): TD3's remedies for the critics' overestimation
+    # (Fujimoto et al. 2018) on the centralised critics. All off by default (MADDPG).
+    twin_critics: bool = False  # two Q critics per type; targets from their minimum
+    target_noise: float = 0.0  # target policy smoothing std, [0, 1] action units; 0 = off
+    target_noise_clip: float = 0.5  # the smoothing noise is clipped to [-clip, clip]
+    policy_delay: int = 1  # critic steps per update of the actors and the targets
     # The MU actor's eta is a continuous sigmoid output (the teacher's eta is kept as it is).
     compress_head: ClassVar[str] = "beta"
 
@@ -118,8 +127,10 @@ class MADDPGConfig:
         check_choice(self, "algo", ALGOS)
         check_choice(self, "uav_motion", ("acceleration", "velocity"))
         check_bool(self, "compress")
+        check_bool(self, "twin_critics")
         for name in (
             "num_envs", "rollout_steps", "total_steps", "buffer_size", "batch_size", "train_every",
+            "policy_delay",
         ):  # fmt: skip
             check_int(self, name, 1)
         for name in ("warmup_steps", "noise_decay_steps"):
@@ -138,8 +149,9 @@ class MADDPGConfig:
         check_real(self, "gamma_mu", 0.0, 1.0)
         check_kickstart(self)
         check_real(self, "tau", 0.0, 1.0, open_low=True)
-        for name in ("noise_std", "noise_std_final", "logit_reg"):
+        for name in ("noise_std", "noise_std_final", "logit_reg", "target_noise"):
             check_real(self, name, 0.0)
+        check_real(self, "target_noise_clip", 0.0, 1.0)
         for name in ("actor_lr", "critic_lr", "max_grad_norm", "gumbel_tau"):
             check_real(self, name, 0.0, open_low=True)
         check_hidden(self)
@@ -158,18 +170,28 @@ class MADDPGConfig:
         """Continuous actions are clipped to [0, 1] like Pure-MAPPO's (`actions.unit`)."""
         return "gaussian"
 
+    @property
+    def smoothing(self) -> bool:
+        """Target policy smoothing on (`target_noise` > 0): structure, as `twin_critics`."""
+        return self.target_noise > 0
+
     def hyper(self) -> dict[str, Array]:
         """The traced hyperparameters of a runner state (the warmup and noise-decay lengths
-        in env steps among them)."""
-        h = {k: jnp.float32(getattr(self, k)) for k in HYPER}
+        in env steps among them; with `smoothing`, also `SMOOTHING`)."""
+        names = HYPER + (SMOOTHING if self.smoothing else ())
+        h = {k: jnp.float32(getattr(self, k)) for k in names}
         h["explore_after"] = jnp.float32(self.warmup_steps)  # uniform actions before
         h["warmup_steps"] = jnp.float32(max(self.warmup_steps, self.batch_size))  # no learning
         h["noise_decay_steps"] = jnp.float32(self.noise_decay_steps or self.total_steps)
         return h
 
     def compile_key(self) -> MADDPGConfig:
-        """This config with every traced or host-only field at its default."""
-        d = {f.name: f.default for f in dataclasses.fields(self) if f.name in HYPER}
+        """This config with every traced or host-only field at its default (with
+        `smoothing`, a target_noise of 1: on or off is compiled in, the numbers are not)."""
+        traced = HYPER + SMOOTHING
+        d = {f.name: f.default for f in dataclasses.fields(self) if f.name in traced}
+        if self.smoothing:
+            d["target_noise"] = 1.0
         return dataclasses.replace(
             self,
             total_steps=MADDPGConfig.total_steps,
