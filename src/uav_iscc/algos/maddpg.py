@@ -15,7 +15,10 @@ Multi-agent DDPG with decentralised deterministic actors and centralised Q-criti
 * a fixed-size replay buffer of JAX arrays inside the runner state (a jit-compatible ring);
 * Gaussian exploration noise on the continuous actions, clipped to [0, 1], and the
   association drawn by Gumbel-max; the actor's gradient through the critic uses the
-  straight-through Gumbel-softmax (Jang et al. 2017) with temperature `gumbel_tau`.
+  straight-through Gumbel-softmax (Jang et al. 2017) with temperature `gumbel_tau`;
+* optionally MATD3 (Ackermann et al. 2019), TD3's remedies for overestimation (Fujimoto et
+  al. 2018) on the centralised critics, each off by default: `twin_critics` (two critics per
+  type, the targets from their minimum, the actors ascending the first).
 
 `make_trainer(cfg, params)` returns the same `common.Trainer(config, params, nets, init,
 update)` as MAPPO, so `training.train_run` (checkpoints, exact resume, logs) runs either.
@@ -215,6 +218,27 @@ def make_nets(cfg: MADDPGConfig, params: EnvParams) -> Nets:
     )
 
 
+def init_critic(cfg: MADDPGConfig, critic: QCritic, key: Array, *inputs: Array) -> Any:
+    """A critic's weights; with `twin_critics` two independent sets stacked on a leading
+    axis, the first drawn from `key` as without."""
+    if not cfg.twin_critics:
+        return critic.init(key, *inputs)
+    pair = [critic.init(k, *inputs) for k in (key, jax.random.fold_in(key, 1))]
+    return jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), *pair)
+
+
+def q_values(cfg: MADDPGConfig, critic: QCritic, w: Any, *inputs: Array) -> Array:
+    """Every agent's Q [B, n]; with `twin_critics` both critics' [2, B, n]."""
+    if not cfg.twin_critics:
+        return critic.apply(w, *inputs)
+    return jax.vmap(lambda v: critic.apply(v, *inputs))(w)
+
+
+def first_critic(cfg: MADDPGConfig, w: Any) -> Any:
+    """The weights of the critic the actor's gradient uses: Q1 of the twins (as TD3)."""
+    return jax.tree_util.tree_map(lambda x: x[0], w) if cfg.twin_critics else w
+
+
 # ----------------------------------------------------------------------------- actions
 
 
@@ -343,6 +367,55 @@ def critic_inputs(
     )
 
 
+def td_target(cfg: MADDPGConfig, reward: Array, gamma: Array, q_next: Array) -> Array:
+    """y = r + gamma Q'; with `twin_critics` (q_next [2, ...]) y = r + gamma min(Q1', Q2'),
+    TD3's clipped double Q."""
+    q = jnp.min(q_next, axis=0) if cfg.twin_critics else q_next
+    return jax.lax.stop_gradient(reward + gamma * q)
+
+
+def q_loss(q: Array, y: Array) -> Array:
+    """mean (Q - y)^2; with twin critics (q [2, ...], y [...]) the sum of their two means."""
+    if q.ndim == y.ndim:
+        return jnp.mean((q - y) ** 2)
+    return jnp.sum(jnp.mean((q - y) ** 2, axis=tuple(range(1, q.ndim))))
+
+
+def critic_targets(
+    nets: Nets,
+    cfg: MADDPGConfig,
+    params: EnvParams,
+    target: dict,
+    hyper: dict,
+    b: Transition,
+) -> tuple[Array, Array]:
+    """The critic targets (y_mu [B, K], y_uav [B, M]) of a replay minibatch `b`:
+    y = r + gamma Q'(x_{t+1}, mu'(o_{t+1})) from the target actors and critics.
+
+    The target MU action is the target actor's argmax association and its (rho, eta); the
+    UAVs' phase 2 of the next slot is rebuilt under it.
+    """
+    M = params.num_uavs
+    v_after = jax.vmap(uav_obs_after, in_axes=(0, 0, 0, None))
+    nxt_lag = v_after(b.next_uav_own, b.next_mu_obs, b.mu, params)
+    nxt_mu_in = observations.flat(b.next_mu_obs)
+    t_mu = nets.actor_mu.apply(target["actor_mu"], nxt_mu_in)
+    t_assoc = jnp.argmax(t_mu["logits"], axis=-1)
+    t_x = t_mu["x"]
+    nxt_uav_obs = v_after(b.next_uav_own, b.next_mu_obs, mu_action(cfg, (t_assoc, t_x)), params)
+    nxt_uav_in = observations.flat(nxt_uav_obs)
+    t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_in)["x"]
+    t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), acting_x(cfg, t_x))
+    t_a_uav = uav_action_vec(t_y, nxt_uav_obs.mus.served)
+    ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
+    q_mu = q_values(cfg, nets.critic_mu, target["critic_mu"], ts_mu, t_a_mu, nxt_mu_in)
+    q_uav = q_values(cfg, nets.critic_uav, target["critic_uav"], ts_uav, t_a_uav, nxt_uav_in)
+    return (
+        td_target(cfg, b.reward_mu, hyper["gamma_mu"], q_mu),
+        td_target(cfg, b.reward_uav, hyper["gamma"], q_uav),
+    )
+
+
 def losses(
     nets: Nets,
     cfg: MADDPGConfig,
@@ -355,47 +428,33 @@ def losses(
 ) -> tuple[Array, dict]:
     """Critic and actor losses of both types on a replay minibatch `b` [B, ...]:
 
-        y_k = r_k + gamma Q'_k(x_{t+1}, mu'(o_{t+1}))                     (critic targets)
+        y_k = r_k + gamma Q'_k(x_{t+1}, mu'(o_{t+1}))                     (`critic_targets`)
         L(phi) = mean_k (Q_k(x_t, a_t) - y_k)^2
         grad J(theta) = mean_k grad_theta mu(o_k) grad_{a_k} Q_k(x_t, a_1..mu(o_k)..a_n)
 
     The slot ending an episode is a time limit, not a terminal state, so targets always
-    bootstrap from the slot's true next observation (kept before the auto-reset).
+    bootstrap from the slot's true next observation (kept before the auto-reset). With
+    `twin_critics`, L sums both critics' errors from the one target and the actors ascend
+    Q1 (TD3).
     """
     M = params.num_uavs
+    y_mu, y_uav = critic_targets(nets, cfg, params, target, hyper, b)
     v_after = jax.vmap(uav_obs_after, in_axes=(0, 0, 0, None))
     uav_lag = v_after(b.uav_own, b.mu_obs, b.last_mu, params)
     uav_obs = v_after(b.uav_own, b.mu_obs, b.mu, params)
-    nxt_lag = v_after(b.next_uav_own, b.next_mu_obs, b.mu, params)
     served = uav_obs.mus.served
     a_mu = mu_action_vec(jax.nn.one_hot(b.mu.assoc, M + 1), jnp.stack([b.mu.rho, b.mu.eta], -1))
     a_uav = uav_action_vec(b.uav, served)
-    mu_in, nxt_mu_in = observations.flat(b.mu_obs), observations.flat(b.next_mu_obs)
-
-    # Critic targets from the target actors (deterministic: argmax association).
-    t_mu = nets.actor_mu.apply(target["actor_mu"], nxt_mu_in)
-    t_assoc = jnp.argmax(t_mu["logits"], axis=-1)
-    t_mu_act = mu_action(cfg, (t_assoc, t_mu["x"]))
-    nxt_uav_obs = v_after(b.next_uav_own, b.next_mu_obs, t_mu_act, params)
-    nxt_uav_in = observations.flat(nxt_uav_obs)
-    t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_in)["x"]
-    t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), acting_x(cfg, t_mu["x"]))
-    t_a_uav = uav_action_vec(t_y, nxt_uav_obs.mus.served)
-    ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
-    q_next_mu = nets.critic_mu.apply(target["critic_mu"], ts_mu, t_a_mu, nxt_mu_in)
-    q_next_uav = nets.critic_uav.apply(target["critic_uav"], ts_uav, t_a_uav, nxt_uav_in)
-    y_mu = jax.lax.stop_gradient(b.reward_mu + hyper["gamma_mu"] * q_next_mu)
-    y_uav = jax.lax.stop_gradient(b.reward_uav + hyper["gamma"] * q_next_uav)
-
-    uav_in = observations.flat(uav_obs)
+    mu_in, uav_in = observations.flat(b.mu_obs), observations.flat(uav_obs)
     s_mu, s_uav = critic_inputs(b.mu_obs, uav_lag, uav_obs, a_mu)
-    q_mu = nets.critic_mu.apply(w["critic_mu"], s_mu, a_mu, mu_in)
-    q_uav = nets.critic_uav.apply(w["critic_uav"], s_uav, a_uav, uav_in)
-    l_q_mu = jnp.mean((q_mu - y_mu) ** 2)
-    l_q_uav = jnp.mean((q_uav - y_uav) ** 2)
+    q_mu = q_values(cfg, nets.critic_mu, w["critic_mu"], s_mu, a_mu, mu_in)
+    q_uav = q_values(cfg, nets.critic_uav, w["critic_uav"], s_uav, a_uav, uav_in)
+    l_q_mu, l_q_uav = q_loss(q_mu, y_mu), q_loss(q_uav, y_uav)
 
     # Actors: each agent's own action replaced by its policy's, the others' kept.
-    frozen = jax.lax.stop_gradient({"mu": w["critic_mu"], "uav": w["critic_uav"]})
+    frozen = jax.lax.stop_gradient(
+        {"mu": first_critic(cfg, w["critic_mu"]), "uav": first_critic(cfg, w["critic_uav"])}
+    )
     out_mu = nets.actor_mu.apply(w["actor_mu"], mu_in)
     onehot = gumbel_softmax(key, out_mu["logits"], hyper["gumbel_tau"])
     pi_mu = mu_action_vec(onehot, acting_x(cfg, out_mu["x"]))
@@ -459,7 +518,7 @@ def _where(ok: Array, new: Any, old: Any) -> Any:
 
 
 class RunnerState(NamedTuple):
-    weights: dict  # online actor_mu, actor_uav, critic_mu, critic_uav
+    weights: dict  # online actor_mu, actor_uav, critic_mu, critic_uav (twins: stacked)
     target: dict  # target networks, same structure
     opt_state: Any
     buffer: Buffer
@@ -497,8 +556,8 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         w = {
             "actor_mu": nets.actor_mu.init(k_a1, mu0),
             "actor_uav": nets.actor_uav.init(k_a2, uav0),
-            "critic_mu": nets.critic_mu.init(k_c1, s_mu0, a_mu0, mu0),
-            "critic_uav": nets.critic_uav.init(k_c2, s_uav0, a_uav0, uav0),
+            "critic_mu": init_critic(cfg, nets.critic_mu, k_c1, s_mu0, a_mu0, mu0),
+            "critic_uav": init_critic(cfg, nets.critic_uav, k_c2, s_uav0, a_uav0, uav0),
         }
         idle = mdp.idle_mu_action(params)  # a reset state's last MU action
         example = Transition(
