@@ -18,7 +18,8 @@ Multi-agent DDPG with decentralised deterministic actors and centralised Q-criti
   straight-through Gumbel-softmax (Jang et al. 2017) with temperature `gumbel_tau`;
 * optionally MATD3 (Ackermann et al. 2019), TD3's remedies for overestimation (Fujimoto et
   al. 2018) on the centralised critics, each off by default: `twin_critics` (two critics per
-  type, the targets from their minimum, the actors ascending the first).
+  type, the targets from their minimum, the actors ascending the first) and `target_noise`
+  (target policy smoothing, `smoothed`).
 
 `make_trainer(cfg, params)` returns the same `common.Trainer(config, params, nets, init,
 update)` as MAPPO, so `training.train_run` (checkpoints, exact resume, logs) runs either.
@@ -367,6 +368,17 @@ def critic_inputs(
     )
 
 
+def smoothed(cfg: MADDPGConfig, hyper: dict, key: Array, x: Array) -> Array:
+    """TD3's target policy smoothing of a target actor's continuous actions x in [0, 1]:
+    x + clip(eps, -target_noise_clip, target_noise_clip), eps ~ N(0, target_noise^2),
+    clipped to [0, 1]; x itself without `smoothing`."""
+    if not cfg.smoothing:
+        return x
+    c = hyper["target_noise_clip"]
+    eps = jnp.clip(hyper["target_noise"] * jax.random.normal(key, x.shape), -c, c)
+    return jnp.clip(x + eps, 0.0, 1.0)
+
+
 def td_target(cfg: MADDPGConfig, reward: Array, gamma: Array, q_next: Array) -> Array:
     """y = r + gamma Q'; with `twin_critics` (q_next [2, ...]) y = r + gamma min(Q1', Q2'),
     TD3's clipped double Q."""
@@ -388,25 +400,31 @@ def critic_targets(
     target: dict,
     hyper: dict,
     b: Transition,
+    key: Array,
 ) -> tuple[Array, Array]:
     """The critic targets (y_mu [B, K], y_uav [B, M]) of a replay minibatch `b`:
     y = r + gamma Q'(x_{t+1}, mu'(o_{t+1})) from the target actors and critics.
 
     The target MU action is the target actor's argmax association and its (rho, eta); the
-    UAVs' phase 2 of the next slot is rebuilt under it.
+    UAVs' phase 2 of the next slot is rebuilt under it. With `smoothing`, (rho, eta) and
+    the UAV actions are `smoothed` (keys from `key`) before anything sees them, the UAV
+    observation of the next slot included. The association stays the argmax: a discrete
+    choice has no neighbourhood for the noise to smooth Q over, and a Gumbel sample of the
+    target logits would spread as the logits' scale does, not as target_noise says.
     """
     M = params.num_uavs
     v_after = jax.vmap(uav_obs_after, in_axes=(0, 0, 0, None))
+    k_mu, k_uav = jax.random.split(key)
     nxt_lag = v_after(b.next_uav_own, b.next_mu_obs, b.mu, params)
     nxt_mu_in = observations.flat(b.next_mu_obs)
     t_mu = nets.actor_mu.apply(target["actor_mu"], nxt_mu_in)
     t_assoc = jnp.argmax(t_mu["logits"], axis=-1)
-    t_x = t_mu["x"]
+    t_x = smoothed(cfg, hyper, k_mu, t_mu["x"])
     nxt_uav_obs = v_after(b.next_uav_own, b.next_mu_obs, mu_action(cfg, (t_assoc, t_x)), params)
     nxt_uav_in = observations.flat(nxt_uav_obs)
     t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_in)["x"]
     t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), acting_x(cfg, t_x))
-    t_a_uav = uav_action_vec(t_y, nxt_uav_obs.mus.served)
+    t_a_uav = uav_action_vec(smoothed(cfg, hyper, k_uav, t_y), nxt_uav_obs.mus.served)
     ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
     q_mu = q_values(cfg, nets.critic_mu, target["critic_mu"], ts_mu, t_a_mu, nxt_mu_in)
     q_uav = q_values(cfg, nets.critic_uav, target["critic_uav"], ts_uav, t_a_uav, nxt_uav_in)
@@ -438,7 +456,10 @@ def losses(
     Q1 (TD3).
     """
     M = params.num_uavs
-    y_mu, y_uav = critic_targets(nets, cfg, params, target, hyper, b)
+    k_target = key
+    if cfg.smoothing:  # without, the actor's key is the one from before smoothing
+        key, k_target = jax.random.split(key)
+    y_mu, y_uav = critic_targets(nets, cfg, params, target, hyper, b, k_target)
     v_after = jax.vmap(uav_obs_after, in_axes=(0, 0, 0, None))
     uav_lag = v_after(b.uav_own, b.mu_obs, b.last_mu, params)
     uav_obs = v_after(b.uav_own, b.mu_obs, b.mu, params)
