@@ -18,8 +18,9 @@ Multi-agent DDPG with decentralised deterministic actors and centralised Q-criti
   straight-through Gumbel-softmax (Jang et al. 2017) with temperature `gumbel_tau`;
 * optionally MATD3 (Ackermann et al. 2019), TD3's remedies for overestimation (Fujimoto et
   al. 2018) on the centralised critics, each off by default: `twin_critics` (two critics per
-  type, the targets from their minimum, the actors ascending the first) and `target_noise`
-  (target policy smoothing, `smoothed`).
+  type, the targets from their minimum, the actors ascending the first), `target_noise`
+  (target policy smoothing, `smoothed`) and `policy_delay` (the actors and the targets
+  updated every policy_delay-th critic step, `policy_step`).
 
 `make_trainer(cfg, params)` returns the same `common.Trainer(config, params, nets, init,
 update)` as MAPPO, so `training.train_run` (checkpoints, exact resume, logs) runs either.
@@ -535,6 +536,25 @@ def _where(ok: Array, new: Any, old: Any) -> Any:
     return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
 
 
+def policy_step(cfg: MADDPGConfig, hyper: dict, steps: Array) -> Array:
+    """Whether the gradient step taken after `steps` env steps also updates the actors and
+    the targets: the policy_delay-th, 2 policy_delay-th, .. step since learning began (the
+    first step is the one after which the buffer holds hyper["warmup_steps"] transitions;
+    a skipped non-finite step counts)."""
+    u = cfg.num_envs * cfg.train_every  # env steps per gradient step
+    first = jnp.ceil(hyper["warmup_steps"] / u).astype(jnp.int32)  # steps // u at step 1
+    return (steps // u - first + 1) % cfg.policy_delay == 0
+
+
+def keep_actors(on: Array, new: tuple[dict, Any], old: tuple[dict, Any]) -> tuple[dict, Any]:
+    """(weights, optimiser state) `new` with the actors' weights and Adam states `old`'s
+    unless `on` (`common.optimizer` keeps one state per network, by name)."""
+    (w, opt), (w0, opt0) = new, old
+    pick = lambda k, a, b: _where(on, a, b) if k.startswith("actor") else a  # noqa: E731
+    inner = {k: pick(k, s, opt0.inner_states[k]) for k, s in opt.inner_states.items()}
+    return {k: pick(k, v, w0[k]) for k, v in w.items()}, opt._replace(inner_states=inner)
+
+
 # ----------------------------------------------------------------------------- trainer
 
 
@@ -558,7 +578,8 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
     (noisy motion and shares), the slot's N transitions go to the replay buffer;
     after every `train_every` of them, once the buffer holds `warmup_steps` transitions,
     one gradient step on a sampled minibatch (`losses`), then the Polyak update of all four
-    target networks.
+    target networks (with `policy_delay` > 1 the critics step every time, the actors and
+    the targets on every policy_delay-th step only, TD3's delayed policy updates).
     """
     nets = make_nets(cfg, params)
     teach = kickstart.teacher(cfg, params)
@@ -660,23 +681,29 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         stats = stats.add(rew.mu, rew.uav, done)
         return (w, h, env_next, buffer.add(tr), stats, steps + N), metrics
 
-    def grad_step(carry: tuple, batch: Transition, key: Array) -> tuple[tuple, dict]:
+    def grad_step(carry: tuple, batch: Transition, key: Array, steps: Array) -> tuple[tuple, dict]:
         """One step on `batch`, skipped (weights and optimiser kept) where the loss or a
         gradient is not finite: one NaN transition in the buffer would otherwise make every
         weight NaN for good, and NaN actors decode to local-only and hovering UAVs
-        (`slot.sanitize_actions`). `charts/nonfinite_share` logs the skipped share."""
-        w, target, opt, h = carry
+        (`slot.sanitize_actions`). `charts/nonfinite_share` logs the skipped share. With
+        `policy_delay`, the actors and the targets move on `policy_step`s only."""
+        w0, target, opt0, h = carry
         (loss, aux), grads = jax.value_and_grad(losses, argnums=3, has_aux=True)(
-            nets, cfg, params, w, target, h, batch, key
+            nets, cfg, params, w0, target, h, batch, key
         )
         ok = jnp.isfinite(loss) & jnp.all(
             jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)])
         )
-        upd, opt_new = optimizer(h).update(grads, opt, w)
-        w_new = optax.apply_updates(w, upd)
-        w, opt = _where(ok, w_new, w), _where(ok, opt_new, opt)
+        upd, opt_new = optimizer(h).update(grads, opt0, w0)
+        w_new = optax.apply_updates(w0, upd)
+        w, opt = _where(ok, w_new, w0), _where(ok, opt_new, opt0)
         aux["charts/nonfinite_share"] = 1.0 - ok.astype(jnp.float32)
-        return (w, soft_update(w, target, h["tau"]), opt, h), aux
+        new_target = soft_update(w, target, h["tau"])
+        if cfg.policy_delay > 1:  # TD3's delayed policy updates
+            on = policy_step(cfg, h, steps)
+            w, opt = keep_actors(on, (w, opt), (w0, opt0))
+            new_target = _where(on, new_target, target)
+        return (w, new_target, opt, h), aux
 
     def chunk(carry: tuple, key: Array) -> tuple[tuple, tuple]:
         """`train_every` slots of all envs, then one gradient step once warmed up."""
@@ -694,7 +721,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         zeros = {k: jnp.zeros(()) for k in loss_keys(cfg)}
         (w, target, opt, h), aux = jax.lax.cond(
             ready,
-            lambda c: grad_step(c, batch, k_g),
+            lambda c: grad_step(c, batch, k_g, steps),
             lambda c: (c, zeros),
             (w, target, opt, h),
         )
