@@ -415,6 +415,37 @@ def test_kickstarted_maddpg_labels_its_buffer_and_moves_towards_the_teacher():
 
 # ----------------------------------------------------------------------------- MATD3
 
+# Every MATD3 option on, one gradient step per update (train_every = rollout_steps), the
+# first after update 1 (the buffer then holds batch_size = 16 = 4 envs x 4 slots).
+TD3 = dataclasses.replace(
+    CFG, warmup_steps=0, batch_size=16, rollout_steps=4, train_every=4,
+    twin_critics=True, target_noise=0.2, policy_delay=2,
+)  # fmt: skip
+SINGLE = dataclasses.replace(TD3, twin_critics=False, target_noise=0.0, policy_delay=1)
+
+
+def _nets(w: dict, prefix: str) -> dict:
+    return {k: v for k, v in w.items() if k.startswith(prefix)}
+
+
+def _twin(w: dict, i: int) -> dict:
+    """Twin i of every critic in weights `w`, the actors as they are."""
+    return {**w, **jax.tree_util.tree_map(lambda x: x[i], _nets(w, "critic"))}
+
+
+@pytest.fixture(scope="module")
+def td3():
+    """The runner states of TD3 at init and after each of its first three gradient steps,
+    with their metrics (one compiled update)."""
+    trainer = algos.make_trainer(TD3, PARAMS)
+    update = jax.jit(trainer.update)
+    runners, metrics = [jax.jit(trainer.init)(jax.random.PRNGKey(SEED))], []
+    for _ in range(3):
+        runner, m = update(runners[-1])
+        runners.append(runner)
+        metrics.append(m)
+    return trainer, runners, metrics
+
 
 def test_matd3_options_are_validated_and_cast_from_the_cli():
     bad = {
@@ -431,3 +462,164 @@ def test_matd3_options_are_validated_and_cast_from_the_cli():
     assert cast == {"twin_critics": True, "target_noise": 0.2, "policy_delay": 2}
     cfg = maddpg.MADDPGConfig(**cast)
     assert cfg.smoothing and cfg.twin_critics and cfg.policy_delay == 2
+
+
+def test_matd3_defaults_leave_the_runner_state_as_before():
+    """Off by default, with the runner state of plain MADDPG: no smoothing numbers among the
+    traced hyperparameters, one set of weights per critic. Smoothing's numbers are traced
+    (configs that differ in them share a compilation), its being on is not."""
+    cfg = maddpg.MADDPGConfig()
+    assert (cfg.twin_critics, cfg.target_noise, cfg.target_noise_clip, cfg.policy_delay) == (
+        False, 0.0, 0.5, 1,
+    )  # fmt: skip
+    extra = {"explore_after", "warmup_steps", "noise_decay_steps"}
+    assert set(SINGLE.hyper()) == {*maddpg.HYPER, *extra}
+    assert set(TD3.hyper()) == {*maddpg.HYPER, *maddpg.SMOOTHING, *extra}
+    assert maddpg.RunnerState._fields == (
+        "weights", "target", "opt_state", "buffer", "env_state", "stats", "hyper", "key",
+        "update",
+    )  # fmt: skip
+    plain, twin = (training.runner_template(c, PARAMS) for c in (SINGLE, TD3))
+    critic = jax.eval_shape(
+        lambda: QCritic(SINGLE.hidden).init(
+            jax.random.PRNGKey(0),
+            jnp.zeros(plain.weights["critic_uav"]["params"]["state"]["kernel"].shape[:1]),
+            jnp.zeros((M, 2 + K)),
+            jnp.zeros(plain.weights["critic_uav"]["params"]["own"]["kernel"].shape[:1]),
+        )
+    )
+    shapes = lambda t: [x.shape for x in jax.tree_util.tree_leaves(t)]  # noqa: E731
+    assert shapes(plain.weights["critic_uav"]) == shapes(critic)
+    assert shapes(twin.weights["critic_uav"]) == [(2, *s) for s in shapes(critic)]
+    tree = jax.tree_util.tree_structure
+    assert tree(plain.weights["critic_uav"]) == tree(critic) == tree(twin.weights["critic_uav"])
+    assert shapes(plain.weights["actor_mu"]) == shapes(twin.weights["actor_mu"])
+    same = dataclasses.replace(TD3, target_noise=0.05, target_noise_clip=0.3)
+    assert same.compile_key() == TD3.compile_key() != SINGLE.compile_key()
+    assert dataclasses.replace(TD3, target_noise=0.0).compile_key() != TD3.compile_key()
+
+
+def test_twin_critics_are_independent_and_the_first_is_the_single_critic(td3):
+    """The twins start apart; the first is the critic the same seed gives without twins,
+    the actors are those without, and the targets start as copies."""
+    twin = td3[1][0]
+    one = jax.jit(algos.make_trainer(SINGLE, PARAMS).init)(jax.random.PRNGKey(SEED))
+    for name in ("critic_mu", "critic_uav"):
+        w = twin.weights[name]
+        first, second = (jax.tree_util.tree_leaves(_twin(twin.weights, i)[name]) for i in (0, 1))
+        # Every initialised kernel differs between the twins (the biases start at 0 in both).
+        assert all(
+            not np.array_equal(a, b) for a, b in zip(first, second, strict=True) if np.any(a)
+        ), name
+        assert _leaves_equal(_twin(twin.weights, 0)[name], one.weights[name])
+        assert _leaves_equal(twin.target[name], w)
+    assert _leaves_equal(_nets(twin.weights, "actor"), _nets(one.weights, "actor"))
+
+
+def test_td_target_takes_the_smaller_twin_by_hand():
+    r, q = jnp.array([1.0, 2.0]), jnp.array([[3.0, -1.0], [2.0, 4.0]])
+    np.testing.assert_allclose(maddpg.td_target(TD3, r, 0.5, q), [1 + 0.5 * 2, 2 + 0.5 * -1])
+    np.testing.assert_allclose(maddpg.td_target(SINGLE, r, 0.5, q[0]), [1 + 0.5 * 3, 2 - 0.5])
+
+
+@pytest.fixture(scope="module")
+def targets(td3):
+    """Critic targets on one replay minibatch of the trained TD3 runner, in one program:
+    the twins' (without smoothing), each target critic's own Q' alone (rewards 0, gamma 1,
+    so y = Q' exactly), and with smoothing at the runner's noise, at noise 0 and without;
+    twin 2 of each target critic moved so that the twins cross (below)."""
+    trainer, runners, _ = td3
+    runner = runners[-1]
+    batch = runner.buffer.sample(jax.random.PRNGKey(1), 16)
+    no_noise = dataclasses.replace(TD3, target_noise=0.0)
+
+    @jax.jit
+    def compute(target, hyper, b, key):
+        y = lambda cfg, t, h, bb: maddpg.critic_targets(  # noqa: E731
+            trainer.nets, cfg, PARAMS, t, h, bb, key
+        )
+        zero = b._replace(reward_mu=jnp.zeros_like(b.reward_mu), reward_uav=0 * b.reward_uav)
+        ones = {**hyper, "gamma": 1.0, "gamma_mu": 1.0}
+        single = dataclasses.replace(no_noise, twin_critics=False)
+        alone = [y(single, _twin(target, i), ones, zero) for i in (0, 1)]
+        return {
+            "twin": y(no_noise, target, hyper, b),
+            "q": alone,
+            "smooth": y(TD3, target, hyper, b),
+            "smooth0": y(TD3, target, {**hyper, "target_noise": 0.0}, b),
+            "hyper": hyper,
+        }
+
+    def run(target):
+        return jax.device_get(compute(target, runner.hyper, batch, jax.random.PRNGKey(2)))
+
+    # Fresh twins can differ by about a constant, one the smaller everywhere: twin 2's
+    # output is moved by the median gap (its head's bias) so that each is smaller somewhere.
+    (q1_mu, q1_uav), (q2_mu, q2_uav) = run(runner.target)["q"]
+    gaps = {"critic_mu": np.median(q1_mu - q2_mu), "critic_uav": np.median(q1_uav - q2_uav)}
+    head = ("MLP_0", f"Dense_{len(TD3.hidden) - 1}", "bias")
+
+    def moved(name, w):
+        at_head = lambda p: tuple(getattr(k, "key", None) for k in p[-3:]) == head  # noqa: E731
+        return jax.tree_util.tree_map_with_path(
+            lambda p, x: x.at[1].add(gaps[name]) if at_head(p) else x, w
+        )
+
+    return batch, run({**runner.target, **{n: moved(n, runner.target[n]) for n in gaps}})
+
+
+def test_twin_target_is_reward_plus_gamma_times_the_smaller_target_q(targets):
+    """y = r + gamma min(Q1', Q2') by hand from each target critic's own Q', and each twin is
+    the smaller one somewhere (so the minimum is taken per entry, not of one critic)."""
+    b, t = targets
+    (q1_mu, q1_uav), (q2_mu, q2_uav) = t["q"]
+    h = t["hyper"]
+    for r, gamma, q1, q2, y in (
+        (b.reward_mu, h["gamma_mu"], q1_mu, q2_mu, t["twin"][0]),
+        (b.reward_uav, h["gamma"], q1_uav, q2_uav, t["twin"][1]),
+    ):
+        assert np.any(q1 < q2) and np.any(q2 < q1)
+        np.testing.assert_allclose(y, np.asarray(r) + gamma * np.minimum(q1, q2), rtol=1e-6)
+
+
+def test_target_smoothing_at_noise_0_is_no_smoothing_and_otherwise_moves_the_target(targets):
+    _, t = targets
+    for i in (0, 1):
+        np.testing.assert_array_equal(t["smooth0"][i], t["twin"][i])
+        assert not np.allclose(t["smooth"][i], t["twin"][i])
+
+
+def test_smoothing_noise_stays_within_its_clip_and_the_action_range():
+    @jax.jit
+    def smooth(x, noise, clip):
+        h = {"target_noise": noise, "target_noise_clip": clip}
+        return maddpg.smoothed(TD3, h, jax.random.PRNGKey(3), x)
+
+    x = jnp.full((20_000,), 0.5)
+    wide = np.asarray(smooth(x, 5.0, 0.1)) - 0.5  # almost every draw beyond the clip
+    assert np.all(np.abs(wide) <= 0.1 + 1e-7)
+    np.testing.assert_allclose([wide.min(), wide.max()], [-0.1, 0.1], rtol=1e-5)
+    narrow = np.asarray(smooth(x, 0.05, 0.5)) - 0.5  # the clip at 10 std: Gaussian
+    np.testing.assert_allclose([narrow.mean(), narrow.std()], [0.0, 0.05], atol=1e-3)
+    edge = np.asarray(smooth(jnp.full((1000,), 0.98), 0.2, 0.5))
+    assert edge.max() == 1.0 and edge.min() >= 0.98 - 0.5
+    assert maddpg.smoothed(SINGLE, {}, jax.random.PRNGKey(3), x) is x  # off: untouched
+
+
+def test_policy_delay_2_moves_the_actors_and_targets_every_second_critic_step(td3):
+    """After gradient steps 1 and 3 the critics have moved and the actors (weights and Adam
+    state) and every target network have not; after step 2 all have, the targets by one
+    Polyak step towards the online networks."""
+    _, (r0, r1, r2, r3), metrics = td3
+    assert [float(m["charts/gradient_steps"]) for m in metrics] == [1.0, 1.0, 1.0]
+    for before, after, policy in ((r0, r1, False), (r1, r2, True), (r2, r3, False)):
+        for name in ("critic_mu", "critic_uav"):
+            assert not _leaves_equal(after.weights[name], before.weights[name]), name
+        for name in ("actor_mu", "actor_uav"):
+            moved = not _leaves_equal(after.weights[name], before.weights[name])
+            adam = after.opt_state.inner_states[name], before.opt_state.inner_states[name]
+            assert moved == policy and _leaves_equal(*adam) != policy, name
+        assert _leaves_equal(after.target, before.target) != policy
+    want = maddpg.soft_update(r2.weights, r1.target, float(TD3.tau))
+    for got, w in zip(*map(jax.tree_util.tree_leaves, (r2.target, want)), strict=True):
+        np.testing.assert_allclose(got, w, rtol=1e-6, atol=1e-7)
