@@ -15,7 +15,12 @@ Multi-agent DDPG with decentralised deterministic actors and centralised Q-criti
 * a fixed-size replay buffer of JAX arrays inside the runner state (a jit-compatible ring);
 * Gaussian exploration noise on the continuous actions, clipped to [0, 1], and the
   association drawn by Gumbel-max; the actor's gradient through the critic uses the
-  straight-through Gumbel-softmax (Jang et al. 2017) with temperature `gumbel_tau`.
+  straight-through Gumbel-softmax (Jang et al. 2017) with temperature `gumbel_tau`;
+* optionally MATD3 (Ackermann et al. 2019), TD3's remedies for overestimation (Fujimoto et
+  al. 2018) on the centralised critics, each off by default: `twin_critics` (two critics per
+  type, the targets from their minimum, the actors ascending the first), `target_noise`
+  (target policy smoothing, `smoothed`) and `policy_delay` (the actors and the targets
+  updated every policy_delay-th critic step, `policy_step`).
 
 `make_trainer(cfg, params)` returns the same `common.Trainer(config, params, nets, init,
 update)` as MAPPO, so `training.train_run` (checkpoints, exact resume, logs) runs either.
@@ -73,6 +78,9 @@ HYPER = (
     "max_grad_norm",
     "bc_coef",
 )
+# Target policy smoothing's numbers, traced (in `RunnerState.hyper`) where it is on only, so
+# that a runner state without it is the one from before these fields.
+SMOOTHING = ("target_noise", "target_noise_clip")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,6 +119,12 @@ class MADDPGConfig:
     bc_steps: int = 0
     teacher_labels: str = "joint"
     teacher_every: int = 1
+    # MATD3 (Ackermann et al. 2019): TD3's remedies for the critics' overestimation
+    # (Fujimoto et al. 2018) on the centralised critics. All off by default (MADDPG).
+    twin_critics: bool = False  # two Q critics per type; targets from their minimum
+    target_noise: float = 0.0  # target policy smoothing std, [0, 1] action units; 0 = off
+    target_noise_clip: float = 0.5  # the smoothing noise is clipped to [-clip, clip]
+    policy_delay: int = 1  # critic steps per update of the actors and the targets
     # The MU actor's eta is a continuous sigmoid output (the teacher's eta is kept as it is).
     compress_head: ClassVar[str] = "beta"
 
@@ -118,8 +132,10 @@ class MADDPGConfig:
         check_choice(self, "algo", ALGOS)
         check_choice(self, "uav_motion", ("acceleration", "velocity"))
         check_bool(self, "compress")
+        check_bool(self, "twin_critics")
         for name in (
             "num_envs", "rollout_steps", "total_steps", "buffer_size", "batch_size", "train_every",
+            "policy_delay",
         ):  # fmt: skip
             check_int(self, name, 1)
         for name in ("warmup_steps", "noise_decay_steps"):
@@ -138,8 +154,9 @@ class MADDPGConfig:
         check_real(self, "gamma_mu", 0.0, 1.0)
         check_kickstart(self)
         check_real(self, "tau", 0.0, 1.0, open_low=True)
-        for name in ("noise_std", "noise_std_final", "logit_reg"):
+        for name in ("noise_std", "noise_std_final", "logit_reg", "target_noise"):
             check_real(self, name, 0.0)
+        check_real(self, "target_noise_clip", 0.0, 1.0)
         for name in ("actor_lr", "critic_lr", "max_grad_norm", "gumbel_tau"):
             check_real(self, name, 0.0, open_low=True)
         check_hidden(self)
@@ -158,18 +175,28 @@ class MADDPGConfig:
         """Continuous actions are clipped to [0, 1] like Pure-MAPPO's (`actions.unit`)."""
         return "gaussian"
 
+    @property
+    def smoothing(self) -> bool:
+        """Target policy smoothing on (`target_noise` > 0): structure, as `twin_critics`."""
+        return self.target_noise > 0
+
     def hyper(self) -> dict[str, Array]:
         """The traced hyperparameters of a runner state (the warmup and noise-decay lengths
-        in env steps among them)."""
-        h = {k: jnp.float32(getattr(self, k)) for k in HYPER}
+        in env steps among them; with `smoothing`, also `SMOOTHING`)."""
+        names = HYPER + (SMOOTHING if self.smoothing else ())
+        h = {k: jnp.float32(getattr(self, k)) for k in names}
         h["explore_after"] = jnp.float32(self.warmup_steps)  # uniform actions before
         h["warmup_steps"] = jnp.float32(max(self.warmup_steps, self.batch_size))  # no learning
         h["noise_decay_steps"] = jnp.float32(self.noise_decay_steps or self.total_steps)
         return h
 
     def compile_key(self) -> MADDPGConfig:
-        """This config with every traced or host-only field at its default."""
-        d = {f.name: f.default for f in dataclasses.fields(self) if f.name in HYPER}
+        """This config with every traced or host-only field at its default (with
+        `smoothing`, a target_noise of 1: on or off is compiled in, the numbers are not)."""
+        traced = HYPER + SMOOTHING
+        d = {f.name: f.default for f in dataclasses.fields(self) if f.name in traced}
+        if self.smoothing:
+            d["target_noise"] = 1.0
         return dataclasses.replace(
             self,
             total_steps=MADDPGConfig.total_steps,
@@ -191,6 +218,27 @@ def make_nets(cfg: MADDPGConfig, params: EnvParams) -> Nets:
         QCritic(cfg.hidden),
         QCritic(cfg.hidden),
     )
+
+
+def init_critic(cfg: MADDPGConfig, critic: QCritic, key: Array, *inputs: Array) -> Any:
+    """A critic's weights; with `twin_critics` two independent sets stacked on a leading
+    axis, the first drawn from `key` as without."""
+    if not cfg.twin_critics:
+        return critic.init(key, *inputs)
+    pair = [critic.init(k, *inputs) for k in (key, jax.random.fold_in(key, 1))]
+    return jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), *pair)
+
+
+def q_values(cfg: MADDPGConfig, critic: QCritic, w: Any, *inputs: Array) -> Array:
+    """Every agent's Q [B, n]; with `twin_critics` both critics' [2, B, n]."""
+    if not cfg.twin_critics:
+        return critic.apply(w, *inputs)
+    return jax.vmap(lambda v: critic.apply(v, *inputs))(w)
+
+
+def first_critic(cfg: MADDPGConfig, w: Any) -> Any:
+    """The weights of the critic the actor's gradient uses: Q1 of the twins (as TD3)."""
+    return jax.tree_util.tree_map(lambda x: x[0], w) if cfg.twin_critics else w
 
 
 # ----------------------------------------------------------------------------- actions
@@ -321,6 +369,72 @@ def critic_inputs(
     )
 
 
+def smoothed(cfg: MADDPGConfig, hyper: dict, key: Array, x: Array) -> Array:
+    """TD3's target policy smoothing of a target actor's continuous actions x in [0, 1]:
+    x + clip(eps, -target_noise_clip, target_noise_clip), eps ~ N(0, target_noise^2),
+    clipped to [0, 1]; x itself without `smoothing`."""
+    if not cfg.smoothing:
+        return x
+    c = hyper["target_noise_clip"]
+    eps = jnp.clip(hyper["target_noise"] * jax.random.normal(key, x.shape), -c, c)
+    return jnp.clip(x + eps, 0.0, 1.0)
+
+
+def td_target(cfg: MADDPGConfig, reward: Array, gamma: Array, q_next: Array) -> Array:
+    """y = r + gamma Q'; with `twin_critics` (q_next [2, ...]) y = r + gamma min(Q1', Q2'),
+    TD3's clipped double Q."""
+    q = jnp.min(q_next, axis=0) if cfg.twin_critics else q_next
+    return jax.lax.stop_gradient(reward + gamma * q)
+
+
+def q_loss(q: Array, y: Array) -> Array:
+    """mean (Q - y)^2; with twin critics (q [2, ...], y [...]) the sum of their two means."""
+    if q.ndim == y.ndim:
+        return jnp.mean((q - y) ** 2)
+    return jnp.sum(jnp.mean((q - y) ** 2, axis=tuple(range(1, q.ndim))))
+
+
+def critic_targets(
+    nets: Nets,
+    cfg: MADDPGConfig,
+    params: EnvParams,
+    target: dict,
+    hyper: dict,
+    b: Transition,
+    key: Array,
+) -> tuple[Array, Array]:
+    """The critic targets (y_mu [B, K], y_uav [B, M]) of a replay minibatch `b`:
+    y = r + gamma Q'(x_{t+1}, mu'(o_{t+1})) from the target actors and critics.
+
+    The target MU action is the target actor's argmax association and its (rho, eta); the
+    UAVs' phase 2 of the next slot is rebuilt under it. With `smoothing`, (rho, eta) and
+    the UAV actions are `smoothed` (keys from `key`) before anything sees them, the UAV
+    observation of the next slot included. The association stays the argmax: a discrete
+    choice has no neighbourhood for the noise to smooth Q over, and a Gumbel sample of the
+    target logits would spread as the logits' scale does, not as target_noise says.
+    """
+    M = params.num_uavs
+    v_after = jax.vmap(uav_obs_after, in_axes=(0, 0, 0, None))
+    k_mu, k_uav = jax.random.split(key)
+    nxt_lag = v_after(b.next_uav_own, b.next_mu_obs, b.mu, params)
+    nxt_mu_in = observations.flat(b.next_mu_obs)
+    t_mu = nets.actor_mu.apply(target["actor_mu"], nxt_mu_in)
+    t_assoc = jnp.argmax(t_mu["logits"], axis=-1)
+    t_x = smoothed(cfg, hyper, k_mu, t_mu["x"])
+    nxt_uav_obs = v_after(b.next_uav_own, b.next_mu_obs, mu_action(cfg, (t_assoc, t_x)), params)
+    nxt_uav_in = observations.flat(nxt_uav_obs)
+    t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_in)["x"]
+    t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), acting_x(cfg, t_x))
+    t_a_uav = uav_action_vec(smoothed(cfg, hyper, k_uav, t_y), nxt_uav_obs.mus.served)
+    ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
+    q_mu = q_values(cfg, nets.critic_mu, target["critic_mu"], ts_mu, t_a_mu, nxt_mu_in)
+    q_uav = q_values(cfg, nets.critic_uav, target["critic_uav"], ts_uav, t_a_uav, nxt_uav_in)
+    return (
+        td_target(cfg, b.reward_mu, hyper["gamma_mu"], q_mu),
+        td_target(cfg, b.reward_uav, hyper["gamma"], q_uav),
+    )
+
+
 def losses(
     nets: Nets,
     cfg: MADDPGConfig,
@@ -333,47 +447,36 @@ def losses(
 ) -> tuple[Array, dict]:
     """Critic and actor losses of both types on a replay minibatch `b` [B, ...]:
 
-        y_k = r_k + gamma Q'_k(x_{t+1}, mu'(o_{t+1}))                     (critic targets)
+        y_k = r_k + gamma Q'_k(x_{t+1}, mu'(o_{t+1}))                     (`critic_targets`)
         L(phi) = mean_k (Q_k(x_t, a_t) - y_k)^2
         grad J(theta) = mean_k grad_theta mu(o_k) grad_{a_k} Q_k(x_t, a_1..mu(o_k)..a_n)
 
     The slot ending an episode is a time limit, not a terminal state, so targets always
-    bootstrap from the slot's true next observation (kept before the auto-reset).
+    bootstrap from the slot's true next observation (kept before the auto-reset). With
+    `twin_critics`, L sums both critics' errors from the one target and the actors ascend
+    Q1 (TD3).
     """
     M = params.num_uavs
+    k_target = key
+    if cfg.smoothing:  # without, the actor's key is the one from before smoothing
+        key, k_target = jax.random.split(key)
+    y_mu, y_uav = critic_targets(nets, cfg, params, target, hyper, b, k_target)
     v_after = jax.vmap(uav_obs_after, in_axes=(0, 0, 0, None))
     uav_lag = v_after(b.uav_own, b.mu_obs, b.last_mu, params)
     uav_obs = v_after(b.uav_own, b.mu_obs, b.mu, params)
-    nxt_lag = v_after(b.next_uav_own, b.next_mu_obs, b.mu, params)
     served = uav_obs.mus.served
     a_mu = mu_action_vec(jax.nn.one_hot(b.mu.assoc, M + 1), jnp.stack([b.mu.rho, b.mu.eta], -1))
     a_uav = uav_action_vec(b.uav, served)
-    mu_in, nxt_mu_in = observations.flat(b.mu_obs), observations.flat(b.next_mu_obs)
-
-    # Critic targets from the target actors (deterministic: argmax association).
-    t_mu = nets.actor_mu.apply(target["actor_mu"], nxt_mu_in)
-    t_assoc = jnp.argmax(t_mu["logits"], axis=-1)
-    t_mu_act = mu_action(cfg, (t_assoc, t_mu["x"]))
-    nxt_uav_obs = v_after(b.next_uav_own, b.next_mu_obs, t_mu_act, params)
-    nxt_uav_in = observations.flat(nxt_uav_obs)
-    t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_in)["x"]
-    t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), acting_x(cfg, t_mu["x"]))
-    t_a_uav = uav_action_vec(t_y, nxt_uav_obs.mus.served)
-    ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
-    q_next_mu = nets.critic_mu.apply(target["critic_mu"], ts_mu, t_a_mu, nxt_mu_in)
-    q_next_uav = nets.critic_uav.apply(target["critic_uav"], ts_uav, t_a_uav, nxt_uav_in)
-    y_mu = jax.lax.stop_gradient(b.reward_mu + hyper["gamma_mu"] * q_next_mu)
-    y_uav = jax.lax.stop_gradient(b.reward_uav + hyper["gamma"] * q_next_uav)
-
-    uav_in = observations.flat(uav_obs)
+    mu_in, uav_in = observations.flat(b.mu_obs), observations.flat(uav_obs)
     s_mu, s_uav = critic_inputs(b.mu_obs, uav_lag, uav_obs, a_mu)
-    q_mu = nets.critic_mu.apply(w["critic_mu"], s_mu, a_mu, mu_in)
-    q_uav = nets.critic_uav.apply(w["critic_uav"], s_uav, a_uav, uav_in)
-    l_q_mu = jnp.mean((q_mu - y_mu) ** 2)
-    l_q_uav = jnp.mean((q_uav - y_uav) ** 2)
+    q_mu = q_values(cfg, nets.critic_mu, w["critic_mu"], s_mu, a_mu, mu_in)
+    q_uav = q_values(cfg, nets.critic_uav, w["critic_uav"], s_uav, a_uav, uav_in)
+    l_q_mu, l_q_uav = q_loss(q_mu, y_mu), q_loss(q_uav, y_uav)
 
     # Actors: each agent's own action replaced by its policy's, the others' kept.
-    frozen = jax.lax.stop_gradient({"mu": w["critic_mu"], "uav": w["critic_uav"]})
+    frozen = jax.lax.stop_gradient(
+        {"mu": first_critic(cfg, w["critic_mu"]), "uav": first_critic(cfg, w["critic_uav"])}
+    )
     out_mu = nets.actor_mu.apply(w["actor_mu"], mu_in)
     onehot = gumbel_softmax(key, out_mu["logits"], hyper["gumbel_tau"])
     pi_mu = mu_action_vec(onehot, acting_x(cfg, out_mu["x"]))
@@ -433,11 +536,30 @@ def _where(ok: Array, new: Any, old: Any) -> Any:
     return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
 
 
+def policy_step(cfg: MADDPGConfig, hyper: dict, steps: Array) -> Array:
+    """Whether the gradient step taken after `steps` env steps also updates the actors and
+    the targets: the policy_delay-th, 2 policy_delay-th, .. step since learning began (the
+    first step is the one after which the buffer holds hyper["warmup_steps"] transitions;
+    a skipped non-finite step counts)."""
+    u = cfg.num_envs * cfg.train_every  # env steps per gradient step
+    first = jnp.ceil(hyper["warmup_steps"] / u).astype(jnp.int32)  # steps // u at step 1
+    return (steps // u - first + 1) % cfg.policy_delay == 0
+
+
+def keep_actors(on: Array, new: tuple[dict, Any], old: tuple[dict, Any]) -> tuple[dict, Any]:
+    """(weights, optimiser state) `new` with the actors' weights and Adam states `old`'s
+    unless `on` (`common.optimizer` keeps one state per network, by name)."""
+    (w, opt), (w0, opt0) = new, old
+    pick = lambda k, a, b: _where(on, a, b) if k.startswith("actor") else a  # noqa: E731
+    inner = {k: pick(k, s, opt0.inner_states[k]) for k, s in opt.inner_states.items()}
+    return {k: pick(k, v, w0[k]) for k, v in w.items()}, opt._replace(inner_states=inner)
+
+
 # ----------------------------------------------------------------------------- trainer
 
 
 class RunnerState(NamedTuple):
-    weights: dict  # online actor_mu, actor_uav, critic_mu, critic_uav
+    weights: dict  # online actor_mu, actor_uav, critic_mu, critic_uav (twins: stacked)
     target: dict  # target networks, same structure
     opt_state: Any
     buffer: Buffer
@@ -456,7 +578,8 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
     (noisy motion and shares), the slot's N transitions go to the replay buffer;
     after every `train_every` of them, once the buffer holds `warmup_steps` transitions,
     one gradient step on a sampled minibatch (`losses`), then the Polyak update of all four
-    target networks.
+    target networks (with `policy_delay` > 1 the critics step every time, the actors and
+    the targets on every policy_delay-th step only, TD3's delayed policy updates).
     """
     nets = make_nets(cfg, params)
     teach = kickstart.teacher(cfg, params)
@@ -475,8 +598,8 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         w = {
             "actor_mu": nets.actor_mu.init(k_a1, mu0),
             "actor_uav": nets.actor_uav.init(k_a2, uav0),
-            "critic_mu": nets.critic_mu.init(k_c1, s_mu0, a_mu0, mu0),
-            "critic_uav": nets.critic_uav.init(k_c2, s_uav0, a_uav0, uav0),
+            "critic_mu": init_critic(cfg, nets.critic_mu, k_c1, s_mu0, a_mu0, mu0),
+            "critic_uav": init_critic(cfg, nets.critic_uav, k_c2, s_uav0, a_uav0, uav0),
         }
         idle = mdp.idle_mu_action(params)  # a reset state's last MU action
         example = Transition(
@@ -558,23 +681,29 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         stats = stats.add(rew.mu, rew.uav, done)
         return (w, h, env_next, buffer.add(tr), stats, steps + N), metrics
 
-    def grad_step(carry: tuple, batch: Transition, key: Array) -> tuple[tuple, dict]:
+    def grad_step(carry: tuple, batch: Transition, key: Array, steps: Array) -> tuple[tuple, dict]:
         """One step on `batch`, skipped (weights and optimiser kept) where the loss or a
         gradient is not finite: one NaN transition in the buffer would otherwise make every
         weight NaN for good, and NaN actors decode to local-only and hovering UAVs
-        (`slot.sanitize_actions`). `charts/nonfinite_share` logs the skipped share."""
-        w, target, opt, h = carry
+        (`slot.sanitize_actions`). `charts/nonfinite_share` logs the skipped share. With
+        `policy_delay`, the actors and the targets move on `policy_step`s only."""
+        w0, target, opt0, h = carry
         (loss, aux), grads = jax.value_and_grad(losses, argnums=3, has_aux=True)(
-            nets, cfg, params, w, target, h, batch, key
+            nets, cfg, params, w0, target, h, batch, key
         )
         ok = jnp.isfinite(loss) & jnp.all(
             jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)])
         )
-        upd, opt_new = optimizer(h).update(grads, opt, w)
-        w_new = optax.apply_updates(w, upd)
-        w, opt = _where(ok, w_new, w), _where(ok, opt_new, opt)
+        upd, opt_new = optimizer(h).update(grads, opt0, w0)
+        w_new = optax.apply_updates(w0, upd)
+        w, opt = _where(ok, w_new, w0), _where(ok, opt_new, opt0)
         aux["charts/nonfinite_share"] = 1.0 - ok.astype(jnp.float32)
-        return (w, soft_update(w, target, h["tau"]), opt, h), aux
+        new_target = soft_update(w, target, h["tau"])
+        if cfg.policy_delay > 1:  # TD3's delayed policy updates
+            on = policy_step(cfg, h, steps)
+            w, opt = keep_actors(on, (w, opt), (w0, opt0))
+            new_target = _where(on, new_target, target)
+        return (w, new_target, opt, h), aux
 
     def chunk(carry: tuple, key: Array) -> tuple[tuple, tuple]:
         """`train_every` slots of all envs, then one gradient step once warmed up."""
@@ -592,7 +721,7 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
         zeros = {k: jnp.zeros(()) for k in loss_keys(cfg)}
         (w, target, opt, h), aux = jax.lax.cond(
             ready,
-            lambda c: grad_step(c, batch, k_g),
+            lambda c: grad_step(c, batch, k_g, steps),
             lambda c: (c, zeros),
             (w, target, opt, h),
         )
