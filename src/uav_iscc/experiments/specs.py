@@ -413,28 +413,29 @@ FIGURES: dict[str, Figure] = {
             "8",
             "Total accuracy level (sum of radar rates) against the threshold R_min",
             "sweep",
-            ("accuracy-max", "energy-min", "atb-mappo"),
+            ("accuracy-max", "energy-min", "no-computation"),
             ("total_radar_rate_bps",),
-            "Total accuracy grows with the threshold; accuracy-max is highest; energy-min "
-            "and ATB-MAPPO sit at the sum of the thresholds (M R_min).",
+            "Total accuracy grows with the threshold; accuracy-max is highest; the other two "
+            "schemes (energy-min, without computation) sit at the sum of the thresholds "
+            "(M R_min).",
             (
                 Trend(
                     "total accuracy grows with R_min",
                     "increases",
                     "total_radar_rate_bps",
-                    ("accuracy-max", "energy-min", "atb-mappo"),
+                    ("accuracy-max", "energy-min", "no-computation"),
                 ),
                 Trend(
                     "accuracy-max highest",
                     "highest",
                     "total_radar_rate_bps",
-                    ("accuracy-max", "energy-min", "atb-mappo"),
+                    ("accuracy-max", "energy-min", "no-computation"),
                 ),
                 Trend(
-                    "energy-min and ATB-MAPPO at M x R_min",
+                    "energy-min and no-computation at M x R_min",
                     "equals",
                     "total_radar_rate_bps",
-                    ("energy-min", "atb-mappo"),
+                    ("energy-min", "no-computation"),
                     target="x_times_M",
                 ),
             ),
