@@ -298,24 +298,16 @@ def _dual(cost: np.ndarray, fe: np.ndarray, cap: float) -> tuple[np.ndarray, flo
     return pick(hi), hi
 
 
-# The SLSQP polish's own forms of two model terms, written with the edge cycles L
-# (`compute.edge_cycles`) as one quantity. Each mirrors a physics function that `_model`
-# and the env use, and equals it but for float64 rounding (tests/test_oracle.py). They
-# stay twins because the polish turns last-bit differences into other results: its
-# central differences (h = 1e-6) and its iterates on the feasibility boundary move. With
-# the physics functions in their place, 8 of 19 polished slots (tiny, s1-random, default)
-# came out up to 0.2 % apart, mostly lower, once higher; the grid solution did not move.
-
-
-def _polish_edge_branch(load: np.ndarray, t_off: np.ndarray, f_edge: np.ndarray) -> np.ndarray:
-    """t_off + L / f^e: mirrors `compute.offloaded_branch` (t_off + t_dd + t_com with
-    eqs. (22), (23) term by term)."""
-    return t_off + compute.safe_div(load, f_edge)
+# The SLSQP polish's own form of the edge cost, omega kappa_2 (f^e)^2 L as one product
+# with omega kappa_2 first. It equals omega `energy.edge_energy` but for float64 rounding
+# (tests/test_oracle.py), and stays a twin because the polish turns last-bit differences
+# into other results: its central differences (h = 1e-6) and its iterates on the
+# feasibility boundary move. With the physics function in its place, 8 of 19 polished
+# slots (tiny, s1-random, default) came out up to 0.2 % apart; the grid did not move.
 
 
 def _polish_edge_cost(load: np.ndarray, f_edge: np.ndarray, params: EnvParams) -> np.ndarray:
-    """omega kappa_2 (f^e)^2 L: mirrors omega `energy.edge_energy` (eqs. (29) + (30) term
-    by term)."""
+    """omega kappa_2 (f^e)^2 L: mirrors omega `energy.edge_energy` (eqs. (29) + (30))."""
     return float(params.omega) * float(params.kappa_uav) * f_edge**2 * load
 
 
@@ -355,7 +347,7 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float
         with np.errstate(all="ignore"):
             load = compute.edge_cycles(t, r, e, u.Jm)
             t_off = compute.offload_latency(t, r, e, u.R)
-            t_edge = _polish_edge_branch(load, t_off, phi * f_max)
+            t_edge = compute.offloaded_branch(t, r, e, u.Jm, t_off, phi * f_max)
             f = compute.mu_frequency(t, r, e, t_edge, u.params)
             e_mu = (
                 energy.local_energy(t, r, f, u.params)

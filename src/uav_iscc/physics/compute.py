@@ -154,10 +154,12 @@ def offloaded_branch(
     task: Task, rho: Array, eta: Array, j_uav: Array, t_off: Array, f_edge: Array
 ) -> Array:
     """Eq. (24)'s offloaded branch t_e = t_off + t_dd + t_com with the edge work run at
-    f_edge: t_dd from eq. (22), t_com from eq. (23), as the env's `slot_metrics` has them.
-    The heuristics and the oracle plan with it; numpy inputs give a numpy result."""
-    t_dd = decompression_latency(task, rho, eta, j_uav, f_edge)
-    return edge_branch_latency(t_off, t_dd, edge_latency(task, rho, f_edge))
+    f_edge, eqs. (22) + (23) as one division: t_dd + t_com = L / f^e, L the MU's edge
+    cycles (`edge_cycles`). The heuristics and the oracle plan with it; numpy inputs give
+    a numpy result. One division rather than the env's two terms: a sum of two quotients
+    is contracted differently in different XLA programs, and the kickstart's teacher and
+    the evaluated heuristic must make the same choice in every slot."""
+    return t_off + safe_div(edge_cycles(task, rho, eta, j_uav), f_edge)
 
 
 def task_latency(t_dc: Array, t_loc: Array, t_edge: Array) -> Array:

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from uav_iscc.params import EnvParams
+from uav_iscc.physics import compute
 from uav_iscc.physics.compute import Task
 
 
@@ -39,12 +40,12 @@ def decompression_energy(
 def edge_energy(
     task: Task, rho: Array, eta: Array, j_uav: Array, f_edge: Array, params: EnvParams
 ) -> Array:
-    """Eqs. (29) + (30), one MU's terms: kappa_2 (f^e)^2 rho D C + kappa_2 (f^e)^2 rho eta D
-    J_m, the UAV computing energy of MU k's offloaded work (the env's `e_edge_mu`). The
-    heuristics and the oracle price the edge with it; numpy in, numpy out."""
-    return edge_compute_energy(task, rho, f_edge, params) + decompression_energy(
-        task, rho, eta, j_uav, f_edge, params
-    )
+    """Eqs. (29) + (30), one MU's terms, kappa_2 (f^e)^2 rho D C + kappa_2 (f^e)^2 rho eta D
+    J_m = kappa_2 (f^e)^2 L (L the edge cycles, `compute.edge_cycles`): the UAV computing
+    energy of MU k's offloaded work (the env's `e_edge_mu`, which sums the two terms). The
+    heuristics and the oracle price the edge with it, as one product for the reason
+    `compute.offloaded_branch` gives; numpy in, numpy out."""
+    return params.kappa_uav * f_edge**2 * compute.edge_cycles(task, rho, eta, j_uav)
 
 
 def flight_power(speed: Array, params: EnvParams) -> Array:
