@@ -395,7 +395,9 @@ def test_study_tables_checks_and_curves_on_synthetic_rows(tmp_path):
     assert report.ablation_table(ab, ABLATION).splitlines()[2:] == [
         "| 0 | first | 11.500 ± 0.500 |", "| 1 | second | 12.500 ± 0.500 |"
     ]  # fmt: skip
-    assert report.check(ABLATION.trends[0], ABLATION, ab, ab_cur) == (False, "a: 11.5 -> 12.5")
+    assert report.check(ABLATION.trends[0], ABLATION, ab, ab_cur) == (
+        False, "a: 11.5 -> 12.5 (first failing step: first -> second)"
+    )  # fmt: skip
     frames = {"r": (df, cur), "v": (ab, ab_cur)}
     images = {f.id: figures.draw(f, *frames[f.id], tmp_path, {}) for f in (RANKING, ABLATION)}
     assert all(p.stat().st_size > 5_000 for p in images.values())

@@ -103,10 +103,10 @@ def reproduce(
              for f in figs}  # fmt: skip
     frames = _frames(figs, named, results, curves)
     images: dict[str, Path | None] = {}
+    trajs = {f.id: _trajectories(out, trials, f) for f in figs if f.kind == "trajectories"}
     if not results.empty:
         for f in figs:
-            trajs = _trajectories(out, trials, f) if f.kind == "trajectories" else {}
-            images[f.id] = figures.draw(f, *frames[f.id], out, trajs)
+            images[f.id] = figures.draw(f, *frames[f.id], out, trajs.get(f.id, {}))
     header = (
         f"Preset `{preset}`, budget `{budget}`, {seeds} seed(s), backend `{backend}`: "
         f"{len(trials)} trials "
@@ -115,7 +115,7 @@ def reproduce(
     )
     if res.failed:
         header += f" **{len(res.failed)} trial(s) failed:** " + ", ".join(sorted(res.failed))
-    path = report.write_report(figs, results, curves, images, out, header, frames)
+    path = report.write_report(figs, results, curves, images, out, header, frames, trajs)
     (out / "failures.json").write_text(json.dumps(res.failed, indent=1))
     print(f"{len(res.rows)} of {len(trials)} trials done in {elapsed:.0f} s; report: {path}")
     for tid, err in sorted(res.failed.items()):

@@ -201,14 +201,32 @@ def _digest(doc: dict[str, Any]) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class Trend:
-    """One claim of the paper, checked on our aggregate numbers by the report.
+    """One claim of the paper, checked on our aggregate numbers by the report
+    (`report.check`; its verdict is "yes", "**no**", "tie" or "n/a" for no data).
 
-    kind: "increases" / "decreases" (a sweep's y between the first and last x, or a
-    figure's y between its first and last variant, for each method), "lowest" /
-    "highest" (method's y against every other method, at every x, at the end of
-    training, or over seeds in a ranking), "rises" (a curve's last fifth above its first
-    fifth), "converges" (the spread over seeds at the end below that at the start),
-    "equals" (y equal to `target(x)` within 10 %).
+    kind, for each of `methods` (default: the figure's) unless said otherwise; "the
+    points" are a sweep's x values ascending, or a study's variants as declared; a 95 %
+    interval is `stats.difference_interval`'s, of a difference of means over seeds:
+    - "increases" / "decreases": the mean over seeds moves in the stated direction at
+      every step between adjacent points; with `significant` each step's interval must
+      also exclude 0, else a tie. The evidence names the first failing step.
+    - "lowest" / "highest": the first method's mean beats every other's (`methods[1:]`,
+      or else the figure's others) at every point (a sweep's x values, the end of
+      training: each seed's mean over the last fifth of its curve, or the seeds of a
+      ranking), and the interval of each difference excludes 0; beaten in the means is a
+      fail, an interval holding 0 a tie. With one seed the interval is the point.
+    - "rises": the mean curve's last fifth above its first fifth.
+    - "converges": the spread over seeds in the last fifth below that in the first.
+    - "equals": the mean within 10 % of `target(x)` at every point.
+    - "faster": the first method's mean curve reaches 90 % of the way from its first value
+      to its final value (the mean of its last fifth) in fewer env steps than each other
+      method's (`report.convergence_step`); as many steps is a tie.
+    - "convex": the slopes between adjacent points grow at every step (growth faster at
+      larger x).
+    - "gap_widens" / "gap_narrows": the gap |mean of m - mean of the first method| grows /
+      shrinks at every step between adjacent points, for each other method m.
+    - "hovers": in each scenario of the figure, the UAVs end near the MUs they are
+      nearest to (`report.hover_distance` within `report.hover_threshold`; Fig. 11).
     """
 
     text: str
@@ -216,6 +234,7 @@ class Trend:
     metric: str
     methods: tuple[str, ...] = ()
     target: str = ""  # "x_times_M": x times the number of UAVs (Fig. 8)
+    significant: bool = False  # "increases" / "decreases": each step beyond the seeds
 
 
 # The kinds of docs/learning.md's studies (`STUDIES`): a table of their rows (variants, or
