@@ -342,7 +342,7 @@ def check(
             gaps = [abs(theirs[x] - mine[x]) for x in xs]
             fail = next((i for i in range(len(xs) - 1)
                          if not sign * (gaps[i + 1] - gaps[i]) > 0), None)  # fmt: skip
-            part = f"|{r} − {subject}|: " + " -> ".join(_fmt(g) for g in gaps)
+            part = f"gap {r} − {subject}: " + " -> ".join(_fmt(g) for g in gaps)
             if fail is not None:
                 part += f" (first failing step: {labels[xs[fail]]} -> {labels[xs[fail + 1]]})"
             verdicts.append(fail is None)

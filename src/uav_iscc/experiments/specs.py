@@ -343,12 +343,15 @@ def _learned_sweep(
     metrics: tuple[str, ...],
     paper_trend: str,
     trend: Trend,
-    lowest_metric: str,
+    lowest: Trend,
+    extra: tuple[Trend, ...] = (),
     **sweep: Any,
 ) -> Figure:
     """Figs. 5-7: the four learned schemes and energy-min along one sweep; the paper's
-    trend holds for every scheme and ATB-MAPPO is the lowest of the learned ones."""
+    trend holds for every scheme (`trend`, and any of `extra` without methods) and
+    ATB-MAPPO is the lowest of the learned ones (`lowest`, its methods set here)."""
     methods = (*LEARNED, "energy-min")
+    every = tuple(t if t.methods else dataclasses.replace(t, methods=methods) for t in extra)
     return Figure(
         fid,
         title,
@@ -358,11 +361,55 @@ def _learned_sweep(
         paper_trend,
         (
             dataclasses.replace(trend, methods=methods),
-            Trend("ATB-MAPPO lowest of the learned schemes", "lowest", lowest_metric, LEARNED),
+            dataclasses.replace(lowest, kind="lowest", methods=LEARNED),
+            *every,
         ),
         budget_methods={"quick": _QUICK_SWEEP},
         **sweep,
     )
+
+
+_MAPPO = ("atb-mappo", "beta-mappo", "pure-mappo")
+
+
+def _convergence_trends(metric: str) -> tuple[Trend, ...]:
+    """Figs. 3-4, the paragraph on both: the rewards rise; ATB-MAPPO converges faster than
+    Beta-MAPPO and ends higher than Pure-MAPPO; each MAPPO scheme converges faster and
+    ends higher than MADDPG."""
+    vs_maddpg = [
+        t
+        for m in _MAPPO
+        for t in (
+            Trend(f"{m} converges faster than MADDPG: \"significantly improved convergence "
+                  "speed\"", "faster", metric, (m, "maddpg")),
+            Trend(f"{m} ends above MADDPG: \"[significantly improved] rewards\"",
+                  "highest", metric, (m, "maddpg")),
+        )
+    ]  # fmt: skip
+    return (
+        Trend('"the rewards of all schemes gradually ascend"', "rises", metric, LEARNED),
+        Trend(
+            '"ATB-MAPPO scheme exhibits a faster convergence rate than Beta-MAPPO"',
+            "faster",
+            metric,
+            ("atb-mappo", "beta-mappo"),
+        ),
+        Trend(
+            '"[ATB-MAPPO] achieves higher rewards than Pure-MAPPO"',
+            "highest",
+            metric,
+            ("atb-mappo", "pure-mappo"),
+        ),
+        *vs_maddpg,
+    )
+
+
+_FIG34 = (
+    "With the training steps the rewards of all schemes gradually ascend; ATB-MAPPO "
+    "converges faster than Beta-MAPPO and achieves higher rewards than Pure-MAPPO; the "
+    "on-policy MAPPO schemes show significantly improved convergence speed and rewards "
+    "over the off-policy MADDPG."
+)
 
 
 FIGURES: dict[str, Figure] = {
@@ -374,12 +421,8 @@ FIGURES: dict[str, Figure] = {
             "curves",
             LEARNED,
             ("charts/reward_mu",),
-            "Rewards of all schemes rise with training; ATB-MAPPO converges faster than "
-            "Beta-MAPPO and higher than Pure-MAPPO; MAPPO variants beat MADDPG.",
-            (
-                Trend("MU reward rises with training", "rises", "charts/reward_mu", LEARNED),
-                Trend("ATB-MAPPO ends highest", "highest", "charts/reward_mu", ("atb-mappo",)),
-            ),
+            _FIG34,
+            _convergence_trends("charts/reward_mu"),
         ),
         Figure(
             "4",
@@ -387,20 +430,43 @@ FIGURES: dict[str, Figure] = {
             "curves",
             LEARNED,
             ("charts/reward_uav",),
-            "As Fig. 3, for the UAV agents.",
-            (
-                Trend("UAV reward rises with training", "rises", "charts/reward_uav", LEARNED),
-                Trend("ATB-MAPPO ends highest", "highest", "charts/reward_uav", ("atb-mappo",)),
-            ),
+            "As Fig. 3, for the UAV agents (the paper's paragraph covers both figures).",
+            _convergence_trends("charts/reward_uav"),
         ),
         _learned_sweep(
             "5",
             "Weighted energy per slot against the number of MUs (M = 5)",
             ("weighted_energy_per_slot",),
-            "Weighted energy grows with K for every scheme, and faster at larger K; "
-            "ATB-MAPPO is lowest.",
-            Trend("weighted energy grows with K", "increases", "weighted_energy_per_slot"),
-            "weighted_energy_per_slot",
+            "An increase in the number of MUs brings a corresponding augmentation of the "
+            "weighted energy; ATB-MAPPO outperforms the MADDPG and MAPPO-based schemes by a "
+            "significant margin; as more MUs are added, the performance gap between adjacent "
+            "settings tends to widen.",
+            Trend(
+                '"an increase in the number of MUs brings about a corresponding augmentation '
+                'in the weighted energy consumption"',
+                "increases",
+                "weighted_energy_per_slot",
+            ),
+            Trend(
+                '"ATB-MAPPO ... outperforming both the MADDPG and MAPPO-based schemes by a '
+                'significant margin"',
+                "lowest",
+                "weighted_energy_per_slot",
+            ),
+            (
+                Trend(
+                    '"the performance gap between adjacent settings tends to widen": the '
+                    "growth per MU grows with K",
+                    "convex",
+                    "weighted_energy_per_slot",
+                ),
+                Trend(
+                    "ATB-MAPPO's margin over each learned scheme widens with K",
+                    "gap_widens",
+                    "weighted_energy_per_slot",
+                    LEARNED,
+                ),
+            ),
             x="num_mus",
             points={"paper": (15, 20, 25, 30, 35), "quick": (15, 25, 35)},
             x_label="number of MUs K",
@@ -409,10 +475,29 @@ FIGURES: dict[str, Figure] = {
             "6",
             "Weighted energy per slot against the number of UAVs (K = 25)",
             ("weighted_energy_per_slot", "mu_energy_per_slot_J"),
-            "MU energy falls as UAVs are added (more edge CPU); ATB-MAPPO is lowest and "
-            "the gap to MADDPG narrows with M.",
-            Trend("MU energy falls with M", "decreases", "mu_energy_per_slot_J"),
-            "weighted_energy_per_slot",
+            "With the growing number of UAVs the MUs' energy decreases noticeably (more edge "
+            "CPU); the gap between the MADDPG and MAPPO-based schemes narrows with M; the "
+            "proposed scheme consistently outperforms the benchmarks.",
+            Trend(
+                '"a noticeable decrease in the average weighted energy consumption of MUs" with M',
+                "decreases",
+                "mu_energy_per_slot_J",
+                significant=True,
+            ),
+            Trend(
+                '"the proposed scheme consistently outperforms the benchmark schemes"',
+                "lowest",
+                "weighted_energy_per_slot",
+            ),
+            (
+                Trend(
+                    '"the performance gap between the MADDPG and MAPPO-based schemes '
+                    'gradually narrows with an increasing number of UAVs"',
+                    "gap_narrows",
+                    "weighted_energy_per_slot",
+                    ("maddpg", *_MAPPO),
+                ),
+            ),
             x="num_uavs",
             points={"paper": (3, 4, 5, 6, 7), "quick": (3, 5, 7)},
             x_label="number of UAVs M",
@@ -421,9 +506,21 @@ FIGURES: dict[str, Figure] = {
             "7",
             "UAV energy per slot against the required radar rate R_min",
             ("uav_energy_per_slot_J",),
-            "UAV energy grows with R_min (more time sensing, more flight); ATB-MAPPO lowest.",
-            Trend("UAV energy grows with R_min", "increases", "uav_energy_per_slot_J"),
-            "uav_energy_per_slot_J",
+            "The UAVs' weighted energy increases with the required estimation rate (more "
+            "time sensing, more flight); ATB-MAPPO keeps a significant gap to the MAPPO-based "
+            "and MADDPG schemes.",
+            Trend(
+                '"the average weighted energy consumption increases with an increase in the '
+                'required estimation information rate"',
+                "increases",
+                "uav_energy_per_slot_J",
+            ),
+            Trend(
+                '"ATB-MAPPO ... maintaining a significant performance gap compared to '
+                'MAPPO-based and MADDPG schemes"',
+                "lowest",
+                "uav_energy_per_slot_J",
+            ),
             x="r_rad_min_bps",
             points={"paper": (1e4, 1.6e4, 2.2e4, 2.8e4, 3.4e4), "quick": (1e4, 2.2e4, 3.4e4)},
             x_label="required radar rate R_min (bit/s)",
@@ -439,19 +536,22 @@ FIGURES: dict[str, Figure] = {
             "(M R_min).",
             (
                 Trend(
-                    "total accuracy grows with R_min",
+                    '"For all schemes, the total accuracy level increases as the minimum '
+                    'accuracy threshold rises"',
                     "increases",
                     "total_radar_rate_bps",
                     ("accuracy-max", "energy-min", "no-computation"),
                 ),
                 Trend(
-                    "accuracy-max highest",
+                    '"Across all minimum accuracy threshold settings, the accuracy '
+                    'maximization scheme consistently achieves a higher total accuracy level"',
                     "highest",
                     "total_radar_rate_bps",
                     ("accuracy-max", "energy-min", "no-computation"),
                 ),
                 Trend(
-                    "energy-min and no-computation at M x R_min",
+                    '"In the other two schemes, the total accuracy level is equivalent and '
+                    'equal to the sum of the minimum accuracy thresholds" (M x R_min)',
                     "equals",
                     "total_radar_rate_bps",
                     ("energy-min", "no-computation"),
@@ -468,10 +568,19 @@ FIGURES: dict[str, Figure] = {
             "seeds",
             ("atb-mappo",),
             ("charts/reward_mu", "charts/reward_uav"),
-            "Seeds start apart and converge to the same range.",
+            "An initial discrepancy in reward values between training seeds; once "
+            "convergence is achieved the rewards stabilize within similar ranges.",
             (
-                Trend("MU rewards of the seeds converge", "converges", "charts/reward_mu"),
-                Trend("UAV rewards of the seeds converge", "converges", "charts/reward_uav"),
+                Trend(
+                    '"the agents with different seeds converge within the same range" (MU)',
+                    "converges",
+                    "charts/reward_mu",
+                ),
+                Trend(
+                    '"the agents with different seeds converge within the same range" (UAV)',
+                    "converges",
+                    "charts/reward_uav",
+                ),
             ),
         ),
         Figure(
@@ -480,16 +589,18 @@ FIGURES: dict[str, Figure] = {
             "sweep",
             ("atb-mappo", "energy-min"),
             ("mu_energy_per_slot_J", "uav_energy_per_slot_J"),
-            "As omega grows, MU energy rises and UAV energy falls.",
+            "An increase in omega leads to a gradual rise in the MUs' energy, while the "
+            "UAVs' energy decreases.",
             (
                 Trend(
-                    "MU energy rises with omega",
+                    '"an increase in omega leads to a gradual rise in the energy consumption '
+                    'of MUs"',
                     "increases",
                     "mu_energy_per_slot_J",
                     ("atb-mappo", "energy-min"),
                 ),
                 Trend(
-                    "UAV energy falls with omega",
+                    '"while the energy consumption of UAVs decreases"',
                     "decreases",
                     "uav_energy_per_slot_J",
                     ("atb-mappo", "energy-min"),
@@ -506,8 +617,19 @@ FIGURES: dict[str, Figure] = {
             "trajectories",
             ("atb-mappo",),
             (),
-            "(a) UAVs move to and hover over the MU cluster; (b) UAVs leave the corner "
-            "and spread over the MUs; (c)-(d) UAVs head for the MU concentrations.",
+            "(a) The trained UAVs navigate closer to MUs, hovering near the crowded areas; "
+            "(b) UAVs swiftly approach the spread-out MUs from the lower-left corner and "
+            "serve their associated MUs; (c)-(d) the UAVs navigate towards regions with a "
+            "higher concentration of MUs.",
+            (
+                Trend(
+                    '"UAVs adeptly navigate closer to MUs, hovering near the crowded areas" '
+                    '... "navigate towards regions with a higher concentration of MUs": each '
+                    "UAV's last-fifth distance to its nearest MUs' centroid, mean over UAVs",
+                    "hovers",
+                    "uav_mu_distance_m",
+                ),
+            ),
             scenarios=("s1-random", "s2-fixed", "s3-random", "s4-fixed"),
             max_seeds=1,
         ),
@@ -517,7 +639,10 @@ FIGURES: dict[str, Figure] = {
             "cost",
             LEARNED,
             (),
-            "ATB-MAPPO: O(Mte (Pec I^2 V + Epl sum_i (C_{i-1} C_i + C_i C_{i+1}))).",
+            "ATB-MAPPO: O(Mte (Pec I^2 V + Epl sum_i (C_{i-1} C_i + C_i C_{i+1}))); at K = "
+            "10, W = 8 the WMMSE-based and SCA-based algorithms cost 500 and 6.4e4 times "
+            "as much, CNN-LSTM-Net about 20 times (Table I; ours: the formulas' ratios "
+            "beside the measured cost).",
             max_seeds=1,
         ),
     ]
