@@ -127,6 +127,8 @@ def _notes(beaten: list[str], ties: list[str]) -> str:
 
 def _seed_ends(c: pd.DataFrame, metric: str, method: str) -> np.ndarray:
     """Each seed's mean over the last fifth of its `metric` curve."""
+    if c.empty:
+        return np.array([])
     c = c[(c["metric"] == metric) & (c["method"] == method)]
     return np.array([table.tail_mean(g.sort_values("env_steps")["value"].to_numpy(float))
                      for _, g in c.groupby("seed")])  # fmt: skip
@@ -144,6 +146,9 @@ def convergence_step(steps: np.ndarray, y: np.ndarray, frac: float = 0.9) -> flo
 
 
 def _curve(c: pd.DataFrame, metric: str, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """The env steps and the mean over seeds of `method`'s `metric` curve."""
+    if c.empty:
+        return np.array([]), np.array([])
     s = table.curve_stats(c[c["method"] == method], metric).sort_values("env_steps")
     return s["env_steps"].to_numpy(float), s["mean"].to_numpy(float)
 
