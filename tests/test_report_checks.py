@@ -78,7 +78,7 @@ def test_increases_and_decreases_need_every_step():
     flat = _results({"a": {1.0: [1.0], 2.0: [1.0], 3.0: [2.0]}})
     assert report.check(up, fig, flat, NONE)[0] is False
     # one point only: no data
-    assert report.check(up, fig, _results({"a": {1.0: [1.0]}}), NONE)[0] is None
+    assert report.check(up, fig, _results({"a": {1.0: [1.0]}}), NONE) == (None, "no data")
 
 
 def test_significant_steps_must_clear_the_seeds_spread():
@@ -131,7 +131,7 @@ def test_lowest_at_every_sweep_point_with_intervals():
     assert report.check(low, fig, df, NONE) == (True, "a lowest at 2 of 2 points")
     beaten = _results({"a": {1.0: [1.0, 1.1], 2.0: [1.0, 1.1]}, "b": {1.0: [5.0, 5.1], 2.0: [0.5]}})
     assert report.check(low, fig, beaten, NONE) == (
-        False, "a lowest at 1 of 2 points; not beyond: b at omega=2"
+        False, "a lowest at 1 of 2 points; fails against: b at omega=2"
     )  # fmt: skip
     tie = _results({"a": {1.0: [0.0, 10.0], 2.0: [1.0, 1.1]}, "b": {1.0: [1.0, 11.0], 2.0: [5.0]}})
     holds, ev = report.check(low, fig, tie, NONE)

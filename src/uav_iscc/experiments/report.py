@@ -92,7 +92,7 @@ def _monotone(trend: Trend, fig: Figure, data: pd.DataFrame, methods: tuple) -> 
             part += f" (within the seeds' spread at {tie})"
         verdicts.append(False if fail else TIE if tie else True)
         parts.append(part)
-    return _combine(verdicts), "; ".join(parts)
+    return _combine(verdicts), "; ".join(parts) or "no data"
 
 
 def _rank(points: list[tuple], subject: str, others: tuple, better: Any) -> tuple:
@@ -121,7 +121,7 @@ def _rank(points: list[tuple], subject: str, others: tuple, better: Any) -> tupl
 
 
 def _notes(beaten: list[str], ties: list[str]) -> str:
-    out = f"; not beyond: {', '.join(beaten)}" if beaten else ""
+    out = f"; fails against: {', '.join(beaten)}" if beaten else ""
     return out + (f"; tie: {'; '.join(ties)}" if ties else "")
 
 
@@ -330,7 +330,7 @@ def check(
                 part += f" (first failing: {pts[fail + 1][0]} -> {pts[fail + 2][0]})"
             verdicts.append(fail is None)
             parts.append(part)
-        return _combine(verdicts), "; ".join(parts)
+        return _combine(verdicts), "; ".join(parts) or "no data"
     if trend.kind in ("gap_widens", "gap_narrows"):
         data = sweep_data(results, fig)
         subject = methods[0]
@@ -352,7 +352,7 @@ def check(
                 part += f" (first failing step: {labels[xs[fail]]} -> {labels[xs[fail + 1]]})"
             verdicts.append(fail is None)
             parts.append(part)
-        return _combine(verdicts), "; ".join(parts)
+        return _combine(verdicts), "; ".join(parts) or "no data"
     if trend.kind == "hovers":
         return _hovers(fig, trajectories)
     raise ValueError(f"Trend.kind = {trend.kind!r}; allowed: {', '.join(KINDS)}")
