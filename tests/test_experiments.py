@@ -17,7 +17,7 @@ import pytest
 
 from uav_iscc import presets
 from uav_iscc.algos import registry
-from uav_iscc.experiments import figures, report, runner, specs, table
+from uav_iscc.experiments import checks, figures, report, runner, specs, table
 from uav_iscc.experiments.specs import Figure, Trend, Trial
 
 # --------------------------------------------------------------------------- specs
@@ -339,14 +339,14 @@ def test_aggregation_over_seeds():
 def test_trend_checks_on_synthetic_table():
     rows = _synthetic_rows()
     df, cur = table.results_frame(rows), table.curves_frame(rows)
-    got = {t.text: report.check(t, SWEEP, df, cur)[0] for t in SWEEP.trends}
+    got = {t.text: checks.check(t, SWEEP, df, cur)[0] for t in SWEEP.trends}
     # a: 11.5 -> 13.5 rises; b: 2.5 -> 6.5 rises; a is never lowest (b is); b = M x + 0.5.
     assert got == {"y grows": True, "y falls": False, "a lowest": False, "b at M x": False}
-    holds, ev = report.check(SWEEP.trends[3], SWEEP, df[df["seed"] == 0], cur)
+    holds, ev = checks.check(SWEEP.trends[3], SWEEP, df[df["seed"] == 0], cur)
     assert holds and "b@3: 6 vs 6" in ev
-    got = {t.text: report.check(t, CURVES, df, cur)[0] for t in CURVES.trends}
+    got = {t.text: checks.check(t, CURVES, df, cur)[0] for t in CURVES.trends}
     assert got == {"r rises": True, "b ends highest": True}
-    holds, ev = report.check(SEEDS.trends[0], SEEDS, df, cur)
+    holds, ev = checks.check(SEEDS.trends[0], SEEDS, df, cur)
     assert holds, ev  # spread 0.5 at the start, 0 at the end
 
 
@@ -383,7 +383,7 @@ def test_study_tables_checks_and_curves_on_synthetic_rows(tmp_path):
     df, cur = table.results_frame(rows), table.curves_frame(rows)
     base = figures.sweep_data(df, RANKING)  # x = 1: a scores 11 and 12, b 2 and 3
     assert set(base["trial_id"]) == {"a-1.0-s0", "a-1.0-s1", "b-1.0-s0", "b-1.0-s1"}
-    assert report.check(RANKING.trends[0], RANKING, df, cur) == (
+    assert checks.check(RANKING.trends[0], RANKING, df, cur) == (
         False, "means over seeds: a 11.5, b 2.5"
     )  # fmt: skip
     text = report.ranking_table(df, RANKING)
@@ -395,7 +395,7 @@ def test_study_tables_checks_and_curves_on_synthetic_rows(tmp_path):
     assert report.ablation_table(ab, ABLATION).splitlines()[2:] == [
         "| 0 | first | 11.500 ± 0.500 |", "| 1 | second | 12.500 ± 0.500 |"
     ]  # fmt: skip
-    assert report.check(ABLATION.trends[0], ABLATION, ab, ab_cur) == (
+    assert checks.check(ABLATION.trends[0], ABLATION, ab, ab_cur) == (
         False, "a: 11.5 -> 12.5 (first failing step: first -> second)"
     )  # fmt: skip
     frames = {"r": (df, cur), "v": (ab, ab_cur)}

@@ -1,4 +1,4 @@
-"""The report's checks of the paper's claims (`report.check`), one test per kind, on
+"""The report's checks of the paper's claims (`checks.check`), one test per kind, on
 results and curves frames built by hand: each shows the kind passing, failing and (where
 it applies) tying, with the expected numbers worked out in the docstring."""
 
@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from uav_iscc import observations, scenarios
-from uav_iscc.experiments import report, specs
+from uav_iscc.experiments import checks, report, specs
 from uav_iscc.experiments.specs import Figure, Trend
 
 
@@ -52,7 +52,7 @@ NONE = pd.DataFrame()
 
 
 def test_verdict_words():
-    assert [report.verdict(v) for v in (True, False, report.TIE, None)] == [
+    assert [checks.verdict(v) for v in (True, False, checks.TIE, None)] == [
         "yes", "**no**", "tie", "n/a"
     ]  # fmt: skip
 
@@ -68,17 +68,17 @@ def test_increases_and_decreases_need_every_step():
                    "b": {1.0: [1.0], 2.0: [3.0], 3.0: [2.0]}})  # fmt: skip
     up = Trend("up", "increases", "y", ("a",))
     fig = _sweep(up)
-    assert report.check(up, fig, df, NONE) == (True, "a: 1 -> 2 -> 3")
-    holds, ev = report.check(Trend("up", "increases", "y", ("a", "b")), fig, df, NONE)
+    assert checks.check(up, fig, df, NONE) == (True, "a: 1 -> 2 -> 3")
+    holds, ev = checks.check(Trend("up", "increases", "y", ("a", "b")), fig, df, NONE)
     assert holds is False
     assert ev == "a: 1 -> 2 -> 3; b: 1 -> 3 -> 2 (first failing step: omega=2 -> omega=3)"
-    holds, ev = report.check(Trend("down", "decreases", "y", ("a",)), fig, df, NONE)
+    holds, ev = checks.check(Trend("down", "decreases", "y", ("a",)), fig, df, NONE)
     assert holds is False and ev.endswith("(first failing step: omega=1 -> omega=2)")
     # a flat step is no increase
     flat = _results({"a": {1.0: [1.0], 2.0: [1.0], 3.0: [2.0]}})
-    assert report.check(up, fig, flat, NONE)[0] is False
+    assert checks.check(up, fig, flat, NONE)[0] is False
     # one point only: no data
-    assert report.check(up, fig, _results({"a": {1.0: [1.0]}}), NONE) == (None, "no data")
+    assert checks.check(up, fig, _results({"a": {1.0: [1.0]}}), NONE) == (None, "no data")
 
 
 def test_significant_steps_must_clear_the_seeds_spread():
@@ -91,14 +91,14 @@ def test_significant_steps_must_clear_the_seeds_spread():
     wide = _results({"a": {1.0: [0.0, 10.0], 2.0: [1.0, 11.0], 3.0: [2.0, 12.0]}})
     sig = Trend("up", "increases", "y", ("a",), significant=True)
     fig = _sweep(sig)
-    assert report.check(sig, fig, tight, NONE)[0] is True
-    holds, ev = report.check(sig, fig, wide, NONE)
-    assert holds == report.TIE
+    assert checks.check(sig, fig, tight, NONE)[0] is True
+    holds, ev = checks.check(sig, fig, wide, NONE)
+    assert holds == checks.TIE
     assert ev.startswith("a: 5 -> 6 -> 7 (within the seeds' spread at omega=1 -> omega=2, +1 [")
-    assert report.check(Trend("up", "increases", "y", ("a",)), fig, wide, NONE)[0] is True
+    assert checks.check(Trend("up", "increases", "y", ("a",)), fig, wide, NONE)[0] is True
     # a wrong-way step is a fail, not a tie, whatever the spread
     back = _results({"a": {1.0: [0.0, 10.0], 2.0: [1.0, 11.0], 3.0: [0.0, 10.0]}})
-    assert report.check(sig, fig, back, NONE)[0] is False
+    assert checks.check(sig, fig, back, NONE)[0] is False
 
 
 def test_a_study_steps_through_its_variants_in_declared_order():
@@ -111,7 +111,7 @@ def test_a_study_steps_through_its_variants_in_declared_order():
           "env_overrides": "{}", "variant": n, "y": y}
          for n, y in (("third", 2.5), ("first", 3.0), ("second", 2.0))]
     )  # fmt: skip
-    holds, ev = report.check(Trend("falls", "decreases", "y"), fig, df, NONE)
+    holds, ev = checks.check(Trend("falls", "decreases", "y"), fig, df, NONE)
     assert (holds, ev) == (False, "a: 3 -> 2 -> 2.5 (first failing step: second -> third)")
 
 
@@ -128,17 +128,17 @@ def test_lowest_at_every_sweep_point_with_intervals():
     df = _results(
         {"a": {1.0: [1.0, 1.1], 2.0: [1.0, 1.1]}, "b": {1.0: [5.0, 5.1], 2.0: [5.0, 5.1]}}
     )
-    assert report.check(low, fig, df, NONE) == (True, "a lowest at 2 of 2 points")
+    assert checks.check(low, fig, df, NONE) == (True, "a lowest at 2 of 2 points")
     beaten = _results({"a": {1.0: [1.0, 1.1], 2.0: [1.0, 1.1]}, "b": {1.0: [5.0, 5.1], 2.0: [0.5]}})
-    assert report.check(low, fig, beaten, NONE) == (
+    assert checks.check(low, fig, beaten, NONE) == (
         False, "a lowest at 1 of 2 points; fails against: b at omega=2"
     )  # fmt: skip
     tie = _results({"a": {1.0: [0.0, 10.0], 2.0: [1.0, 1.1]}, "b": {1.0: [1.0, 11.0], 2.0: [5.0]}})
-    holds, ev = report.check(low, fig, tie, NONE)
-    assert holds == report.TIE
+    holds, ev = checks.check(low, fig, tie, NONE)
+    assert holds == checks.TIE
     assert ev.startswith("a lowest at 2 of 2 points; tie: a − b at omega=1 -1 [")
     assert ev.endswith("] holds 0")
-    assert report.check(Trend("b", "highest", "y", ("b", "a")), fig, df, NONE)[0] is True
+    assert checks.check(Trend("b", "highest", "y", ("b", "a")), fig, df, NONE)[0] is True
 
 
 def test_highest_at_the_end_of_training_over_the_seeds_last_fifths():
@@ -151,13 +151,13 @@ def test_highest_at_the_end_of_training_over_the_seeds_last_fifths():
     )
     hi = Trend("a highest", "highest", "r", ("a", "b"))
     fig = _curve_fig(hi)
-    assert report.check(hi, fig, NONE, c) == (True, "final fifth: a 2.1, b 1.05")
+    assert checks.check(hi, fig, NONE, c) == (True, "final fifth: a 2.1, b 1.05")
     c2 = _curves(
         {"a": [[0, 0, 0, 0, 2.0], [0, 0, 0, 0, 2.2]], "b": [[0, 0, 0, 0, 0.0], [0, 0, 0, 0, 4.0]]}
     )
-    holds, ev = report.check(hi, fig, NONE, c2)
-    assert holds == report.TIE and "tie: a − b at the end +0.1 [" in ev
-    assert report.check(Trend("b", "highest", "r", ("b", "a")), fig, NONE, c)[0] is False
+    holds, ev = checks.check(hi, fig, NONE, c2)
+    assert holds == checks.TIE and "tie: a − b at the end +0.1 [" in ev
+    assert checks.check(Trend("b", "highest", "r", ("b", "a")), fig, NONE, c)[0] is False
 
 
 def test_a_ranking_ties_where_the_seeds_overlap():
@@ -169,9 +169,9 @@ def test_a_ranking_ties_where_the_seeds_overlap():
         [{"method": m, "scenario": "tiny", "env_overrides": "{}", "seed": s, "y": y}
          for m, ys in (("a", a), ("b", b)) for s, y in enumerate(ys)]
     )  # fmt: skip
-    holds, ev = report.check(low, fig, rows([1.0, 9.0], [2.0, 10.0]), NONE)
-    assert holds == report.TIE and ev.startswith("means over seeds: a 5, b 6; tie: a − b at")
-    assert report.check(low, fig, rows([1.0, 1.2], [2.0, 2.2]), NONE) == (
+    holds, ev = checks.check(low, fig, rows([1.0, 9.0], [2.0, 10.0]), NONE)
+    assert holds == checks.TIE and ev.startswith("means over seeds: a 5, b 6; tie: a − b at")
+    assert checks.check(low, fig, rows([1.0, 1.2], [2.0, 2.2]), NONE) == (
         True, "means over seeds: a 1.1, b 2.1"
     )  # fmt: skip
 
@@ -185,10 +185,10 @@ def test_convergence_step_by_hand():
     8 (800). Falling 10, 0, 0...: y0 10, final 0, level 1, reached at index 1 (100). Flat:
     at its first step."""
     steps = np.arange(10) * 100.0
-    assert report.convergence_step(steps, np.array([0, 5, 9.5] + [10] * 7, float)) == 200.0
-    assert report.convergence_step(steps, np.arange(10.0)) == 800.0
-    assert report.convergence_step(steps, np.array([10.0] + [0.0] * 9)) == 100.0
-    assert report.convergence_step(steps, np.ones(10)) == 0.0
+    assert checks.convergence_step(steps, np.array([0, 5, 9.5] + [10] * 7, float)) == 200.0
+    assert checks.convergence_step(steps, np.arange(10.0)) == 800.0
+    assert checks.convergence_step(steps, np.array([10.0] + [0.0] * 9)) == 100.0
+    assert checks.convergence_step(steps, np.ones(10)) == 0.0
 
 
 def test_faster_compares_the_mean_curves_convergence_steps():
@@ -198,13 +198,13 @@ def test_faster_compares_the_mean_curves_convergence_steps():
     fast = [[0, 4, 9] + [10] * 7, [0, 6, 10] + [10] * 7]
     c = _curves({"a": fast, "b": [list(range(10))]})
     fig = _curve_fig()
-    assert report.check(Trend("a", "faster", "r", ("a", "b")), fig, NONE, c) == (
+    assert checks.check(Trend("a", "faster", "r", ("a", "b")), fig, NONE, c) == (
         True, "env steps to 90 % of the rise: a 200, b 800"
     )  # fmt: skip
-    assert report.check(Trend("b", "faster", "r", ("b", "a")), fig, NONE, c)[0] is False
+    assert checks.check(Trend("b", "faster", "r", ("b", "a")), fig, NONE, c)[0] is False
     same = _curves({"a": fast, "b": fast})
-    assert report.check(Trend("a", "faster", "r", ("a", "b")), fig, NONE, same)[0] == report.TIE
-    assert report.check(Trend("a", "faster", "r", ("a", "b")), fig, NONE, NONE)[0] is None
+    assert checks.check(Trend("a", "faster", "r", ("a", "b")), fig, NONE, same)[0] == checks.TIE
+    assert checks.check(Trend("a", "faster", "r", ("a", "b")), fig, NONE, NONE)[0] is None
 
 
 def test_convex_growth_needs_growing_slopes():
@@ -214,14 +214,14 @@ def test_convex_growth_needs_growing_slopes():
     t = Trend("convex", "convex", "y", ("a",))
     fig = _sweep(t)
     ok = _results({"a": {1.0: [1.0], 2.0: [2.0], 3.0: [4.0], 4.0: [8.0]}})
-    assert report.check(t, fig, ok, NONE) == (True, "a: slopes 1, 2, 4")
+    assert checks.check(t, fig, ok, NONE) == (True, "a: slopes 1, 2, 4")
     bad = _results({"a": {1.0: [1.0], 2.0: [3.0], 3.0: [4.0], 4.0: [5.0]}})
-    assert report.check(t, fig, bad, NONE) == (
+    assert checks.check(t, fig, bad, NONE) == (
         False, "a: slopes 2, 1, 1 (first failing: omega=2 -> omega=3)"
     )  # fmt: skip
     uneven = _results({"a": {1.0: [0.0], 2.0: [1.0], 4.0: [3.0]}})
-    assert report.check(t, fig, uneven, NONE)[0] is False
-    assert report.check(t, fig, _results({"a": {1.0: [0.0], 2.0: [1.0]}}), NONE)[0] is None
+    assert checks.check(t, fig, uneven, NONE)[0] is False
+    assert checks.check(t, fig, _results({"a": {1.0: [0.0], 2.0: [1.0]}}), NONE)[0] is None
 
 
 def test_gap_widens_and_narrows():
@@ -231,18 +231,18 @@ def test_gap_widens_and_narrows():
     fig = _sweep(methods=("a", "b", "atb", "maddpg"))
     df = _results({"a": {1.0: [1.0], 2.0: [2.0], 3.0: [3.0]},
                    "b": {1.0: [2.0], 2.0: [4.0], 3.0: [7.0]}})  # fmt: skip
-    assert report.check(Trend("w", "gap_widens", "y", ("a", "b")), fig, df, NONE) == (
+    assert checks.check(Trend("w", "gap_widens", "y", ("a", "b")), fig, df, NONE) == (
         True, "gap b − a: 1 -> 2 -> 4"
     )  # fmt: skip
-    holds, ev = report.check(Trend("n", "gap_narrows", "y", ("a", "b")), fig, df, NONE)
+    holds, ev = checks.check(Trend("n", "gap_narrows", "y", ("a", "b")), fig, df, NONE)
     assert holds is False and ev.endswith("(first failing step: omega=1 -> omega=2)")
     narrows = Trend("n", "gap_narrows", "y", ("maddpg", "atb"))
     df = _results({"atb": {1.0: [1.0], 2.0: [2.0], 3.0: [3.0]},
                    "maddpg": {1.0: [10.0], 2.0: [8.0], 3.0: [7.0]}})  # fmt: skip
-    assert report.check(narrows, fig, df, NONE) == (True, "gap atb − maddpg: 9 -> 6 -> 4")
+    assert checks.check(narrows, fig, df, NONE) == (True, "gap atb − maddpg: 9 -> 6 -> 4")
     df = _results({"atb": {1.0: [1.0], 2.0: [2.0], 3.0: [3.0]},
                    "maddpg": {1.0: [10.0], 2.0: [8.0], 3.0: [9.0]}})  # fmt: skip
-    holds, ev = report.check(narrows, fig, df, NONE)
+    holds, ev = checks.check(narrows, fig, df, NONE)
     assert holds is False and ev.endswith("(first failing step: omega=2 -> omega=3)")
 
 
@@ -262,11 +262,11 @@ def test_fig8_equals_with_energy_min_and_no_computation():
                         metric="total_radar_rate_bps")  # fmt: skip
 
     df = frame(1.05)
-    assert report.check(rising, fig, df, NONE)[0] is True
-    assert report.check(highest, fig, df, NONE) == (True, "accuracy-max highest at 3 of 3 points")
-    holds, ev = report.check(equals, fig, df, NONE)
+    assert checks.check(rising, fig, df, NONE)[0] is True
+    assert checks.check(highest, fig, df, NONE) == (True, "accuracy-max highest at 3 of 3 points")
+    holds, ev = checks.check(equals, fig, df, NONE)
     assert holds is True and "no-computation@2.2e+04: 1.155e+05 vs 1.1e+05" in ev
-    assert report.check(equals, fig, frame(1.2), NONE)[0] is False
+    assert checks.check(equals, fig, frame(1.2), NONE)[0] is False
 
 
 def _traj(uav: list, mu: list, slots: int = 5) -> dict:
@@ -286,18 +286,18 @@ def test_hover_distance_and_threshold_by_hand():
     m, mean 295. A third UAV at (0, 0) nearest to no MU counts its distance to the nearest
     MU, (400, 500): 640.3 m. Thresholds: Fig. 11(a) 2.448 x 80 = 195.8 m, (c)-(d) 2.448 x
     100 = 244.8 m, (b) uniform: d_th = 350 m."""
-    assert report.hover_distance(_traj([(300, 500), (700, 500)], MUS)) == pytest.approx((95, 110))
+    assert checks.hover_distance(_traj([(300, 500), (700, 500)], MUS)) == pytest.approx((95, 110))
     far = _traj([(100, 500), (900, 500)], MUS)
-    assert report.hover_distance(far) == pytest.approx((295, 310))
-    lone = report.hover_distance(_traj([(300, 500), (700, 500), (0, 0)], MUS))
+    assert checks.hover_distance(far) == pytest.approx((295, 310))
+    lone = checks.hover_distance(_traj([(300, 500), (700, 500), (0, 0)], MUS))
     assert lone == pytest.approx(((110 + 80 + math.hypot(400, 500)) / 3, math.hypot(400, 500)))
-    th = {s: report.hover_threshold(scenarios.get(s)) for s in specs.FIGURES["11"].scenarios}
+    th = {s: checks.hover_threshold(scenarios.get(s)) for s in specs.FIGURES["11"].scenarios}
     assert th == pytest.approx({"s1-random": 195.8, "s2-fixed": 350.0, "s3-random": 244.8,
                                 "s4-fixed": 244.8}, abs=0.05)  # fmt: skip
     # only the last fifth counts: a UAV far away at the start and over its MUs at the end
     moving = _traj([(300, 500), (700, 500)], MUS)
     moving["uav_pos"][:4] = 0.0
-    assert report.hover_distance(moving) == pytest.approx((95, 110))
+    assert checks.hover_distance(moving) == pytest.approx((95, 110))
 
 
 def test_hovers_checks_each_scenario_with_a_trajectory():
@@ -308,13 +308,13 @@ def test_hovers_checks_each_scenario_with_a_trajectory():
     assert t.kind == "hovers"
     fig = specs.FIGURES["11"]
     near, far = _traj([(300, 500), (700, 500)], MUS), _traj([(100, 500), (900, 500)], MUS)
-    assert report.check(t, fig, NONE, NONE, {"s1-random": near}) == (
+    assert checks.check(t, fig, NONE, NONE, {"s1-random": near}) == (
         True, "s1-random: 95 m <= 195.8 m (farthest UAV 110 m)"
     )  # fmt: skip
-    holds, ev = report.check(t, fig, NONE, NONE, {"s1-random": near, "s3-random": far})
+    holds, ev = checks.check(t, fig, NONE, NONE, {"s1-random": near, "s3-random": far})
     assert holds is False and "s3-random: 295 m > 244.8 m" in ev
-    assert report.check(t, fig, NONE, NONE, {"s2-fixed": far})[0] is True
-    assert report.check(t, fig, NONE, NONE, None) == (None, "no trajectories")
+    assert checks.check(t, fig, NONE, NONE, {"s2-fixed": far})[0] is True
+    assert checks.check(t, fig, NONE, NONE, None) == (None, "no trajectories")
 
 
 def test_table1_ratios_from_the_papers_formulas():
@@ -364,7 +364,7 @@ def test_every_declared_kind_is_checked():
     where the paper says them."""
     for f in (*specs.FIGURES.values(), *specs.STUDIES.values()):
         for t in f.trends:
-            assert t.kind in report.KINDS, (f.id, t.kind)
+            assert t.kind in checks.KINDS, (f.id, t.kind)
     kinds = {fid: {(t.kind, t.methods) for t in f.trends} for fid, f in specs.FIGURES.items()}
     assert ("faster", ("atb-mappo", "beta-mappo")) in kinds["3"]
     assert ("faster", ("atb-mappo", "beta-mappo")) in kinds["4"]
@@ -373,4 +373,4 @@ def test_every_declared_kind_is_checked():
     assert ("gap_narrows", ("maddpg", "atb-mappo", "beta-mappo", "pure-mappo")) in kinds["6"]
     assert {k for k, _ in kinds["11"]} == {"hovers"}
     with pytest.raises(ValueError, match="allowed: increases"):
-        report.check(Trend("?", "grows", "y"), _sweep(), NONE, NONE)
+        checks.check(Trend("?", "grows", "y"), _sweep(), NONE, NONE)
