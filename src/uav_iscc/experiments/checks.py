@@ -328,6 +328,11 @@ def _faster(c: _Claim) -> tuple:
     return holds, f"env steps to 90 % of the rise: {ev}"
 
 
+def _first_break(values: list[float], holds: Any) -> int | None:
+    """The first i at which holds(values[i], values[i + 1]) fails; None if it never does."""
+    return next((i for i in range(len(values) - 1) if not holds(values[i], values[i + 1])), None)
+
+
 def _convex(c: _Claim) -> tuple:
     trend, fig, results, methods = c.trend, c.fig, c.results, c.methods
     data = sweep_data(results, fig)
@@ -338,7 +343,7 @@ def _convex(c: _Claim) -> tuple:
             continue
         ys = [float(np.mean(v)) for _, _, v in pts]
         slopes = [(ys[i + 1] - ys[i]) / (pts[i + 1][1] - pts[i][1]) for i in range(len(ys) - 1)]
-        fail = next((i for i in range(len(slopes) - 1) if not slopes[i + 1] > slopes[i]), None)
+        fail = _first_break(slopes, lambda a, b: b > a)
         part = f"{m}: slopes " + ", ".join(fmt(s) for s in slopes)
         if fail is not None:
             part += f" (first failing: {pts[fail + 1][0]} -> {pts[fail + 2][0]})"
@@ -362,8 +367,7 @@ def _gap(c: _Claim) -> tuple:
         if len(xs) < 2:
             continue
         gaps = [abs(theirs[x] - mine[x]) for x in xs]
-        fail = next((i for i in range(len(xs) - 1)
-                     if not sign * (gaps[i + 1] - gaps[i]) > 0), None)  # fmt: skip
+        fail = _first_break(gaps, lambda a, b: sign * (b - a) > 0)
         part = f"gap {r} − {subject}: " + " -> ".join(fmt(g) for g in gaps)
         if fail is not None:
             part += f" (first failing step: {labels[xs[fail]]} -> {labels[xs[fail + 1]]})"
