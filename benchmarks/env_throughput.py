@@ -1,6 +1,7 @@
 """Environment throughput: env steps/s against batch size, compile time and peak memory.
 
     python benchmarks/env_throughput.py [--scenarios default s4-fixed] [--batches 1 ... 4096]
+        [--preset tuned] [--env late_credit=caused ...]
 
 Each (scenario, batch) runs in a fresh subprocess so its compile time and peak RSS are
 its own. A measurement is `steps` auto-reset slots under `lax.scan` over a batch of
@@ -20,7 +21,16 @@ import subprocess
 import sys
 import time
 
-from uav_iscc import mdp
+from uav_iscc import mdp, presets
+
+
+def _field(arg: str) -> tuple[str, object]:
+    """FIELD=VALUE -> (field, value), the value as JSON where it parses (numbers, true)."""
+    key, _, value = arg.partition("=")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
 
 
 def normals_per_step(K: int, M: int, WR: int, WT: int) -> int:
@@ -28,13 +38,15 @@ def normals_per_step(K: int, M: int, WR: int, WT: int) -> int:
     return 2 * K * WR * WT + 2 * K * (M - 1) * WR + 2 * K
 
 
-def measure_one(scenario: str, batch: int, steps: int, repeats: int) -> dict:
+def measure_one(
+    scenario: str, batch: int, steps: int, repeats: int, overrides: dict | None = None
+) -> dict:
     import jax
     import numpy as np
 
     from uav_iscc import env, scenarios
 
-    p = scenarios.get(scenario)
+    p = scenarios.get(scenario, **(overrides or {}))
     _, state = env.batch_reset(jax.random.key(0), p, batch)
     acts = jax.vmap(mdp.random_actions, in_axes=(0, None))(
         jax.random.split(jax.random.key(1), batch), p
@@ -90,10 +102,13 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--json", default="")
+    ap.add_argument("--preset", default="paper", help="the preset's env fields (presets.py)")
+    ap.add_argument("--env", nargs="*", default=[], metavar="FIELD=VALUE", help="more overrides")
     ap.add_argument("--one", nargs=2, metavar=("SCENARIO", "BATCH"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    overrides = {**presets.env_overrides(args.preset), **dict(_field(a) for a in args.env)}
     if args.one:
-        res = measure_one(args.one[0], int(args.one[1]), args.steps, args.repeats)
+        res = measure_one(args.one[0], int(args.one[1]), args.steps, args.repeats, overrides)
         print(json.dumps(res))
         return
     rate = normals_rate()
@@ -111,6 +126,10 @@ def main() -> None:
                     str(args.steps),
                     "--repeats",
                     str(args.repeats),
+                    "--preset",
+                    args.preset,
+                    "--env",
+                    *args.env,
                 ],
                 capture_output=True,
                 text=True,
@@ -127,6 +146,7 @@ def main() -> None:
                 flush=True,
             )
     meta = {
+        "overrides": overrides,
         "cores": os.cpu_count(),
         "machine": platform.machine(),
         "python": platform.python_version(),
