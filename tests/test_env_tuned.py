@@ -224,6 +224,32 @@ def test_late_caused_is_a_subset_of_the_late_peers():
     assert "late_caused" not in plain
 
 
+@pytest.mark.parametrize("shares", ["least_energy", "request"])
+def test_shares_without_is_the_env_share_with_the_mu_removed(shares):
+    """`slot.shares_without` (one UAV row re-shared in the base admission order) against
+    the definition: `_edge_frequencies` run again with MU k's column of alpha set to 0, on
+    an oversubscribed slot (all four MUs at UAV 1 with random CPU numbers, then MU 3 local).
+    Every peer's frequency agrees to float32 rounding."""
+    p = TUNED.replace(cpu_shares=shares)
+    state = make_state([(200.0, 200.0), (900.0, 900.0)], bits=1.5e6, cpb=1500.0, deadline=0.7)
+    for assoc in ([1, 1, 1, 1], [2, 2, 2, 0]):
+        cpu = jax.random.uniform(KEY, (M, K))
+        acts = make_actions(assoc, rho=0.9, eta=0.2, cpu=0.0)
+        _, _, _, _, i = _STEP(KEY, state, acts, p)
+        task, j = state.task, state.uav_decompress_cycles[i["serving"]]
+        args = (task, i["rho"], i["eta"], j, i["t_off"])
+        got = slot.shares_without(cpu, i["alpha"], *args, p)
+
+        def ref(k, alpha=i["alpha"], cpu=cpu, args=args):
+            a = alpha * (jnp.arange(K) != k)[None, :]
+            return slot._edge_frequencies(cpu, a, *args, p)
+
+        want = jax.vmap(ref)(jnp.arange(K))
+        peers = (i["alpha"].T @ i["alpha"] > 0) & ~jnp.eye(K, dtype=bool)
+        np.testing.assert_allclose(to_np(got)[peers], to_np(want)[peers], rtol=1e-6)
+        assert np.any(to_np(peers))
+
+
 def test_invalid_actions_are_repaired_and_flagged():
     """NaN rho, eta 1.5, assoc 7 (M = 2), NaN acceleration, CPU -0.5: the slot's values stay
     finite, the actions are repaired (NaN -> 0, clipped into the space), and the agents are

@@ -12,7 +12,6 @@ module only wires them together for one slot.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -103,15 +102,32 @@ def _edge_frequencies(
     request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
     f_max = params.uav_cpu_max_hz
     if params.cpu_shares == "least_energy":
-        load = compute.edge_cycles(task, rho, eta, j_uav)  # [K]
-        budget = task.deadline * (1.0 - 1e-4) - t_off
-        y = compute.least_energy_edge_time(task, rho, eta, load, budget, params)
-        # No edge work, or none that can finish (no time left after offloading): no CPU.
-        need = compute.edge_frequency(load, y)
-        want = alpha * (1.0 + request) * jnp.minimum(need, f_max)[None, :]  # [M, K]
-        return admit(want, alpha * need[None, :] * (load > 0)[None, :], f_max)
+        return admit(
+            *_least_energy_demand(request, alpha, task, rho, eta, j_uav, t_off, params), f_max
+        )
     scale = 1.0 / jnp.maximum(1.0, jnp.sum(request, axis=1, keepdims=True))
     return f_max * jnp.sum(request * scale, axis=0)
+
+
+def _least_energy_demand(
+    request: Array,
+    alpha: Array,
+    task: Task,
+    rho: Array,
+    eta: Array,
+    j_uav: Array,
+    t_off: Array,
+    params: EnvParams,
+) -> tuple[Array, Array]:
+    """(want, need) [M, K] of the least-energy shares: each MU's (1 + r_k) L_k / y_k and its
+    L_k / y_k at its UAV, 0 elsewhere (`_edge_frequencies`)."""
+    load = compute.edge_cycles(task, rho, eta, j_uav)  # [K]
+    budget = task.deadline * (1.0 - 1e-4) - t_off
+    y = compute.least_energy_edge_time(task, rho, eta, load, budget, params)
+    # No edge work, or none that can finish (no time left after offloading): no CPU.
+    need = compute.edge_frequency(load, y)
+    want = alpha * (1.0 + request) * jnp.minimum(need, params.uav_cpu_max_hz)[None, :]
+    return want, alpha * need[None, :] * (load > 0)[None, :]
 
 
 def admit(want: Array, need: Array, f_max: Array | float) -> Array:
@@ -120,20 +136,63 @@ def admit(want: Array, need: Array, f_max: Array | float) -> Array:
     MUs on time), each getting its wanted frequency, or at least its need, while it fits;
     the rest share what is left in proportion to their need (they will be late).
     Without oversubscription every MU gets what it wanted."""
-    order = jnp.argsort(jnp.where(need > 0, need, jnp.inf), axis=1)  # [M, K]
+    order = _admission_order(need)
     need_s = jnp.take_along_axis(need, order, axis=1)
-    want_s = jnp.take_along_axis(want, order, axis=1)
-    fits = jnp.cumsum(need_s, axis=1) <= f_max * (1.0 + 1e-6)  # admitted at their need
-    base = jnp.where(fits, need_s, 0.0)
-    left = jnp.maximum(f_max - jnp.sum(base, axis=1, keepdims=True), 0.0)
-    extra_want = jnp.where(fits, want_s - need_s, 0.0)  # admitted MUs' extra (1 + r) x
-    grant = jnp.minimum(1.0, left / jnp.maximum(jnp.sum(extra_want, axis=1, keepdims=True), 1e-9))
-    given = base + grant * extra_want
-    left = jnp.maximum(f_max - jnp.sum(given, axis=1, keepdims=True), 0.0)
-    late = jnp.where(~fits, need_s, 0.0)
-    given = given + left * late / jnp.maximum(jnp.sum(late, axis=1, keepdims=True), 1e-9)
+    given = _admit_sorted(need_s, jnp.take_along_axis(want, order, axis=1), f_max)
     f = jnp.zeros_like(want).at[jnp.arange(want.shape[0])[:, None], order].set(given)
     return jnp.sum(f, axis=0)
+
+
+def _admission_order(need: Array) -> Array:
+    """Each UAV's MUs [M, K] in order of least need, those without need last."""
+    return jnp.argsort(jnp.where(need > 0, need, jnp.inf), axis=1)
+
+
+def _admit_sorted(need_s: Array, want_s: Array, f_max: Array | float) -> Array:
+    """`admit` on rows [..., K] already in admission order: the frequencies given, in that
+    order."""
+    fits = jnp.cumsum(need_s, axis=-1) <= f_max * (1.0 + 1e-6)  # admitted at their need
+    base = jnp.where(fits, need_s, 0.0)
+    left = jnp.maximum(f_max - jnp.sum(base, axis=-1, keepdims=True), 0.0)
+    extra_want = jnp.where(fits, want_s - need_s, 0.0)  # admitted MUs' extra (1 + r) x
+    extra = jnp.maximum(jnp.sum(extra_want, axis=-1, keepdims=True), 1e-9)
+    given = base + jnp.minimum(1.0, left / extra) * extra_want
+    left = jnp.maximum(f_max - jnp.sum(given, axis=-1, keepdims=True), 0.0)
+    late = jnp.where(~fits, need_s, 0.0)
+    return given + left * late / jnp.maximum(jnp.sum(late, axis=-1, keepdims=True), 1e-9)
+
+
+def shares_without(
+    cpu: Array,
+    alpha: Array,
+    task: Task,
+    rho: Array,
+    eta: Array,
+    j_uav: Array,
+    t_off: Array,
+    params: EnvParams,
+) -> Array:
+    """f[k, j] [K, K]: MU j's edge frequency (`_edge_frequencies`) if MU k's load left k's
+    UAV, for j at that UAV (other entries are not meaningful). Only k's UAV is shared
+    again: under requests its scale without k's request; under least-energy shares
+    `_admit_sorted` on its row in the admission order with k's need and want set to 0
+    (the order of the others does not change), read back by each MU's rank."""
+    K = params.num_mus
+    f_max = params.uav_cpu_max_hz
+    request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
+    uav = jnp.argmax(alpha, axis=0)  # k's UAV (any, for a local MU: its row is unused)
+    if params.cpu_shares == "least_energy":
+        want, need = _least_energy_demand(request, alpha, task, rho, eta, j_uav, t_off, params)
+        order = _admission_order(need)
+        rank = jnp.argsort(order, axis=1)  # [M, K]: MU j's position in its UAV's order
+        pos = rank[uav, jnp.arange(K)]  # [K]: k's own position
+        keep = jnp.arange(K)[None, :] != pos[:, None]  # [k, position]
+        need_s = jnp.take_along_axis(need, order, axis=1)[uav] * keep
+        want_s = jnp.take_along_axis(want, order, axis=1)[uav] * keep
+        given = _admit_sorted(need_s, want_s, f_max)  # [k, position]
+        return jnp.take_along_axis(given, rank[uav], axis=1)
+    total = jnp.sum(request, axis=1)[uav] - request[uav, jnp.arange(K)]  # [K]
+    return f_max * request[uav] / jnp.maximum(1.0, total)[:, None]
 
 
 def _latencies(
@@ -169,19 +228,14 @@ def late_caused(
 ) -> Array:
     """The lateness MU k's own edge load causes [K]: the number of the other MUs of its UAV
     that are late (`late`, [K]) and would be on time if k's load left the UAV, its CPU
-    shared again among the rest (`_edge_frequencies` with alpha[:, k] = 0) and every
-    rate held (the uplink interference k adds is not undone). 0 for an MU that computes
+    shared again among the rest (`shares_without`) and every rate held (the uplink
+    interference k adds is not undone). 0 for an MU that computes
     locally. A counterfactual ("difference") credit: Wolpert and Tumer 2002; Foerster et
     al. 2018 (COMA) for MARL. `rewards.late_credit` charges it under `late_credit =
-    "caused"`. Cost: K re-shares of every UAV's CPU per slot."""
+    "caused"`. Cost: one re-share of one UAV's CPU row per MU and slot."""
     K = params.num_mus
-
-    def late_without(k: Array) -> Array:  # [K]
-        a = alpha * (jnp.arange(K) != k)[None, :]
-        f = _edge_frequencies(cpu, a, task, rho, eta, j_uav, t_off, params)
-        return _late(_latencies(task, rho, eta, j_uav, t_off, f, params)[-1], task)
-
-    without = jax.vmap(late_without)(jnp.arange(K))  # [k, j]
+    f = shares_without(cpu, alpha, task, rho, eta, j_uav, t_off, params)  # [k, j]
+    without = _late(_latencies(task, rho, eta, j_uav, t_off, f, params)[-1], task)  # [k, j]
     peers = (alpha.T @ alpha > 0) & ~jnp.eye(K, dtype=bool)  # [k, j]: j another MU of k's UAV
     return jnp.sum(peers & late[None, :] & ~without, axis=1).astype(jnp.float32)
 
