@@ -182,16 +182,17 @@ def test_late_caused_by_hand():
     task = Task(bits, f32(1e3, (K,)), f32(1e3, (K,)), f32(0.5, (K,)), f32(2.5 * L / f_max, (K,)))
     alpha = jnp.array([[1.0, 1.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
     rho, eta, zero = f32(1.0, (K,)) * alpha[0], f32(0.0, (K,)), f32(0.0, (K,))
-    caused = jax.jit(slot.late_caused, static_argnums=8)
+    caused = jax.jit(slot.late_caused, static_argnums=4)
     for requests, late, want, count in [
         ([1.0, 1.0, 1.0, 0.0], [1, 1, 1, 0], [2, 2, 2, 0], [2, 2, 2, 0]),
         ([1.0, 1.0, 0.2, 0.0], [0, 0, 1, 0], [0, 0, 0, 0], [1, 1, 0, 0]),
     ]:
         cpu = jnp.array([requests, [0.0] * K])
-        f = slot._edge_frequencies(cpu, alpha, task, rho, eta, zero, zero, P)
-        latency = slot._latencies(task, rho, eta, zero, zero, f, P)[-1]
+        job = slot.EdgeJob(task, rho, eta, zero, zero)
+        f = slot._edge_frequencies(cpu, alpha, job, P)
+        latency = slot._latencies(job, f, P)[-1]
         np.testing.assert_array_equal(to_np(slot._late(latency, task)), np.array(late, bool))
-        got = caused(alpha, jnp.array(late, bool), cpu, task, rho, eta, zero, zero, P)
+        got = caused(alpha, jnp.array(late, bool), cpu, job, P)
         np.testing.assert_array_equal(to_np(got), want)
         info = {"alpha": alpha, "late_caused": got}
         late_f = jnp.array(late, jnp.float32)
@@ -237,12 +238,12 @@ def test_shares_without_is_the_env_share_with_the_mu_removed(shares):
         acts = make_actions(assoc, rho=0.9, eta=0.2, cpu=0.0)
         _, _, _, _, i = _STEP(KEY, state, acts, p)
         task, j = state.task, state.uav_decompress_cycles[i["serving"]]
-        args = (task, i["rho"], i["eta"], j, i["t_off"])
-        got = slot.shares_without(cpu, i["alpha"], *args, p)
+        job = slot.EdgeJob(task, i["rho"], i["eta"], j, i["t_off"])
+        got = slot.shares_without(cpu, i["alpha"], job, p)
 
-        def ref(k, alpha=i["alpha"], cpu=cpu, args=args):
+        def ref(k, alpha=i["alpha"], cpu=cpu, job=job):
             a = alpha * (jnp.arange(K) != k)[None, :]
-            return slot._edge_frequencies(cpu, a, *args, p)
+            return slot._edge_frequencies(cpu, a, job, p)
 
         want = jax.vmap(ref)(jnp.arange(K))
         peers = (i["alpha"].T @ i["alpha"] > 0) & ~jnp.eye(K, dtype=bool)

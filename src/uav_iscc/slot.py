@@ -12,6 +12,8 @@ module only wires them together for one slot.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax.numpy as jnp
 from jax import Array
 
@@ -78,16 +80,19 @@ def sanitize_actions(actions: Actions, params: EnvParams) -> tuple[Actions, Arra
     return repaired, bad_mu, bad_uav
 
 
-def _edge_frequencies(
-    cpu: Array,
-    alpha: Array,
-    task: Task,
-    rho: Array,
-    eta: Array,
-    j_uav: Array,
-    t_off: Array,
-    params: EnvParams,
-) -> Array:
+class EdgeJob(NamedTuple):
+    """What the edge CPU shares and the latencies of one slot read of its MUs (all [K]):
+    the tasks, the offloading and compression ratios, the serving UAV's decompression
+    cycles per bit J_m and the upload times."""
+
+    task: Task
+    rho: Array
+    eta: Array
+    j_uav: Array
+    t_off: Array
+
+
+def _edge_frequencies(cpu: Array, alpha: Array, job: EdgeJob, params: EnvParams) -> Array:
     """Each MU's edge frequency f^e_k [K] from its UAV's CPU action cpu [M, K] (item 14).
 
     `cpu_shares = "request"` (the paper's reading): the numbers are requests in units of
@@ -102,25 +107,17 @@ def _edge_frequencies(
     request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
     f_max = params.uav_cpu_max_hz
     if params.cpu_shares == "least_energy":
-        return admit(
-            *_least_energy_demand(request, alpha, task, rho, eta, j_uav, t_off, params), f_max
-        )
+        return admit(*_least_energy_demand(request, alpha, job, params), f_max)
     scale = 1.0 / jnp.maximum(1.0, jnp.sum(request, axis=1, keepdims=True))
     return f_max * jnp.sum(request * scale, axis=0)
 
 
 def _least_energy_demand(
-    request: Array,
-    alpha: Array,
-    task: Task,
-    rho: Array,
-    eta: Array,
-    j_uav: Array,
-    t_off: Array,
-    params: EnvParams,
+    request: Array, alpha: Array, job: EdgeJob, params: EnvParams
 ) -> tuple[Array, Array]:
     """(want, need) [M, K] of the least-energy shares: each MU's (1 + r_k) L_k / y_k and its
     L_k / y_k at its UAV, 0 elsewhere (`_edge_frequencies`)."""
+    task, rho, eta, j_uav, t_off = job
     load = compute.edge_cycles(task, rho, eta, j_uav)  # [K]
     budget = task.deadline * (1.0 - 1e-4) - t_off
     y = compute.least_energy_edge_time(task, rho, eta, load, budget, params)
@@ -162,16 +159,7 @@ def _admit_sorted(need_s: Array, want_s: Array, f_max: Array | float) -> Array:
     return given + left * late / jnp.maximum(jnp.sum(late, axis=-1, keepdims=True), 1e-9)
 
 
-def shares_without(
-    cpu: Array,
-    alpha: Array,
-    task: Task,
-    rho: Array,
-    eta: Array,
-    j_uav: Array,
-    t_off: Array,
-    params: EnvParams,
-) -> Array:
+def shares_without(cpu: Array, alpha: Array, job: EdgeJob, params: EnvParams) -> Array:
     """f[k, j] [K, K]: MU j's edge frequency (`_edge_frequencies`) if MU k's load left k's
     UAV, for j at that UAV (other entries are not meaningful). Only k's UAV is shared
     again: under requests its scale without k's request; under least-energy shares
@@ -182,7 +170,7 @@ def shares_without(
     request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
     uav = jnp.argmax(alpha, axis=0)  # k's UAV (any, for a local MU: its row is unused)
     if params.cpu_shares == "least_energy":
-        want, need = _least_energy_demand(request, alpha, task, rho, eta, j_uav, t_off, params)
+        want, need = _least_energy_demand(request, alpha, job, params)
         order = _admission_order(need)
         rank = jnp.argsort(order, axis=1)  # [M, K]: MU j's position in its UAV's order
         pos = rank[uav, jnp.arange(K)]  # [K]: k's own position
@@ -196,11 +184,12 @@ def shares_without(
 
 
 def _latencies(
-    task: Task, rho: Array, eta: Array, j_uav: Array, t_off: Array, f_edge: Array, p: EnvParams
+    job: EdgeJob, f_edge: Array, p: EnvParams
 ) -> tuple[Array, Array, Array, Array, Array, Array]:
     """Eqs. (19)-(24) from the edge frequencies: (t_dd, t_com, f_mu, t_loc, t_dc, latency),
     the offloaded branch first, then the MU's DVFS meets the deadline on both branches
     (item 12)."""
+    task, rho, eta, j_uav, t_off = job
     t_dd = compute.decompression_latency(task, rho, eta, j_uav, f_edge)
     t_com = compute.edge_latency(task, rho, f_edge)
     t_edge = compute.edge_branch_latency(t_off, t_dd, t_com)
@@ -215,17 +204,7 @@ def _late(latency: Array, task: Task) -> Array:
     return latency > task.deadline * (1 + 1e-6)
 
 
-def late_caused(
-    alpha: Array,
-    late: Array,
-    cpu: Array,
-    task: Task,
-    rho: Array,
-    eta: Array,
-    j_uav: Array,
-    t_off: Array,
-    params: EnvParams,
-) -> Array:
+def late_caused(alpha: Array, late: Array, cpu: Array, job: EdgeJob, params: EnvParams) -> Array:
     """The lateness MU k's own edge load causes [K]: the number of the other MUs of its UAV
     that are late (`late`, [K]) and would be on time if k's load left the UAV, its CPU
     shared again among the rest (`shares_without`) and every rate held (the uplink
@@ -234,8 +213,8 @@ def late_caused(
     al. 2018 (COMA) for MARL. `rewards.late_credit` charges it under `late_credit =
     "caused"`. Cost: one re-share of one UAV's CPU row per MU and slot."""
     K = params.num_mus
-    f = shares_without(cpu, alpha, task, rho, eta, j_uav, t_off, params)  # [k, j]
-    without = _late(_latencies(task, rho, eta, j_uav, t_off, f, params)[-1], task)  # [k, j]
+    f = shares_without(cpu, alpha, job, params)  # [k, j]
+    without = _late(_latencies(job, f, params)[-1], job.task)  # [k, j]
     peers = (alpha.T @ alpha > 0) & ~jnp.eye(K, dtype=bool)  # [k, j]: j another MU of k's UAV
     return jnp.sum(peers & late[None, :] & ~without, axis=1).astype(jnp.float32)
 
@@ -274,10 +253,9 @@ def slot_metrics(
     # Latencies, eqs. (19)-(24): the offloaded branch first, then the MU's DVFS meets the
     # deadline on both branches (item 12).
     t_off = compute.offload_latency(task, rho, eta, rate)
-    f_edge = _edge_frequencies(actions.uav.cpu, alpha, task, rho, eta, j_uav, t_off, params)
-    t_dd, t_com, f_mu, t_loc, t_dc, latency = _latencies(
-        task, rho, eta, j_uav, t_off, f_edge, params
-    )
+    job = EdgeJob(task, rho, eta, j_uav, t_off)
+    f_edge = _edge_frequencies(actions.uav.cpu, alpha, job, params)
+    t_dd, t_com, f_mu, t_loc, t_dc, latency = _latencies(job, f_edge, params)
     late = _late(latency, task)
 
     # Energies, eqs. (25)-(30), (34)-(36).
@@ -296,8 +274,7 @@ def slot_metrics(
     dist = kinematics.pairwise_distance(flight.pos)
     extra = {}
     if params.late_credit == "caused":
-        cf = (actions.uav.cpu, task, rho, eta, j_uav, t_off)
-        extra["late_caused"] = late_caused(alpha, late, *cf, params)
+        extra["late_caused"] = late_caused(alpha, late, actions.uav.cpu, job, params)
     return extra | {
         "serving": serving,
         "offloads": offloads,
