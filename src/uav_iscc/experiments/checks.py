@@ -35,14 +35,24 @@ def verdict(holds: bool | str | None) -> str:
     return VERDICTS[holds]
 
 
-def _combine(verdicts: list) -> bool | str | None:
-    """All of several verdicts: "no" if any fails, else "tie" if any ties, else "yes"; None
-    without any."""
-    if not verdicts:
-        return None
+def _combine(rows: list[tuple], empty: str = "no data") -> tuple:
+    """(verdict, evidence) of several (verdict, evidence) rows, one per method or scenario:
+    "no" if any fails, else "tie" if any ties, else "yes", their evidence joined by "; ";
+    (None, `empty`) without any."""
+    if not rows:
+        return None, empty
+    verdicts = [v for v, _ in rows]
+    evidence = "; ".join(e for _, e in rows)
     if any(v is False for v in verdicts):
-        return False
-    return TIE if any(v == TIE for v in verdicts) else True
+        return False, evidence
+    return (TIE if any(v == TIE for v in verdicts) else True), evidence
+
+
+def _steps(values: list[float], holds: Any, note: Any) -> tuple[bool, str]:
+    """(whether holds(values[i], values[i + 1]) at every step, and " (note(i))" for the
+    first step i where it does not, else "")."""
+    fail = next((i for i in range(len(values) - 1) if not holds(values[i], values[i + 1])), None)
+    return fail is None, "" if fail is None else f" ({note(fail)})"
 
 
 def fmt_interval(d: float, lo: float, hi: float) -> str:
@@ -71,7 +81,7 @@ def _monotone(trend: Trend, fig: Figure, data: pd.DataFrame, methods: tuple) -> 
     of the difference of means (`stats.difference_interval`) must also exclude 0 (else a
     tie)."""
     sign = 1.0 if trend.kind == "increases" else -1.0
-    parts, verdicts = [], []
+    rows = []
     for m in methods:
         pts = _points(data, fig, trend.metric, m)
         if len(pts) < 2:
@@ -90,9 +100,8 @@ def _monotone(trend: Trend, fig: Figure, data: pd.DataFrame, methods: tuple) -> 
             part += f" (first failing step: {fail})"
         elif tie:
             part += f" (within the seeds' spread at {tie})"
-        verdicts.append(False if fail else TIE if tie else True)
-        parts.append(part)
-    return _combine(verdicts), "; ".join(parts) or "no data"
+        rows.append((False if fail else TIE if tie else True, part))
+    return _combine(rows)
 
 
 def _rank(points: list[tuple], subject: str, others: tuple, better: Any) -> tuple:
@@ -199,17 +208,17 @@ def hover_threshold(params: EnvParams) -> float:
 def _hovers(fig: Figure, trajectories: dict[str, dict] | None) -> tuple:
     """Kind "hovers": in each scenario with a trajectory, the mean over UAVs of
     `hover_distance` is at most `hover_threshold` of the scenario."""
-    parts, verdicts = [], []
+    rows = []
     for s in fig.scenarios:
         traj = (trajectories or {}).get(s)
         if traj is None:
             continue
         mean, worst = hover_distance(traj)
         limit = hover_threshold(scenarios.get(s))
-        verdicts.append(bool(mean <= limit))
-        parts.append(f"{s}: {fmt(mean)} m {'<=' if mean <= limit else '>'} {fmt(limit)} m "
-                     f"(farthest UAV {fmt(worst)} m)")  # fmt: skip
-    return (_combine(verdicts), "; ".join(parts)) if parts else (None, "no trajectories")
+        rows.append((bool(mean <= limit),
+                     f"{s}: {fmt(mean)} m {'<=' if mean <= limit else '>'} {fmt(limit)} m "
+                     f"(farthest UAV {fmt(worst)} m)"))  # fmt: skip
+    return _combine(rows, "no trajectories")
 
 
 class _Claim(NamedTuple):
@@ -270,15 +279,14 @@ def _rank_check(c: _Claim) -> tuple:
 def _rises(c: _Claim) -> tuple:
     trend, fig, curves, methods = c.trend, c.fig, c.curves, c.methods
     c = curve_data(curves, fig)
-    parts, ok = [], []
+    rows = []
     for m in methods:
         y = _curve_means(c, trend.metric, m)
         if len(y) < 2:
             continue
         a, b = table.head_mean(y), table.tail_mean(y)
-        ok.append(b > a)
-        parts.append(f"{m}: {fmt(a)} -> {fmt(b)}")
-    return (all(ok) if ok else None), "; ".join(parts)
+        rows.append((bool(b > a), f"{m}: {fmt(a)} -> {fmt(b)}"))
+    return _combine(rows, "")
 
 
 def _converges(c: _Claim) -> tuple:
@@ -299,15 +307,15 @@ def _converges(c: _Claim) -> tuple:
 def _equals(c: _Claim) -> tuple:
     trend, fig, results, methods = c.trend, c.fig, c.results, c.methods
     data = sweep_data(results, fig)
-    parts, ok = [], []
+    rows = []
     for m in methods:
         d = data[data["method"] == m]
         for x, g in d.groupby(fig.x):
             target = float(x) * float(g["num_uavs"].iloc[0])
             y = float(g[trend.metric].mean())
-            ok.append(abs(y - target) <= 0.1 * target)
-            parts.append(f"{m}@{fmt(x)}: {fmt(y)} vs {fmt(target)}")
-    return (all(ok) if ok else None), "; ".join(parts)
+            rows.append((bool(abs(y - target) <= 0.1 * target),
+                         f"{m}@{fmt(x)}: {fmt(y)} vs {fmt(target)}"))  # fmt: skip
+    return _combine(rows, "")
 
 
 def _faster(c: _Claim) -> tuple:
@@ -328,28 +336,23 @@ def _faster(c: _Claim) -> tuple:
     return holds, f"env steps to 90 % of the rise: {ev}"
 
 
-def _first_break(values: list[float], holds: Any) -> int | None:
-    """The first i at which holds(values[i], values[i + 1]) fails; None if it never does."""
-    return next((i for i in range(len(values) - 1) if not holds(values[i], values[i + 1])), None)
-
-
 def _convex(c: _Claim) -> tuple:
     trend, fig, results, methods = c.trend, c.fig, c.results, c.methods
     data = sweep_data(results, fig)
-    parts, verdicts = [], []
+    rows = []
     for m in methods:
         pts = _points(data, fig, trend.metric, m)
         if len(pts) < 3:
             continue
         ys = [float(np.mean(v)) for _, _, v in pts]
         slopes = [(ys[i + 1] - ys[i]) / (pts[i + 1][1] - pts[i][1]) for i in range(len(ys) - 1)]
-        fail = _first_break(slopes, lambda a, b: b > a)
-        part = f"{m}: slopes " + ", ".join(fmt(s) for s in slopes)
-        if fail is not None:
-            part += f" (first failing: {pts[fail + 1][0]} -> {pts[fail + 2][0]})"
-        verdicts.append(fail is None)
-        parts.append(part)
-    return _combine(verdicts), "; ".join(parts) or "no data"
+        ok, note = _steps(
+            slopes,
+            lambda a, b: b > a,
+            lambda i, p=pts: f"first failing: {p[i + 1][0]} -> {p[i + 2][0]}",
+        )
+        rows.append((ok, f"{m}: slopes " + ", ".join(fmt(s) for s in slopes) + note))
+    return _combine(rows)
 
 
 def _gap(c: _Claim) -> tuple:
@@ -360,20 +363,20 @@ def _gap(c: _Claim) -> tuple:
     mine = {x: float(np.mean(v)) for _, x, v in _points(data, fig, trend.metric, subject)}
     labels = {x: lab for lab, x, _ in _points(data, fig, trend.metric, subject)}
     sign = 1.0 if trend.kind == "gap_widens" else -1.0
-    parts, verdicts = [], []
+    rows = []
     for r in others:
         theirs = {x: float(np.mean(v)) for _, x, v in _points(data, fig, trend.metric, r)}
         xs = sorted(set(mine) & set(theirs))
         if len(xs) < 2:
             continue
         gaps = [abs(theirs[x] - mine[x]) for x in xs]
-        fail = _first_break(gaps, lambda a, b: sign * (b - a) > 0)
-        part = f"gap {r} − {subject}: " + " -> ".join(fmt(g) for g in gaps)
-        if fail is not None:
-            part += f" (first failing step: {labels[xs[fail]]} -> {labels[xs[fail + 1]]})"
-        verdicts.append(fail is None)
-        parts.append(part)
-    return _combine(verdicts), "; ".join(parts) or "no data"
+        ok, note = _steps(
+            gaps,
+            lambda a, b: sign * (b - a) > 0,
+            lambda i, xs=xs: f"first failing step: {labels[xs[i]]} -> {labels[xs[i + 1]]}",
+        )
+        rows.append((ok, f"gap {r} − {subject}: " + " -> ".join(fmt(g) for g in gaps) + note))
+    return _combine(rows)
 
 
 def _hovers_check(c: _Claim) -> tuple:
