@@ -122,17 +122,16 @@ def test_polish_twin_mirrors_the_physics() -> None:
     """The polish's edge cost `oracle._polish_edge_cost` (omega kappa_2 f^2 L) equals
     omega `energy.edge_energy` (eqs. (29) + (30)) but for float64 rounding, on random MUs
     and random points of the polish's bounds; and `compute.offloaded_branch`, which the
-    polish calls, is t_off + L / f^e (eqs. (22) + (23)) to the bit, as the env's two terms
-    t_dd + t_com are to rounding."""
+    polish calls (t_off + L / f^e), is the env's t_off + t_dd + t_com (eqs. (22), (23)) but
+    for rounding."""
     u, (rho, eta, f_edge) = _random_model_inputs(0)
     t_off = compute.offload_latency(u.task, rho, eta, u.R)
     load = compute.edge_cycles(u.task, rho, eta, u.Jm)
     twin = oracle._polish_edge_cost(load, f_edge, PARAMS)
-    owner = PARAMS.omega * energy.edge_energy(u.task, rho, eta, u.Jm, f_edge, PARAMS)
+    owner = PARAMS.omega * energy.edge_energy(load, f_edge, PARAMS)
     assert twin.dtype == owner.dtype == np.float64
     np.testing.assert_allclose(twin, owner, rtol=1e-14, atol=0.0)
-    branch = compute.offloaded_branch(u.task, rho, eta, u.Jm, t_off, f_edge)
-    np.testing.assert_array_equal(branch, t_off + compute.safe_div(load, f_edge))
+    branch = compute.offloaded_branch(t_off, load, f_edge)
     terms = compute.edge_branch_latency(
         t_off,
         compute.decompression_latency(u.task, rho, eta, u.Jm, f_edge),

@@ -59,7 +59,7 @@ def _all_jit() -> dict[str, jax.Array]:
         "t_com": t_com,
         "total": compute.total_latency(t_dc, t_loc, t_off, t_dd, t_com),
         "edge_cycles": compute.edge_cycles(TASK, RHO, ETA, J_UAV),
-        "t_e": compute.offloaded_branch(TASK, RHO, ETA, J_UAV, t_off, F_EDGE),
+        "t_e": compute.offloaded_branch(t_off, compute.edge_cycles(TASK, RHO, ETA, J_UAV), F_EDGE),
         "c_loc": compute.local_cycles(TASK, RHO),
         "c_dc": compute.compression_cycles(TASK, RHO, ETA),
         "tau": compute.transmitted_fraction(RHO, ETA, TASK.ratio),
@@ -68,7 +68,7 @@ def _all_jit() -> dict[str, jax.Array]:
         "e_off": energy.transmit_energy(t_off, BASE),
         "e_con": energy.edge_compute_energy(TASK, RHO, F_EDGE, BASE),
         "e_dd": energy.decompression_energy(TASK, RHO, ETA, J_UAV, F_EDGE, BASE),
-        "e_edge": energy.edge_energy(TASK, RHO, ETA, J_UAV, F_EDGE, BASE),
+        "e_edge": energy.edge_energy(compute.edge_cycles(TASK, RHO, ETA, J_UAV), F_EDGE, BASE),
     }
     return out
 
@@ -258,7 +258,8 @@ def test_offloaded_branch_numpy_in_numpy_out() -> None:
     = 0.07 + 0.025 + 0.5 = 0.595 s, in float64."""
     t = Task(*(np.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 0.8)))
     one = np.ones(1)
-    t_e = compute.offloaded_branch(t, one, 0.5 * one, 100.0 * one, 0.07 * one, 2e9 * one)
+    load = compute.edge_cycles(t, one, 0.5 * one, 100.0 * one)
+    t_e = compute.offloaded_branch(0.07 * one, load, 2e9 * one)
     assert isinstance(t_e, np.ndarray) and t_e.dtype == np.float64
     assert t_e[0] == pytest.approx(0.595, rel=1e-12)
 
@@ -372,7 +373,7 @@ def test_edge_energy_numpy_in_numpy_out() -> None:
     J_m = 100) at f_e = 2e9 Hz: 1e-27 * 4e18 * 1e6 * (1000 + 50) = 4.2 J, in float64."""
     t = Task(*(np.array([v]) for v in (1e6, 1000.0, 200.0, 0.4, 0.8)))
     one = np.ones(1)
-    e = energy.edge_energy(t, one, 0.5 * one, 100.0 * one, 2e9 * one, BASE)
+    e = energy.edge_energy(compute.edge_cycles(t, one, 0.5 * one, 100.0 * one), 2e9 * one, BASE)
     assert isinstance(e, np.ndarray) and e.dtype == np.float64
     assert e[0] == pytest.approx(4.2, rel=1e-12)
 

@@ -208,10 +208,10 @@ def late_caused(alpha: Array, late: Array, cpu: Array, job: EdgeJob, params: Env
     """The lateness MU k's own edge load causes [K]: the number of the other MUs of its UAV
     that are late (`late`, [K]) and would be on time if k's load left the UAV, its CPU
     shared again among the rest (`shares_without`) and every rate held (the uplink
-    interference k adds is not undone). 0 for an MU that computes
-    locally. A counterfactual ("difference") credit: Wolpert and Tumer 2002; Foerster et
-    al. 2018 (COMA) for MARL. `rewards.late_credit` charges it under `late_credit =
-    "caused"`. Cost: one re-share of one UAV's CPU row per MU and slot."""
+    interference k adds is not undone). 0 for an MU that computes locally. A
+    counterfactual ("difference") credit: Wolpert and Tumer 2002; Foerster et al. 2018
+    (COMA) for MARL. `rewards.late_credit` charges it under `late_credit = "caused"`.
+    Cost: one re-share of one UAV's CPU row per MU and slot."""
     K = params.num_mus
     f = shares_without(cpu, alpha, job, params)  # [k, j]
     without = _late(_latencies(job, f, params)[-1], job.task)  # [k, j]

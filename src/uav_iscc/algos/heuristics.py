@@ -213,18 +213,14 @@ def _plan(
     mu_ok = compute.task_latency(t_dc, t_loc, t_pre + y) <= task.deadline * (1.0 + _DEADLINE_TOL)
     ok = mu_ok & (~offl | ((budget > 0) & (y > 0) & (freq <= p.uav_cpu_max_hz * (1 + 1e-6))))
     freq = jnp.where(ok, freq, 0.0)
-    e_edge = energy.edge_energy(task, rho, eta, j_m, freq, p)
+    e_edge = energy.edge_energy(load, freq, p)
     return _Plan(*jnp.broadcast_arrays(e_mu, load, freq, e_edge, ok, t_off))
 
 
-def _latency_at(
-    o: _Plan, task: Task, rho: Array, eta: Array, j_m: Array, f_edge: Array, p: EnvParams
-):
+def _latency_at(o: _Plan, task: Task, rho: Array, eta: Array, f_edge: Array, p: EnvParams):
     """Eq. (24) with the edge work run at f_edge instead of the planned frequency, the MU
     at the env's DVFS for that branch."""
-    t_edge = jnp.where(
-        o.load > 0, compute.offloaded_branch(task, rho, eta, j_m, o.t_off, f_edge), 0.0
-    )
+    t_edge = jnp.where(o.load > 0, compute.offloaded_branch(o.t_off, o.load, f_edge), 0.0)
     f_mu = compute.mu_frequency(task, rho, eta, t_edge, p)
     t_loc = compute.local_latency(task, rho, f_mu)
     t_dc = compute.compression_latency(task, rho, eta, f_mu)
@@ -257,15 +253,14 @@ def _best_response(
     f_max = params.uav_cpu_max_hz
     task_k = Task(*(x[k] for x in state.task))
     rho, eta = _option_grid(rule.eta_grid)
-    j_m = state.uav_decompress_cycles[:, None]
-    o = _plan(task_k, rho, eta, j_m, rates[:, None], params, rule)
+    o = _plan(task_k, rho, eta, state.uav_decompress_cycles[:, None], rates[:, None], params, rule)
 
     others = jnp.arange(params.num_mus) != k
     on_m = (choice.assoc[None, :] == jnp.arange(1, M + 1)[:, None]) & others[None, :]
     used = jnp.sum(jnp.where(on_m, choice.freq[None, :], 0.0), axis=1)[:, None]  # [M, 1]
     ok = o.ok & (used + o.freq <= f_max * (1.0 + _DEADLINE_TOL))
     cost = o.e_mu + params.omega * o.e_edge
-    latency = _latency_at(o, task_k, rho, eta, j_m, jnp.maximum(f_max - used, 0.0), params)
+    latency = _latency_at(o, task_k, rho, eta, jnp.maximum(f_max - used, 0.0), params)
     ok, cost, latency = ok.reshape(-1), cost.reshape(-1), latency.reshape(-1)
     feasible = jnp.any(ok)
     best = jnp.where(feasible, jnp.argmin(jnp.where(ok, cost, jnp.inf)), jnp.argmin(latency))
@@ -303,7 +298,7 @@ def _reallocate(
     o = _plan(task, rho, eta, j_m, rates[:, None], params, rule)  # [K, C]
     A = (assoc[None, :] == jnp.arange(1, M + 1)[:, None]).astype(jnp.float32)  # [M, K]
     cost = o.e_mu + params.omega * o.e_edge
-    fallback = jnp.argmin(_latency_at(o, task, rho, eta, j_m, f_max, params), axis=-1)  # [K]
+    fallback = jnp.argmin(_latency_at(o, task, rho, eta, f_max, params), axis=-1)  # [K]
     per_uav = lambda x: jnp.einsum("...k,mk->...m", x, A)  # noqa: E731
 
     def score(pick: Array) -> Array:  # option per MU [..., K] -> [..., M]

@@ -179,7 +179,7 @@ def _model(u: _MU, rho: np.ndarray, eta: np.ndarray, f_edge: np.ndarray) -> dict
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t_off = compute.offload_latency(t, rho, eta, u.R)
         load = compute.edge_cycles(t, rho, eta, u.Jm)
-        t_edge = np.where(load > 0, compute.offloaded_branch(t, rho, eta, u.Jm, t_off, f_edge), 0.0)
+        t_edge = np.where(load > 0, compute.offloaded_branch(t_off, load, f_edge), 0.0)
         f = compute.mu_frequency(t, rho, eta, t_edge, p)
         t_loc = compute.local_latency(t, rho, f)
         t_dc = compute.compression_latency(t, rho, eta, f)
@@ -193,7 +193,7 @@ def _model(u: _MU, rho: np.ndarray, eta: np.ndarray, f_edge: np.ndarray) -> dict
         # keeps TIME_MARGIN in hand for the env's float32 rounding.
         on_time = (t_edge <= t.deadline * (1.0 - TIME_MARGIN)) & (latency <= t.deadline)
         ok = on_time & (f_edge <= u.f_uav)
-        e_edge = energy.edge_energy(t, rho, eta, u.Jm, f_edge, p)
+        e_edge = energy.edge_energy(load, f_edge, p)
         cost = e_mu + u.omega * e_edge
     return {
         "t_off": t_off,
@@ -347,7 +347,7 @@ def _polish(u: _MU, rho: np.ndarray, eta: np.ndarray, fe: np.ndarray, cap: float
         with np.errstate(all="ignore"):
             load = compute.edge_cycles(t, r, e, u.Jm)
             t_off = compute.offload_latency(t, r, e, u.R)
-            t_edge = compute.offloaded_branch(t, r, e, u.Jm, t_off, phi * f_max)
+            t_edge = compute.offloaded_branch(t_off, load, phi * f_max)
             f = compute.mu_frequency(t, r, e, t_edge, u.params)
             e_mu = (
                 energy.local_energy(t, r, f, u.params)

@@ -37,12 +37,14 @@ def checks_of(report: str) -> list[list[str]]:
 
 
 def _run(report: str) -> str:
-    """The report's run in a few words: its preset, budget and seeds."""
+    """The report's run in a few words: its preset (a report that names none predates the
+    presets, so ran the paper's), budget and seeds."""
     preset = re.search(r"Preset `(\w+)`", report)
     budget, seeds = re.search(r"[Bb]udget `(\w+)`", report), re.search(r"(\d+) seed", report)
-    words = [f"{m[1]} preset" if m else "paper preset" for m in [preset]]
+    words = [f"{preset[1] if preset else 'paper'} preset"]
     words += [f"{budget[1]} budget"] if budget else []
-    return ", ".join(words + ([f"{seeds[1]} seeds"] if seeds else []))
+    words += [f"{seeds[1]} seeds"] if seeds else []
+    return ", ".join(words)
 
 
 def table(sources: list[str], root: Path = Path()) -> str:

@@ -150,16 +150,15 @@ def edge_latency(task: Task, rho: Array, f_edge: Array) -> Array:
     return safe_div(rho * task.bits * task.cycles_per_bit, f_edge)
 
 
-def offloaded_branch(
-    task: Task, rho: Array, eta: Array, j_uav: Array, t_off: Array, f_edge: Array
-) -> Array:
+def offloaded_branch(t_off: Array, load: Array, f_edge: Array) -> Array:
     """Eq. (24)'s offloaded branch t_e = t_off + t_dd + t_com with the edge work run at
     f_edge, eqs. (22) + (23) as one division: t_dd + t_com = L / f^e, L the MU's edge
-    cycles (`edge_cycles`). The heuristics and the oracle plan with it; numpy inputs give
-    a numpy result. One division rather than the env's two terms: a sum of two quotients
-    is contracted differently in different XLA programs, and the kickstart's teacher and
-    the evaluated heuristic must make the same choice in every slot."""
-    return t_off + safe_div(edge_cycles(task, rho, eta, j_uav), f_edge)
+    cycles (`edge_cycles`, which its callers hold). The heuristics and the oracle plan with
+    it; numpy inputs give a numpy result. One division rather than the env's two terms: a
+    sum of two quotients is contracted differently in different XLA programs, and the
+    kickstart's teacher and the evaluated heuristic must make the same choice in every
+    slot."""
+    return t_off + safe_div(load, f_edge)
 
 
 def task_latency(t_dc: Array, t_loc: Array, t_edge: Array) -> Array:

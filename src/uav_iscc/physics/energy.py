@@ -6,7 +6,6 @@ import jax.numpy as jnp
 from jax import Array
 
 from uav_iscc.params import EnvParams
-from uav_iscc.physics import compute
 from uav_iscc.physics.compute import Task
 
 
@@ -37,15 +36,13 @@ def decompression_energy(
     return params.kappa_uav * f_edge**2 * rho * eta * task.bits * j_uav
 
 
-def edge_energy(
-    task: Task, rho: Array, eta: Array, j_uav: Array, f_edge: Array, params: EnvParams
-) -> Array:
+def edge_energy(load: Array, f_edge: Array, params: EnvParams) -> Array:
     """Eqs. (29) + (30), one MU's terms, kappa_2 (f^e)^2 rho D C + kappa_2 (f^e)^2 rho eta D
-    J_m = kappa_2 (f^e)^2 L (L the edge cycles, `compute.edge_cycles`): the UAV computing
-    energy of MU k's offloaded work (the env's `e_edge_mu`, which sums the two terms). The
-    heuristics and the oracle price the edge with it, as one product for the reason
-    `compute.offloaded_branch` gives; numpy in, numpy out."""
-    return params.kappa_uav * f_edge**2 * compute.edge_cycles(task, rho, eta, j_uav)
+    J_m = kappa_2 (f^e)^2 L (L the edge cycles, `compute.edge_cycles`, which its callers
+    hold): the UAV computing energy of MU k's offloaded work (the env's `e_edge_mu`, which
+    sums the two terms). The heuristics and the oracle price the edge with it, as one
+    product for the reason `compute.offloaded_branch` gives; numpy in, numpy out."""
+    return params.kappa_uav * f_edge**2 * load
 
 
 def flight_power(speed: Array, params: EnvParams) -> Array:
