@@ -189,10 +189,11 @@ def test_late_caused_by_hand():
     ]:
         cpu = jnp.array([requests, [0.0] * K])
         job = slot.EdgeJob(task, rho, eta, zero, zero)
-        f = slot._edge_frequencies(cpu, alpha, job, P)
+        demand = slot.edge_demand(cpu, alpha, job, P)
+        f = slot._edge_frequencies(demand, P)
         latency = slot._latencies(job, f, P)[-1]
         np.testing.assert_array_equal(to_np(slot._late(latency, task)), np.array(late, bool))
-        got = caused(alpha, jnp.array(late, bool), cpu, job, P)
+        got = caused(alpha, jnp.array(late, bool), demand, job, P)
         np.testing.assert_array_equal(to_np(got), want)
         info = {"alpha": alpha, "late_caused": got}
         late_f = jnp.array(late, jnp.float32)
@@ -239,11 +240,11 @@ def test_shares_without_is_the_env_share_with_the_mu_removed(shares):
         _, _, _, _, i = _STEP(KEY, state, acts, p)
         task, j = state.task, state.uav_decompress_cycles[i["serving"]]
         job = slot.EdgeJob(task, i["rho"], i["eta"], j, i["t_off"])
-        got = slot.shares_without(cpu, i["alpha"], job, p)
+        got = slot.shares_without(slot.edge_demand(cpu, i["alpha"], job, p), i["alpha"], p)
 
         def ref(k, alpha=i["alpha"], cpu=cpu, job=job):
             a = alpha * (jnp.arange(K) != k)[None, :]
-            return slot._edge_frequencies(cpu, a, job, p)
+            return slot._edge_frequencies(slot.edge_demand(cpu, a, job, p), p)
 
         want = jax.vmap(ref)(jnp.arange(K))
         peers = (i["alpha"].T @ i["alpha"] > 0) & ~jnp.eye(K, dtype=bool)

@@ -92,8 +92,28 @@ class EdgeJob(NamedTuple):
     t_off: Array
 
 
-def _edge_frequencies(cpu: Array, alpha: Array, job: EdgeJob, params: EnvParams) -> Array:
-    """Each MU's edge frequency f^e_k [K] from its UAV's CPU action cpu [M, K] (item 14).
+class EdgeDemand(NamedTuple):
+    """What the UAVs' CPU actions ask of their CPUs ([M, K], 0 off a UAV's MUs): the
+    requests clip(cpu) alpha, and under least-energy shares each MU's wanted frequency
+    (1 + r_k) L_k / y_k and its need L_k / y_k (`_least_energy_demand`; None under
+    requests)."""
+
+    request: Array
+    want: Array | None
+    need: Array | None
+
+
+def edge_demand(cpu: Array, alpha: Array, job: EdgeJob, params: EnvParams) -> EdgeDemand:
+    """The slot's `EdgeDemand`, which `_edge_frequencies` and `shares_without` share."""
+    request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
+    if params.cpu_shares == "least_energy":
+        return EdgeDemand(request, *_least_energy_demand(request, alpha, job, params))
+    return EdgeDemand(request, None, None)
+
+
+def _edge_frequencies(demand: EdgeDemand, params: EnvParams) -> Array:
+    """Each MU's edge frequency f^e_k [K] from its UAV's CPU action (item 14), through the
+    slot's `edge_demand`.
 
     `cpu_shares = "request"` (the paper's reading): the numbers are requests in units of
     f_m^max, scaled down together only when they oversubscribe it.
@@ -104,12 +124,11 @@ def _edge_frequencies(cpu: Array, alpha: Array, job: EdgeJob, params: EnvParams)
     MU's compression). When they exceed f_m^max, `admit` keeps the most MUs on time.
     Entries of MUs a UAV does not serve are ignored either way.
     """
-    request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
     f_max = params.uav_cpu_max_hz
     if params.cpu_shares == "least_energy":
-        return admit(*_least_energy_demand(request, alpha, job, params), f_max)
-    scale = 1.0 / jnp.maximum(1.0, jnp.sum(request, axis=1, keepdims=True))
-    return f_max * jnp.sum(request * scale, axis=0)
+        return admit(demand.want, demand.need, f_max)
+    scale = 1.0 / jnp.maximum(1.0, jnp.sum(demand.request, axis=1, keepdims=True))
+    return f_max * jnp.sum(demand.request * scale, axis=0)
 
 
 def _least_energy_demand(
@@ -159,7 +178,7 @@ def _admit_sorted(need_s: Array, want_s: Array, f_max: Array | float) -> Array:
     return given + left * late / jnp.maximum(jnp.sum(late, axis=-1, keepdims=True), 1e-9)
 
 
-def shares_without(cpu: Array, alpha: Array, job: EdgeJob, params: EnvParams) -> Array:
+def shares_without(demand: EdgeDemand, alpha: Array, params: EnvParams) -> Array:
     """f[k, j] [K, K]: MU j's edge frequency (`_edge_frequencies`) if MU k's load left k's
     UAV, for j at that UAV (other entries are not meaningful). Only k's UAV is shared
     again: under requests its scale without k's request; under least-energy shares
@@ -167,10 +186,9 @@ def shares_without(cpu: Array, alpha: Array, job: EdgeJob, params: EnvParams) ->
     (the order of the others does not change), read back by each MU's rank."""
     K = params.num_mus
     f_max = params.uav_cpu_max_hz
-    request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
+    request, want, need = demand
     uav = jnp.argmax(alpha, axis=0)  # k's UAV (any, for a local MU: its row is unused)
     if params.cpu_shares == "least_energy":
-        want, need = _least_energy_demand(request, alpha, job, params)
         order = _admission_order(need)
         rank = jnp.argsort(order, axis=1)  # [M, K]: MU j's position in its UAV's order
         pos = rank[uav, jnp.arange(K)]  # [K]: k's own position
@@ -204,7 +222,9 @@ def _late(latency: Array, task: Task) -> Array:
     return latency > task.deadline * (1 + 1e-6)
 
 
-def late_caused(alpha: Array, late: Array, cpu: Array, job: EdgeJob, params: EnvParams) -> Array:
+def late_caused(
+    alpha: Array, late: Array, demand: EdgeDemand, job: EdgeJob, params: EnvParams
+) -> Array:
     """The lateness MU k's own edge load causes [K]: the number of the other MUs of its UAV
     that are late (`late`, [K]) and would be on time if k's load left the UAV, its CPU
     shared again among the rest (`shares_without`) and every rate held (the uplink
@@ -213,7 +233,7 @@ def late_caused(alpha: Array, late: Array, cpu: Array, job: EdgeJob, params: Env
     (COMA) for MARL. `rewards.late_credit` charges it under `late_credit = "caused"`.
     Cost: one re-share of one UAV's CPU row per MU and slot."""
     K = params.num_mus
-    f = shares_without(cpu, alpha, job, params)  # [k, j]
+    f = shares_without(demand, alpha, params)  # [k, j]
     without = _late(_latencies(job, f, params)[-1], job.task)  # [k, j]
     peers = (alpha.T @ alpha > 0) & ~jnp.eye(K, dtype=bool)  # [k, j]: j another MU of k's UAV
     return jnp.sum(peers & late[None, :] & ~without, axis=1).astype(jnp.float32)
@@ -254,7 +274,8 @@ def slot_metrics(
     # deadline on both branches (item 12).
     t_off = compute.offload_latency(task, rho, eta, rate)
     job = EdgeJob(task, rho, eta, j_uav, t_off)
-    f_edge = _edge_frequencies(actions.uav.cpu, alpha, job, params)
+    demand = edge_demand(actions.uav.cpu, alpha, job, params)
+    f_edge = _edge_frequencies(demand, params)
     t_dd, t_com, f_mu, t_loc, t_dc, latency = _latencies(job, f_edge, params)
     late = _late(latency, task)
 
@@ -274,7 +295,7 @@ def slot_metrics(
     dist = kinematics.pairwise_distance(flight.pos)
     extra = {}
     if params.late_credit == "caused":
-        extra["late_caused"] = late_caused(alpha, late, actions.uav.cpu, job, params)
+        extra["late_caused"] = late_caused(alpha, late, demand, job, params)
     return extra | {
         "serving": serving,
         "offloads": offloads,
