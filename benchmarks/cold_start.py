@@ -32,7 +32,7 @@ def child(algo: str, preset: str, scenario: str) -> dict:
 
     runtime.enable_compile_cache()
     t_import = time.perf_counter() - T0
-    params = scenarios.get(scenario, **presets.env_overrides(preset))
+    params = scenarios.get(scenario, **presets.design_overrides(preset))
     cfg = algos.make_config(algo, **presets.train_overrides(preset, algo))
     init, update = training.jitted_trainer(cfg)
     runner = jax.block_until_ready(init(jax.random.PRNGKey(0), params))

@@ -106,7 +106,7 @@ def main() -> None:
     ap.add_argument("--env", nargs="*", default=[], metavar="FIELD=VALUE", help="more overrides")
     ap.add_argument("--one", nargs=2, metavar=("SCENARIO", "BATCH"), help=argparse.SUPPRESS)
     args = ap.parse_args()
-    overrides = {**presets.env_overrides(args.preset), **dict(_field(a) for a in args.env)}
+    overrides = {**presets.design_overrides(args.preset), **dict(_field(a) for a in args.env)}
     if args.one:
         res = measure_one(args.one[0], int(args.one[1]), args.steps, args.repeats, overrides)
         print(json.dumps(res))

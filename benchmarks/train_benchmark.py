@@ -41,7 +41,7 @@ def speed(args: argparse.Namespace) -> None:
     from uav_iscc import presets
 
     for sc, n_envs in ((sc, n) for sc in args.scenarios for n in args.num_envs):
-        p = scenarios.get(sc, **presets.env_overrides(args.preset))
+        p = scenarios.get(sc, **presets.design_overrides(args.preset))
         extra = {"warmup_steps": 0} if args.algo == "maddpg" else {}
         over = {**presets.train_overrides(args.preset, args.algo), **extra}
         over.update(num_envs=n_envs, total_steps=10**9)
@@ -172,7 +172,7 @@ def flops(args: argparse.Namespace) -> None:
     mlp = evaluation.xla_flops(grad.lower(w1, w2, x).compile())  # no loop: XLA's count is the whole
     print(f"MLP 30000 x 64->128->64, fwd+bwd: {mlp / t / 1e9:.1f} GFLOP/s")
     for sc in args.scenarios:
-        p = scenarios.get(sc, **presets.env_overrides(args.preset))
+        p = scenarios.get(sc, **presets.design_overrides(args.preset))
         cfg = mappo.MAPPOConfig(**presets.train_overrides(args.preset, args.algo), algo=args.algo)
         tr = mappo.make_trainer(cfg, p)
         runner = jax.jit(tr.init)(jax.random.PRNGKey(args.seed))

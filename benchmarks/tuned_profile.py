@@ -37,7 +37,7 @@ def main() -> None:
     ap.add_argument("--scenario", default="default")
     ap.add_argument("--algo", default="atb-mappo", choices=mappo_config.ALGOS)
     args = ap.parse_args()
-    p = scenarios.get(args.scenario, **presets.env_overrides(args.preset))
+    p = scenarios.get(args.scenario, **presets.design_overrides(args.preset))
     cfg = mappo.MAPPOConfig(**presets.train_overrides(args.preset, args.algo), algo=args.algo)
     tr = mappo.make_trainer(cfg, p)
     N, T = cfg.num_envs, cfg.rollout_steps

@@ -19,7 +19,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "uav_iscc"
 
 # Layers, lowest first; a module may import its own layer's modules and lower layers only.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("params", "scenarios", "spaces", "runtime", "metrics", "runlog", "seeds", "stats"),
+    ("params", "design", "scenarios", "spaces", "runtime", "metrics", "runlog", "seeds", "stats"),
     ("physics",),
     ("mdp",),  # the state and action types every env module speaks in
     ("slot",),  # one slot's physics
@@ -115,6 +115,24 @@ def test_the_checks_can_fail():
     old = {"a.evaluation": {"a.oracle"}, "a.oracle": {"a.evaluation"}, "a.env": set()}
     assert _find_cycle(old) == ["a.evaluation", "a.oracle", "a.evaluation"]
     assert _find_cycle({"a": {"b"}, "b": set()}) == []
+
+
+def test_the_physics_reads_the_model_only():
+    """The physics modules see `EnvParams` (the paper's model) and never the MDP design
+    that `design.EnvSpec` adds to it: no `.design` attribute and no design import; and
+    EnvParams' fields and Design's are disjoint."""
+    from uav_iscc import design, params
+
+    readers = []
+    for path in sorted((SRC / "physics").glob("*.py")):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and node.attr == "design":
+                readers.append(f"{path.name}:{node.lineno}")
+    assert not readers, readers
+    assert not any("uav_iscc.design" in t for m, t in _imports().items() if ".physics" in m)
+    assert not set(params.MODEL_FIELDS) & set(design.FIELDS)
+    assert {"obs_load", "reward", "cpu_shares", "late_credit"} <= set(design.FIELDS)
 
 
 # ----------------------------------------------------------------------------- one owner

@@ -17,6 +17,7 @@ import pytest
 
 from uav_iscc import cli
 from uav_iscc.algos import mappo
+from uav_iscc.design import Design
 from uav_iscc.params import EnvParams
 
 TINY = ["--scenario", "tiny", "--quiet"]
@@ -44,7 +45,8 @@ def _fails(argv: list[str], capsys, *parts: str) -> str:
         (["--train.epochs", "2.5"], ("epochs", "2.5", "an integer")),
         (["--train.clip", "nan"], ("clip", "nan")),
         (["--train.hidden", "64,x"], ("hidden", "comma-separated")),
-        (["--env.reward", "best"], ("reward", "best", "'paper' or 'tuned'")),
+        (["--design.reward", "best"], ("reward", "best", "'paper' or 'tuned'")),
+        (["--env.reward", "tuned"], ("reward", "Design field", "--design.X")),  # moved
         (["--checkpoint-every", "0"], ("--checkpoint-every", ">= 1")),  # was: ZeroDivisionError
         (["--env.nope", "1"], ("nope", "allowed")),
         (["--env.num_mus", "1000000000"], ("num_mus", "<= 4096")),  # was: grew until OOM
@@ -65,10 +67,8 @@ def test_train_rejects_bad_values_before_anything_runs(extra, parts, capsys, tmp
 
 def test_booleans_accept_only_true_false_one_zero():
     cast = cli.cast_overrides
-    assert cast(EnvParams, {"radar_energy": "False", "obs_load": "1"}) == {
-        "radar_energy": False,
-        "obs_load": True,
-    }
+    assert cast(EnvParams, {"radar_energy": "False"}) == {"radar_energy": False}
+    assert cast(Design, {"obs_load": "1"}) == {"obs_load": True}
     for bad in ("yes", "flase", "", "2"):
         with pytest.raises(cli.UsageError, match="true, false, 1 or 0"):
             cast(EnvParams, {"radar_energy": bad})

@@ -39,8 +39,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import uav_iscc.experiments
-from uav_iscc import cli, evaluation, memory, params, plots, training
+from uav_iscc import cli, design, evaluation, memory, params, plots, training
 from uav_iscc.algos import common, heuristics, maddpg, mappo, mappo_config
+from uav_iscc.design import Design
 from uav_iscc.params import EnvParams
 
 BOUND_S = 5.0  # every refusal comes within this many seconds
@@ -80,7 +81,7 @@ _CONFIG = json.dumps(
         "seed": 0,
         "preset": "paper",
         "train": dataclasses.asdict(mappo.MAPPOConfig()),
-        "env": training.env_params_dict(EnvParams(num_uavs=2, num_mus=4, episode_length=20)),
+        "env": design.to_dicts(design.spec(num_uavs=2, num_mus=4, episode_length=20))[0],
     }
 )
 
@@ -217,40 +218,40 @@ class Field:
     """What the validation code allows a config field: `kind` int, float, bool, choice
     or hidden (a tuple of ints); `intervals` (low, high, low_open) a number must lie in."""
 
-    cls: str  # "EnvParams", "MAPPOConfig" or "MADDPGConfig"
+    cls: str  # "EnvParams", "Design", "MAPPOConfig" or "MADDPGConfig"
     name: str
     kind: str
     intervals: tuple[tuple[float, float, bool], ...] = ()
     choices: tuple[str, ...] = ()
 
 
-def _env_fields() -> list[Field]:
-    """EnvParams' fields with the ranges of `params.validate`'s tables."""
+def _env_fields(cls: type, name: str, checks: Any) -> list[Field]:
+    """The fields of EnvParams or Design with the ranges of their `validate`'s tables
+    (`checks`: the module holding them, params or design)."""
     out = []
-    lower = {hi: lo for lo, hi in params._RANGES}  # *_max >= *_min (at its default)
-    choices = {**params.CHOICES, **params.STATIC_CHOICES}
-    for f in dataclasses.fields(EnvParams):
+    lower = {hi: lo for lo, hi in getattr(checks, "_RANGES", ())}  # *_max >= *_min
+    for f in dataclasses.fields(cls):
         kind, n = type(f.default), f.name
         if kind is bool:
-            out.append(Field("EnvParams", n, "bool"))
+            out.append(Field(name, n, "bool"))
         elif kind is str:
-            out.append(Field("EnvParams", n, "choice", choices=choices[n]))
+            out.append(Field(name, n, "choice", choices=checks.CHOICES[n]))
         elif kind is int:
-            lo, hi = params.INT_BOUNDS[n]
-            out.append(Field("EnvParams", n, "int", ((lo, hi, False),)))
+            lo, hi = checks.INT_BOUNDS[n]
+            out.append(Field(name, n, "int", ((lo, hi, False),)))
         else:
             iv = [(-math.inf, math.inf, False)]
-            if n in params._POSITIVE:
+            if n in getattr(checks, "_POSITIVE", ()):
                 iv.append((0.0, math.inf, True))
-            if n in params._NONNEG:
+            if n in checks._NONNEG:
                 iv.append((0.0, math.inf, False))
-            if n in params._UNIT:
+            if n in checks._UNIT:
                 iv.append((0.0, 1.0, False))
-            if n in params._INTERVALS:
-                iv.append((*params._INTERVALS[n][:2], False))
+            if n in getattr(checks, "_INTERVALS", {}):
+                iv.append((*checks._INTERVALS[n][:2], False))
             if n in lower:
-                iv.append((getattr(EnvParams(), lower[n]), math.inf, False))
-            out.append(Field("EnvParams", n, "float", tuple(iv)))
+                iv.append((getattr(cls(), lower[n]), math.inf, False))
+            out.append(Field(name, n, "float", tuple(iv)))
     return out
 
 
@@ -293,7 +294,8 @@ def _config_fields(module: Any, cls: type) -> list[Field]:
 
 
 FIELDS = [
-    *_env_fields(),
+    *_env_fields(EnvParams, "EnvParams", params),
+    *_env_fields(Design, "Design", design),
     *_config_fields(mappo_config, mappo.MAPPOConfig),
     *_config_fields(maddpg, maddpg.MADDPGConfig),
 ]
@@ -302,7 +304,7 @@ FIELDS = [
 def test_every_field_refuses_a_value_of_the_wrong_type_in_the_library_too():
     """What the CLI's casting cannot send: a string for a number, bool or tuple, a number
     for a string (MAPPOConfig's value_norm and adv_norm used to take anything)."""
-    for cls in (EnvParams, mappo.MAPPOConfig, maddpg.MADDPGConfig):
+    for cls in (EnvParams, Design, mappo.MAPPOConfig, maddpg.MADDPGConfig):
         for f in dataclasses.fields(cls):
             wrong = 1.5 if isinstance(f.default, str) else "x"
             with pytest.raises(ValueError, match=f"{cls.__name__}.{f.name} = "):
@@ -401,7 +403,7 @@ def field_strategy(f: Field) -> st.SearchStrategy[str]:
 
 def _field_argv(f: Field, value: str) -> list[str]:
     base = "train-maddpg" if f.cls == "MADDPGConfig" else "train"
-    prefix = "--env." if f.cls == "EnvParams" else "--train."
+    prefix = {"EnvParams": "--env.", "Design": "--design."}.get(f.cls, "--train.")
     return [*BASE[base], f"{prefix}{f.name}={value}"]
 
 

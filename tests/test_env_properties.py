@@ -27,10 +27,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uav_iscc import env, mdp, scenarios
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 from uav_iscc.physics.compute import Task
 
-P = EnvParams(num_uavs=2, num_mus=3, uav_antennas=2, mu_antennas=2, episode_length=20)
+P = EnvSpec(num_uavs=2, num_mus=3, uav_antennas=2, mu_antennas=2, episode_length=20)
 M, K = P.num_uavs, P.num_mus
 X, V_MAX = P.area_side_m, P.v_max_mps
 
@@ -322,7 +322,7 @@ def test_rollout_keeps_invariants(seed):
 _BATCH_RESET = jax.jit(env.batch_reset, static_argnums=2)
 
 
-def _reset_states(params: EnvParams, n: int, seed: int = 0) -> env.EnvState:
+def _reset_states(params: EnvSpec, n: int, seed: int = 0) -> env.EnvState:
     """n reset states (numpy) of `params`, one compile per (shape, n)."""
     return jax.tree_util.tree_map(np.asarray, _BATCH_RESET(jax.random.PRNGKey(seed), params, n)[1])
 
@@ -403,7 +403,7 @@ def test_reset_clustered_mus_are_clustered(name: str, clusters: int, std: float)
 # --------------------------------------------------------------------------- every preset
 
 
-def _preset_rollout(key: jax.Array, params: EnvParams, slots: int = 4):
+def _preset_rollout(key: jax.Array, params: EnvSpec, slots: int = 4):
     """Reset, then `slots` auto-reset steps with `mdp.random_actions`: (reset state, per-slot
     (observation, next state, rewards, info)), one jitted scan."""
     k0, k1 = jax.random.split(key)
@@ -441,7 +441,7 @@ def test_every_preset_rollout_keeps_invariants(name: str) -> None:
     for k, v in info.items():
         assert np.all(np.isfinite(v)), k
     assert np.all(np.isfinite(rew.mu)) and np.all(np.isfinite(rew.uav))
-    assert p.reward == "paper" and np.all(rew.mu <= 0) and np.all(rew.uav <= 0)
+    assert p.design.reward == "paper" and np.all(rew.mu <= 0) and np.all(rew.uav <= 0)
     for leaf in jax.tree_util.tree_leaves(obs):
         assert np.all(np.isfinite(leaf))
     for k in (*ENERGIES, *LATENCIES, "rate", "r_rad", "p_rad", "f_mu", "f_edge"):
@@ -464,7 +464,7 @@ def test_start_layouts_share_one_program_and_keep_their_draws() -> None:
     traces = []
 
     @jax.jit
-    def starts(key: jax.Array, p: EnvParams) -> tuple[jax.Array, jax.Array]:
+    def starts(key: jax.Array, p: EnvSpec) -> tuple[jax.Array, jax.Array]:
         traces.append(p.num_mus)
         return env._initial_uav_positions(key, p), env._initial_mu_positions(key, p)
 

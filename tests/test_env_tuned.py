@@ -2,7 +2,7 @@
 API's handling of invalid actions (docs/reliability.md), by hand on the tiny 2-UAV, 4-MU
 shape of test_env.py.
 
-Each option is an `EnvParams` field, off in the paper's setting: `obs_relative` and
+Each option is a `design.Design` field, off in the paper's setting: `obs_relative` and
 `obs_load` (extra observation parts), `cpu_shares = "least_energy"` (the UAV's CPU numbers
 scale each MU's least-energy edge frequency) and `reward = "tuned"` (additive penalties).
 """
@@ -398,7 +398,7 @@ def test_uplink_observation_is_finite_with_the_uavs_at_one_point():
     decode to local-only). Such a proxy now counts as no uplink: u/(1 + u) = 1."""
     from uav_iscc import presets, scenarios
 
-    params = scenarios.get("default", **presets.env_overrides("tuned"))
+    params = scenarios.get("default", **presets.design_overrides("tuned"))
     _, state = env.reset(jax.random.PRNGKey(0), params)
     for pos in (jnp.zeros((params.num_uavs, 2)), jnp.tile(state.uav_pos[:1], (params.num_uavs, 1))):
         obs = to_np(_OBS(state.replace(uav_pos=pos), params))

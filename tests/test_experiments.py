@@ -40,7 +40,7 @@ def test_ablation_rows_add_one_group_each_and_end_at_the_tuned_preset():
     for ((_, env0, tr0), (_, env1, tr1)), (_, e, t) in pairs:
         assert env1 == {**env0, **e} and tr1 == {**tr0, **t}
         assert (env1, tr1) != (env0, tr0)  # every row changes something
-    assert rows[-1][1] == presets.env_overrides("tuned")
+    assert rows[-1][1] == presets.design_overrides("tuned")
     assert rows[-1][2] == presets.train_overrides("tuned", "atb-mappo")
     last = fig.trials("paper", 1)[-1]
     learned = [t for t in specs.STUDIES["ranking"].trials("paper", 1) if t.learned]

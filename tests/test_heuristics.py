@@ -80,9 +80,9 @@ def test_registry_and_params_transforms() -> None:
     assert set(heuristics.POLICIES) == {"greedy", "random", *NEW}
     for name in heuristics.POLICIES:
         assert isinstance(heuristics.get(name), Policy)
-    tuned = presets.env_overrides("tuned")
+    tuned = presets.design_overrides("tuned")
     p = PARAMS.replace(**tuned, omega=0.004, radar_power_max_w=6.0, num_mus=5)
-    assert p.cpu_shares == "least_energy" and not p.radar_full_power
+    assert p.design.cpu_shares == "least_energy" and not p.radar_full_power
     acc = heuristics.policy_params("accuracy-max", p)
     assert acc == p.replace(radar_full_power=True)
     assert heuristics.accuracy_max_params(p) == acc
@@ -231,7 +231,7 @@ def test_schemes_run_under_the_environments_cpu_rule() -> None:
         for p in (PARAMS, least):
             q = heuristics.policy_params(name, p)
             mu = jax.jit(policy.mu)(key, state, q)
-            by_rule[p.cpu_shares] = (mu, jax.jit(policy.uav)(key, state, mu, q))
+            by_rule[p.design.cpu_shares] = (mu, jax.jit(policy.uav)(key, state, mu, q))
         (mu_r, uav_r), (mu_l, uav_l) = by_rule["request"], by_rule["least_energy"]
         np.testing.assert_array_equal(mu_r.assoc, mu_l.assoc)
         np.testing.assert_array_equal(mu_r.rho, mu_l.rho)

@@ -18,17 +18,17 @@ import pytest
 
 from uav_iscc import env, observations, presets, scenarios
 from uav_iscc.algos import association
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
-PRESETS = {name: scenarios.get("tiny", **presets.env_overrides(name)) for name in presets.NAMES}
+PRESETS = {name: scenarios.get("tiny", **presets.design_overrides(name)) for name in presets.NAMES}
 # The tuned observation (the uplink part from the UAVs' interference broadcast) with the
 # uplink part computed from the full state instead.
 PRESETS["tuned-state"] = PRESETS["tuned"].replace(obs_uplink_source="state")
 
 
-def _peer_inputs(params: EnvParams) -> dict[str, frozenset[str]]:
+def _peer_inputs(params: EnvSpec) -> dict[str, frozenset[str]]:
     """`observations.MU_PEER_INPUTS` under `params`' uplink source."""
-    if params.obs_uplink_source == "broadcast":
+    if params.design.obs_uplink_source == "broadcast":
         return {**observations.MU_PEER_INPUTS, "uav_uplink": observations.BROADCAST_UPLINK_INPUTS}
     return observations.MU_PEER_INPUTS
 
@@ -37,7 +37,7 @@ _MU_OBS = jax.jit(observations.mu_observation, static_argnums=1)
 _UAV_OBS = jax.jit(observations.uav_observation, static_argnums=2)
 
 
-def _state(params: EnvParams) -> env.EnvState:
+def _state(params: EnvSpec) -> env.EnvState:
     """A reset of `tiny` where every MU offloaded last slot (MU k to UAV k mod M), so that
     each MU's last-slot choice and position matter to the parts that read them."""
     _, state = env.reset(jax.random.PRNGKey(3), params)
@@ -48,7 +48,7 @@ def _state(params: EnvParams) -> env.EnvState:
     return state.replace(last_mu_action=last)
 
 
-def _perturbations(state: env.EnvState, j: int, params: EnvParams) -> dict[str, env.EnvState]:
+def _perturbations(state: env.EnvState, j: int, params: EnvSpec) -> dict[str, env.EnvState]:
     """One state per input of MU j, that input changed and nothing else."""
     X, M = params.area_side_m, params.num_uavs
     far = jnp.where(state.mu_pos[j] < X / 2, 0.95 * X, 0.05 * X)  # the farthest corner

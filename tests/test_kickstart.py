@@ -13,9 +13,9 @@ import pytest
 
 from uav_iscc import env, mdp, observations, presets, scenarios
 from uav_iscc.algos import actions, association, heads, heuristics, kickstart, mappo, mappo_config
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
-PARAMS = scenarios.get("tiny", **presets.env_overrides("tuned"))  # M = 2, K = 4
+PARAMS = scenarios.get("tiny", **presets.design_overrides("tuned"))  # M = 2, K = 4
 K, M = PARAMS.num_mus, PARAMS.num_uavs
 N = 3
 
@@ -68,12 +68,12 @@ def test_motion_units_invert_the_uav_action(motion):
 
 
 @jax.jit
-def _reset_and_random_mu(keys_s: jax.Array, keys_a: jax.Array, params: EnvParams):
+def _reset_and_random_mu(keys_s: jax.Array, keys_a: jax.Array, params: EnvSpec):
     states = jax.vmap(lambda k: env.reset(k, params)[1])(keys_s)
     return states, jax.vmap(lambda k: mdp.random_actions(k, params).mu)(keys_a)
 
 
-def _states_and_random_mu_actions(n: int, seed: int = 2, params: EnvParams = PARAMS):
+def _states_and_random_mu_actions(n: int, seed: int = 2, params: EnvSpec = PARAMS):
     """n reset states (PRNGKey(seed)) and n random MU actions (PRNGKey(seed + 1)), in one
     compiled program rather than op by op."""
     split, key = jax.random.split, jax.random.PRNGKey

@@ -16,7 +16,7 @@ from flax import serialization
 from uav_iscc import env, observations, presets, rewards, scenarios, training
 from uav_iscc.algos import lagrangian, mappo
 
-PARAMS = scenarios.get("tiny", **presets.env_overrides("tuned"))  # M = 2, K = 4
+PARAMS = scenarios.get("tiny", **presets.design_overrides("tuned"))  # M = 2, K = 4
 K, M = PARAMS.num_mus, PARAMS.num_uavs
 LAGR = dict(constraints="lagrangian")
 
@@ -54,9 +54,13 @@ def test_slot_costs_by_hand_and_the_tuned_reward_prices_them():
     # The trainer's env leaves the two prices out; the paper's rewards cannot.
     cfg = mappo.MAPPOConfig(**LAGR)
     q = lagrangian.training_params(cfg, p)
-    assert (q.penalty_latency_j, q.penalty_radar_j, q.penalty_boundary_j) == (0.0, 0.0, 1.0)
+    assert (q.design.penalty_latency_j, q.design.penalty_radar_j, q.design.penalty_boundary_j) == (
+        0.0,
+        0.0,
+        1.0,
+    )
     assert lagrangian.training_params(mappo.MAPPOConfig(), p) is p
-    with pytest.raises(ValueError, match=r"needs EnvParams.reward = 'tuned'.*not 'paper'"):
+    with pytest.raises(ValueError, match=r"needs Design.reward = 'tuned'.*not 'paper'"):
         lagrangian.training_params(cfg, scenarios.get("tiny"))
 
 
@@ -177,7 +181,7 @@ def test_the_multiplier_rises_while_violated_and_falls_to_zero_once_met(tmp_path
         lambda_latency_init=0.5,
     )  # fmt: skip
     tr = mappo.make_trainer(cfg, PARAMS)
-    assert tr.params.penalty_latency_j == 0.0 and tr.params.penalty_radar_j == 0.0
+    assert tr.params.design.penalty_latency_j == 0.0 and tr.params.design.penalty_radar_j == 0.0
     runner = jax.jit(tr.init)(jax.random.PRNGKey(0))
     update = jax.jit(tr.update)
     lam, limits = [0.5], [0.0] * 3 + [1.0] * 3 + [0.0]

@@ -19,7 +19,8 @@ import pytest
 
 from uav_iscc import cli, evaluation, memory, presets, scenarios, training
 from uav_iscc.algos import ALGOS, common, mappo, mappo_config, registry
-from uav_iscc.params import INT_BOUNDS, EnvParams
+from uav_iscc.design import EnvSpec
+from uav_iscc.params import INT_BOUNDS
 
 GiB = 2**30
 
@@ -33,7 +34,7 @@ def test_estimate_matches_a_hand_count_of_a_small_config():
         algo="pure-mappo", num_envs=N, rollout_steps=T, total_steps=T, epochs=1,
         num_minibatches=1, hidden=(2,),
     )  # fmt: skip
-    params = EnvParams(num_uavs=M, num_mus=K)
+    params = EnvSpec(num_uavs=M, num_mus=K)
     f = 4  # bytes of a float32 or an int32
     # One env's state: t; positions and velocities [M, 2] x 3 and [K, 2]; the MUs' speed,
     # direction and mean direction; the task (5 numbers per MU); J_m per UAV; the last

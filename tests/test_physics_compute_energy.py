@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uav_iscc import env, mdp, slot
+from uav_iscc import design, env, mdp, slot
 from uav_iscc.params import EnvParams
 from uav_iscc.physics import compute, energy
 from uav_iscc.physics.compute import MAX_LATENCY_S, Task
@@ -401,7 +401,7 @@ def test_mu_energy_eq28_through_the_env() -> None:
     MU1 asks rho = 0.7 but picks no UAV: all local, D C = 8e8 at f = 8e8 Hz -> 0.512 J.
     MU2 local and late: D C = 2.25e9 cycles in 0.7 s needs 3.2e9 Hz > f_max = 1e9 -> 2.25 J.
     """
-    p = EnvParams(num_uavs=2, num_mus=3, rician_k=1e10, radar_power_max_w=1e-12)
+    p = design.spec(num_uavs=2, num_mus=3, rician_k=1e10, radar_power_max_w=1e-12)
     uav = [[300.0, 400.0], [800.0, 800.0]]
     task = _task(
         bits=[1e6, 1e6, 1.5e6],

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from uav_iscc import algos, cli, scenarios, training
+from uav_iscc import algos, cli, design, scenarios, training
 from uav_iscc.algos import mappo
 
 PARAMS = scenarios.get("tiny")
@@ -234,7 +234,8 @@ def test_cli_train_writes_run_dir(cli_run):
     assert doc["train"]["total_steps"] == CFG_HALF.total_steps
     assert {"uav_iscc", "jax", "flax", "optax", "numpy", "python"} <= set(doc["versions"])
     assert isinstance(doc["git_sha"], str) and doc["git_sha"]
-    assert doc["env"] == training.env_params_dict(PARAMS)
+    assert (doc["env"], doc["design"]) == design.to_dicts(PARAMS)
+    assert training.read_config(cli_run)[1] == PARAMS
     assert len(_rows(cli_run)) == N_FULL // 2
     _no_tmp_files(cli_run)
 

@@ -27,10 +27,13 @@ class UsageError(ValueError):
     """A bad command-line value, file or combination (reported as `error: ...`, exit 2)."""
 
 
-def parse_overrides(extra: list[str]) -> tuple[dict[str, str], dict[str, str]]:
-    """`--env.num_mus 30 --train.total_steps 100000` -> ({'num_mus': '30'}, {...})."""
-    env_o: dict[str, str] = {}
-    train_o: dict[str, str] = {}
+OVERRIDE_SECTIONS = ("env", "design", "train")  # --env.X: EnvParams, --design.X: Design
+
+
+def parse_overrides(extra: list[str]) -> dict[str, dict[str, str]]:
+    """`--env.num_mus 30 --design.obs_load true --train.total_steps 100000` ->
+    {'env': {'num_mus': '30'}, 'design': {'obs_load': 'true'}, 'train': {...}}."""
+    out: dict[str, dict[str, str]] = {s: {} for s in OVERRIDE_SECTIONS}
     it = iter(extra)
     for tok in it:
         name, eq, value = tok.partition("=")
@@ -38,15 +41,33 @@ def parse_overrides(extra: list[str]) -> tuple[dict[str, str], dict[str, str]]:
             value = next(it, None)
             if value is None:
                 raise UsageError(f"override {tok} needs a value")
-        if name.startswith("--env."):
-            env_o[name[6:]] = value
-        elif name.startswith("--train."):
-            train_o[name[8:]] = value
-        else:
+        section, dot, field = name.removeprefix("--").partition(".")
+        if not (name.startswith("--") and dot and section in out):
             raise UsageError(
-                f"unknown argument {tok!r}; overrides look like --env.X V or --train.X V"
+                f"unknown argument {tok!r}; overrides look like --env.X V, --design.X V or "
+                "--train.X V"
             )
-    return env_o, train_o
+        out[section][field] = value
+    return out
+
+
+def cast_overrides(cls: Any, overrides: dict[str, str]) -> dict[str, Any]:
+    """Cast override strings to the dataclass fields' declared types."""
+    from uav_iscc import design
+
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    out: dict[str, Any] = {}
+    for k, v in overrides.items():
+        if k == "algo":
+            raise UsageError(f"{cls.__name__}.algo is chosen with --algo, not --train.algo")
+        if k not in names:
+            moved = " (a Design field: --design.X)" if k in design.FIELDS else ""
+            raise UsageError(
+                f"unknown field {k!r} of {cls.__name__}{moved}; allowed: {', '.join(names)}"
+            )
+        out[k] = _parse_value(cls, k, hints[k], v)
+    return out
 
 
 _BOOLS = {"true": True, "1": True, "false": False, "0": False}
@@ -71,20 +92,6 @@ def _parse_value(cls: Any, name: str, kind: Any, text: str) -> Any:
         allowed = {int: "an integer", float: "a number"}.get(kind, "comma-separated integers")
         raise UsageError(f"{where} is invalid; allowed: {allowed}") from None
     return text
-
-
-def cast_overrides(cls: Any, overrides: dict[str, str]) -> dict[str, Any]:
-    """Cast override strings to the dataclass fields' declared types."""
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    out: dict[str, Any] = {}
-    for k, v in overrides.items():
-        if k == "algo":
-            raise UsageError(f"{cls.__name__}.algo is chosen with --algo, not --train.algo")
-        if k not in names:
-            raise UsageError(f"unknown field {k!r} of {cls.__name__}; allowed: {', '.join(names)}")
-        out[k] = _parse_value(cls, k, hints[k], v)
-    return out
 
 
 def _in_range(name: str, value: int, low: int, high: int | None = None) -> int:
@@ -204,18 +211,21 @@ def run_folder(option: str, path: str | Path) -> Path:
 
 
 def build_config(algo: str, scenario: str, preset: str, extra: list[str]) -> tuple[Any, Any]:
-    """(trainer config, env params) of a run: the scenario, then the preset, then the
-    --env.X / --train.X overrides; everything validated."""
+    """(trainer config, env spec) of a run: the scenario, then the preset, then the
+    --env.X / --design.X / --train.X overrides; everything validated."""
     from uav_iscc import algos
+    from uav_iscc.design import Design
     from uav_iscc.params import EnvParams
 
-    env_o, train_o = parse_overrides(extra)
+    o = parse_overrides(extra)
     params = scenarios.get(
-        scenario, **{**presets.env_overrides(preset), **cast_overrides(EnvParams, env_o)}
+        scenario,
+        **cast_overrides(EnvParams, o["env"]),
+        **{**presets.design_overrides(preset), **cast_overrides(Design, o["design"])},
     )
     cls = algos.config_class(algo)
     cfg = algos.make_config(
-        algo, **{**presets.train_overrides(preset, algo), **cast_overrides(cls, train_o)}
+        algo, **{**presets.train_overrides(preset, algo), **cast_overrides(cls, o["train"])}
     )
     algos.check_params(cfg, params)  # refuses a config these params cannot train
     return cfg, params
@@ -314,7 +324,7 @@ def _print_table(rows: dict, params: Any, episodes: int, split: str) -> None:
     """The evaluation table with the rules and episodes it ran under."""
     from uav_iscc import evaluation
 
-    rules = ", ".join(f"{k}={getattr(params, k)}" for k in evaluation.RULE_FIELDS)
+    rules = ", ".join(f"{k}={getattr(params.design, k)}" for k in evaluation.RULE_FIELDS)
     print(f"{episodes} {split} episodes; every row under the same rules: {rules}")
     print(evaluation.format_table(rows, evaluation.TABLE_COLUMNS))
 
@@ -377,14 +387,14 @@ def _curves(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     """The main job: a short training run of the tuned preset, its curves, and an
     evaluation on test episodes beside energy-min as planned for the run's CPU rule,
-    greedy and random (--env.X / --train.X apply too)."""
+    greedy and random (--env.X / --design.X / --train.X apply too)."""
     from uav_iscc import algos, evaluation, plots, runlog, training
     from uav_iscc.algos.common import MAX_STEPS
 
     _in_range("--steps", args.steps, 1, MAX_STEPS)
     _in_range("--episodes", args.episodes, 1, evaluation.MAX_EPISODES)
     _in_range("--seed", args.seed, 0, SEED_MAX)
-    if "total_steps" in parse_overrides(extra)[1]:
+    if "total_steps" in parse_overrides(extra)["train"]:
         raise UsageError("demo: --train.total_steps is set by --steps; give --steps instead")
     # No tail anneal by default: a demo this short would anneal from its first update
     # (an --train.anneal_steps of the user's comes later and wins).
@@ -414,7 +424,7 @@ def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     )
     print(f"wrote {png}")
     # Energy-min as planned for the run's CPU rule (docs/baselines.md, "energy-min-le").
-    base = "energy-min-le" if params.cpu_shares == "least_energy" else "energy-min"
+    base = "energy-min-le" if params.design.cpu_shares == "least_energy" else "energy-min"
     rows = evaluation.evaluate_table(
         [run_dir], [base, "greedy", "random"], None, args.episodes, "test", run_dir,
         oracle_every=40,
@@ -488,7 +498,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True)
 
     d = sub.add_parser(
-        "demo", help="the main job: short training run, curves, evaluation (--env.X, --train.X)"
+        "demo",
+        help="the main job: a short training run, curves, evaluation (overrides as for train)",
     )
     d.add_argument("--algo", default="atb-mappo", choices=ALGOS, help=algos_help)
     d.add_argument("--preset", default="tuned", choices=presets.NAMES, help=preset_help)
@@ -502,13 +513,14 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--quiet", action="store_true", help="no progress bar")
 
     t = sub.add_parser(
-        "train", help="train a MAPPO variant or MADDPG (overrides: --env.X V, --train.X V)"
+        "train",
+        help="train a MAPPO variant or MADDPG (overrides: --env.X V, --design.X V, --train.X V)",
     )
     t.add_argument("--algo", default="atb-mappo", choices=ALGOS, help=algos_help)
     t.add_argument(
         "--preset", default="paper", choices=presets.NAMES,
         help="training preset: paper (Tables II-III as written) or tuned (docs/learning.md); "
-        "--env.X / --train.X apply on top",
+        "--env.X / --design.X / --train.X apply on top",
     )  # fmt: skip
     t.add_argument("--scenario", default="default", choices=scenarios.names(), help=scenario_help)
     t.add_argument("--seed", type=int, default=0, help=f"training seed {seed_range}")

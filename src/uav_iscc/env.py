@@ -27,9 +27,10 @@ import jax.numpy as jnp
 from jax import Array
 
 from uav_iscc import mdp, observations, rewards, slot
+from uav_iscc.design import EnvSpec
 from uav_iscc.mdp import Actions, EnvState, MUAction, UAVAction
 from uav_iscc.observations import Observations
-from uav_iscc.params import EnvParams, choice_is, start_grid_cells
+from uav_iscc.params import choice_is, start_grid_cells
 from uav_iscc.physics import mobility
 from uav_iscc.physics.compute import Task
 from uav_iscc.rewards import Rewards
@@ -51,7 +52,7 @@ __all__ = [
 # --------------------------------------------------------------------------- reset
 
 
-def _draw_task(key: Array, params: EnvParams) -> tuple[Task, Array]:
+def _draw_task(key: Array, params: EnvSpec) -> tuple[Task, Array]:
     """A fresh task tuple Phi_k per MU and decompression cost J_m per UAV (redrawn each slot)."""
     K, M = params.num_mus, params.num_uavs
     u = jax.random.uniform(key, (6, max(K, M)))
@@ -78,7 +79,7 @@ def _choose(pred: Any, if_true: Callable[[], Array], if_false: Callable[[], Arra
     return jax.lax.cond(pred, if_true, if_false)
 
 
-def _initial_uav_positions(key: Array, params: EnvParams) -> Array:
+def _initial_uav_positions(key: Array, params: EnvSpec) -> Array:
     """Fig. 11 starts: 'fixed' = a grid in the lower-left corner; 'random' = distinct
     cells of a G x G grid, jittered inside each cell so UAVs start >= d_min apart."""
     M = params.num_uavs
@@ -102,7 +103,7 @@ def _initial_uav_positions(key: Array, params: EnvParams) -> Array:
     return _choose(choice_is(params, "uav_start", "fixed"), fixed, random)
 
 
-def _initial_mu_positions(key: Array, params: EnvParams) -> Array:
+def _initial_mu_positions(key: Array, params: EnvSpec) -> Array:
     """'uniform' over the area, or 'clustered' around num_clusters random centres.
 
     The centres are drawn K at a time and MU k joins centre k mod num_clusters, so
@@ -124,7 +125,7 @@ def _initial_mu_positions(key: Array, params: EnvParams) -> Array:
 
 
 @traced_once
-def reset(key: Array, params: EnvParams) -> tuple[Observations, EnvState]:
+def reset(key: Array, params: EnvSpec) -> tuple[Observations, EnvState]:
     """A new episode: (observations, state). The UAV observation sees no association yet."""
     K, M = params.num_mus, params.num_uavs
     k_uav, k_tgt, k_mu, k_dir, k_task = jax.random.split(key, 5)
@@ -148,7 +149,7 @@ def reset(key: Array, params: EnvParams) -> tuple[Observations, EnvState]:
 
 @traced_once
 def _next_state(
-    key: Array, state: EnvState, actions: Actions, params: EnvParams
+    key: Array, state: EnvState, actions: Actions, params: EnvSpec
 ) -> tuple[EnvState, Rewards, Array, dict[str, Array]]:
     """One slot without reset: (next state, rewards, done, info)."""
     k_ch, k_mob, k_task = jax.random.split(key, 3)
@@ -179,7 +180,7 @@ def _next_state(
 
 
 def step(
-    key: Array, state: EnvState, actions: Actions, params: EnvParams
+    key: Array, state: EnvState, actions: Actions, params: EnvSpec
 ) -> tuple[Observations, EnvState, Rewards, Array, dict]:
     """One slot with auto-reset: when the episode ends (a truncation), the returned obs and
     state are those of a fresh episode; rewards, done and info belong to the finished slot."""
@@ -191,7 +192,7 @@ def step(
 
 
 def step_env(
-    key: Array, state: EnvState, actions: Actions, params: EnvParams
+    key: Array, state: EnvState, actions: Actions, params: EnvSpec
 ) -> tuple[Observations, EnvState, Rewards, Array, dict]:
     """One slot without auto-reset (Gymnax's `step_env`): (obs, next_state, rewards, done,
     info), the next state the one the slot ended in, even when `done`.
@@ -209,18 +210,18 @@ def _restart(done: Array, fresh: EnvState, final: EnvState) -> EnvState:
     return jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, final)
 
 
-def batch_reset(key: Array, params: EnvParams, num_envs: int) -> tuple[Observations, EnvState]:
+def batch_reset(key: Array, params: EnvSpec, num_envs: int) -> tuple[Observations, EnvState]:
     """`reset` for num_envs environments at once (leading axis N)."""
     return _reset_each(jax.random.split(key, num_envs), params)
 
 
-def _reset_each(keys: Array, params: EnvParams) -> tuple[Observations, EnvState]:
+def _reset_each(keys: Array, params: EnvSpec) -> tuple[Observations, EnvState]:
     """`reset` with one key per environment: keys [N]."""
     return jax.vmap(reset, in_axes=(0, None))(keys, params)
 
 
 def batch_step(
-    key: Array, state: EnvState, actions: Actions, params: EnvParams
+    key: Array, state: EnvState, actions: Actions, params: EnvSpec
 ) -> tuple[Observations, EnvState, Rewards, Array, dict[str, Any]]:
     """`step` (auto-reset) for a batch of environments: every input has a leading axis N."""
     _, nxt, rew, done, info = batch_step_states(key, state, actions, params)
@@ -228,7 +229,7 @@ def batch_step(
 
 
 def batch_step_states(
-    key: Array, state: EnvState, actions: Actions, params: EnvParams
+    key: Array, state: EnvState, actions: Actions, params: EnvSpec
 ) -> tuple[EnvState, EnvState, Rewards, Array, dict[str, Any]]:
     """The trainers' form of `batch_step`: (final state, next state, rewards, done, info)
     for a batch of environments (leading axis N), without observations (a trainer builds

@@ -25,13 +25,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from uav_iscc import env, seeds, stats
+from uav_iscc import design, env, seeds, stats
 from uav_iscc.algos.policy import Policy
+from uav_iscc.design import EnvSpec
 from uav_iscc.metrics import format_table, summarize
-from uav_iscc.params import EnvParams
 
 
-def _rollout(key: Array, params: EnvParams, policy: Policy) -> dict[str, Any]:
+def _rollout(key: Array, params: EnvSpec, policy: Policy) -> dict[str, Any]:
     """The episode loop (two phases per slot). Returns the per-slot record [T, ...]: its
     info, the state it started from, the MU action, the UAV accelerations, the key
     `env.step_env` got and the positions after the slot; plus "start" (the reset state)."""
@@ -58,7 +58,7 @@ def _rollout(key: Array, params: EnvParams, policy: Policy) -> dict[str, Any]:
     return out
 
 
-def run_episode(key: Array, params: EnvParams, policy: Policy) -> tuple[dict, dict]:
+def run_episode(key: Array, params: EnvSpec, policy: Policy) -> tuple[dict, dict]:
     """One episode under `policy` (two phases per slot). Returns (per-slot info, trajectory).
 
     Every info entry gets a leading time axis T; the trajectory holds positions [T+1, ...].
@@ -86,13 +86,13 @@ def _learned_episodes(cfg: Any, stochastic: bool) -> Any:
 
     make = algos.sampling_policy if stochastic else algos.deterministic_policy
 
-    def run(keys: Array, params: EnvParams, weights: dict) -> dict[str, Any]:
+    def run(keys: Array, params: EnvSpec, weights: dict) -> dict[str, Any]:
         return jax.vmap(lambda k: _rollout(k, params, make(cfg, params, weights)))(keys)
 
     return jax.jit(run)
 
 
-def episodes(policy: Policy, params: EnvParams, n: int, split: str = "test") -> dict[str, Any]:
+def episodes(policy: Policy, params: EnvSpec, n: int, split: str = "test") -> dict[str, Any]:
     """The numpy record of the first `n` episodes of episode set `split` (`seeds`;
     leading axes: episode, slot)."""
     return jax.device_get(_episodes(seeds.episode_keys(split, n), params, policy))
@@ -100,7 +100,7 @@ def episodes(policy: Policy, params: EnvParams, n: int, split: str = "test") -> 
 
 def learned_episodes(
     cfg: Any,
-    params: EnvParams,
+    params: EnvSpec,
     weights: dict,
     n: int,
     split: str = "test",
@@ -115,7 +115,7 @@ def _first(record: dict[str, Any]) -> dict[str, Any]:
     return trajectory(jax.tree_util.tree_map(lambda x: x[0], record))
 
 
-def evaluate(policy: Policy, params: EnvParams, n: int, split: str = "test") -> tuple[dict, dict]:
+def evaluate(policy: Policy, params: EnvSpec, n: int, split: str = "test") -> tuple[dict, dict]:
     """`n` episodes of set `split` at once (vmapped). Returns (summary, first trajectory).
 
     Every policy meets the same initial states, targets and task draws up to its own
@@ -127,7 +127,7 @@ def evaluate(policy: Policy, params: EnvParams, n: int, split: str = "test") -> 
 
 def evaluate_learned(
     cfg: Any,
-    params: EnvParams,
+    params: EnvSpec,
     weights: dict,
     n: int,
     split: str = "test",
@@ -139,7 +139,7 @@ def evaluate_learned(
     return summarize(record["info"]), _first(record)
 
 
-def decision_cost(cfg: Any, params: EnvParams, weights: dict, reps: int = 30) -> dict[str, float]:
+def decision_cost(cfg: Any, params: EnvSpec, weights: dict, reps: int = 30) -> dict[str, float]:
     """Wall time and XLA's FLOP count of one slot's decentralised decisions of a trained
     policy: the MU actor on all K observations, then the UAV actor on all M.
 
@@ -195,7 +195,7 @@ def _energy_min_mu() -> Any:
     return jax.jit(heuristics.get("energy-min").mu)
 
 
-def _solver(which: str, params: EnvParams) -> Any:
+def _solver(which: str, params: EnvSpec) -> Any:
     """`solve(state, mu, key, accel) -> (mu, cpu, info)` of reference `which`: "oracle"
     (`oracle.solve_slot` on the policy's own association) or "assoc-oracle"
     (`assoc_oracle.solve_association`, started from the policy's own association and
@@ -216,7 +216,7 @@ def _solver(which: str, params: EnvParams) -> Any:
 
 def oracle_gap(
     record: dict[str, Any],
-    params: EnvParams,
+    params: EnvSpec,
     every: int = 10,
     offset: int = 0,
     reference: str = "oracle",
@@ -354,7 +354,7 @@ def _add_gap(row: dict, gap: dict, column: str) -> None:
     row[f"{column}_policy_objective"] = gap["policy_objective"]
 
 
-def _gaps(record: dict, params: EnvParams, every: dict[str, int]) -> dict[str, dict]:
+def _gaps(record: dict, params: EnvSpec, every: dict[str, int]) -> dict[str, dict]:
     return {ref: oracle_gap(record, params, n, reference=ref) for ref, n in every.items() if n}
 
 
@@ -454,7 +454,7 @@ def _write(out: Path, rows: dict, scores: dict, protocol: dict, marl: dict) -> N
 def evaluate_table(
     run_dirs: list[Path],
     policies: list[str],
-    params: EnvParams | None,
+    params: EnvSpec | None,
     episodes_n: int,
     split: str,
     out: Path,
@@ -463,7 +463,7 @@ def evaluate_table(
     stochastic: bool = False,
     log: Any = print,
 ) -> dict[str, dict[str, Any]]:
-    """The whole `uav-iscc evaluate`, under one environment: the runs' `EnvParams` (all
+    """The whole `uav-iscc evaluate`, under one environment: the runs' `EnvSpec` (all
     must agree) or the given `params`. Every policy plays the first `episodes_n` episodes
     of set `split` (`seeds`).
 
@@ -573,7 +573,7 @@ def evaluate_table(
         "split": split,
         "episodes": episodes_n,
         "episode_set_base_seed": seeds.EPISODE_SETS[split],
-        "environment": training.env_params_dict(params),
+        **dict(zip(("environment", "design"), design.to_dicts(params), strict=True)),
         "oracle_every": oracle_every,
         "assoc_oracle_every": assoc_oracle_every,
         "interval": f"{stats.CONFIDENCE:.0%} percentile bootstrap, over runs (several) "
@@ -583,7 +583,7 @@ def evaluate_table(
     return rows
 
 
-# The environment's rules that are not Table II's physics, named in the table's header.
+# The design fields that set the rules every row runs under, named in the table's header.
 RULE_FIELDS = ("cpu_shares", "reward", "penalty_latency_j", "late_peer_weight", "late_credit")
 
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import jax
 
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 GiB = 2**30
 F32 = 4  # bytes of a float32, the dtype of every activation
@@ -85,7 +85,7 @@ def _nbytes(tree: Any) -> int:
 
 
 @functools.lru_cache(maxsize=32)
-def _training_parts(cfg: Any, params: EnvParams) -> dict[str, int]:
+def _training_parts(cfg: Any, params: EnvSpec) -> dict[str, int]:
     from uav_iscc import training
     from uav_iscc.algos import registry
 
@@ -128,7 +128,7 @@ def _training_parts(cfg: Any, params: EnvParams) -> dict[str, int]:
 
 
 @functools.lru_cache(maxsize=32)
-def _episode_bytes(params: EnvParams) -> int:
+def _episode_bytes(params: EnvSpec) -> int:
     from uav_iscc import evaluation
     from uav_iscc.algos import heuristics
 
@@ -138,7 +138,7 @@ def _episode_bytes(params: EnvParams) -> int:
     return _nbytes(record)
 
 
-def estimate(params: EnvParams, cfg: Any = None, episodes: int = 0) -> Estimate:
+def estimate(params: EnvSpec, cfg: Any = None, episodes: int = 0) -> Estimate:
     """The bytes a run needs at its peak, by part, from shapes alone.
 
     With a trainer config `cfg` (training on `params`), three copies (the state an update

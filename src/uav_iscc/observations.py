@@ -25,8 +25,8 @@ import numpy as np
 from jax import Array
 
 from uav_iscc import spaces
+from uav_iscc.design import EnvSpec
 from uav_iscc.mdp import EnvState, MUAction
-from uav_iscc.params import EnvParams
 from uav_iscc.physics import uplink
 from uav_iscc.physics.compute import Task
 from uav_iscc.runtime import traced_once
@@ -109,7 +109,7 @@ class Observations(NamedTuple):
     uav: UAVObservation
 
 
-def task_features(task: Task, params: EnvParams) -> Array:
+def task_features(task: Task, params: EnvSpec) -> Array:
     """Task tuple scaled to about [0, 1]: [K, 5]."""
     return jnp.stack(
         [
@@ -123,7 +123,7 @@ def task_features(task: Task, params: EnvParams) -> Array:
     )
 
 
-def _mu_position(state: EnvState, params: EnvParams) -> Array:
+def _mu_position(state: EnvState, params: EnvSpec) -> Array:
     """The MUs' positions scaled by X: [K, 2] (w_k / X of eqs. (38) and (42))."""
     return state.mu_pos / params.area_side_m
 
@@ -141,7 +141,7 @@ def _sized(part: Callable[[], Array], on: bool, lead: tuple[int, ...]) -> Array:
 
 
 @traced_once
-def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
+def mu_observation(state: EnvState, params: EnvSpec) -> MUObservation:
     """Eq. (38): o_k = {k, Phi_k, q_m for all m, w_k}, positions scaled by X.
 
     With `obs_relative` each MU also sees every UAV's offset and distance from it, and
@@ -168,15 +168,15 @@ def mu_observation(state: EnvState, params: EnvParams) -> MUObservation:
         task=task_features(state.task, params),
         position=_mu_position(state, params),
         uav_position=uav,
-        uav_offset=_sized(offset, params.obs_relative, (K, M)),
-        uav_load=_sized(load, params.obs_load, (K, M)),
+        uav_offset=_sized(offset, params.design.obs_relative, (K, M)),
+        uav_load=_sized(load, params.design.obs_load, (K, M)),
         uav_uplink=_sized(
-            lambda: _uplink_share(state, params)[..., None], params.obs_uplink, (K, M)
+            lambda: _uplink_share(state, params)[..., None], params.design.obs_uplink, (K, M)
         ),
     )
 
 
-def _uplink_share(state: EnvState, params: EnvParams) -> Array:
+def _uplink_share(state: EnvState, params: EnvSpec) -> Array:
     """u/(1 + u) [K, M] with u = D_k / (R_km T_k): MU k's whole-task upload time to UAV m
     (eq. (21) at tau = 1) over its deadline, at an expected-channel rate proxy R_km with
     last slot's offloading MUs as the interferers, before the slot's channels are drawn.
@@ -195,7 +195,7 @@ def _uplink_share(state: EnvState, params: EnvParams) -> Array:
     model = uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
     serving, offloads = association(state.last_mu_action, params)
     assoc = jnp.where(offloads, serving + 1, 0)
-    if params.obs_uplink_source == "broadcast":
+    if params.design.obs_uplink_source == "broadcast":
         transmits = offloads & (state.last_mu_action.rho > 0)
         stream = uplink.streams(model, assoc)
         heard = uplink.interference_covariance(model, stream, transmits)  # each UAV's broadcast
@@ -207,7 +207,7 @@ def _uplink_share(state: EnvState, params: EnvParams) -> Array:
     return u / (1.0 + u)
 
 
-def uav_own_observation(state: EnvState, params: EnvParams) -> UAVOwn:
+def uav_own_observation(state: EnvState, params: EnvSpec) -> UAVOwn:
     """The MU-independent parts of eq. (42): index, position, velocity, target, others."""
     M, X = params.num_uavs, params.area_side_m
     others = jnp.array([[j for j in range(M) if j != m] for m in range(M)], dtype=jnp.int32)
@@ -219,12 +219,12 @@ def uav_own_observation(state: EnvState, params: EnvParams) -> UAVOwn:
         target=state.target_pos / X,
         others=other_pos.reshape(M, M - 1, 2),
         target_offset=_sized(
-            lambda: (state.target_pos - state.uav_pos) / X, params.obs_relative, (M,)
+            lambda: (state.target_pos - state.uav_pos) / X, params.design.obs_relative, (M,)
         ),
     )
 
 
-def mu_slots(own: UAVOwn, position: Array, task: Array, mu: MUAction, params: EnvParams) -> MUSlots:
+def mu_slots(own: UAVOwn, position: Array, task: Array, mu: MUAction, params: EnvSpec) -> MUSlots:
     """Eq. (42)'s w_k, Phi_k, rho_k, eta_k for k in K_m, from the MUs' scaled positions
     [K, 2] and task features [K, 5] (the `MUObservation` parts of those names) and the MU
     action; zero for MUs not paired with m.
@@ -243,14 +243,14 @@ def mu_slots(own: UAVOwn, position: Array, task: Array, mu: MUAction, params: En
         eta=alpha * jnp.clip(mu.eta, 0, 1)[None],
         offset=_sized(
             lambda: a2 * (position[None, :, :] - own.position[:, None, :]),
-            params.obs_relative,
+            params.design.obs_relative,
             alpha.shape,
         ),
     )
 
 
 @traced_once
-def uav_observation(state: EnvState, mu: MUAction, params: EnvParams) -> UAVObservation:
+def uav_observation(state: EnvState, mu: MUAction, params: EnvSpec) -> UAVObservation:
     """Eq. (42): o_{K+m} = {m, w_k, Phi_k, q_m, q_-m, rho_k, eta_k for k in K_m}.
 
     Fixed shapes: a slot per MU, zeroed with served = 0 for MUs not paired with m. Added to
@@ -265,7 +265,7 @@ def uav_observation(state: EnvState, mu: MUAction, params: EnvParams) -> UAVObse
     )
 
 
-def observe(state: EnvState, params: EnvParams) -> Observations:
+def observe(state: EnvState, params: EnvSpec) -> Observations:
     """Both observations, the UAV's built from the last MU action (one-slot lag)."""
     return Observations(
         mu_observation(state, params), uav_observation(state, state.last_mu_action, params)
@@ -332,7 +332,7 @@ def global_state(obs: Observations) -> Array:
     return jnp.concatenate([flat(obs.mu).reshape(-1), flat(obs.uav).reshape(-1)])
 
 
-def observation_space(params: EnvParams) -> tuple[spaces.Tuple, spaces.Tuple]:
+def observation_space(params: EnvSpec) -> tuple[spaces.Tuple, spaces.Tuple]:
     """(MU space, UAV space): a Box per named part, for all agents of the type ([K, ...],
     [M, ...]); `flat_observation_space` gives the flat Box of each agent's vector."""
     K, M = params.num_mus, params.num_uavs
@@ -345,7 +345,11 @@ def observation_space(params: EnvParams) -> tuple[spaces.Tuple, spaces.Tuple]:
         p.deadline_min_s / p.slot_s,
     ]
     t_hi = [1.0, 1.0, 1.0, p.compress_ratio_max, p.deadline_max_s / p.slot_s]
-    rel, load, up = 3 if p.obs_relative else 0, 1 if p.obs_load else 0, 1 if p.obs_uplink else 0
+    rel, load, up = (
+        3 if p.design.obs_relative else 0,
+        1 if p.design.obs_load else 0,
+        1 if p.design.obs_uplink else 0,
+    )
     h = p.altitude_m / p.area_side_m
     box = spaces.Box.of
     mu = MUObservation(
@@ -359,7 +363,7 @@ def observation_space(params: EnvParams) -> tuple[spaces.Tuple, spaces.Tuple]:
         uav_load=box(0.0, 1.0, (K, M, load)),
         uav_uplink=box(0.0, 1.0, (K, M, up)),
     )
-    r2 = 2 if p.obs_relative else 0
+    r2 = 2 if p.design.obs_relative else 0
     own = UAVOwn(
         index=box(0.0, 1.0, (M, 1)),
         position=box(0.0, 1.0, (M, 2)),
@@ -384,7 +388,7 @@ def observation_space(params: EnvParams) -> tuple[spaces.Tuple, spaces.Tuple]:
     )
 
 
-def flat_observation_space(params: EnvParams) -> tuple[spaces.Box, spaces.Box]:
+def flat_observation_space(params: EnvSpec) -> tuple[spaces.Box, spaces.Box]:
     """The Box of the flat vectors (`flat`), [K, D_mu] and [M, D_uav]."""
     mu, uav = observation_space(params)
     out = []
@@ -406,7 +410,7 @@ def _unpack(space: spaces.Tuple, i: int) -> Any:
     return space.cls(*parts)
 
 
-def obs_sizes(params: EnvParams) -> tuple[int, int]:
+def obs_sizes(params: EnvSpec) -> tuple[int, int]:
     """(D_mu, D_uav): the lengths of the flat MU and UAV vectors (from shapes alone)."""
     mu, uav = (jax.eval_shape(flat, _unpack(s, 0)) for s in observation_space(params))
     return mu.shape[-1], uav.shape[-1]

@@ -1,5 +1,10 @@
 """Every physical constant of the model, in SI units, with its unit and its source.
 
+`EnvParams` is the paper's network model (Sec. II, Tables II-III): the geometry, the
+channel, the radar, the computing, the energy, and the constants of the objective and
+the paper's rewards. The choices an MDP makes on top of it (what the agents observe, the
+reward form, what the UAV's CPU action means) are `design.Design`, which the presets own.
+
 `EnvParams` is an immutable pytree. Shape-defining fields (numbers of agents and
 antennas, episode length, model switches) are static: changing them recompiles.
 Everything else is a traced leaf, so a sweep over, e.g., `omega` or `r_rad_min` is a
@@ -26,7 +31,11 @@ import jax
 import numpy as np
 
 
-def _f(default: Any, unit: str, source: str, *, static: bool = False, doc: str = "") -> Any:
+def param_field(
+    default: Any, unit: str, source: str, *, static: bool = False, doc: str = ""
+) -> Any:
+    """A dataclass field with its unit, its source and its meaning; `static` fields are the
+    pytree's structure (changing one recompiles), the others its traced leaves."""
     return dataclasses.field(
         default=default,
         metadata={"unit": unit, "source": source, "doc": doc, "pytree_node": not static},
@@ -45,150 +54,129 @@ class EnvParams:
     """Parameters of the multi-UAV ISCC network (Sec. II, Tables II-III)."""
 
     # ---- sizes (static: they fix array shapes) ----
-    num_uavs: int = _f(5, "-", "paper", static=True, doc="M, number of UAVs")
-    num_mus: int = _f(25, "-", "paper", static=True, doc="K, number of mobile users")
-    uav_antennas: int = _f(4, "-", "paper", static=True, doc="W_R, UAV ULA size")
-    mu_antennas: int = _f(4, "-", "paper", static=True, doc="W_T, MU ULA size")
-    episode_length: int = _f(200, "slots", "paper", static=True, doc="T_ts = T / delta_t")
+    num_uavs: int = param_field(5, "-", "paper", static=True, doc="M, number of UAVs")
+    num_mus: int = param_field(25, "-", "paper", static=True, doc="K, number of mobile users")
+    uav_antennas: int = param_field(4, "-", "paper", static=True, doc="W_R, UAV ULA size")
+    mu_antennas: int = param_field(4, "-", "paper", static=True, doc="W_T, MU ULA size")
+    episode_length: int = param_field(200, "slots", "paper", static=True, doc="T_ts = T / delta_t")
     # ---- start layouts (traced: a reset inside a program picks one with lax.cond) ----
-    mu_layout: str = _f("uniform", "-", "ours", doc="'uniform' or 'clustered' MU start positions")
-    num_clusters: int = _f(3, "-", "ours", doc="MU clusters when clustered")
-    uav_start: str = _f(
+    mu_layout: str = param_field(
+        "uniform", "-", "ours", doc="'uniform' or 'clustered' MU start positions"
+    )
+    num_clusters: int = param_field(3, "-", "ours", doc="MU clusters when clustered")
+    uav_start: str = param_field(
         "random", "-", "paper", doc="'random' or 'fixed' (lower-left corner), Fig. 11"
     )
-    radar_full_power: bool = _f(
+    radar_full_power: bool = param_field(
         False, "-", "ours", static=True, doc="radar at P_rad_max instead of least feasible power"
     )
-    radar_energy: bool = _f(True, "-", "ours", static=True, doc="count P_rad*dt in e_m")
-    radar_duty_in_rate: bool = _f(
+    radar_energy: bool = param_field(True, "-", "ours", static=True, doc="count P_rad*dt in e_m")
+    radar_duty_in_rate: bool = param_field(
         False,
         "-",
         "ours",
         static=True,
         doc="duty/(2 T_p) as eq. (18)'s prefactor (True) or 1/(2 T_p) (False: the paper's R_min)",
     )
-    power_iterations: int = _f(
+    power_iterations: int = param_field(
         4, "-", "ours", static=True, doc="iterations for the dominant singular vector"
     )
-    radar_power_iterations: int = _f(
+    radar_power_iterations: int = param_field(
         16, "-", "ours", static=True, doc="fixed-point iterations of radar power control"
     )
-    max_mus_per_uav: int = _f(0, "-", "ours", static=True, doc="per-UAV cap, 0 = no cap")
-    obs_relative: bool = _f(
-        False, "-", "ours", static=True, doc="observations add offsets to UAVs, MUs, target"
-    )
-    obs_load: bool = _f(
-        False, "-", "ours", static=True, doc="MU observations add each UAV's last-slot load"
-    )
-    obs_uplink: bool = _f(
-        False, "-", "ours", static=True,
-        doc="MU observations add the expected upload time to each UAV / deadline",
-    )  # fmt: skip
-    obs_uplink_source: str = _f(
-        "state", "-", "ours", static=True,
-        doc="obs_uplink from 'state' (every MU's, SIC order) or each UAV's 'broadcast'",
-    )  # fmt: skip
-    reward: str = _f(
-        "paper", "-", "ours", static=True, doc="'paper' (eqs. (40)-(48)) or 'tuned' rewards"
-    )
-    cpu_shares: str = _f(
-        "request", "-", "ours", static=True, doc="UAV CPU action: 'request' or 'least_energy'"
-    )
+    max_mus_per_uav: int = param_field(0, "-", "ours", static=True, doc="per-UAV cap, 0 = no cap")
 
     # ---- geometry and time ----
-    area_side_m: float = _f(1000.0, "m", "paper", doc="side X = D of the square area")
-    altitude_m: float = _f(200.0, "m", "paper", doc="UAV flying height H")
-    slot_s: float = _f(1.0, "s", "paper", doc="slot length delta_t")
-    d_min_m: float = _f(3.0, "m", "paper", doc="UAV safe distance")
-    v_max_mps: float = _f(20.0, "m/s", "paper", doc="UAV max speed")
-    a_max_mps2: float = _f(5.0, "m/s^2", "paper", doc="UAV max acceleration")
-    cluster_std_m: float = _f(60.0, "m", "ours", doc="std of an MU cluster")
-    fixed_start_spacing_m: float = _f(20.0, "m", "ours", doc="grid spacing of 'fixed' starts")
+    area_side_m: float = param_field(1000.0, "m", "paper", doc="side X = D of the square area")
+    altitude_m: float = param_field(200.0, "m", "paper", doc="UAV flying height H")
+    slot_s: float = param_field(1.0, "s", "paper", doc="slot length delta_t")
+    d_min_m: float = param_field(3.0, "m", "paper", doc="UAV safe distance")
+    v_max_mps: float = param_field(20.0, "m/s", "paper", doc="UAV max speed")
+    a_max_mps2: float = param_field(5.0, "m/s^2", "paper", doc="UAV max acceleration")
+    cluster_std_m: float = param_field(60.0, "m", "ours", doc="std of an MU cluster")
+    fixed_start_spacing_m: float = param_field(
+        20.0, "m", "ours", doc="grid spacing of 'fixed' starts"
+    )
 
     # ---- Gauss-Markov mobility, eqs. (3)-(4) ----
-    gm_mu_speed: float = _f(0.5, "-", "AB-MAPPO", doc="speed memory mu_1")
-    gm_mu_dir: float = _f(0.5, "-", "AB-MAPPO", doc="direction memory mu_2")
-    gm_mean_speed_mps: float = _f(2.0, "m/s", "AB-MAPPO", doc="mean speed v_bar")
-    gm_speed_std_mps: float = _f(1.0, "m/s", "AB-MAPPO", doc="std of Phi_k")
-    gm_dir_std_rad: float = _f(0.5, "rad", "AB-MAPPO", doc="std of Psi_k")
+    gm_mu_speed: float = param_field(0.5, "-", "AB-MAPPO", doc="speed memory mu_1")
+    gm_mu_dir: float = param_field(0.5, "-", "AB-MAPPO", doc="direction memory mu_2")
+    gm_mean_speed_mps: float = param_field(2.0, "m/s", "AB-MAPPO", doc="mean speed v_bar")
+    gm_speed_std_mps: float = param_field(1.0, "m/s", "AB-MAPPO", doc="std of Phi_k")
+    gm_dir_std_rad: float = param_field(0.5, "rad", "AB-MAPPO", doc="std of Psi_k")
 
     # ---- channel and communication ----
-    channel_gain_db: float = _f(-30.0, "dB", "paper", doc="rho, gain at 1 m")
-    rician_k: float = _f(10.0, "-", "paper", doc="Rician factor epsilon (linear)")
-    bandwidth_hz: float = _f(10e6, "Hz", "paper", doc="B, shared by all MUs")
-    noise_dbm: float = _f(-65.0, "dBm", "paper", doc="sigma^2")
-    mu_power_w: float = _f(0.5, "W", "paper", doc="P_k = P_max")
+    channel_gain_db: float = param_field(-30.0, "dB", "paper", doc="rho, gain at 1 m")
+    rician_k: float = param_field(10.0, "-", "paper", doc="Rician factor epsilon (linear)")
+    bandwidth_hz: float = param_field(10e6, "Hz", "paper", doc="B, shared by all MUs")
+    noise_dbm: float = param_field(-65.0, "dBm", "paper", doc="sigma^2")
+    mu_power_w: float = param_field(0.5, "W", "paper", doc="P_k = P_max")
 
     # ---- radar ----
-    radar_duty: float = _f(0.01, "-", "paper", doc="duty factor (Table II symbol swapped)")
-    radar_pulse_s: float = _f(2e-5, "s", "paper", doc="pulse duration")
-    r_rad_min_bps: float = _f(2.2e4, "bit/s", "paper", doc="R_min (eq. (18) without the duty)")
-    radar_power_max_w: float = _f(10.0, "W", "ours", doc="P_m^max of the radar")
-    target_gain_db: float = _f(21.0, "dB", "ours", doc="|phi_m|^2, target reflection gain")
-    clutter_suppression_db: float = _f(
+    radar_duty: float = param_field(0.01, "-", "paper", doc="duty factor (Table II symbol swapped)")
+    radar_pulse_s: float = param_field(2e-5, "s", "paper", doc="pulse duration")
+    r_rad_min_bps: float = param_field(
+        2.2e4, "bit/s", "paper", doc="R_min (eq. (18) without the duty)"
+    )
+    radar_power_max_w: float = param_field(10.0, "W", "ours", doc="P_m^max of the radar")
+    target_gain_db: float = param_field(21.0, "dB", "ours", doc="|phi_m|^2, target reflection gain")
+    clutter_suppression_db: float = param_field(
         -40.0, "dB", "ours", doc="gain of the other UAVs' clutter after target-aware processing"
     )
 
     # ---- computation (task tuple Phi_k, redrawn every slot) ----
-    task_bits_min: float = _f(0.5e6, "bit", "paper", doc="D_k lower bound")
-    task_bits_max: float = _f(1.5e6, "bit", "paper", doc="D_max")
-    cycles_per_bit_min: float = _f(500.0, "cycles/bit", "paper", doc="C_k lower")
-    cycles_per_bit_max: float = _f(1500.0, "cycles/bit", "paper", doc="C_k upper")
-    compress_cycles_min: float = _f(100.0, "cycles/bit", "paper", doc="J_k lower")
-    compress_cycles_max: float = _f(300.0, "cycles/bit", "paper", doc="J_k upper")
-    decompress_cycles_min: float = _f(50.0, "cycles/bit", "ours", doc="J_m lower")
-    decompress_cycles_max: float = _f(150.0, "cycles/bit", "ours", doc="J_m upper")
-    compress_ratio_min: float = _f(0.2, "-", "ours", doc="beta_k lower")
-    compress_ratio_max: float = _f(0.5, "-", "ours", doc="beta_k upper")
-    deadline_min_s: float = _f(0.7, "s", "paper", doc="T_k^max lower")
-    deadline_max_s: float = _f(1.0, "s", "paper", doc="T_k^max upper")
-    mu_cpu_max_hz: float = _f(1e9, "Hz", "paper", doc="f_k^max")
-    uav_cpu_max_hz: float = _f(10e9, "Hz", "paper", doc="f_m^max")
-    kappa_mu: float = _f(1e-27, "J/(cycle Hz^2)", "paper", doc="kappa_1")
-    kappa_uav: float = _f(1e-27, "J/(cycle Hz^2)", "paper", doc="kappa_2")
+    task_bits_min: float = param_field(0.5e6, "bit", "paper", doc="D_k lower bound")
+    task_bits_max: float = param_field(1.5e6, "bit", "paper", doc="D_max")
+    cycles_per_bit_min: float = param_field(500.0, "cycles/bit", "paper", doc="C_k lower")
+    cycles_per_bit_max: float = param_field(1500.0, "cycles/bit", "paper", doc="C_k upper")
+    compress_cycles_min: float = param_field(100.0, "cycles/bit", "paper", doc="J_k lower")
+    compress_cycles_max: float = param_field(300.0, "cycles/bit", "paper", doc="J_k upper")
+    decompress_cycles_min: float = param_field(50.0, "cycles/bit", "ours", doc="J_m lower")
+    decompress_cycles_max: float = param_field(150.0, "cycles/bit", "ours", doc="J_m upper")
+    compress_ratio_min: float = param_field(0.2, "-", "ours", doc="beta_k lower")
+    compress_ratio_max: float = param_field(0.5, "-", "ours", doc="beta_k upper")
+    deadline_min_s: float = param_field(0.7, "s", "paper", doc="T_k^max lower")
+    deadline_max_s: float = param_field(1.0, "s", "paper", doc="T_k^max upper")
+    mu_cpu_max_hz: float = param_field(1e9, "Hz", "paper", doc="f_k^max")
+    uav_cpu_max_hz: float = param_field(10e9, "Hz", "paper", doc="f_m^max")
+    kappa_mu: float = param_field(1e-27, "J/(cycle Hz^2)", "paper", doc="kappa_1")
+    kappa_uav: float = param_field(1e-27, "J/(cycle Hz^2)", "paper", doc="kappa_2")
 
     # ---- rotary-wing propulsion, eq. (34) ----
-    blade_power_w: float = _f(59.03, "W", "paper", doc="P_1")
-    induced_power_w: float = _f(79.07, "W", "paper", doc="P_2")
-    tip_speed_mps: float = _f(120.0, "m/s", "paper", doc="U_tip")
-    rotor_induced_speed_mps: float = _f(3.6, "m/s", "paper", doc="v_0")
-    rotor_area_m2: float = _f(0.503, "m^2", "paper", doc="A")
-    fuselage_drag_ratio: float = _f(0.6, "-", "Zeng2019", doc="d_0")
-    rotor_solidity: float = _f(0.05, "-", "Zeng2019", doc="s")
-    air_density_kgpm3: float = _f(1.225, "kg/m^3", "Zeng2019", doc="rho_0")
+    blade_power_w: float = param_field(59.03, "W", "paper", doc="P_1")
+    induced_power_w: float = param_field(79.07, "W", "paper", doc="P_2")
+    tip_speed_mps: float = param_field(120.0, "m/s", "paper", doc="U_tip")
+    rotor_induced_speed_mps: float = param_field(3.6, "m/s", "paper", doc="v_0")
+    rotor_area_m2: float = param_field(0.503, "m^2", "paper", doc="A")
+    fuselage_drag_ratio: float = param_field(0.6, "-", "Zeng2019", doc="d_0")
+    rotor_solidity: float = param_field(0.05, "-", "Zeng2019", doc="s")
+    air_density_kgpm3: float = param_field(1.225, "kg/m^3", "Zeng2019", doc="rho_0")
 
     # ---- objective (37) and rewards, eqs. (40)-(48) ----
-    omega: float = _f(0.001, "-", "paper", doc="weight of UAV energy in the objective")
-    varpi: float = _f(0.001, "-", "paper", doc="weight of e_m in the UAV reward (Table II)")
-    k1: float = _f(0.3, "-", "paper", doc="UAV reward energy factor")
-    k2: float = _f(0.7, "-", "paper", doc="UAV reward distance factor")
-    d_th_m: float = _f(350.0, "m", "paper", doc="UAV-MU distance threshold")
-    penalty_latency_j: float = _f(1.0, "J", "ours", doc="tuned reward: cost of a late task")
-    penalty_radar_j: float = _f(1.0, "J", "ours", doc="tuned reward: cost of R_rad = 0")
-    penalty_boundary_j: float = _f(1.0, "J", "ours", doc="tuned reward: per v_max overshoot")
-    penalty_collision_j: float = _f(1.0, "J", "ours", doc="tuned reward: per (P_C - 1)")
-    late_peer_weight: float = _f(
-        0.0, "-", "ours", doc="tuned reward: weight of the other late MUs at an MU's UAV"
+    omega: float = param_field(0.001, "-", "paper", doc="weight of UAV energy in the objective")
+    varpi: float = param_field(
+        0.001, "-", "paper", doc="weight of e_m in the UAV reward (Table II)"
     )
-    late_credit: str = _f(
-        "count", "-", "ours", static=True,
-        doc="which other late MUs an MU pays for: 'count' (all of its UAV's) or 'caused' "
-        "(those its own edge load makes late)",
-    )  # fmt: skip
+    k1: float = param_field(0.3, "-", "paper", doc="UAV reward energy factor")
+    k2: float = param_field(0.7, "-", "paper", doc="UAV reward distance factor")
+    d_th_m: float = param_field(350.0, "m", "paper", doc="UAV-MU distance threshold")
 
     def __post_init__(self) -> None:
         # Validate concrete values (Python or numpy scalars, 0-d arrays). Inside jit the
         # leaves are tracers, and vmapped params are arrays: the pytree rebuilds the
         # dataclass on every unflatten (`_unflatten`), so those are skipped.
-        if all(_is_scalar(getattr(self, f.name)) for f in dataclasses.fields(self)):
+        if all(is_scalar(getattr(self, n)) for n in MODEL_FIELDS):
             validate(self)
 
     def replace(self, **changes: Any) -> EnvParams:
         """A copy with `changes` applied and validated; unknown fields raise ValueError."""
-        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        allowed = [f.name for f in dataclasses.fields(self)]
+        unknown = set(changes) - set(allowed)
         if unknown:
-            allowed = ", ".join(f.name for f in dataclasses.fields(self))
-            raise ValueError(f"unknown EnvParams field(s) {sorted(unknown)}; allowed: {allowed}")
+            raise ValueError(
+                f"unknown {type(self).__name__} field(s) {sorted(unknown)}; "
+                f"allowed: {', '.join(allowed)}"
+            )
         return dataclasses.replace(self, **changes)
 
     # ---- unit conversions, done once ----
@@ -224,6 +212,9 @@ class EnvParams:
         expo = self.r_rad_min_bps / self.radar_rate_prefactor
         return (2.0**expo - 1.0) / (2.0 * self.bandwidth_hz * self.radar_pulse_s)
 
+
+# The model's fields (a subclass, `design.EnvSpec`, adds the MDP design to them).
+MODEL_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams))
 
 _POSITIVE = [
     "area_side_m",
@@ -268,15 +259,8 @@ _NONNEG = [
     "gm_mean_speed_mps",
     "gm_speed_std_mps",
     "gm_dir_std_rad",
-    "penalty_latency_j",
-    "penalty_radar_j",
-    "penalty_boundary_j",
-    "penalty_collision_j",
 ]
-_UNIT = [
-    "gm_mu_speed", "gm_mu_dir", "compress_ratio_min", "compress_ratio_max", "radar_duty",
-    "late_peer_weight",
-]  # fmt: skip
+_UNIT = ["gm_mu_speed", "gm_mu_dir", "compress_ratio_min", "compress_ratio_max", "radar_duty"]
 # Closed intervals of the fields given in dB / dBm: (low, high, unit).
 _INTERVALS: dict[str, tuple[float, float, str]] = {
     "channel_gain_db": (-200.0, 0.0, "dB"),
@@ -304,12 +288,6 @@ INT_BOUNDS: dict[str, tuple[int, int]] = {
     "max_mus_per_uav": (0, 4096),
 }
 # The string fields that are compiled in (static), with `CHOICES`' traced ones.
-STATIC_CHOICES: dict[str, tuple[str, ...]] = {
-    "reward": ("paper", "tuned"),
-    "cpu_shares": ("request", "least_energy"),
-    "late_credit": ("count", "caused"),
-    "obs_uplink_source": ("state", "broadcast"),
-}
 F32_MAX = float(np.finfo(np.float32).max)  # a larger float is inf on the device
 
 _RANGES = (
@@ -322,7 +300,7 @@ _RANGES = (
 )
 
 
-def _is_scalar(v: Any) -> bool:
+def is_scalar(v: Any) -> bool:
     """A Python or numpy scalar: what a user passes. Tracers, jax arrays (params moved to
     a device or returned by jit) and lowering placeholders are not re-validated."""
     return isinstance(v, str | bool | int | float | np.generic) or (
@@ -330,88 +308,94 @@ def _is_scalar(v: Any) -> bool:
     )
 
 
-def _bad(name: str, value: Any, allowed: str) -> ValueError:
-    return ValueError(f"EnvParams.{name} = {value!r} is invalid; allowed: {allowed}")
+def invalid(name: str, value: Any, allowed: str, owner: str = "EnvParams") -> ValueError:
+    """The error for field `name` of `owner` holding `value`, naming what is allowed."""
+    return ValueError(f"{owner}.{name} = {value!r} is invalid; allowed: {allowed}")
 
 
-def _check_types(p: EnvParams) -> None:
-    """Every field holds a value of its declared kind: an integer field an integer (not a
-    bool, not 2.7), a bool field a bool, a string field a string, a float field a finite
-    real number (NaN and inf are refused everywhere)."""
+def check_types(p: Any, owner: str = "EnvParams") -> None:
+    """Every field of the dataclass `p` (its own class's, for EnvParams the model's) holds
+    a value of its declared kind: an integer field an integer (not a bool, not 2.7), a
+    bool field a bool, a string field a string, a float field a finite real number (NaN
+    and inf are refused everywhere)."""
     for f in dataclasses.fields(p):
+        if owner == "EnvParams" and f.name not in MODEL_FIELDS:
+            continue
         v = getattr(p, f.name)
         kind = type(f.default)
         if kind is bool:
             if not isinstance(v, bool | np.bool_):
-                raise _bad(f.name, v, "true or false")
+                raise invalid(f.name, v, "true or false", owner)
         elif kind is int:
             if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer):
-                raise _bad(f.name, v, "an integer")
+                raise invalid(f.name, v, "an integer", owner)
         elif kind is str:
             if not isinstance(v, str):
-                raise _bad(f.name, v, "a string")
+                raise invalid(f.name, v, "a string", owner)
         else:
             ok = isinstance(v, int | float | np.integer | np.floating) and not isinstance(
                 v, bool | np.bool_
             )
             if not ok or not abs(float(v)) <= F32_MAX:  # NaN fails this too
-                raise _bad(f.name, v, f"a finite number (|x| <= {F32_MAX:.4g}, a float32)")
+                raise invalid(
+                    f.name, v, f"a finite number (|x| <= {F32_MAX:.4g}, a float32)", owner
+                )
 
 
 def validate(p: EnvParams) -> None:
     """Raise ValueError naming the field, its value and the allowed range."""
-    _check_types(p)
+    check_types(p)
     for name, (low, high) in INT_BOUNDS.items():
         v = getattr(p, name)
         if not low <= v <= high:
-            raise _bad(name, v, f"an integer >= {low} and <= {high}")
-    for name, allowed in {**CHOICES, **STATIC_CHOICES}.items():
+            raise invalid(name, v, f"an integer >= {low} and <= {high}")
+    for name, allowed in CHOICES.items():
         if getattr(p, name) not in allowed:
-            raise _bad(name, getattr(p, name), " or ".join(map(repr, allowed)))
+            raise invalid(name, getattr(p, name), " or ".join(map(repr, allowed)))
     for name in _POSITIVE:
         v = getattr(p, name)
         if not (v > 0 and np.float32(v) > 0):  # not so small that a float32 holds 0
-            raise _bad(name, v, "a finite value > 0 (>= 1.4e-45, a float32's least)")
+            raise invalid(name, v, "a finite value > 0 (>= 1.4e-45, a float32's least)")
     for name in _NONNEG:
         v = getattr(p, name)
         if not v >= 0:
-            raise _bad(name, v, "a finite value >= 0")
+            raise invalid(name, v, "a finite value >= 0")
     for name in _UNIT:
         v = getattr(p, name)
         if not 0 <= v <= 1:
-            raise _bad(name, v, "a value in [0, 1]")
+            raise invalid(name, v, "a value in [0, 1]")
     for lo, hi in _RANGES:
         if getattr(p, hi) < getattr(p, lo):
-            raise _bad(hi, getattr(p, hi), f">= {lo} = {getattr(p, lo)!r}")
+            raise invalid(hi, getattr(p, hi), f">= {lo} = {getattr(p, lo)!r}")
     if p.deadline_max_s > p.slot_s:
-        raise _bad("deadline_max_s", p.deadline_max_s, f"<= slot_s = {p.slot_s} (T_max <= dt)")
+        raise invalid("deadline_max_s", p.deadline_max_s, f"<= slot_s = {p.slot_s} (T_max <= dt)")
     for name, (low, high, unit) in _INTERVALS.items():
         v = getattr(p, name)
         if not low <= v <= high:
-            raise _bad(name, v, f"[{low:g}, {high:g}] {unit}")
+            raise invalid(name, v, f"[{low:g}, {high:g}] {unit}")
     # The random start draws distinct cells of a G x G grid (G = start_grid_cells) and
     # jitters inside each cell by at most (cell - d_min), so cells must be >= 2 d_min.
     g = start_grid_cells(p.num_uavs)
     if p.area_side_m / g < 2 * p.d_min_m:
-        raise _bad(
+        raise invalid(
             "area_side_m",
             p.area_side_m,
             f">= {2 * p.d_min_m * g} m to hold {p.num_uavs} UAVs at d_min = {p.d_min_m} m",
         )
     if p.uav_start == "fixed":
         if p.fixed_start_spacing_m < p.d_min_m:
-            raise _bad(
+            raise invalid(
                 "fixed_start_spacing_m", p.fixed_start_spacing_m, f">= d_min_m = {p.d_min_m}"
             )
         side = math.ceil(math.sqrt(p.num_uavs)) * p.fixed_start_spacing_m
         if side > p.area_side_m:
-            raise _bad(
+            raise invalid(
                 "fixed_start_spacing_m",
                 p.fixed_start_spacing_m,
                 f"<= {p.area_side_m / math.ceil(math.sqrt(p.num_uavs))} m for {p.num_uavs} UAVs",
             )
     if p.max_mus_per_uav > p.num_mus:
-        raise _bad("max_mus_per_uav", p.max_mus_per_uav, f"0 (off) or 1..num_mus={p.num_mus}")
+        raise invalid("max_mus_per_uav", p.max_mus_per_uav, f"0 (off) or 1..num_mus={p.num_mus}")
 
 
 # ----------------------------------------------------------------------------- pytree
@@ -440,21 +424,32 @@ def _from_leaf(name: str, v: Any) -> Any:
 _KEYS = tuple(jax.tree_util.GetAttrKey(n) for n in _DATA)
 
 
-def _flatten(p: EnvParams) -> tuple[list, tuple]:
+def model_keys() -> tuple[jax.tree_util.GetAttrKey, ...]:
+    """The key paths of `flatten_model`'s leaves."""
+    return _KEYS
+
+
+def flatten_model(p: EnvParams) -> tuple[list, tuple]:
+    """The model part of `p` as (traced leaves, static fields): the pytree's halves."""
     return [_to_leaf(n, getattr(p, n)) for n in _DATA], tuple(getattr(p, n) for n in _META)
 
 
+def model_fields(meta: tuple, leaves: Any) -> dict[str, Any]:
+    """`flatten_model`'s inverse, as the model's field values by name."""
+    data = {n: _from_leaf(n, v) for n, v in zip(_DATA, leaves, strict=True)}
+    return {**data, **dict(zip(_META, meta, strict=True))}
+
+
 def _flatten_with_keys(p: EnvParams) -> tuple[list, tuple]:
-    leaves, meta = _flatten(p)
+    leaves, meta = flatten_model(p)
     return list(zip(_KEYS, leaves, strict=True)), meta
 
 
 def _unflatten(meta: tuple, leaves: Any) -> EnvParams:
-    data = {n: _from_leaf(n, v) for n, v in zip(_DATA, leaves, strict=True)}
-    return EnvParams(**data, **dict(zip(_META, meta, strict=True)))
+    return EnvParams(**model_fields(meta, leaves))
 
 
-jax.tree_util.register_pytree_with_keys(EnvParams, _flatten_with_keys, _unflatten, _flatten)
+jax.tree_util.register_pytree_with_keys(EnvParams, _flatten_with_keys, _unflatten, flatten_model)
 
 
 def choice_is(p: EnvParams, name: str, value: str) -> Any:
@@ -471,8 +466,11 @@ def start_grid_cells(num_uavs: int) -> int:
     return 2 * math.ceil(math.sqrt(num_uavs))
 
 
-def describe(p: EnvParams) -> list[dict[str, Any]]:
-    """One row per field: name, value, unit, source and meaning."""
+def describe(p: Any) -> list[dict[str, Any]]:
+    """One row per field of `p` (EnvParams or design.Design): name, value, unit, source and
+    meaning."""
     return [
-        {"name": f.name, "value": getattr(p, f.name), **f.metadata} for f in dataclasses.fields(p)
+        {"name": f.name, "value": getattr(p, f.name), **f.metadata}
+        for f in dataclasses.fields(p)
+        if "unit" in f.metadata
     ]

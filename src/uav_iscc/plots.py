@@ -13,10 +13,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from uav_iscc import runlog, stats
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 
-def draw_trajectories(ax: Any, traj: dict[str, Any], params: EnvParams, title: str = "") -> None:
+def draw_trajectories(ax: Any, traj: dict[str, Any], params: EnvSpec, title: str = "") -> None:
     """UAV paths (start o, end *), MU start and end positions, and sensing targets on `ax`."""
     uav = np.asarray(traj["uav_pos"])  # [T+1, M, 2]
     mu = np.asarray(traj["mu_pos"])  # [T+1, K, 2]
@@ -37,7 +37,7 @@ def draw_trajectories(ax: Any, traj: dict[str, Any], params: EnvParams, title: s
     ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
 
 
-def trajectory_plot(traj: dict[str, Any], params: EnvParams, path: Path, title: str = "") -> Path:
+def trajectory_plot(traj: dict[str, Any], params: EnvSpec, path: Path, title: str = "") -> Path:
     """One trajectory figure in the style of Fig. 11 (see `draw_trajectories`)."""
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
     draw_trajectories(ax, traj, params, title)

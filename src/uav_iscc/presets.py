@@ -1,9 +1,10 @@
 """Training presets: `paper` (Tables II-III and eqs. (38)-(48) as written) and `tuned`
 (this project's recommendation, docs/learning.md).
 
-A preset is a set of `EnvParams` overrides and trainer-config overrides per algorithm
-family. Each of its changes is an ordinary field, so it can be switched on alone with
-`--env.X` / `--train.X` (the ablation of docs/learning.md does exactly that). The other
+A preset is a set of MDP design choices (`design.Design` fields) and trainer-config
+overrides per algorithm family; it leaves the model (`EnvParams`, the scenario's) alone.
+Each of its changes is an ordinary field, so it can be switched on alone with
+`--design.X` / `--train.X` (the ablation of docs/learning.md does exactly that). The other
 MAPPO variants and MADDPG take the same environment options, so comparisons stay fair.
 """
 
@@ -16,8 +17,8 @@ from uav_iscc.algos.kickstart import KICKSTART
 
 NAMES = ("paper", "tuned")
 
-# The environment side of `tuned` (EnvParams fields).
-TUNED_ENV: dict[str, Any] = {
+# The design side of `tuned` (design.Design fields).
+TUNED_DESIGN: dict[str, Any] = {
     "obs_relative": True,  # offsets to UAVs, MUs and the target in the observations
     "obs_load": True,  # each UAV's last-slot load in the MU observations
     "reward": "tuned",  # additive penalties that bind, credit by control (rewards.tuned_rewards)
@@ -68,10 +69,10 @@ TUNED_MADDPG: dict[str, Any] = {
 }
 
 
-def env_overrides(preset: str) -> dict[str, Any]:
-    """The EnvParams overrides of `preset`."""
+def design_overrides(preset: str) -> dict[str, Any]:
+    """The design.Design overrides of `preset`."""
     _check(preset)
-    return dict(TUNED_ENV) if preset == "tuned" else {}
+    return dict(TUNED_DESIGN) if preset == "tuned" else {}
 
 
 def train_overrides(preset: str, algo: str) -> dict[str, Any]:

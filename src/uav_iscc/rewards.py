@@ -14,8 +14,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from uav_iscc.design import EnvSpec
 from uav_iscc.mdp import EnvState
-from uav_iscc.params import EnvParams
 from uav_iscc.physics import kinematics
 
 
@@ -30,7 +30,7 @@ def penalty(x: Array, zeta: Array | float, eta: Array | float) -> Array:
 
 
 def rewards(
-    state: EnvState, info: dict[str, Array], flight: kinematics.Flight, params: EnvParams
+    state: EnvState, info: dict[str, Array], flight: kinematics.Flight, params: EnvSpec
 ) -> Rewards:
     """MU reward eq. (40) and UAV reward eq. (44) with penalties (41), (45)-(48)."""
     alpha = info["alpha"]  # [M, K]
@@ -56,12 +56,12 @@ def rewards(
     p_o = 1.0 + info["overshoot"] / params.v_max_mps  # (47)
     p_r = 1.0 + radar_shortfall(info["r_rad"], params)  # (48)
     r_uav = -(params.k1 * e_bar + params.k2 * p_dist) * p_t * p_o * p_c * p_r
-    if params.reward == "tuned":
+    if params.design.reward == "tuned":
         return tuned_rewards(info, p_c, params)
     return Rewards(r_mu, r_uav)
 
 
-def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewards:
+def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvSpec) -> Rewards:
     """This project's rewards (`reward = "tuned"`, docs/learning.md): the objective (37a)
     split by who controls what, with additive penalties in joules that bind.
 
@@ -75,35 +75,38 @@ def tuned_rewards(info: dict[str, Array], p_c: Array, params: EnvParams) -> Rewa
     from them), and the sensing, boundary and collision penalties.
     """
     late = info["latency_violation"].astype(jnp.float32)
-    mu_cost = jnp.mean(info["e_mu"] + params.penalty_latency_j * late) * (
+    mu_cost = jnp.mean(info["e_mu"] + params.design.penalty_latency_j * late) * (
         params.num_mus / params.num_uavs
     )
     late_mu = late_credit(late, info, params)
-    r_mu = -(info["e_mu"] + params.omega * info["e_edge_mu"]) - params.penalty_latency_j * late_mu
+    r_mu = (
+        -(info["e_mu"] + params.omega * info["e_edge_mu"])
+        - params.design.penalty_latency_j * late_mu
+    )
     shortfall = radar_shortfall(info["r_rad"], params)
     r_uav = -(params.omega * info["e_uav"] + mu_cost)
-    r_uav = r_uav - params.penalty_radar_j * shortfall
-    r_uav = r_uav - params.penalty_boundary_j * info["overshoot"] / params.v_max_mps
-    r_uav = r_uav - params.penalty_collision_j * (p_c - 1.0)
+    r_uav = r_uav - params.design.penalty_radar_j * shortfall
+    r_uav = r_uav - params.design.penalty_boundary_j * info["overshoot"] / params.v_max_mps
+    r_uav = r_uav - params.design.penalty_collision_j * (p_c - 1.0)
     return Rewards(r_mu, r_uav)
 
 
-def late_credit(late: Array, info: dict[str, Array], params: EnvParams) -> Array:
+def late_credit(late: Array, info: dict[str, Array], params: EnvSpec) -> Array:
     """MU k's share of the slot's lateness [K] (`tuned_rewards`' late term, and the MU's
     latency cost of `algos.lagrangian`): its own lateness late_k (0/1) plus
     `late_peer_weight` x the other late MUs of its UAV that it pays for (at a full UAV, one
     MU's load makes another late). `late_credit = "count"`: every one of them, from the
     slot's membership info["alpha"] [M, K]; `"caused"`: those its own edge load makes late
     (info["late_caused"], `slot.late_caused`), none for an MU that computes locally."""
-    if params.late_credit == "caused":
+    if params.design.late_credit == "caused":
         peers = info["late_caused"]
     else:
         alpha = info["alpha"]
         peers = alpha.T @ (alpha @ late) - jnp.sum(alpha, axis=0) * late  # [K]
-    return late + params.late_peer_weight * peers
+    return late + params.design.late_peer_weight * peers
 
 
-def radar_shortfall(r_rad: Array, params: EnvParams) -> Array:
+def radar_shortfall(r_rad: Array, params: EnvSpec) -> Array:
     """(R_min - R_rad)^+ / R_min per UAV [M]: 0 when the sensing constraint holds, 1 at
     R_rad = 0 (the paper's (48) less its 1, `tuned_rewards`' radar term, and the UAV's
     radar cost of `algos.lagrangian`)."""

@@ -1,13 +1,14 @@
 """The named scenarios (networks): the default one and the four trajectory scenarios of Fig. 11.
 
 A scenario is a set of `EnvParams` values (the network: M, K, layouts, starts); a preset
-(`presets.py`) is a set of design choices on top of it."""
+(`presets.py`) is a set of design choices (`design.Design`) and trainer settings on top
+of it."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec, spec
 
 _SCENARIOS: dict[str, dict[str, Any]] = {
     # Sec. IV: M = 5 UAVs, K = 25 MUs spread over the area.
@@ -50,8 +51,9 @@ def names() -> list[str]:
     return list(_SCENARIOS)
 
 
-def get(name: str, **overrides: Any) -> EnvParams:
-    """The preset `name` with `overrides` applied, validated."""
+def get(name: str, **overrides: Any) -> EnvSpec:
+    """Scenario `name` under the paper's design, with `overrides` (model or design fields,
+    routed by name, `design.spec`) applied and validated."""
     if name not in _SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; allowed: {', '.join(_SCENARIOS)}")
-    return EnvParams(**{**_SCENARIOS[name], **overrides})
+    return spec(**{**_SCENARIOS[name], **overrides})

@@ -17,13 +17,13 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from uav_iscc.design import EnvSpec
 from uav_iscc.mdp import Actions, EnvState, MUAction, UAVAction
-from uav_iscc.params import EnvParams
 from uav_iscc.physics import comm, compute, energy, kinematics, radar
 from uav_iscc.physics.compute import Task
 
 
-def association(mu: MUAction, params: EnvParams) -> tuple[Array, Array]:
+def association(mu: MUAction, params: EnvSpec) -> tuple[Array, Array]:
     """Resolve MU choices into (serving UAV index [K] in 0..M-1, offloads [K] bool).
 
     Each MU has at most one UAV (model notes, item 1). With `max_mus_per_uav` > 0, MUs past
@@ -40,14 +40,14 @@ def association(mu: MUAction, params: EnvParams) -> tuple[Array, Array]:
     return serving, offloads
 
 
-def membership(serving: Array, offloads: Array, params: EnvParams) -> Array:
+def membership(serving: Array, offloads: Array, params: EnvSpec) -> Array:
     """alpha_{k,m} as an [M, K] float mask."""
     return ((jnp.arange(params.num_uavs)[:, None] == serving[None, :]) & offloads[None, :]).astype(
         jnp.float32
     )
 
 
-def sanitize_actions(actions: Actions, params: EnvParams) -> tuple[Actions, Array, Array]:
+def sanitize_actions(actions: Actions, params: EnvSpec) -> tuple[Actions, Array, Array]:
     """The functional API's answer to actions outside `mdp.action_space` (docs/model.md):
     NaN entries become 0, an association is clipped into 0..M, rho, eta and the CPU
     numbers into [0, 1]; a non-finite acceleration becomes 0 (a finite one keeps its
@@ -103,15 +103,15 @@ class EdgeDemand(NamedTuple):
     need: Array | None
 
 
-def edge_demand(cpu: Array, alpha: Array, job: EdgeJob, params: EnvParams) -> EdgeDemand:
+def edge_demand(cpu: Array, alpha: Array, job: EdgeJob, params: EnvSpec) -> EdgeDemand:
     """The slot's `EdgeDemand`, which `_edge_frequencies` and `shares_without` share."""
     request = jnp.clip(cpu, 0.0, 1.0) * alpha  # [M, K]
-    if params.cpu_shares == "least_energy":
+    if params.design.cpu_shares == "least_energy":
         return EdgeDemand(request, *_least_energy_demand(request, alpha, job, params))
     return EdgeDemand(request, None, None)
 
 
-def _edge_frequencies(demand: EdgeDemand, params: EnvParams) -> Array:
+def _edge_frequencies(demand: EdgeDemand, params: EnvSpec) -> Array:
     """Each MU's edge frequency f^e_k [K] from its UAV's CPU action (item 14), through the
     slot's `edge_demand`.
 
@@ -125,14 +125,14 @@ def _edge_frequencies(demand: EdgeDemand, params: EnvParams) -> Array:
     Entries of MUs a UAV does not serve are ignored either way.
     """
     f_max = params.uav_cpu_max_hz
-    if params.cpu_shares == "least_energy":
+    if params.design.cpu_shares == "least_energy":
         return admit(demand.want, demand.need, f_max)
     scale = 1.0 / jnp.maximum(1.0, jnp.sum(demand.request, axis=1, keepdims=True))
     return f_max * jnp.sum(demand.request * scale, axis=0)
 
 
 def _least_energy_demand(
-    request: Array, alpha: Array, job: EdgeJob, params: EnvParams
+    request: Array, alpha: Array, job: EdgeJob, params: EnvSpec
 ) -> tuple[Array, Array]:
     """(want, need) [M, K] of the least-energy shares: each MU's (1 + r_k) L_k / y_k and its
     L_k / y_k at its UAV, 0 elsewhere (`_edge_frequencies`)."""
@@ -178,7 +178,7 @@ def _admit_sorted(need_s: Array, want_s: Array, f_max: Array | float) -> Array:
     return given + left * late / jnp.maximum(jnp.sum(late, axis=-1, keepdims=True), 1e-9)
 
 
-def shares_without(demand: EdgeDemand, alpha: Array, params: EnvParams) -> Array:
+def shares_without(demand: EdgeDemand, alpha: Array, params: EnvSpec) -> Array:
     """f[k, j] [K, K]: MU j's edge frequency (`_edge_frequencies`) if MU k's load left k's
     UAV, for j at that UAV (other entries are not meaningful). Only k's UAV is shared
     again: under requests its scale without k's request; under least-energy shares
@@ -188,7 +188,7 @@ def shares_without(demand: EdgeDemand, alpha: Array, params: EnvParams) -> Array
     f_max = params.uav_cpu_max_hz
     request, want, need = demand
     uav = jnp.argmax(alpha, axis=0)  # k's UAV (any, for a local MU: its row is unused)
-    if params.cpu_shares == "least_energy":
+    if params.design.cpu_shares == "least_energy":
         order = _admission_order(need)
         rank = jnp.argsort(order, axis=1)  # [M, K]: MU j's position in its UAV's order
         pos = rank[uav, jnp.arange(K)]  # [K]: k's own position
@@ -202,7 +202,7 @@ def shares_without(demand: EdgeDemand, alpha: Array, params: EnvParams) -> Array
 
 
 def _latencies(
-    job: EdgeJob, f_edge: Array, p: EnvParams
+    job: EdgeJob, f_edge: Array, p: EnvSpec
 ) -> tuple[Array, Array, Array, Array, Array, Array]:
     """Eqs. (19)-(24) from the edge frequencies: (t_dd, t_com, f_mu, t_loc, t_dc, latency),
     the offloaded branch first, then the MU's DVFS meets the deadline on both branches
@@ -223,7 +223,7 @@ def _late(latency: Array, task: Task) -> Array:
 
 
 def late_caused(
-    alpha: Array, late: Array, demand: EdgeDemand, job: EdgeJob, params: EnvParams
+    alpha: Array, late: Array, demand: EdgeDemand, job: EdgeJob, params: EnvSpec
 ) -> Array:
     """The lateness MU k's own edge load causes [K]: the number of the other MUs of its UAV
     that are late (`late`, [K]) and would be on time if k's load left the UAV, its CPU
@@ -240,7 +240,7 @@ def late_caused(
 
 
 def slot_metrics(
-    key: Array, state: EnvState, actions: Actions, params: EnvParams
+    key: Array, state: EnvState, actions: Actions, params: EnvSpec
 ) -> tuple[dict[str, Array], kinematics.Flight]:
     """Play one slot's physics: (info, flight). info holds every rate, latency, energy and
     violation of the slot as a flat dict; flight is the UAVs' motion (`kinematics.fly`).
@@ -294,7 +294,7 @@ def slot_metrics(
 
     dist = kinematics.pairwise_distance(flight.pos)
     extra = {}
-    if params.late_credit == "caused":
+    if params.design.late_credit == "caused":
         extra["late_caused"] = late_caused(alpha, late, demand, job, params)
     return extra | {
         "serving": serving,

@@ -33,9 +33,9 @@ import jax
 import numpy as np
 from flax import serialization
 
-from uav_iscc import runlog
+from uav_iscc import design, runlog
 from uav_iscc.algos import registry
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 CHECKPOINT = "checkpoint.msgpack"
 CONFIG = "config.json"
@@ -72,14 +72,10 @@ def versions() -> dict[str, str]:
     }
 
 
-def env_params_dict(p: EnvParams) -> dict[str, Any]:
-    return {f.name: getattr(p, f.name) for f in dataclasses.fields(p)}
-
-
 def write_config(
     run_dir: Path,
     cfg: registry.Config,
-    params: EnvParams,
+    params: EnvSpec,
     seed: int,
     scenario: str,
     preset: str = "paper",
@@ -89,7 +85,7 @@ def write_config(
         "seed": seed,
         "preset": preset,
         "train": dataclasses.asdict(cfg),
-        "env": env_params_dict(params),
+        **dict(zip(("env", "design"), design.to_dicts(params), strict=True)),
         "versions": versions(),
         "git_sha": git_sha(),
     }
@@ -106,7 +102,7 @@ def _config_doc(run_dir: Path) -> dict[str, Any]:
         raise ValueError(f"{path} is not valid JSON: {e}") from None
 
 
-def read_config(run_dir: Path) -> tuple[registry.Config, EnvParams, int, str]:
+def read_config(run_dir: Path) -> tuple[registry.Config, EnvSpec, int, str]:
     """(trainer config, env params, seed, scenario) of a run; the config class is the one
     of `train.algo` (a MAPPO variant or MADDPG), JSON lists restored to tuples."""
     doc = _config_doc(run_dir)
@@ -116,7 +112,8 @@ def read_config(run_dir: Path) -> tuple[registry.Config, EnvParams, int, str]:
         for f in dataclasses.fields(cls):
             if isinstance(f.default, tuple) and f.name in train:
                 train[f.name] = tuple(train[f.name])
-        return cls(**train), EnvParams(**doc["env"]), doc["seed"], doc["scenario"]
+        env = design.spec(**doc["env"], **doc.get("design", {}))
+        return cls(**train), env, doc["seed"], doc["scenario"]
     except (KeyError, TypeError) as e:
         raise ValueError(f"{Path(run_dir) / CONFIG} does not describe a run: {e}") from None
 
@@ -172,7 +169,7 @@ class _StoredUpdate:
         self._update, self._key = update, key
         self._programs: dict[Any, Any] = {}
 
-    def __call__(self, runner: Any, params: EnvParams) -> tuple[Any, dict]:
+    def __call__(self, runner: Any, params: EnvSpec) -> tuple[Any, dict]:
         leaves, tree = jax.tree_util.tree_flatten((runner, params))
         sig = (tree, _avals(leaves))
         if sig not in self._programs:
@@ -241,7 +238,7 @@ def _avals(leaves: list) -> tuple:
 def jitted_trainer(cfg: registry.Config) -> tuple[Any, Any]:
     """(init(key, params), update(runner, params)), compiled once per (algorithm, shapes).
 
-    The EnvParams are an argument and the numeric hyperparameters (`cfg.hyper()`) live in
+    The env spec is an argument and the numeric hyperparameters (`cfg.hyper()`) live in
     the runner state, so runs that differ only in non-static params (R_min, omega, ...), in
     learning rates, coefficients or `total_steps` share one compilation
     (`cfg.compile_key()`).
@@ -251,14 +248,14 @@ def jitted_trainer(cfg: registry.Config) -> tuple[Any, Any]:
     return (lambda k, p: init(k, p, hyper)), update
 
 
-def runner_template(cfg: registry.Config, params: EnvParams) -> Any:
+def runner_template(cfg: registry.Config, params: EnvSpec) -> Any:
     """The runner state's structure, shapes and dtypes (`jax.eval_shape`, nothing computed)."""
     return jax.eval_shape(
         lambda k: registry.make_trainer(cfg, params).init(k, cfg.hyper()), jax.random.PRNGKey(0)
     )
 
 
-def load_run(run_dir: Path) -> tuple[registry.Config, EnvParams, Any, int, str]:
+def load_run(run_dir: Path) -> tuple[registry.Config, EnvSpec, Any, int, str]:
     """(cfg, params, runner, seed, scenario) of a run directory's latest checkpoint."""
     cfg, params, seed, scenario = read_config(run_dir)
     runner = load_checkpoint(run_dir, runner_template(cfg, params))
@@ -456,7 +453,7 @@ def progress_fields(metrics: dict[str, float], sps: float) -> dict[str, str]:
 
 def train_run(
     cfg: registry.Config,
-    params: EnvParams,
+    params: EnvSpec,
     run_dir: Path,
     seed: int,
     scenario: str = "custom",

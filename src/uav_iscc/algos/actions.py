@@ -14,7 +14,7 @@ from jax import Array
 
 from uav_iscc import env, observations
 from uav_iscc.agents.distributions import from_box, to_box
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 from uav_iscc.physics import kinematics
 
 
@@ -37,7 +37,7 @@ def acting_x(cfg: Any, x: Array) -> Array:
 
 
 def uav_action(
-    cfg: Any, raw: Array, obs: observations.UAVObservation, params: EnvParams
+    cfg: Any, raw: Array, obs: observations.UAVObservation, params: EnvSpec
 ) -> env.UAVAction:
     """The env action of a UAV sample in [0, 1] units: the acceleration (or, with
     `uav_motion = "velocity"`, a velocity command v* in [-v_max, v_max]^2 turned into
@@ -52,7 +52,7 @@ def uav_action(
     return env.UAVAction(accel, x[..., 2:])
 
 
-def motion_units(cfg: Any, accel: Array, vel: Array, params: EnvParams) -> Array:
+def motion_units(cfg: Any, accel: Array, vel: Array, params: EnvSpec) -> Array:
     """The UAV actor's motion sample [.., 2] in [0, 1] units that `uav_action` turns into
     the acceleration `accel` (velocity `vel` before the slot): with `uav_motion =
     "velocity"` the command v* = v + a dt (boxed to [-v_max, v_max]^2), else a itself

@@ -39,7 +39,7 @@ from jax import Array
 
 from uav_iscc import env, slot
 from uav_iscc.algos import oracle
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 SEARCH_GRID: tuple[int, int] = (20, 6)  # (rho, eta) grid of the search: rho 0.05 ... 1, eta 0 ... 1
 NEIGHBOURS: int = 2  # UAVs an MU tries besides local: the nearest ones
@@ -49,7 +49,7 @@ _BATCH = 4  # rows of a rate batch are padded to a multiple of this
 
 
 @jax.jit
-def _rate_batch(key: Array, state: env.EnvState, assocs: Array, params: EnvParams) -> Array:
+def _rate_batch(key: Array, state: env.EnvState, assocs: Array, params: EnvSpec) -> Array:
     """The slot's uplink rates [C, K] of C associations [C, K] (every associated MU sends)."""
     K, M = params.num_mus, params.num_uavs
 
@@ -64,7 +64,7 @@ def _rate_batch(key: Array, state: env.EnvState, assocs: Array, params: EnvParam
 def association_costs(
     state: env.EnvState,
     assocs: np.ndarray,
-    params: EnvParams,
+    params: EnvSpec,
     key: Array,
     grid: tuple[int, int] = SEARCH_GRID,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -112,7 +112,7 @@ def _better(a: tuple[float, float], b: tuple[float, float]) -> bool:
     return a[0] < b[0] or (a[0] == b[0] and a[1] < b[1] * (1.0 - _TOL))
 
 
-def _candidates(state: env.EnvState, params: EnvParams, neighbours: int) -> np.ndarray:
+def _candidates(state: env.EnvState, params: EnvSpec, neighbours: int) -> np.ndarray:
     """Options of each MU [K, 1 + n]: local (0) and its `neighbours` nearest UAVs (1..M)."""
     d = np.linalg.norm(
         np.asarray(state.mu_pos)[:, None, :] - np.asarray(state.uav_pos)[None, :, :], axis=-1
@@ -135,7 +135,7 @@ def _swaps(a: np.ndarray, options: np.ndarray) -> np.ndarray:
 
 def search(
     state: env.EnvState,
-    params: EnvParams,
+    params: EnvSpec,
     key: Array,
     starts: list[np.ndarray],
     *,
@@ -179,7 +179,7 @@ def search(
 
 def solve_association(
     state: env.EnvState,
-    params: EnvParams,
+    params: EnvSpec,
     key: Array,
     accel: Array | None = None,
     starts: list[Any] | None = None,

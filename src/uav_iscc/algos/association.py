@@ -22,7 +22,7 @@ from uav_iscc.algos.actions import unit
 from uav_iscc.algos.common import Nets
 from uav_iscc.algos.heads import Sampled, at_choice, mu_continuous, mu_inputs, mu_policy, point
 from uav_iscc.algos.mappo_config import MAPPOConfig
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 # What UAV m broadcasts in the round: what the MUs before k have committed to it.
 COMMITTED_FEATURES = 2  # per (MU k, UAV m): MUs so far x M / K, their edge work / f_m^max
@@ -31,7 +31,7 @@ COMMITTED_FEATURES = 2  # per (MU k, UAV m): MUs so far x M / K, their edge work
 COMMITTED_PEER_INPUTS = frozenset({"assoc", "rho", "task"})
 
 
-def edge_work(task: Array, params: EnvParams) -> Array:
+def edge_work(task: Array, params: EnvSpec) -> Array:
     """D_k C_k / (T_k f_max) [..., K] from the scaled task features [..., K, 5]
     (`observations.task_features`): the share of a UAV's CPU that MU k's whole task would
     need if its edge part could use the whole deadline, a lower bound on what offloading it
@@ -42,14 +42,14 @@ def edge_work(task: Array, params: EnvParams) -> Array:
     return bits * cycles / (deadline * params.uav_cpu_max_hz)
 
 
-def _load_features(count: Array, work: Array, params: EnvParams) -> Array:
+def _load_features(count: Array, work: Array, params: EnvSpec) -> Array:
     """[..., M, 2] from the MUs committed to each UAV [..., M] and their committed edge
     work (sum of rho_j `edge_work`_j) [..., M]."""
     scale = params.num_uavs / params.num_mus
     return jnp.stack([count * scale, work], axis=-1)
 
 
-def _commitment(assoc: Array, rho: Array, work: Array, params: EnvParams) -> tuple[Array, Array]:
+def _commitment(assoc: Array, rho: Array, work: Array, params: EnvSpec) -> tuple[Array, Array]:
     """What MUs commit to each UAV by their choices assoc [...] (0 local, m + 1 UAV m),
     offload ratios rho [...] and `edge_work` [...]: (one MU per chosen UAV [..., M], its
     rho x edge work there [..., M]); `_load_features` of their sums is what later MUs see."""
@@ -57,7 +57,7 @@ def _commitment(assoc: Array, rho: Array, work: Array, params: EnvParams) -> tup
     return hot, hot * (rho * work)[..., None]
 
 
-def committed_load(assoc: Array, rho: Array, work: Array, params: EnvParams) -> Array:
+def committed_load(assoc: Array, rho: Array, work: Array, params: EnvSpec) -> Array:
     """What each MU sees in the association round [..., K, M, 2], from every MU's choice
     assoc [..., K], offload ratio rho [..., K] and `edge_work` [..., K]: for MU k, the
     `_load_features` of the `_commitment` of the MUs j < k."""
@@ -67,7 +67,7 @@ def committed_load(assoc: Array, rho: Array, work: Array, params: EnvParams) -> 
 
 
 def mu_outputs(
-    cfg: MAPPOConfig, nets: Nets, w_mu: dict, obs: observations.MUObservation, params: EnvParams,
+    cfg: MAPPOConfig, nets: Nets, w_mu: dict, obs: observations.MUObservation, params: EnvSpec,
     raw: Any = None,
 ) -> dict:  # fmt: skip
     """The MU actor's outputs on a batch of observations. With `assoc = "sequential"`
@@ -82,7 +82,7 @@ def mu_outputs(
 
 
 def sequential_choice(
-    cfg: MAPPOConfig, nets: Nets, w_mu: dict, obs: observations.MUObservation, params: EnvParams,
+    cfg: MAPPOConfig, nets: Nets, w_mu: dict, obs: observations.MUObservation, params: EnvSpec,
     key: Array | None,
 ) -> tuple[Array, Array]:  # fmt: skip
     """The association round: MUs choose (assoc, x) one after another in index order, MU k
@@ -117,7 +117,7 @@ def sequential_choice(
 
 
 def mu_sample(
-    cfg: MAPPOConfig, nets: Nets, w_mu: dict, obs: observations.MUObservation, params: EnvParams,
+    cfg: MAPPOConfig, nets: Nets, w_mu: dict, obs: observations.MUObservation, params: EnvSpec,
     key: Array,
 ) -> Sampled:  # fmt: skip
     """A sample of the MU policy with its log-prob and entropy, in either association mode."""

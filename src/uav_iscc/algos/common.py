@@ -20,7 +20,8 @@ import optax
 from jax import Array
 
 from uav_iscc import env, observations
-from uav_iscc.params import F32_MAX, EnvParams
+from uav_iscc.design import EnvSpec
+from uav_iscc.params import F32_MAX
 
 
 class Nets(NamedTuple):
@@ -34,7 +35,7 @@ class Nets(NamedTuple):
 
 class Trainer(NamedTuple):
     config: Any
-    params: EnvParams
+    params: EnvSpec
     nets: Nets
     init: Any  # (key, hyper) -> runner state
     update: Any  # runner state -> (runner state, metrics)
@@ -109,7 +110,7 @@ def slot_log(info: dict[str, Array]) -> dict[str, Array]:
 
 
 def init_envs(
-    key: Array, params: EnvParams, n: int
+    key: Array, params: EnvSpec, n: int
 ) -> tuple[tuple[Array, ...], env.EnvState, observations.Observations]:
     """Trainer start: (4 network-init keys + the runner key), n reset environments, and one
     environment's observations (the UAV's lagged) to size the networks with."""

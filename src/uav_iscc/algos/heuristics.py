@@ -22,7 +22,7 @@ from jax import Array
 
 from uav_iscc import env, mdp, slot
 from uav_iscc.algos.policy import Policy
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 from uav_iscc.physics import compute, energy, kinematics, uplink
 from uav_iscc.physics.compute import Task
 from uav_iscc.runtime import traced_once
@@ -34,14 +34,14 @@ def nearest_uav(state: env.EnvState) -> Array:
     return jnp.argmin(d, axis=1)
 
 
-def _seek(state: env.EnvState, goal: Array, params: EnvParams, gain: float = 0.2) -> Array:
+def _seek(state: env.EnvState, goal: Array, params: EnvSpec, gain: float = 0.2) -> Array:
     """PD acceleration towards goal [M, 2], braking so the UAV stops there."""
     return kinematics.clip_norm(
         gain * (goal - state.uav_pos) - 2.0 * jnp.sqrt(gain) * state.uav_vel, params.a_max_mps2
     )
 
 
-def served_centroid(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
+def served_centroid(state: env.EnvState, mu: env.MUAction, params: EnvSpec) -> Array:
     """Centroid of each UAV's associated MUs, or the UAV's own position if it has none."""
     serving, offloads = slot.association(mu, params)
     alpha = slot.membership(serving, offloads, params)
@@ -50,7 +50,7 @@ def served_centroid(state: env.EnvState, mu: env.MUAction, params: EnvParams) ->
     return jnp.where(n > 0, c, state.uav_pos)
 
 
-def demand_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
+def demand_shares(state: env.EnvState, mu: env.MUAction, params: EnvSpec) -> Array:
     """CPU requests proportional to each served MU's edge cycles rho D (C + eta J_m): [M, K]."""
     serving, offloads = slot.association(mu, params)
     alpha = slot.membership(serving, offloads, params)
@@ -60,14 +60,14 @@ def demand_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> A
     return w / jnp.maximum(jnp.sum(w, axis=1, keepdims=True), 1e-9)
 
 
-def even_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
+def even_shares(state: env.EnvState, mu: env.MUAction, params: EnvSpec) -> Array:
     """CPU requests 1/|K_m| for each of UAV m's associated MUs: [M, K]."""
     serving, offloads = slot.association(mu, params)
     alpha = slot.membership(serving, offloads, params)
     return alpha / jnp.maximum(jnp.sum(alpha, axis=1, keepdims=True), 1.0)
 
 
-def cpu_action(shares: Array, params: EnvParams) -> Array:
+def cpu_action(shares: Array, params: EnvSpec) -> Array:
     """A scheme's UAV CPU action [M, K] from its requests `shares` (units of f_m^max).
 
     Under `cpu_shares = "request"` the requests are the action. Under "least_energy" the
@@ -75,10 +75,10 @@ def cpu_action(shares: Array, params: EnvParams) -> Array:
     a scheme that only knows requests asks for nothing more, r = 0, so that it runs under
     the same rule as a learner of that environment.
     """
-    return shares if params.cpu_shares == "request" else jnp.zeros_like(shares)
+    return shares if params.design.cpu_shares == "request" else jnp.zeros_like(shares)
 
 
-def _nearest_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+def _nearest_mu(key: Array, state: env.EnvState, params: EnvSpec) -> env.MUAction:
     """Offload to the nearest UAV just enough that the local share meets the deadline."""
     t = state.task
     local_cap = params.mu_cpu_max_hz * t.deadline * 0.5 / (t.bits * t.cycles_per_bit)
@@ -88,7 +88,7 @@ def _nearest_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAct
 
 
 def _centroid_uav(
-    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
+    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvSpec
 ) -> env.UAVAction:
     goal = served_centroid(state, mu, params)
     return env.UAVAction(
@@ -96,12 +96,12 @@ def _centroid_uav(
     )
 
 
-def _random_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+def _random_mu(key: Array, state: env.EnvState, params: EnvSpec) -> env.MUAction:
     return mdp.random_actions(key, params).mu
 
 
 def _random_uav(
-    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
+    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvSpec
 ) -> env.UAVAction:
     return mdp.random_actions(jax.random.fold_in(key, 1), params).uav
 
@@ -146,13 +146,13 @@ class Rule(NamedTuple):
 REQUEST_RULE = Rule()  # planned for CPU requests fixed before the slot's rates are known
 
 
-def uplink_model(state: env.EnvState, params: EnvParams) -> uplink.UplinkModel:
+def uplink_model(state: env.EnvState, params: EnvSpec) -> uplink.UplinkModel:
     """The slot's `uplink.UplinkModel` at the state's positions."""
     return uplink.uplink_model(state.mu_pos, state.uav_pos, state.target_pos, params)
 
 
 def estimated_rates(
-    k: Array, model: uplink.UplinkModel, assoc: Array, transmits: Array, params: EnvParams
+    k: Array, model: uplink.UplinkModel, assoc: Array, transmits: Array, params: EnvSpec
 ) -> Array:
     """`uplink.estimated_rates` with the heuristics' margin `RATE_MARGIN_DB`: [M] bit/s."""
     return uplink.estimated_rates(k, model, assoc, transmits, params, RATE_MARGIN_DB)
@@ -183,7 +183,7 @@ def _plan(
     eta: Array,
     j_m: Array,
     rate: Array,
-    p: EnvParams,
+    p: EnvSpec,
     rule: Rule = REQUEST_RULE,
 ) -> _Plan:
     """Energies and times of offloading (rho, eta) at rate `rate` to a UAV with cost j_m.
@@ -217,7 +217,7 @@ def _plan(
     return _Plan(*jnp.broadcast_arrays(e_mu, load, freq, e_edge, ok, t_off))
 
 
-def _latency_at(o: _Plan, task: Task, rho: Array, eta: Array, f_edge: Array, p: EnvParams):
+def _latency_at(o: _Plan, task: Task, rho: Array, eta: Array, f_edge: Array, p: EnvSpec):
     """Eq. (24) with the edge work run at f_edge instead of the planned frequency, the MU
     at the env's DVFS for that branch."""
     t_edge = jnp.where(o.load > 0, compute.offloaded_branch(o.t_off, o.load, f_edge), 0.0)
@@ -240,7 +240,7 @@ def _best_response(
     state: env.EnvState,
     rates: Array,
     choice: _Choice,
-    params: EnvParams,
+    params: EnvSpec,
     rule: Rule = REQUEST_RULE,
 ) -> _Choice:
     """Phase 1: MU k's least-cost feasible (UAV m, option) given the others' choices.
@@ -278,7 +278,7 @@ def _reallocate(
     assoc: Array,
     option: Array,
     rates: Array,
-    params: EnvParams,
+    params: EnvSpec,
     rule: Rule = REQUEST_RULE,
 ) -> Array:
     """Phase 2: per UAV, re-pick its MUs' options jointly; returns the option index [K].
@@ -323,7 +323,7 @@ def _reallocate(
 def _phase1(
     state: env.EnvState,
     model: uplink.UplinkModel,
-    params: EnvParams,
+    params: EnvSpec,
     rule: Rule = REQUEST_RULE,
 ) -> _Choice:
     """Energy-min's phase 1: `SWEEPS` Gauss-Seidel passes of `_best_response` over the MUs
@@ -341,7 +341,7 @@ def _phase1(
     return final
 
 
-def _own_rates(model: uplink.UplinkModel, assoc: Array, params: EnvParams) -> Array:
+def _own_rates(model: uplink.UplinkModel, assoc: Array, params: EnvSpec) -> Array:
     """Each MU's `estimated_rates` at its own UAV [K] when the MUs choose `assoc`."""
     K = params.num_mus
     rates = uplink.rate_table(model, assoc, assoc > 0, params, RATE_MARGIN_DB)
@@ -357,7 +357,7 @@ def _action(assoc: Array, option: Array, rule: Rule = REQUEST_RULE) -> env.MUAct
 def _energy_min(rule: Rule) -> Callable[..., env.MUAction]:
     """Energy-min's MU rule planned by `rule`."""
 
-    def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+    def mu(key: Array, state: env.EnvState, params: EnvSpec) -> env.MUAction:
         """Least weighted energy e_k + omega e_edge that meets the deadline
         (docs/baselines.md). Phase 1, association: `_phase1`. Phase 2: `_reallocate`
         re-picks (rho, eta) per UAV."""
@@ -386,7 +386,7 @@ def _as_choice(
     state: env.EnvState,
     mu: env.MUAction,
     model: uplink.UplinkModel,
-    params: EnvParams,
+    params: EnvSpec,
     rule: Rule = REQUEST_RULE,
 ) -> tuple[_Choice, Array]:
     """An MU action as a `_Choice`: the nearest offloading option of the grid, and the edge
@@ -414,7 +414,7 @@ def _energy_min_reactive(rule: Rule) -> Callable[..., env.MUAction]:
     """`energy_min_reactive` planned by `rule`."""
 
     def reactive(
-        key: Array, state: env.EnvState, actual: env.MUAction, params: EnvParams
+        key: Array, state: env.EnvState, actual: env.MUAction, params: EnvSpec
     ) -> env.MUAction:
         """Energy-min's action for each MU given what the MUs actually chose (the labels
         of `MAPPOConfig.teacher_labels = "reactive"`, docs/learning.md).
@@ -450,7 +450,7 @@ energy_min_reactive = _energy_min_reactive(REQUEST_RULE)
 
 
 @traced_once
-def deadline_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
+def deadline_shares(state: env.EnvState, mu: env.MUAction, params: EnvSpec) -> Array:
     """Edge DVFS: CPU requests [M, K] that finish each MU's edge work just in time.
 
     MU k of UAV m gets f = load / (T - t_dc - (1 + OFFLOAD_SLACK) t_off - EDGE_SLACK_S)
@@ -479,7 +479,7 @@ def deadline_shares(state: env.EnvState, mu: env.MUAction, params: EnvParams) ->
     return request / jnp.maximum(1.0, jnp.sum(request, axis=1, keepdims=True))
 
 
-def sensing_radius(params: EnvParams) -> Array:
+def sensing_radius(params: EnvSpec) -> Array:
     """Largest horizontal UAV-target distance at which P_rad^max meets R_min without clutter.
 
     The per-watt echo SINR is |phi|^2 (rho/d^2)^2 W_R^2 / sigma^2 (`radar.echo_signature`),
@@ -496,7 +496,7 @@ def sensing_radius(params: EnvParams) -> Array:
     return jnp.sqrt(jnp.maximum(jnp.sqrt(d4) - params.altitude_m**2, 0.0))
 
 
-def tethered_centroid(state: env.EnvState, mu: env.MUAction, params: EnvParams) -> Array:
+def tethered_centroid(state: env.EnvState, mu: env.MUAction, params: EnvSpec) -> Array:
     """The served MUs' centroid, pulled back to within SENSING_TETHER x `sensing_radius`
     of the UAV's target, so that the radar can still meet R_min: [M, 2]."""
     offset = served_centroid(state, mu, params) - state.target_pos
@@ -505,7 +505,7 @@ def tethered_centroid(state: env.EnvState, mu: env.MUAction, params: EnvParams) 
 
 
 def _energy_min_uav(
-    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
+    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvSpec
 ) -> env.UAVAction:
     """Fly to the served MUs' centroid, tethered to the target (`tethered_centroid`);
     CPU by edge DVFS (`deadline_shares`, through `cpu_action`)."""
@@ -517,19 +517,19 @@ def _energy_min_uav(
 # --------------------------------------------------------------------------- other schemes
 
 
-def _local_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+def _local_mu(key: Array, state: env.EnvState, params: EnvSpec) -> env.MUAction:
     """Every MU computes locally: assoc 0, rho 0, eta 0."""
     return mdp.idle_mu_action(params)
 
 
-def _full_offload_nearest_mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+def _full_offload_nearest_mu(key: Array, state: env.EnvState, params: EnvSpec) -> env.MUAction:
     """Full offload without compression (rho = 1, eta = 0) to the nearest UAV."""
     K = params.num_mus
     return env.MUAction(nearest_uav(state) + 1, jnp.ones(K), jnp.zeros(K))
 
 
 def _target_idle_uav(
-    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
+    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvSpec
 ) -> env.UAVAction:
     """Fly to the sensing target and hold there; no edge CPU at all."""
     cpu = jnp.zeros((params.num_uavs, params.num_mus))
@@ -537,23 +537,21 @@ def _target_idle_uav(
 
 
 def _target_uav(
-    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
+    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvSpec
 ) -> env.UAVAction:
     """Fly to the sensing target and hold there; CPU by edge DVFS (`deadline_shares`)."""
     cpu = cpu_action(deadline_shares(state, mu, params), params)
     return env.UAVAction(_seek(state, state.target_pos, params), cpu)
 
 
-def _hover_uav(
-    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
-) -> env.UAVAction:
+def _hover_uav(key: Array, state: env.EnvState, mu: env.MUAction, params: EnvSpec) -> env.UAVAction:
     """Brake to a stop where the UAV is and hover; no edge CPU."""
     cpu = jnp.zeros((params.num_uavs, params.num_mus))
     return env.UAVAction(_seek(state, state.uav_pos, params), cpu)
 
 
 def _centroid_even_uav(
-    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvParams
+    key: Array, state: env.EnvState, mu: env.MUAction, params: EnvSpec
 ) -> env.UAVAction:
     """Fly to the served MUs' centroid; split the CPU evenly among them."""
     goal = served_centroid(state, mu, params)
@@ -585,29 +583,29 @@ POLICIES: dict[str, Policy] = {
 
 
 # Teachers' labels given the MUs' actual actions (`energy_min_reactive`), by policy name.
-REACTIVE: dict[str, Callable[[Array, env.EnvState, env.MUAction, EnvParams], env.MUAction]] = {
+REACTIVE: dict[str, Callable[[Array, env.EnvState, env.MUAction, EnvSpec], env.MUAction]] = {
     "energy-min": energy_min_reactive,
     "energy-min-nc": _energy_min_reactive(NO_COMPRESSION_RULE),
 }
 
 
-def accuracy_max_params(params: EnvParams) -> EnvParams:
+def accuracy_max_params(params: EnvSpec) -> EnvSpec:
     """Accuracy maximisation's environment: radar always at P_rad^max."""
     return params.replace(radar_full_power=True)
 
 
-def _identity(params: EnvParams) -> EnvParams:
+def _identity(params: EnvSpec) -> EnvSpec:
     """The environment as it is: every scheme runs under its CPU rule (`cpu_action`)."""
     return params
 
 
 # Params transform each scheme must be evaluated with (identity unless listed).
-POLICY_PARAMS: dict[str, Callable[[EnvParams], EnvParams]] = {
-    name: _identity for name in POLICIES
-} | {"accuracy-max": accuracy_max_params}
+POLICY_PARAMS: dict[str, Callable[[EnvSpec], EnvSpec]] = {name: _identity for name in POLICIES} | {
+    "accuracy-max": accuracy_max_params
+}
 
 
-def policy_params(name: str, params: EnvParams) -> EnvParams:
+def policy_params(name: str, params: EnvSpec) -> EnvSpec:
     """The params to evaluate policy `name` with: `POLICY_PARAMS[name](params)`."""
     get(name)
     return POLICY_PARAMS.get(name, _identity)(params)

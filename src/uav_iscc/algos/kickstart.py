@@ -23,7 +23,7 @@ from uav_iscc.algos.association import mu_outputs
 from uav_iscc.algos.common import Nets
 from uav_iscc.algos.heads import motion_log_prob, mu_policy
 from uav_iscc.algos.mappo_config import MAPPOConfig
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 # The config fields of kickstarting, inert without a teacher.
 KICKSTART = ("teacher", "bc_coef", "bc_steps", "teacher_labels", "teacher_every")
@@ -72,7 +72,7 @@ def teacher_x(cfg: KickstartConfig, rho: Array, eta: Array) -> Array:
     return x
 
 
-def teacher(cfg: KickstartConfig, params: EnvParams) -> Any:
+def teacher(cfg: KickstartConfig, params: EnvSpec) -> Any:
     """`teach(states, mu_actions, key, on)`: the teacher's labels of a batch of states, as
     (MU (assoc, x), UAV motion) in the actors' units; the UAV rule sees the MUs' actual
     actions (the states the learner visits are labelled, as in DAgger). Computed only
@@ -162,7 +162,7 @@ def labelling(cfg: KickstartConfig, bc_on: Array, t: Array) -> Array:
 
 
 def loss(
-    cfg: MAPPOConfig, nets: Nets, params: EnvParams, w: dict, hyper: dict, batch: Any,
+    cfg: MAPPOConfig, nets: Nets, params: EnvSpec, w: dict, hyper: dict, batch: Any,
     out_mu: dict, out_uav: dict, n_lab: int, bc_w: Array | float,
 ) -> tuple[Array, dict]:  # fmt: skip
     """(the kickstart term bc_coef x bc_w x (-log pi_MU - log pi_UAV-motion) of a minibatch,

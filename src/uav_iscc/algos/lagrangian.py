@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 from uav_iscc.rewards import late_credit, radar_shortfall
 
 MODES = ("penalty", "lagrangian")
@@ -69,7 +69,7 @@ def check(cfg: Any) -> None:
             )
 
 
-def training_params(cfg: Any, params: EnvParams) -> EnvParams:
+def training_params(cfg: Any, params: EnvSpec) -> EnvSpec:
     """The params the trainer's env plays under: `params` under "penalty"; under
     "lagrangian" with `penalty_latency_j` = `penalty_radar_j` = 0, so that the reward
     holds the energies and the boundary and collision penalties and the multipliers price
@@ -77,10 +77,10 @@ def training_params(cfg: Any, params: EnvParams) -> EnvParams:
     their penalties in, and those cannot be taken out)."""
     if not enabled(cfg):
         return params
-    if params.reward != "tuned":
+    if params.design.reward != "tuned":
         raise ValueError(
-            f"{type(cfg).__name__}.constraints = 'lagrangian' needs EnvParams.reward = 'tuned' "
-            f"(additive penalties, which the multipliers replace), not {params.reward!r}"
+            f"{type(cfg).__name__}.constraints = 'lagrangian' needs Design.reward = 'tuned' "
+            f"(additive penalties, which the multipliers replace), not {params.design.reward!r}"
         )
     return params.replace(penalty_latency_j=0.0, penalty_radar_j=0.0)
 
@@ -99,7 +99,7 @@ def value_shape(cfg: Any, typ: str) -> tuple[int, ...]:
 # ----------------------------------------------------------------------------- costs
 
 
-def slot_costs(info: dict[str, Array], params: EnvParams) -> tuple[Array, Array]:
+def slot_costs(info: dict[str, Array], params: EnvSpec) -> tuple[Array, Array]:
     """The per-agent costs of one slot from its info (one env): (MU [K, 1], UAV [M, 2]),
     in `COSTS` order. These are the terms `tuned_rewards` prices, without the price:
 
@@ -120,7 +120,7 @@ def slot_costs(info: dict[str, Array], params: EnvParams) -> tuple[Array, Array]
     return mu, uav
 
 
-def transition_costs(cfg: Any, info: dict[str, Array], params: EnvParams) -> dict[str, Array]:
+def transition_costs(cfg: Any, info: dict[str, Array], params: EnvSpec) -> dict[str, Array]:
     """A vectorised slot's costs as `Transition` fields (cost_mu [N, K, 1], cost_uav
     [N, M, 2]); none under "penalty"."""
     if not enabled(cfg):

@@ -27,7 +27,7 @@ update)` as MAPPO, so `training.train_run` (checkpoints, exact resume, logs) run
 The losses (`losses`) and the replay buffer (`Buffer`) are module-level functions.
 One `update` plays `rollout_steps` slots of all `num_envs` environments, one gradient step
 (critics, actors, targets) after every `train_every` of them, all inside one jitted
-`lax.scan`. Only static `EnvParams` fields are read at the Python level, so
+`lax.scan`. Only static `EnvSpec` fields are read at the Python level, so
 `jax.jit(lambda r, p: make_trainer(cfg, p).update(r))` takes traced params.
 """
 
@@ -61,7 +61,7 @@ from uav_iscc.algos.common import (
     slot_log,
 )
 from uav_iscc.algos.policy import Policy
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 ALGOS = ("maddpg",)
 # Fields that only enter as numbers (traced in `RunnerState.hyper`, not compiled in).
@@ -209,7 +209,7 @@ class MADDPGConfig:
 # ----------------------------------------------------------------------------- networks
 
 
-def make_nets(cfg: MADDPGConfig, params: EnvParams) -> Nets:
+def make_nets(cfg: MADDPGConfig, params: EnvSpec) -> Nets:
     """MU actor: M+1 association logits + (rho, eta); UAV actor: acceleration (2) + K shares."""
     M, K = params.num_uavs, params.num_mus
     return Nets(
@@ -276,7 +276,7 @@ def uav_obs_after(
     own: observations.UAVOwn,
     mu_obs: observations.MUObservation,
     mu: env.MUAction,
-    params: EnvParams,
+    params: EnvSpec,
 ) -> observations.UAVObservation:
     """`observations.uav_observation(state, mu)` rebuilt from the UAVs' own parts and the MU
     observations (`observations.mu_slots`): how the replay buffer stores UAV observations compactly,
@@ -397,7 +397,7 @@ def q_loss(q: Array, y: Array) -> Array:
 def critic_targets(
     nets: Nets,
     cfg: MADDPGConfig,
-    params: EnvParams,
+    params: EnvSpec,
     target: dict,
     hyper: dict,
     b: Transition,
@@ -438,7 +438,7 @@ def critic_targets(
 def losses(
     nets: Nets,
     cfg: MADDPGConfig,
-    params: EnvParams,
+    params: EnvSpec,
     w: dict,
     target: dict,
     hyper: dict,
@@ -570,7 +570,7 @@ class RunnerState(NamedTuple):
     update: Array
 
 
-def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
+def make_trainer(cfg: MADDPGConfig, params: EnvSpec) -> Trainer:
     """MADDPG as `common.Trainer`: `init(key, hyper)` and one `update(runner)`.
 
     update = `rollout_steps` slots of the `num_envs` environments, each slot:
@@ -760,18 +760,18 @@ def make_trainer(cfg: MADDPGConfig, params: EnvParams) -> Trainer:
 _CHART_KEYS = ("reward_mu", "reward_uav", "noise_std")
 
 
-def deterministic_policy(cfg: MADDPGConfig, params: EnvParams, weights: dict) -> Policy:
+def deterministic_policy(cfg: MADDPGConfig, params: EnvSpec, weights: dict) -> Policy:
     """The decentralised deterministic policy: argmax association, the actors' continuous
     outputs, no exploration noise."""
     nets = make_nets(cfg, params)
 
-    def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+    def mu(key: Array, state: env.EnvState, params: EnvSpec) -> env.MUAction:
         out = nets.actor_mu.apply(
             weights["actor_mu"], observations.flat(observations.mu_observation(state, params))
         )
         return mu_action(cfg, (jnp.argmax(out["logits"], axis=-1), out["x"]))
 
-    def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvParams) -> env.UAVAction:
+    def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvSpec) -> env.UAVAction:
         obs = observations.uav_observation(state, m, params)
         out = nets.actor_uav.apply(weights["actor_uav"], observations.flat(obs))
         return uav_action(cfg, out["x"], obs, params)
@@ -779,7 +779,7 @@ def deterministic_policy(cfg: MADDPGConfig, params: EnvParams, weights: dict) ->
     return Policy(mu, uav)
 
 
-def sampling_policy(cfg: MADDPGConfig, params: EnvParams, weights: dict) -> Policy:
+def sampling_policy(cfg: MADDPGConfig, params: EnvSpec, weights: dict) -> Policy:
     """MADDPG's actors are deterministic; exploration noise belongs to training only, so
     the policy to evaluate is the deterministic one."""
     return deterministic_policy(cfg, params, weights)

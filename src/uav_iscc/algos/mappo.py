@@ -85,7 +85,7 @@ from uav_iscc.algos.heads import (  # actor_inputs: the trainer interface `regis
 )
 from uav_iscc.algos.mappo_config import MAPPOConfig
 from uav_iscc.algos.policy import Policy
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 ADAM_EPS = 1e-5  # MAPPO's usual Adam epsilon
 
@@ -113,7 +113,7 @@ def annealed(cfg: MAPPOConfig, hyper: dict, update: Array) -> dict:
 # ----------------------------------------------------------------------------- networks
 
 
-def make_nets(cfg: MAPPOConfig, params: EnvParams) -> Nets:
+def make_nets(cfg: MAPPOConfig, params: EnvSpec) -> Nets:
     """MU actor: association (M+1 choices) + (rho, eta); UAV actor: 2-D motion + K shares."""
     M, K = params.num_uavs, params.num_mus
     if cfg.arch == "structured":
@@ -284,7 +284,7 @@ def _norm(tree: Any) -> Array:
 
 
 def init_runner(
-    cfg: MAPPOConfig, params: EnvParams, nets: Nets, key: Array, hyper: dict | None = None
+    cfg: MAPPOConfig, params: EnvSpec, nets: Nets, key: Array, hyper: dict | None = None
 ) -> RunnerState:
     """A fresh runner: weights, optimiser state, value norms, N envs, multipliers."""
     hyper = cfg.hyper() if hyper is None else hyper
@@ -316,7 +316,7 @@ def init_runner(
     )
 
 
-def act(cfg: MAPPOConfig, params: EnvParams, nets: Nets, w: dict, state: env.EnvState, key: Array):
+def act(cfg: MAPPOConfig, params: EnvSpec, nets: Nets, w: dict, state: env.EnvState, key: Array):
     """Both phases of a slot for a batch of states: (MU obs, lagged UAV obs, MU sample,
     UAV obs, UAV sample, env actions)."""
     v_mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))
@@ -334,7 +334,7 @@ def act(cfg: MAPPOConfig, params: EnvParams, nets: Nets, w: dict, state: env.Env
 
 
 def values_at(
-    cfg: MAPPOConfig, params: EnvParams, nets: Nets, w: dict, state: env.EnvState, key: Array
+    cfg: MAPPOConfig, params: EnvSpec, nets: Nets, w: dict, state: env.EnvState, key: Array
 ) -> tuple[Array, Array]:
     """V of a batch of states: the MU critic before phase 1, the UAV critic on the
     phase-2 observation under MU actions sampled from the current policy."""
@@ -343,7 +343,7 @@ def values_at(
 
 
 def rollout(
-    cfg: MAPPOConfig, params: EnvParams, nets: Nets, teach: Any, runner: RunnerState
+    cfg: MAPPOConfig, params: EnvSpec, nets: Nets, teach: Any, runner: RunnerState
 ) -> tuple[Transition, env.EnvState, EpisodeStats, tuple]:
     """The update's T slots of the N envs: (trajectory [T, N, ...], env states and episode
     stats after them, the update's remaining keys (runner, PPO, last value)). `teach` is
@@ -418,7 +418,7 @@ def _value_loss(cfg: MAPPOConfig, hyper: dict, v: Array, old: Array, tgt: Array)
 
 
 def losses(
-    cfg: MAPPOConfig, params: EnvParams, nets: Nets, n_lab: int, w: dict, hyper: dict,
+    cfg: MAPPOConfig, params: EnvSpec, nets: Nets, n_lab: int, w: dict, hyper: dict,
     batch: Transition, adv_mu: Array, adv_uav: Array, tgt_mu: Array, tgt_uav: Array,
     bc_w: Array | float = 1.0,
 ) -> tuple[Array, dict]:  # fmt: skip
@@ -512,7 +512,7 @@ def epochs(
 
 
 def update(
-    cfg: MAPPOConfig, params: EnvParams, nets: Nets, teach: Any, runner: RunnerState
+    cfg: MAPPOConfig, params: EnvSpec, nets: Nets, teach: Any, runner: RunnerState
 ) -> tuple[RunnerState, dict]:
     """One update: the rollout, the multipliers' step, GAE per agent type, the PPO epochs."""
     T, N = cfg.rollout_steps, cfg.num_envs
@@ -543,7 +543,7 @@ def update(
     return new, metrics
 
 
-def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
+def make_trainer(cfg: MAPPOConfig, params: EnvSpec) -> Trainer:
     """The pieces of `algos.make_train`: `init(key, hyper)` and one `update(runner)`, each
     a composition of this module's functions with the config's nets and teacher. The env
     plays under `lagrangian.training_params` (with "lagrangian", no c_T, c_R)."""
@@ -560,10 +560,10 @@ def make_trainer(cfg: MAPPOConfig, params: EnvParams) -> Trainer:
     )
 
 
-def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool) -> Policy:
+def _policy(cfg: MAPPOConfig, params: EnvSpec, weights: dict, stochastic: bool) -> Policy:
     nets = make_nets(cfg, params)
 
-    def mu(key: Array, state: env.EnvState, params: EnvParams) -> env.MUAction:
+    def mu(key: Array, state: env.EnvState, params: EnvSpec) -> env.MUAction:
         obs = observations.mu_observation(state, params)
         if stochastic:
             return mu_action(cfg, mu_sample(cfg, nets, weights["actor_mu"], obs, params, key).raw)
@@ -575,7 +575,7 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
         chosen = at_choice(out, assoc) if per_choice(out) else out
         return mu_action(cfg, (assoc, point(mu_continuous(chosen, cfg), cfg)))
 
-    def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvParams) -> env.UAVAction:
+    def uav(key: Array, state: env.EnvState, m: env.MUAction, params: EnvSpec) -> env.UAVAction:
         obs = observations.uav_observation(state, m, params)
         out = nets.actor_uav.apply(weights["actor_uav"], *uav_inputs(cfg, obs))
         if stochastic:
@@ -587,13 +587,13 @@ def _policy(cfg: MAPPOConfig, params: EnvParams, weights: dict, stochastic: bool
     return Policy(mu, uav)
 
 
-def deterministic_policy(cfg: MAPPOConfig, params: EnvParams, weights: dict) -> Policy:
+def deterministic_policy(cfg: MAPPOConfig, params: EnvSpec, weights: dict) -> Policy:
     """The checkpoint's deterministic policy: the Beta/Gaussian mean (or mode or median,
     `cfg.deterministic`), the most likely association (with a per-choice head, that
     choice's point)."""
     return _policy(cfg, params, weights, stochastic=False)
 
 
-def sampling_policy(cfg: MAPPOConfig, params: EnvParams, weights: dict) -> Policy:
+def sampling_policy(cfg: MAPPOConfig, params: EnvSpec, weights: dict) -> Policy:
     """The trained stochastic policy (the distributions the rollouts sample) as a Policy."""
     return _policy(cfg, params, weights, stochastic=True)

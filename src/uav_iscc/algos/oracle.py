@@ -63,8 +63,8 @@ from scipy import optimize
 from uav_iscc import env, seeds, slot
 from uav_iscc.algos import heuristics
 from uav_iscc.algos.policy import Policy
+from uav_iscc.design import EnvSpec
 from uav_iscc.metrics import summarize
-from uav_iscc.params import EnvParams
 from uav_iscc.physics import compute, energy
 from uav_iscc.physics.compute import Task
 
@@ -118,11 +118,11 @@ def _one_blas_thread() -> Iterator[None]:
 
 
 @jax.jit
-def _metrics(key: Array, state: env.EnvState, actions: env.Actions, params: EnvParams) -> dict:
+def _metrics(key: Array, state: env.EnvState, actions: env.Actions, params: EnvSpec) -> dict:
     return slot.slot_metrics(key, state, actions, params)[0]
 
 
-def effective_assoc(mu: env.MUAction, params: EnvParams) -> np.ndarray:
+def effective_assoc(mu: env.MUAction, params: EnvSpec) -> np.ndarray:
     """The association as the env resolves it, with rho = 0 MUs turned local: [K] in 0..M.
 
     An MU with assoc > 0 but rho = 0 sends nothing and computes everything locally, which
@@ -134,7 +134,7 @@ def effective_assoc(mu: env.MUAction, params: EnvParams) -> np.ndarray:
     return np.where(active, np.asarray(serving) + 1, 0).astype(np.int32)
 
 
-def _as_assoc(assoc: Any, params: EnvParams) -> np.ndarray:
+def _as_assoc(assoc: Any, params: EnvSpec) -> np.ndarray:
     if isinstance(assoc, env.MUAction):
         return effective_assoc(assoc, params)
     a = jnp.asarray(assoc, jnp.int32)
@@ -306,7 +306,7 @@ def _dual(cost: np.ndarray, fe: np.ndarray, cap: float) -> tuple[np.ndarray, flo
 # slots (tiny, s1-random, default) came out up to 0.2 % apart; the grid did not move.
 
 
-def _polish_edge_cost(load: np.ndarray, f_edge: np.ndarray, params: EnvParams) -> np.ndarray:
+def _polish_edge_cost(load: np.ndarray, f_edge: np.ndarray, params: EnvSpec) -> np.ndarray:
     """omega kappa_2 (f^e)^2 L: mirrors omega `energy.edge_energy` (eqs. (29) + (30))."""
     return float(params.omega) * float(params.kappa_uav) * f_edge**2 * load
 
@@ -457,7 +457,7 @@ def _solve_uav(
 def solve_slot(
     state: env.EnvState,
     assoc: Any,
-    params: EnvParams,
+    params: EnvSpec,
     key: Array,
     accel: Array | None = None,
     *,
@@ -529,7 +529,7 @@ def slot_key(k_env: Array) -> Array:
 
 
 @functools.partial(jax.jit, static_argnums=2)
-def _base_actions(k: Array, state: env.EnvState, policy: Policy, params: EnvParams):
+def _base_actions(k: Array, state: env.EnvState, policy: Policy, params: EnvSpec):
     k_mu, k_uav, k_env = jax.random.split(k, 3)
     mu = policy.mu(k_mu, state, params)
     uav = policy.uav(k_uav, state, mu, params)
@@ -537,7 +537,7 @@ def _base_actions(k: Array, state: env.EnvState, policy: Policy, params: EnvPara
 
 
 @jax.jit
-def _step(k_env: Array, state: env.EnvState, actions: env.Actions, params: EnvParams):
+def _step(k_env: Array, state: env.EnvState, actions: env.Actions, params: EnvSpec):
     _, nxt, _, _, info = env.step_env(k_env, state, actions, params)
     return nxt, info
 
@@ -551,7 +551,7 @@ def oracle_policy(base: str = "energy-min") -> Policy:
 
 
 def run_oracle_episode(
-    key: Array, params: EnvParams, base: str = "energy-min", polish: bool = POLISH
+    key: Array, params: EnvSpec, base: str = "energy-min", polish: bool = POLISH
 ) -> tuple[dict, dict]:
     """One episode of the oracle policy, host-side, slot by slot; like
     `evaluation.run_episode` (same keys): association and UAV accelerations from `base`,
@@ -581,7 +581,7 @@ def run_oracle_episode(
 
 
 def evaluate_oracle(
-    params: EnvParams,
+    params: EnvSpec,
     episodes: int,
     split: str = "test",
     base: str = "energy-min",

@@ -13,9 +13,9 @@ from typing import NamedTuple
 from jax import Array
 
 from uav_iscc import env
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 
 class Policy(NamedTuple):
-    mu: Callable[[Array, env.EnvState, EnvParams], env.MUAction]
-    uav: Callable[[Array, env.EnvState, env.MUAction, EnvParams], env.UAVAction]
+    mu: Callable[[Array, env.EnvState, EnvSpec], env.MUAction]
+    uav: Callable[[Array, env.EnvState, env.MUAction, EnvSpec], env.UAVAction]

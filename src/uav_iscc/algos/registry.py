@@ -14,7 +14,7 @@ from uav_iscc import observations
 from uav_iscc.algos import common, lagrangian, maddpg, mappo, mappo_config
 from uav_iscc.algos.common import Trainer
 from uav_iscc.algos.policy import Policy
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 
 ALGOS = (*mappo_config.ALGOS, *maddpg.ALGOS)  # atb-mappo, beta-mappo, pure-mappo, maddpg
 
@@ -55,31 +55,31 @@ def training_config(cfg: Config) -> Config:
     return dataclasses.replace(cfg, **fields)
 
 
-def check_params(cfg: Config, params: EnvParams) -> None:
+def check_params(cfg: Config, params: EnvSpec) -> None:
     """ValueError if `cfg` cannot train under `params` (MAPPO's "lagrangian" constraints
     need the tuned reward, `lagrangian.training_params`); nothing is built or traced."""
     if isinstance(cfg, mappo.MAPPOConfig):
         lagrangian.training_params(cfg, params)
 
 
-def make_trainer(cfg: Config, params: EnvParams) -> Trainer:
+def make_trainer(cfg: Config, params: EnvSpec) -> Trainer:
     """The algorithm's `Trainer` (init / update); `params` may be traced."""
     return _module(cfg).make_trainer(cfg, params)
 
 
-def make_train(cfg: Config, params: EnvParams):
+def make_train(cfg: Config, params: EnvSpec):
     """`train(key) -> (final runner, metrics [num_updates])`, one jittable call; vmap it
     over keys for several seeds (`common.make_train`: the pure form of the training that
     `training.train_run` runs resumably)."""
     return common.make_train(make_trainer(cfg, params), cfg.num_updates)
 
 
-def deterministic_policy(cfg: Config, params: EnvParams, weights: dict) -> Policy:
+def deterministic_policy(cfg: Config, params: EnvSpec, weights: dict) -> Policy:
     """The trained deterministic policy of `cfg`'s algorithm (a checkpoint's mean or mode)."""
     return _module(cfg).deterministic_policy(cfg, params, weights)
 
 
-def sampling_policy(cfg: Config, params: EnvParams, weights: dict) -> Policy:
+def sampling_policy(cfg: Config, params: EnvSpec, weights: dict) -> Policy:
     """The trained stochastic policy (MADDPG's actors are deterministic: its deterministic one)."""
     return _module(cfg).sampling_policy(cfg, params, weights)
 

@@ -2,7 +2,7 @@
 at a time.
 
 Each row is the previous one plus one group of the `tuned` preset's fields
-(`presets.TUNED_ENV`, `presets.TUNED_MAPPO`); the last row is `tuned`. `specs.STUDIES`
+(`presets.TUNED_DESIGN`, `presets.TUNED_MAPPO`); the last row is `tuned`. `specs.STUDIES`
 declares the study around them (ATB-MAPPO on `default`, evaluated on validation episodes),
 and the reproduction runs and reports it:
 
@@ -21,7 +21,7 @@ _OWN_ROWS = (
     "arch", "uav_motion", "assoc", "deterministic", "compress", "compress_head", "constraints",
     *KICKSTART,
 )  # fmt: skip
-# (name, EnvParams overrides, trainer overrides): cumulative, in this order.
+# (name, Design overrides, trainer overrides): cumulative, in this order.
 STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ("paper", {}, {}),
     ("+ tuned reward", {"reward": "tuned"}, {}),

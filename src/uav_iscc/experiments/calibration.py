@@ -20,12 +20,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from uav_iscc import scenarios
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 from uav_iscc.physics import radar
 
 
 @functools.partial(jax.jit, static_argnums=(2,))
-def _solve(key: jax.Array, distance_m: jax.Array, n: int, params: EnvParams):
+def _solve(key: jax.Array, distance_m: jax.Array, n: int, params: EnvSpec):
     M, X = params.num_uavs, params.area_side_m
     k_t, k_a = jax.random.split(key)
     tgt = (0.1 + 0.8 * jax.random.uniform(k_t, (n, M, 2))) * X  # as `env.reset` draws them
@@ -43,7 +43,7 @@ def _solve(key: jax.Array, distance_m: jax.Array, n: int, params: EnvParams):
 
 
 def radar_feasibility(
-    params: EnvParams, distance_m: float, layouts: int = 500, seed: int = 0
+    params: EnvSpec, distance_m: float, layouts: int = 500, seed: int = 0
 ) -> dict[str, float]:
     """Every UAV `distance_m` from its target, `layouts` random target layouts:
     {"meets_pct": share of UAV-slots with R_rad >= R_min (the env's tolerance),

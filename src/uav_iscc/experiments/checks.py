@@ -11,10 +11,10 @@ import numpy as np
 import pandas as pd
 
 from uav_iscc import scenarios, stats
+from uav_iscc.design import EnvSpec
 from uav_iscc.experiments import table
 from uav_iscc.experiments.figures import curve_data, sweep_data
 from uav_iscc.experiments.specs import Figure, Trend
-from uav_iscc.params import EnvParams
 
 
 def fmt(v: float) -> str:
@@ -192,7 +192,7 @@ def hover_distance(traj: dict[str, Any], frac: float = 0.2) -> tuple[float, floa
 CLUSTER_RADIUS_STDS = math.sqrt(-2.0 * math.log(0.05))
 
 
-def hover_threshold(params: EnvParams) -> float:
+def hover_threshold(params: EnvSpec) -> float:
     """The distance within which a UAV hovers over its MUs (`hover_distance`), in metres.
 
     Clustered MUs (`mu_layout = "clustered"`): the radius holding 95 % of a Gaussian

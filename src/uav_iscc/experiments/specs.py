@@ -25,8 +25,8 @@ import jax
 
 from uav_iscc import algos, presets, runtime, scenarios
 from uav_iscc.algos import registry
+from uav_iscc.design import EnvSpec
 from uav_iscc.experiments import ablation
-from uav_iscc.params import EnvParams
 
 LEARNED = registry.ALGOS  # atb-mappo, beta-mappo, pure-mappo, maddpg
 # A trial is evaluated on the first episodes of an episode set (`seeds`): the test set for
@@ -107,7 +107,7 @@ class Trial:
 
     method: str
     scenario: str
-    env: tuple[tuple[str, Any], ...]  # EnvParams overrides, sorted by name
+    env: tuple[tuple[str, Any], ...]  # model or design fields by name (design.spec), sorted
     seed: int
     budget: str
     preset: str = "paper"
@@ -124,8 +124,8 @@ class Trial:
     def eval_episodes(self) -> int:
         return self.episodes or BUDGETS[self.budget].eval_episodes
 
-    def env_params(self) -> EnvParams:
-        env = {**presets.env_overrides(self.preset), **dict(self.env)}
+    def env_params(self) -> EnvSpec:
+        env = {**presets.design_overrides(self.preset), **dict(self.env)}
         return scenarios.get(self.scenario, **env)
 
     def train_config(self) -> Any:
@@ -244,7 +244,7 @@ STUDY_KINDS = ("ablation", "ranking")
 
 @dataclasses.dataclass(frozen=True)
 class Variant:
-    """A named row of a figure: EnvParams and trainer overrides on top of its preset (the
+    """A named row of a figure: EnvSpec and trainer overrides on top of its preset (the
     ablation's rows). A budget's trainer fields win over a variant's, as over a preset's,
     so a short budget shortens every row alike."""
 
@@ -268,7 +268,7 @@ class Figure:
     paper_trend: str  # the paper's statement; for a study of `STUDIES`, ours
     trends: tuple[Trend, ...] = ()
     scenarios: tuple[str, ...] = ("default",)
-    x: str = ""  # the swept EnvParams field
+    x: str = ""  # the swept model or design field
     points: dict[str, tuple] = dataclasses.field(default_factory=dict)  # budget -> x values
     x_label: str = ""
     log_x: bool = False
@@ -744,7 +744,7 @@ def plan(figures: list[Figure], budget: str, seeds: int, preset: str = "paper") 
         raise ValueError(f"unknown budget {budget!r}; allowed: {', '.join(BUDGETS)}")
     if seeds < 1:
         raise ValueError(f"seeds = {seeds}; allowed: an integer >= 1")
-    presets.env_overrides(preset)  # ValueError naming the presets
+    presets.design_overrides(preset)  # ValueError naming the presets
     seen: dict[str, Trial] = {}
     for f in figures:
         for t in f.trials(budget, seeds, preset):

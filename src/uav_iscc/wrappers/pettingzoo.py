@@ -12,7 +12,7 @@ from pettingzoo import ParallelEnv
 
 from uav_iscc import env as fenv
 from uav_iscc import mdp, observations, scenarios
-from uav_iscc.params import EnvParams
+from uav_iscc.design import EnvSpec
 from uav_iscc.spaces import to_gymnasium
 
 # Module-level jits: compiled once per shape (static params fields), shared by instances.
@@ -61,14 +61,14 @@ class UavIsccParallelEnv(ParallelEnv):
 
     def __init__(
         self,
-        params: EnvParams | None = None,
+        params: EnvSpec | None = None,
         scenario: str = "default",
         seed: int | None = None,
     ) -> None:
         """Build from `params`, or else the named preset `scenario` (`uav_iscc.scenarios`)."""
         if params is not None and scenario != "default":
             raise ValueError(f"pass params or scenario, not both (scenario = {scenario!r})")
-        self.params: EnvParams = params if params is not None else scenarios.get(scenario)
+        self.params: EnvSpec = params if params is not None else scenarios.get(scenario)
         p = self.params
         self.render_mode = None
         K, M = p.num_mus, p.num_uavs
