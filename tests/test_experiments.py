@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from uav_iscc import presets
+from uav_iscc import presets, stats
 from uav_iscc.algos import registry
 from uav_iscc.experiments import checks, figures, report, runner, specs, table
 from uav_iscc.experiments.specs import Figure, Trend, Trial
@@ -327,7 +327,7 @@ def test_aggregation_over_seeds():
     np.testing.assert_allclose(s["mean"], [11.5, 12.5, 13.5])
     np.testing.assert_allclose(s["std"], np.std([0, 1], ddof=1))
     assert list(s["count"]) == [2, 2, 2]
-    c = table.curve_stats(table.curves_frame(_synthetic_rows()), "r")
+    c = stats.curve_stats(table.curves_frame(_synthetic_rows()), "r")
     a = c[c["method"] == "a"].sort_values("env_steps")
     # seed 0: 0, .25, .5, .75, 1; seed 1: -1, -.5, 0, .5, 1
     np.testing.assert_allclose(a["mean"], [-0.5, -0.125, 0.25, 0.625, 1.0])

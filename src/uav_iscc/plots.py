@@ -72,16 +72,22 @@ def runs_band(
     tables: Sequence[Sequence[dict[str, str]]], key: str, smooth: int = 1
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(env steps, mean, lo, hi) of column `key` over runs (`runs_matrix`): at each step the
-    mean over runs and its 95 % bootstrap interval (`stats.interval`; the point itself for
-    one run). With `smooth` > 1 each point is first the mean over a window of that many
-    updates, drawn at the window's mean env step."""
+    mean over runs and its 95 % bootstrap interval (`stats.curve_stats`, the statistic of
+    the reproduction's figures too; the point itself for one run). With `smooth` > 1 each
+    point is first the mean over a window of that many updates, drawn at the window's
+    mean env step."""
+    import pandas as pd
+
     x, y = runs_matrix(tables, key)
     if smooth > 1 and len(x) >= smooth:
         w = np.ones(smooth) / smooth
         x = np.convolve(x, w, "valid")
         y = np.stack([np.convolve(v, w, "valid") for v in y])
-    band = np.array([stats.interval(y[:, i]) for i in range(len(x))]).reshape(-1, 3)
-    return x, band[:, 0], band[:, 1], band[:, 2]
+    long = pd.DataFrame(
+        {"run": np.repeat(np.arange(len(y)), len(x)), "env_steps": np.tile(x, len(y))}
+    ).assign(metric=key, value=y.ravel())
+    s = stats.curve_stats(long, key, by="metric").sort_values("env_steps")
+    return x, s["mean"].to_numpy(), s["lo"].to_numpy(), s["hi"].to_numpy()
 
 
 def learning_curves(

@@ -8,10 +8,13 @@ heuristic), in strata (tasks: scenarios) that are resampled independently.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy import stats as scipy_stats
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 CONFIDENCE: float = 0.95
 RESAMPLES: int = 2000
@@ -53,6 +56,25 @@ def interval(*strata: Sequence[float] | np.ndarray) -> tuple[float, float, float
         return mean, mean, mean
     samples = tuple(a if a.size > 1 else np.repeat(a, 2) for a in arr)
     return (mean, *_percentile_interval(samples, _mean_of_strata, paired=False))
+
+
+def summary(df: pd.DataFrame, by: list[str], metric: str) -> pd.DataFrame:
+    """Mean, sample std (0 for one seed), count and the 95 % interval (`interval`: lo, hi)
+    of `metric` over seeds, per group of the columns `by` (e.g. method, or method and a
+    sweep's x): the one statistic of every table, figure and check."""
+    import pandas as pd
+
+    g = df.groupby(by)[metric]
+    out = g.agg(["mean", "std", "count"]).fillna({"std": 0.0})
+    ci = g.apply(lambda v: pd.Series(interval(v.to_numpy())[1:], index=["lo", "hi"]))
+    return out.join(ci.unstack()).reset_index()
+
+
+def curve_stats(curves: pd.DataFrame, metric: str, by: str = "method") -> pd.DataFrame:
+    """`summary` of a training curve over runs, per (`by`, env_steps), from the long format
+    (columns `by`, env_steps, metric, value: `table.curves_frame`, `plots.runs_band`)."""
+    c = curves[curves["metric"] == metric]
+    return summary(c, [by, "env_steps"], "value")
 
 
 def probability_of_improvement(

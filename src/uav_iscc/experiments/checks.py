@@ -22,7 +22,7 @@ def fmt(v: float) -> str:
 
 
 def _curve_means(curves: pd.DataFrame, metric: str, method: str) -> np.ndarray:
-    s = table.curve_stats(curves[curves["method"] == method], metric)
+    s = stats.curve_stats(curves[curves["method"] == method], metric)
     return s.sort_values("env_steps")["mean"].to_numpy()
 
 
@@ -158,7 +158,7 @@ def _curve(c: pd.DataFrame, metric: str, method: str) -> tuple[np.ndarray, np.nd
     """The env steps and the mean over seeds of `method`'s `metric` curve."""
     if c.empty:
         return np.array([]), np.array([])
-    s = table.curve_stats(c[c["method"] == method], metric).sort_values("env_steps")
+    s = stats.curve_stats(c[c["method"] == method], metric).sort_values("env_steps")
     return s["env_steps"].to_numpy(float), s["mean"].to_numpy(float)
 
 

@@ -1,5 +1,5 @@
 """Draw each declared figure from the tidy tables: the mean over seeds with its 95 %
-bootstrap interval as a band (`table.curve_stats`, `table.sweep`)."""
+bootstrap interval as a band (`stats.curve_stats`, `table.sweep`)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from uav_iscc import plots, scenarios
+from uav_iscc import plots, scenarios, stats
 from uav_iscc.experiments import table
 from uav_iscc.experiments.specs import STUDY_KINDS, Figure
 
@@ -74,7 +74,7 @@ def _row_curves(ax, c: pd.DataFrame, fig: Figure, metric: str) -> None:
     for i, name in enumerate(names):
         if c.empty or by not in c.columns:
             break
-        s = table.curve_stats(c[c[by] == name], metric, by)
+        s = stats.curve_stats(c[c[by] == name], metric, by)
         if not s.empty:
             label = f"{i}. {name}" if fig.variants else name
             _band(ax, s, "env_steps", label, 0.1, color=colors[i], ls=("-", "--", ":")[i % 3])
@@ -130,7 +130,7 @@ def draw(
                 c = curve_data(curves, fig)
                 late = []
                 for method in fig.methods:
-                    s = table.curve_stats(c[c["method"] == method], metric)
+                    s = stats.curve_stats(c[c["method"] == method], metric)
                     if not s.empty:
                         _band(ax, s, "env_steps", method)
                         late.append(s["mean"][s["env_steps"] >= 0.2 * s["env_steps"].max()])

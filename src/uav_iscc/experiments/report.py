@@ -10,7 +10,6 @@ import numpy as np
 import pandas as pd
 
 from uav_iscc import stats
-from uav_iscc.experiments import table
 from uav_iscc.experiments.checks import check, fmt, verdict
 from uav_iscc.experiments.figures import sweep_data
 from uav_iscc.experiments.specs import EVAL_SPLIT, STUDY_KINDS, Figure
@@ -121,7 +120,7 @@ def ablation_table(results: pd.DataFrame, fig: Figure) -> str:
 
 def ranking_table(results: pd.DataFrame, fig: Figure) -> str:
     """One line per method: each metric's mean over seeds with its 95 % bootstrap interval
-    (`table.summary`); then the difference of means of each of `fig.comparisons` with its
+    (`stats.summary`); then the difference of means of each of `fig.comparisons` with its
     95 % interval (`stats.difference_interval`; an interval holding 0 is a tie)."""
     data = sweep_data(results, fig)
     head = "| method | " + " | ".join(f"{k} [95 %]" for k in fig.metrics) + " | seeds |"
@@ -132,7 +131,7 @@ def ranking_table(results: pd.DataFrame, fig: Figure) -> str:
             continue
         cells = []
         for k in fig.metrics:
-            r = table.summary(d, ["method"], k).iloc[0]
+            r = stats.summary(d, ["method"], k).iloc[0]
             cells.append(f"{fmt(r['mean'])} [{fmt(r['lo'])}, {fmt(r['hi'])}]")
         lines.append(f"| {m} | " + " | ".join(cells) + f" | {len(d)} |")
     diffs = ["", "| comparison | " + " | ".join(fig.metrics) + " |",

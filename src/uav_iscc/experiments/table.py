@@ -77,30 +77,9 @@ def write(rows: list[dict[str, Any]], out: Path) -> tuple[Path, Path]:
     return res, cur
 
 
-def _stats(g: Any) -> pd.DataFrame:
-    """Mean, sample std (0 for one seed), count and the 95 % bootstrap interval over seeds
-    (`stats.interval`: lo, hi) of each group."""
-    out = g.agg(["mean", "std", "count"]).fillna({"std": 0.0})
-    ci = g.apply(lambda v: pd.Series(stats.interval(v.to_numpy())[1:], index=["lo", "hi"]))
-    return out.join(ci.unstack()).reset_index()
-
-
-def summary(df: pd.DataFrame, by: list[str], metric: str) -> pd.DataFrame:
-    """Mean, std, count and 95 % interval (lo, hi) of `metric` over seeds, per group of
-    the columns `by` (e.g. method, or method and variant)."""
-    return _stats(df.groupby(by)[metric])
-
-
 def sweep(df: pd.DataFrame, x: str, metric: str) -> pd.DataFrame:
-    """`summary` of `metric` per (method, x)."""
-    return summary(df, ["method", x], metric)
-
-
-def curve_stats(curves: pd.DataFrame, metric: str, by: str = "method") -> pd.DataFrame:
-    """`summary`'s statistics over seeds of a training curve of the long-format
-    `curves_frame`, per (`by`, env_steps): the one curve statistic of the figures."""
-    c = curves[curves["metric"] == metric]
-    return summary(c, [by, "env_steps"], "value")
+    """`stats.summary` of `metric` per (method, x)."""
+    return stats.summary(df, ["method", x], metric)
 
 
 def comparable(df: pd.DataFrame) -> pd.DataFrame:
