@@ -26,14 +26,17 @@ LAGR = dict(constraints="lagrangian")
 
 def test_slot_costs_by_hand_and_the_tuned_reward_prices_them():
     """UAV 0 serves MUs 0, 1, UAV 1 serves MU 2, MU 3 is local; MUs 0, 1, 3 are late;
-    late_peer_weight w = 0.5; R_rad = 0.75 R_min at UAV 0, 2 R_min at UAV 1.
+    late_peer_weight w = 0.5, late_credit "count" (every late peer; "caused" has its own
+    test in test_env_tuned.py); R_rad = 0.75 R_min at UAV 0, 2 R_min at UAV 1.
 
     MU latency = own + w x late peers at its UAV: MU 0: 1 + 0.5 x 1 (MU 1) = 1.5, MU 1: 1.5,
     MU 2: 0 (alone), MU 3: 1 (local, no peers).
     UAV latency = (1/M) sum_k late_k = 3 / 2 = 1.5 each; radar = (R_min - R_rad)^+ / R_min
     = 0.25 and 0. With no energies, the tuned reward is exactly -c_T x latency cost
     (MU), -c_T x latency - c_R x radar (UAV): lambda = (c_T, c_R) is the penalty."""
-    p = PARAMS.replace(late_peer_weight=0.5, penalty_latency_j=2.0, penalty_radar_j=3.0)
+    p = PARAMS.replace(
+        late_peer_weight=0.5, penalty_latency_j=2.0, penalty_radar_j=3.0, late_credit="count"
+    )
     r_min = p.r_rad_min_bps
     info = {
         "alpha": jnp.asarray([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]),

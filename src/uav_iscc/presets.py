@@ -30,6 +30,9 @@ TUNED_DESIGN: dict[str, Any] = {
     "obs_uplink_source": "broadcast",
     # c_T = 2 J per late task: MADDPG's price; the MAPPO variants learn theirs (constraints)
     "penalty_latency_j": 2.0,
+    # ... and an MU pays only for the late peers its own edge load makes late (slot.late_caused):
+    # the same on default, half the lateness on the congested s4-fixed (docs/learning.md)
+    "late_credit": "caused",
 }
 
 # The trainer side of `tuned`: MAPPO variants, and what MADDPG shares of it.
