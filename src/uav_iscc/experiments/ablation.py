@@ -51,10 +51,11 @@ STEPS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
     ("+ the uplink part from the UAVs' broadcasts", {"obs_uplink_source": "broadcast"}, {}),
     ("+ constraints by multipliers", {}, {"constraints": "lagrangian"}),
     (
-        "+ the kickstart weight falling to 0 over training (= tuned)",
+        "+ the kickstart weight falling to 0 over training",
         {},
         {"bc_steps": presets.TUNED_MAPPO["bc_steps"]},
     ),
+    ("+ only the late peers its load makes late (= tuned)", {"late_credit": "caused"}, {}),
 )
 
 
