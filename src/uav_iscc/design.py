@@ -139,7 +139,7 @@ class EnvSpec(EnvParams):
         by its name (`design=` replaces the whole design); unknown fields raise ValueError."""
         model, design = split(changes)
         if design:
-            model["design"] = self.design.replace(**design)
+            model["design"] = model.get("design", self.design).replace(**design)
         return dataclasses.replace(self, **model)
 
 
