@@ -15,8 +15,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-import jax
-
 from uav_iscc import params as params_mod
 from uav_iscc.params import EnvParams, param_field
 
@@ -74,12 +72,7 @@ class Design:
 
     def replace(self, **changes: Any) -> Design:
         """A copy with `changes` applied and validated; unknown fields raise ValueError."""
-        unknown = set(changes) - set(FIELDS)
-        if unknown:
-            raise ValueError(
-                f"unknown Design field(s) {sorted(unknown)}; allowed: {', '.join(FIELDS)}"
-            )
-        return dataclasses.replace(self, **changes)
+        return params_mod.replace_fields(self, changes)
 
 
 FIELDS = tuple(f.name for f in dataclasses.fields(Design))
@@ -107,25 +100,7 @@ def validate(d: Design) -> None:
             raise params_mod.invalid(name, getattr(d, name), "a value in [0, 1]", OWNER)
 
 
-_DATA = tuple(f.name for f in dataclasses.fields(Design) if f.metadata["pytree_node"])
-_META = tuple(f.name for f in dataclasses.fields(Design) if not f.metadata["pytree_node"])
-_KEYS = tuple(jax.tree_util.GetAttrKey(n) for n in _DATA)
-
-
-def _flatten(d: Design) -> tuple[list, tuple]:
-    return [getattr(d, n) for n in _DATA], tuple(getattr(d, n) for n in _META)
-
-
-def _flatten_with_keys(d: Design) -> tuple[list, tuple]:
-    leaves, meta = _flatten(d)
-    return list(zip(_KEYS, leaves, strict=True)), meta
-
-
-def _unflatten(meta: tuple, leaves: Any) -> Design:
-    return Design(**dict(zip(_DATA, leaves, strict=True)), **dict(zip(_META, meta, strict=True)))
-
-
-jax.tree_util.register_pytree_with_keys(Design, _flatten_with_keys, _unflatten, _flatten)
+params_mod.register_pytree(Design)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,6 +116,9 @@ class EnvSpec(EnvParams):
         if design:
             model["design"] = model.get("design", self.design).replace(**design)
         return dataclasses.replace(self, **model)
+
+
+params_mod.register_pytree(EnvSpec)
 
 
 def split(fields: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -169,24 +147,3 @@ def to_dicts(s: EnvSpec) -> tuple[dict[str, Any], dict[str, Any]]:
     "design"."""
     model = {n: getattr(s, n) for n in params_mod.MODEL_FIELDS}
     return model, {n: getattr(s.design, n) for n in FIELDS}
-
-
-def _spec_flatten(s: EnvSpec) -> tuple[list, tuple]:
-    leaves, meta = params_mod.flatten_model(s)
-    return [*leaves, s.design], meta
-
-
-def _spec_flatten_with_keys(s: EnvSpec) -> tuple[list, tuple]:
-    leaves, meta = _spec_flatten(s)
-    keys = (*params_mod.model_keys(), jax.tree_util.GetAttrKey("design"))
-    return list(zip(keys, leaves, strict=True)), meta
-
-
-def _spec_unflatten(meta: tuple, children: Any) -> EnvSpec:
-    *leaves, design = children
-    return EnvSpec(**params_mod.model_fields(meta, leaves), design=design)
-
-
-jax.tree_util.register_pytree_with_keys(
-    EnvSpec, _spec_flatten_with_keys, _spec_unflatten, _spec_flatten
-)

@@ -164,20 +164,13 @@ class EnvParams:
     def __post_init__(self) -> None:
         # Validate concrete values (Python or numpy scalars, 0-d arrays). Inside jit the
         # leaves are tracers, and vmapped params are arrays: the pytree rebuilds the
-        # dataclass on every unflatten (`_unflatten`), so those are skipped.
+        # dataclass on every unflatten (`register_pytree`), so those are skipped.
         if all(is_scalar(getattr(self, n)) for n in MODEL_FIELDS):
             validate(self)
 
     def replace(self, **changes: Any) -> EnvParams:
         """A copy with `changes` applied and validated; unknown fields raise ValueError."""
-        allowed = [f.name for f in dataclasses.fields(self)]
-        unknown = set(changes) - set(allowed)
-        if unknown:
-            raise ValueError(
-                f"unknown {type(self).__name__} field(s) {sorted(unknown)}; "
-                f"allowed: {', '.join(allowed)}"
-            )
-        return dataclasses.replace(self, **changes)
+        return replace_fields(self, changes)
 
     # ---- unit conversions, done once ----
     @property
@@ -313,13 +306,26 @@ def invalid(name: str, value: Any, allowed: str, owner: str = "EnvParams") -> Va
     return ValueError(f"{owner}.{name} = {value!r} is invalid; allowed: {allowed}")
 
 
+def replace_fields(obj: Any, changes: dict[str, Any]) -> Any:
+    """`dataclasses.replace(obj, **changes)`, validated by its class; a name that is no
+    field of it raises ValueError listing the allowed ones."""
+    allowed = [f.name for f in dataclasses.fields(obj)]
+    unknown = set(changes) - set(allowed)
+    if unknown:
+        raise ValueError(
+            f"unknown {type(obj).__name__} field(s) {sorted(unknown)}; "
+            f"allowed: {', '.join(allowed)}"
+        )
+    return dataclasses.replace(obj, **changes)
+
+
 def check_types(p: Any, owner: str = "EnvParams") -> None:
-    """Every field of the dataclass `p` (its own class's, for EnvParams the model's) holds
-    a value of its declared kind: an integer field an integer (not a bool, not 2.7), a
-    bool field a bool, a string field a string, a float field a finite real number (NaN
-    and inf are refused everywhere)."""
+    """Every parameter field (`param_field`) of the dataclass `p` holds a value of its
+    declared kind: an integer field an integer (not a bool, not 2.7), a bool field a bool,
+    a string field a string, a float field a finite real number (NaN and inf are refused
+    everywhere). Other fields (an EnvSpec's `design`) validate themselves."""
     for f in dataclasses.fields(p):
-        if owner == "EnvParams" and f.name not in MODEL_FIELDS:
+        if "unit" not in f.metadata:
             continue
         v = getattr(p, f.name)
         kind = type(f.default)
@@ -403,9 +409,6 @@ def validate(p: EnvParams) -> None:
 # cache keys on). A `CHOICES` field is a leaf holding its choice's index: a concrete
 # index turns back into the string when the tree is rebuilt, a traced one stays traced.
 
-_DATA = tuple(f.name for f in dataclasses.fields(EnvParams) if f.metadata["pytree_node"])
-_META = tuple(f.name for f in dataclasses.fields(EnvParams) if not f.metadata["pytree_node"])
-
 
 def _to_leaf(name: str, v: Any) -> Any:
     return CHOICES[name].index(v) if name in CHOICES and isinstance(v, str) else v
@@ -421,35 +424,31 @@ def _from_leaf(name: str, v: Any) -> Any:
     return v  # batched indices (params stacked over points), or a lowering placeholder
 
 
-_KEYS = tuple(jax.tree_util.GetAttrKey(n) for n in _DATA)
+def register_pytree(cls: type) -> type:
+    """Register the frozen dataclass `cls` as a pytree, field by field: a `param_field`
+    with `static` is the tree's structure, every other field a child (a traced leaf, or a
+    pytree of its own such as an EnvSpec's `design`), rebuilt through `cls(...)`."""
+    fields = dataclasses.fields(cls)
+    data = tuple(f.name for f in fields if f.metadata.get("pytree_node", True))
+    meta = tuple(f.name for f in fields if not f.metadata.get("pytree_node", True))
+    keys = tuple(jax.tree_util.GetAttrKey(n) for n in data)
+
+    def flatten(p: Any) -> tuple[list, tuple]:
+        return [_to_leaf(n, getattr(p, n)) for n in data], tuple(getattr(p, n) for n in meta)
+
+    def flatten_with_keys(p: Any) -> tuple[list, tuple]:
+        leaves, aux = flatten(p)
+        return list(zip(keys, leaves, strict=True)), aux
+
+    def unflatten(aux: tuple, leaves: Any) -> Any:
+        values = {n: _from_leaf(n, v) for n, v in zip(data, leaves, strict=True)}
+        return cls(**values, **dict(zip(meta, aux, strict=True)))
+
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
+    return cls
 
 
-def model_keys() -> tuple[jax.tree_util.GetAttrKey, ...]:
-    """The key paths of `flatten_model`'s leaves."""
-    return _KEYS
-
-
-def flatten_model(p: EnvParams) -> tuple[list, tuple]:
-    """The model part of `p` as (traced leaves, static fields): the pytree's halves."""
-    return [_to_leaf(n, getattr(p, n)) for n in _DATA], tuple(getattr(p, n) for n in _META)
-
-
-def model_fields(meta: tuple, leaves: Any) -> dict[str, Any]:
-    """`flatten_model`'s inverse, as the model's field values by name."""
-    data = {n: _from_leaf(n, v) for n, v in zip(_DATA, leaves, strict=True)}
-    return {**data, **dict(zip(_META, meta, strict=True))}
-
-
-def _flatten_with_keys(p: EnvParams) -> tuple[list, tuple]:
-    leaves, meta = flatten_model(p)
-    return list(zip(_KEYS, leaves, strict=True)), meta
-
-
-def _unflatten(meta: tuple, leaves: Any) -> EnvParams:
-    return EnvParams(**model_fields(meta, leaves))
-
-
-jax.tree_util.register_pytree_with_keys(EnvParams, _flatten_with_keys, _unflatten, flatten_model)
+register_pytree(EnvParams)
 
 
 def choice_is(p: EnvParams, name: str, value: str) -> Any:
