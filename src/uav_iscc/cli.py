@@ -20,7 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from uav_iscc import presets, scenarios, seeds
+from uav_iscc import design, presets, scenarios, seeds
 
 
 class UsageError(ValueError):
@@ -53,8 +53,6 @@ def parse_overrides(extra: list[str]) -> dict[str, dict[str, str]]:
 
 def cast_overrides(cls: Any, overrides: dict[str, str]) -> dict[str, Any]:
     """Cast override strings to the dataclass fields' declared types."""
-    from uav_iscc import design
-
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     out: dict[str, Any] = {}
@@ -214,14 +212,13 @@ def build_config(algo: str, scenario: str, preset: str, extra: list[str]) -> tup
     """(trainer config, env spec) of a run: the scenario, then the preset, then the
     --env.X / --design.X / --train.X overrides; everything validated."""
     from uav_iscc import algos
-    from uav_iscc.design import Design
     from uav_iscc.params import EnvParams
 
     o = parse_overrides(extra)
     params = scenarios.get(
         scenario,
         **cast_overrides(EnvParams, o["env"]),
-        **{**presets.design_overrides(preset), **cast_overrides(Design, o["design"])},
+        **{**presets.design_overrides(preset), **cast_overrides(design.Design, o["design"])},
     )
     cls = algos.config_class(algo)
     cfg = algos.make_config(

@@ -569,11 +569,13 @@ def evaluate_table(
         base = summaries.get("energy-min", [summarize(records["energy-min"]["info"])])[0]
         rows[ref] = _reference_row(g, base["weighted_energy_per_slot"])
     _improvement(rows, scores, learned, [n for n in schemes if n != "random"])
+    model, design_fields = design.to_dicts(params)
     protocol = {
         "split": split,
         "episodes": episodes_n,
         "episode_set_base_seed": seeds.EPISODE_SETS[split],
-        **dict(zip(("environment", "design"), design.to_dicts(params), strict=True)),
+        "environment": model,
+        "design": design_fields,
         "oracle_every": oracle_every,
         "assoc_oracle_every": assoc_oracle_every,
         "interval": f"{stats.CONFIDENCE:.0%} percentile bootstrap, over runs (several) "

@@ -80,12 +80,14 @@ def write_config(
     scenario: str,
     preset: str = "paper",
 ) -> None:
+    model, design_fields = design.to_dicts(params)
     doc = {
         "scenario": scenario,
         "seed": seed,
         "preset": preset,
         "train": dataclasses.asdict(cfg),
-        **dict(zip(("env", "design"), design.to_dicts(params), strict=True)),
+        "env": model,
+        "design": design_fields,
         "versions": versions(),
         "git_sha": git_sha(),
     }
