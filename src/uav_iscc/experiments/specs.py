@@ -44,6 +44,10 @@ class Budget:
     maddpg: dict[str, Any]  # MADDPGConfig overrides
     eval_episodes: int
     seeds: int  # default number of seeds
+    # Seeds of a learned method at the base point (the `default` scenario as it is), where
+    # the figures meet and the headline claims are made: at least this many, whatever
+    # --seeds says (0: --seeds).
+    base_seeds: int = 0
     own_length_presets: tuple[str, ...] = ()  # presets whose own total_steps this keeps
     # XLA flags its trials run under; part of every trial's identity. A short budget's time
     # is mostly compiling: its MAPPO trainings take least time at LLVM -O0
@@ -70,7 +74,7 @@ BUDGETS: dict[str, Budget] = {
     # Table III: Mte = 300 episodes x Epl = 200 slots = 60,000 env steps; the tuned preset
     # keeps its own length (docs/learning.md).
     "paper": Budget(
-        "paper", {"total_steps": 60_000}, {"total_steps": 60_000}, 5, 3, ("tuned",)
+        "paper", {"total_steps": 60_000}, {"total_steps": 60_000}, 20, 3, 5, ("tuned",)
     ),
     # Pipeline check: ~10 short updates; the learned policies are far from converged.
     "quick": Budget(
@@ -239,7 +243,7 @@ class Trend:
 
 # The kinds of docs/learning.md's studies (`STUDIES`): a table of their rows (variants, or
 # else methods) beside those rows' training curves; their statement is ours, not the paper's.
-STUDY_KINDS = ("ablation", "ranking")
+STUDY_KINDS = ("ablation", "ranking", "budget")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -299,7 +303,6 @@ class Figure:
         self, budget: str, seeds: int, preset: str = "paper"
     ) -> list[tuple[str, Trial]]:
         """(variant name, trial) of every trial ("" without variants), in declared order."""
-        n = min(seeds, self.max_seeds) if self.max_seeds else seeds
         preset = self.preset or preset
         episodes = self.eval_episodes.get(budget, 0)
         out = []
@@ -316,9 +319,22 @@ class Figure:
                         out += [
                             (v.name, Trial(method, scenario, env, s, budget, preset, train,
                                            self.eval_split, episodes))
-                            for s in range(n)
+                            for s in range(self.seeds_of(method, scenario, env, budget, seeds))
                         ]  # fmt: skip
         return out
+
+    def seeds_of(
+        self, method: str, scenario: str, env: tuple, budget: str, seeds: int
+    ) -> int:
+        """How many seeds `method` runs at one point. A heuristic scheme's result does not
+        depend on the seed (every seed meets the same episodes), so it runs once; a learned
+        method runs `seeds`, at least the budget's `base_seeds` at the base point, and at
+        most `max_seeds`."""
+        if not registry.is_learned(method):
+            return 1
+        if self.kind not in STUDY_KINDS and scenario == "default" and not env:
+            seeds = max(seeds, BUDGETS[budget].base_seeds)
+        return min(seeds, self.max_seeds) if self.max_seeds else seeds
 
     def _train(self, v: Variant, method: str, budget: str, preset: str) -> tuple:
         """A learned trial's trainer overrides: the variant's, less the fields the budget
@@ -326,7 +342,9 @@ class Figure:
         if not registry.is_learned(method):
             return ()
         own = BUDGETS[budget].own(method, preset)
-        fields = {k: val for k, val in v.train.items() if k not in own}
+        # A variant's fields that `method`'s trainer has (a length sets MAPPO's anneal too).
+        mine = {f.name for f in dataclasses.fields(registry.config_class(method))}
+        fields = {k: val for k, val in v.train.items() if k not in own and k in mine}
         return tuple(sorted({**fields, **self.train.get(budget, {})}.items()))
 
 
@@ -722,6 +740,38 @@ STUDIES: dict[str, Figure] = {
         ),
     ]
 }
+
+
+def _length(steps: int) -> Variant:
+    """The tuned preset at `steps` env steps, its schedules scaled with it: the kickstart
+    weight falls to 0 over the run, the MAPPO rates and entropy anneal over its last third."""
+    fields = {"total_steps": steps, "bc_steps": steps, "anneal_steps": steps // 3}
+    return Variant(f"{steps // 1000}k env steps", {}, fields)
+
+
+# The training lengths of the budget study; the middle one is the preset's.
+LENGTHS = (24_000, presets.TUNED_MAPPO["total_steps"], 96_000)
+STUDIES["budget"] = Figure(
+    "budget",
+    "Training length under `tuned`: each learned scheme at 24k, 48k and 96k env steps "
+    "(default)",
+    "budget",
+    LEARNED,
+    ("weighted_energy_per_slot", "latency_violation_pct", "radar_violation_pct"),
+    "The reproduction's budget, the preset's 48k env steps, has converged: training each "
+    "learned scheme twice as long leaves its held-out weighted energy level, within the "
+    "seeds' 95 % interval (docs/reproduction.md, \"Budget\").",
+    tuple(
+        Trend(f"{m}: {_length(LENGTHS[1]).name} level with {_length(LENGTHS[-1]).name}",
+              "level", "weighted_energy_per_slot", (m,), target=_length(LENGTHS[1]).name)
+        for m in LEARNED
+    ),  # fmt: skip
+    variants=tuple(_length(n) for n in LENGTHS),
+    preset="tuned",
+    eval_split="validation",  # a design choice: it never looks at the test set
+    eval_episodes={"paper": 10},
+    curves=_ROW_CURVES,
+)
 
 
 def select(figures: str) -> list[Figure]:
