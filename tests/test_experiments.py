@@ -1,5 +1,6 @@
 """Experiment specs, the trial runner (local and Ray), the tidy table, plots and report."""
 
+import collections
 import contextlib
 import dataclasses
 import itertools
@@ -15,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from uav_iscc import presets, stats
+from uav_iscc import algos, presets, stats
 from uav_iscc.algos import registry
 from uav_iscc.experiments import checks, figures, report, runner, specs, table
 from uav_iscc.experiments.specs import Figure, Trend, Trial
@@ -139,7 +140,41 @@ def test_plan_shares_trials_between_figures():
     fig5 = specs.FIGURES["5"]
     f5 = {t.trial_id for t in specs.plan([fig5], "quick", 2)}
     assert {t.trial_id for t in a if t.method in fig5.methods_for("quick")} <= f5
-    assert len(f5) == 3 * 2 * 2  # quick sweeps atb-mappo and energy-min
+    assert len(f5) == 3 * (2 + 1)  # quick sweeps atb-mappo (2 seeds) and energy-min (1)
+
+
+def test_seeds_per_point():
+    """A heuristic runs once per point (its result does not depend on the seed); a learned
+    method runs --seeds, and at least the paper budget's 5 at the default point of a Sec.
+    IV figure (not of a study, nor under a max_seeds)."""
+    n = collections.Counter(
+        (t.method, t.env) for t in specs.FIGURES["5"].trials("paper", 3, "tuned")
+    )
+    assert n["energy-min", ()] == 1 and n["energy-min", (("num_mus", 15),)] == 1
+    assert n["atb-mappo", ()] == 5 and n["maddpg", (("num_mus", 35),)] == 3
+    assert n["maddpg", ()] == 5
+    assert {t.seed for t in specs.FIGURES["5"].trials("paper", 7) if t.learned} == set(range(7))
+    assert len(specs.FIGURES["table1"].trials("paper", 3)) == len(specs.LEARNED)
+    quick = collections.Counter(t.method for t in specs.FIGURES["3"].trials("quick", 2))
+    assert set(quick.values()) == {2}
+    budget = collections.Counter(t.method for t in specs.STUDIES["budget"].trials("paper", 3))
+    assert budget == {m: 3 * len(specs.LENGTHS) for m in specs.LEARNED}
+
+
+def test_budget_study_scales_the_schedules_with_the_length():
+    """Each length L: total_steps = bc_steps = L; MAPPO anneals over L / 3 (the preset's
+    16k of 48k); MADDPG, which has no anneal field, gets the rest; the middle length is the
+    preset's own configuration."""
+    for name, t in specs.STUDIES["budget"].variant_trials("paper", 1):
+        c = t.train_config()
+        steps = int(name.split("k")[0]) * 1000
+        assert (c.total_steps, c.bc_steps) == (steps, steps)
+        if not registry.uses_replay(t.method):
+            assert c.anneal_steps == steps // 3
+        if steps == presets.TUNED_MAPPO["total_steps"]:
+            preset = algos.make_config(t.method, **presets.train_overrides("tuned", t.method))
+            assert c == preset
+        assert t.split == "validation"
 
 
 def test_trial_identity():

@@ -115,6 +115,51 @@ def test_a_study_steps_through_its_variants_in_declared_order():
     assert (holds, ev) == (False, "a: 3 -> 2 -> 2.5 (first failing step: second -> third)")
 
 
+def _lengths_fig() -> Figure:
+    rows = tuple(specs.Variant(n) for n in ("24k", "48k", "96k"))
+    trend = Trend("48k level with 96k", "level", "y", ("a", "b"), target="48k")
+    return Figure("b", "budget", "budget", ("a", "b"), ("y",), "-", (trend,),
+                  scenarios=("tiny",), variants=rows)  # fmt: skip
+
+
+def _length_rows(values: dict[str, dict[str, list[float]]]) -> pd.DataFrame:
+    return pd.DataFrame(
+        [{"trial_id": f"{m}-{n}-s{s}", "method": m, "scenario": "tiny", "seed": s,
+          "env_overrides": "{}", "variant": n, "y": y}
+         for m, rows in values.items() for n, ys in rows.items() for s, y in enumerate(ys)]
+    )  # fmt: skip
+
+
+def test_level_compares_the_target_variant_with_the_longest():
+    """a: 48k (2.0, 2.2) against 96k (2.1, 2.1): difference 0.0, its bootstrap interval
+    [-0.1, +0.1] holds 0: level (yes), +0.0 %. b: 48k (3, 3) against 96k (2, 2): +1 beyond
+    the seeds (interval [1, 1]) and +50 %: no. b with 48k below 96k (1, 1): holds. The
+    24k variant plays no part."""
+    fig = _lengths_fig()
+    df = _length_rows({"a": {"24k": [9.0, 9.0], "48k": [2.0, 2.2], "96k": [2.1, 2.1]},
+                       "b": {"48k": [3.0, 3.0], "96k": [2.0, 2.0]}})  # fmt: skip
+    holds, ev = checks.check(fig.trends[0], fig, df, NONE)
+    assert holds is False
+    assert ev == ("a: 48k − 96k +0 [-0.1, +0.1] (+0.0 %); "
+                  "b: 48k − 96k +1 [+1, +1] (+50.0 %)")  # fmt: skip
+    df = _length_rows({"a": {"48k": [2.0, 2.2], "96k": [2.1, 2.1]},
+                       "b": {"48k": [1.0, 1.0], "96k": [2.0, 2.0]}})  # fmt: skip
+    assert checks.check(fig.trends[0], fig, df, NONE)[0] is True
+    assert checks.check(fig.trends[0], fig, _length_rows({"a": {"48k": [1.0]}}), NONE) == (
+        None, "no data"
+    )  # fmt: skip
+
+
+def test_budget_table_has_a_line_per_variant_and_method():
+    """Mean +- the seeds' population std: a at 48k (2, 2.2): 2.100 +- 0.100."""
+    df = _length_rows({"a": {"48k": [2.0, 2.2], "96k": [2.1, 2.1]}, "b": {"96k": [2.0, 4.0]}})
+    assert report.ablation_table(df, _lengths_fig()).splitlines()[2:] == [
+        "| 1 | 48k | a | 2.100 ± 0.100 |",
+        "| 2 | 96k | a | 2.100 ± 0.000 |",
+        "| 2 | 96k | b | 3.000 ± 1.000 |",
+    ]
+
+
 # --------------------------------------------------------------------------- rankings
 
 

@@ -379,6 +379,25 @@ def _gap(c: _Claim) -> tuple:
     return _combine(rows)
 
 
+def _level(c: _Claim) -> tuple:
+    """Kind "level": for each method, its variant named `trend.target` against the last
+    variant (a study's longest training): the difference of means (target - last) and its
+    95 % interval. The metric is a cost: an interval above 0 (the last variant lower beyond
+    the seeds' spread) is a fail; one that holds 0, or lies below it, holds."""
+    data = sweep_data(c.results, c.fig)
+    rows = []
+    for m in c.methods:
+        pts = {label: v for label, _, v in _points(data, c.fig, c.trend.metric, m)}
+        last = c.fig.variants[-1].name
+        if c.trend.target not in pts or last not in pts:
+            continue
+        d, lo, hi = stats.difference_interval(pts[c.trend.target], pts[last])
+        rel = 100 * d / abs(float(np.mean(pts[last])))
+        rows.append((not lo > 0, f"{m}: {c.trend.target} − {last} {fmt_interval(d, lo, hi)} "
+                                 f"({rel:+.1f} %)"))  # fmt: skip
+    return _combine(rows)
+
+
 def _hovers_check(c: _Claim) -> tuple:
     fig, trajectories = c.fig, c.trajectories
     return _hovers(fig, trajectories)
@@ -398,6 +417,7 @@ _CHECKS = {
     "gap_widens": _gap,
     "gap_narrows": _gap,
     "hovers": _hovers_check,
+    "level": _level,
 }
 KINDS = tuple(_CHECKS)
 

@@ -67,17 +67,28 @@ def _band(ax, s: pd.DataFrame, x: str, label: str, alpha: float = 0.2, **style) 
 
 def _row_curves(ax, c: pd.DataFrame, fig: Figure, metric: str) -> None:
     """One band per row of a study (`STUDY_KINDS`): its variants (numbered as in the report's
-    table), or else its methods; neighbouring rows differ in colour and dash."""
+    table), or else its methods; neighbouring rows differ in colour and dash. A study of
+    variants and several methods (the budget study) has a colour per method and a dash per
+    variant."""
     by = "variant" if fig.variants else "method"
     names = [v.name for v in fig.variants] if fig.variants else list(fig.methods)
-    colors = plt.get_cmap("turbo")(np.linspace(0.05, 0.95, len(names)))
-    for i, name in enumerate(names):
-        if c.empty or by not in c.columns:
-            break
-        s = stats.curve_stats(c[c[by] == name], metric, by)
+    if fig.variants and len(fig.methods) > 1:
+        tab = plt.get_cmap("tab10")(np.arange(len(fig.methods)))
+        rows = [((m, n), f"{m}, {n}", tab[j], i) for j, m in enumerate(fig.methods)
+                for i, n in enumerate(names)]  # fmt: skip
+    else:
+        turbo = plt.get_cmap("turbo")(np.linspace(0.05, 0.95, len(names)))
+        rows = [((None, n), f"{i}. {n}" if fig.variants else n, turbo[i], i)
+                for i, n in enumerate(names)]  # fmt: skip
+    if c.empty or by not in c.columns:
+        return
+    for (method, name), label, color, dash in rows:
+        pick = c[by] == name
+        if method is not None:
+            pick &= c["method"] == method
+        s = stats.curve_stats(c[pick], metric, by)
         if not s.empty:
-            label = f"{i}. {name}" if fig.variants else name
-            _band(ax, s, "env_steps", label, 0.1, color=colors[i], ls=("-", "--", ":")[i % 3])
+            _band(ax, s, "env_steps", label, 0.1, color=color, ls=("-", "--", ":")[dash % 3])
     if metric == "env/objective":
         ax.set_yscale("log")
 

@@ -104,17 +104,23 @@ def complexity_table(results: pd.DataFrame | None = None, **kw: Any) -> str:
 
 
 def ablation_table(results: pd.DataFrame, fig: Figure) -> str:
-    """One line per variant (numbered, in the declared order): each metric's mean over
-    seeds +- its spread (the standard deviation over the seeds, as docs/learning.md's
-    table)."""
-    head = "| # | row | " + " | ".join(fig.metrics) + " |\n|---:|---|" + "---:|" * len(fig.metrics)
-    lines = [head]
+    """One line per variant (numbered, in the declared order), and per method where the
+    figure has several: each metric's mean over seeds +- its spread (the standard
+    deviation over the seeds, as docs/learning.md's table)."""
+    several = len(fig.methods) > 1
+    cols = "| # | row | method | " if several else "| # | row | "
+    rule = "|---:|---|---|" if several else "|---:|---|"
+    lines = [cols + " | ".join(fig.metrics) + " |\n" + rule + "---:|" * len(fig.metrics)]
     for i, v in enumerate(fig.variants):
-        rs = results[results["variant"] == v.name] if "variant" in results else results[:0]
-        if rs.empty:
-            continue
-        cells = [f"{rs[k].mean():.3f} ± {np.std(rs[k].to_numpy(float)):.3f}" for k in fig.metrics]
-        lines.append(f"| {i} | {v.name} | " + " | ".join(cells) + " |")
+        rv = results[results["variant"] == v.name] if "variant" in results else results[:0]
+        for m in fig.methods:
+            rs = rv[rv["method"] == m]
+            if rs.empty:
+                continue
+            cells = [f"{rs[k].mean():.3f} ± {np.std(rs[k].to_numpy(float)):.3f}"
+                     for k in fig.metrics]  # fmt: skip
+            name = f"{v.name} | {m}" if several else v.name
+            lines.append(f"| {i} | {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -180,7 +186,7 @@ def write_report(
         if fig.kind == "cost":
             body.append(cost_table(results_f, fig.methods) + "\n")
             body.append(complexity_table(results_f) + "\n")
-        if fig.kind == "ablation":
+        if fig.kind in ("ablation", "budget"):
             body.append(ablation_table(results_f, fig) + "\n")
         if fig.kind == "ranking":
             body.append(ranking_table(results_f, fig) + "\n")

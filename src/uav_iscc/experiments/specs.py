@@ -229,6 +229,9 @@ class Trend:
       larger x).
     - "gap_widens" / "gap_narrows": the gap |mean of m - mean of the first method| grows /
       shrinks at every step between adjacent points, for each other method m.
+    - "level": a study's variant named `target` against its last one (each of `methods`):
+      the 95 % interval of the difference of means holds 0 or lies below it (the budget
+      study: the preset's length level with twice as long).
     - "hovers": in each scenario of the figure, the UAVs end near the MUs they are
       nearest to (`report.hover_distance` within `report.hover_threshold`; Fig. 11).
     """
@@ -237,7 +240,7 @@ class Trend:
     kind: str
     metric: str
     methods: tuple[str, ...] = ()
-    target: str = ""  # "x_times_M": x times the number of UAVs (Fig. 8)
+    target: str = ""  # "x_times_M": x times the number of UAVs (Fig. 8); "level": a variant
     significant: bool = False  # "increases" / "decreases": each step beyond the seeds
 
 
@@ -265,7 +268,8 @@ class Figure:
     title: str
     # "curves" | "sweep" | "seeds" | "trajectories" | "cost" (Sec. IV); "ablation" (a table
     # of its variants, mean +- std over seeds) | "ranking" (a table of its methods with 95 %
-    # intervals, and the differences of means of `comparisons`)
+    # intervals, and the differences of means of `comparisons`) | "budget" (the ablation's
+    # table for each of its methods)
     kind: str
     methods: tuple[str, ...]
     metrics: tuple[str, ...]
