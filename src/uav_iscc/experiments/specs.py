@@ -327,9 +327,7 @@ class Figure:
                         ]  # fmt: skip
         return out
 
-    def seeds_of(
-        self, method: str, scenario: str, env: tuple, budget: str, seeds: int
-    ) -> int:
+    def seeds_of(self, method: str, scenario: str, env: tuple, budget: str, seeds: int) -> int:
         """How many seeds `method` runs at one point. A heuristic scheme's result does not
         depend on the seed (every seed meets the same episodes), so it runs once; a learned
         method runs `seeds`, at least the budget's `base_seeds` at the base point, and at
@@ -755,21 +753,25 @@ def _length(steps: int) -> Variant:
 
 # The training lengths of the budget study; the middle one is the preset's.
 LENGTHS = (24_000, presets.TUNED_MAPPO["total_steps"], 96_000)
+
+
+def _level(method: str) -> Trend:
+    """`method` at the preset's length level with the longest (kind "level")."""
+    mid, last = _length(LENGTHS[1]).name, _length(LENGTHS[-1]).name
+    return Trend(f"{method}: {mid} level with {last}", "level", "weighted_energy_per_slot",
+                 (method,), target=mid)  # fmt: skip
+
+
 STUDIES["budget"] = Figure(
     "budget",
-    "Training length under `tuned`: each learned scheme at 24k, 48k and 96k env steps "
-    "(default)",
+    "Training length under `tuned`: each learned scheme at 24k, 48k and 96k env steps (default)",
     "budget",
     LEARNED,
     ("weighted_energy_per_slot", "latency_violation_pct", "radar_violation_pct"),
     "The reproduction's budget, the preset's 48k env steps, has converged: training each "
     "learned scheme twice as long leaves its held-out weighted energy level, within the "
-    "seeds' 95 % interval (docs/reproduction.md, \"Budget\").",
-    tuple(
-        Trend(f"{m}: {_length(LENGTHS[1]).name} level with {_length(LENGTHS[-1]).name}",
-              "level", "weighted_energy_per_slot", (m,), target=_length(LENGTHS[1]).name)
-        for m in LEARNED
-    ),  # fmt: skip
+    'seeds\' 95 % interval (docs/reproduction.md, "Budget").',
+    tuple(_level(m) for m in LEARNED),
     variants=tuple(_length(n) for n in LENGTHS),
     preset="tuned",
     eval_split="validation",  # a design choice: it never looks at the test set
