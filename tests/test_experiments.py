@@ -540,6 +540,26 @@ def test_reproduce_writes_table_figures_and_report(local_run, monkeypatch, capsy
     text = (out / "report.md").read_text()
     assert "4 trials (4 done before)" in text and "energy vs omega" in text
     assert "report:" in capsys.readouterr().out
+    calls = pd.read_csv(out / experiments.INVOCATIONS)
+    assert list(calls["trials_run"]) == [0] and list(calls["trials_planned"]) == [4]
+    assert "Wall time" in text and "over 1 call(s)" in text
+
+
+def test_cost_summary_sums_every_call_by_hand(tmp_path):
+    """Two calls of 1,800 s and 1,800 s on 2 cores (7,200 core-seconds) whose trials spent
+    3,600 + 1,800 s of CPU: 1.00 h of wall time, 1.50 h of CPU, 75 % utilisation."""
+    from uav_iscc import experiments
+
+    assert experiments.cost_summary(tmp_path, []) == ""
+    for ran in (3, 1):
+        experiments.record_invocation(tmp_path, 0.0, 1800.0, ran, 4, 2)
+    calls = pd.read_csv(tmp_path / experiments.INVOCATIONS)
+    assert list(calls["trials_run"]) == [3, 1] and list(calls["workers"]) == [2, 2]
+    calls.assign(cores=2).to_csv(tmp_path / experiments.INVOCATIONS, index=False)  # 2 cores
+    rows = [{"cpu_s": 3600.0}, {"cpu_s": 1800.0}]
+    assert experiments.cost_summary(tmp_path, rows) == (
+        "Wall time 1.00 h over 2 call(s); trials' CPU 1.50 h; utilisation 75 % of 2 cores."
+    )
 
 
 TINY_STUDY = Figure(

@@ -71,6 +71,46 @@ def _frames(
     return out
 
 
+INVOCATIONS = "invocations.csv"  # one line per `reproduce` call on an output folder
+
+
+def record_invocation(out: Path, started: float, elapsed: float, ran: int, total: int,
+                      workers: int) -> None:  # fmt: skip
+    """Append this call's wall time to `out/invocations.csv`: a run that stops and resumes
+    (another session, another machine) keeps the wall time of every part."""
+    import csv
+    import datetime
+    import os
+
+    path = Path(out) / INVOCATIONS
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(["started_utc", "elapsed_s", "trials_run", "trials_planned", "workers",
+                        "cores"])  # fmt: skip
+        when = datetime.datetime.fromtimestamp(started, datetime.UTC).isoformat(timespec="seconds")
+        w.writerow([when, f"{elapsed:.1f}", ran, total, workers, os.cpu_count()])
+
+
+def cost_summary(out: Path, rows: list[dict[str, Any]]) -> str:
+    """The whole run's cost from `out/invocations.csv` and the trials' records: its wall
+    time over every call, and the pool's utilisation, the trials' CPU time over wall time x
+    cores ("" without a record)."""
+    import csv
+
+    path = Path(out) / INVOCATIONS
+    if not path.exists():
+        return ""
+    calls = list(csv.DictReader(path.open()))
+    wall = sum(float(c["elapsed_s"]) for c in calls)
+    cores = max(int(c["cores"]) for c in calls)
+    cpu = sum(float(r.get("cpu_s", 0.0)) for r in rows)
+    use = f"{100 * cpu / (wall * cores):.0f} %" if wall > 0 else "n/a"
+    return (f"Wall time {wall / 3600:.2f} h over {len(calls)} call(s); trials' CPU "
+            f"{cpu / 3600:.2f} h; utilisation {use} of {cores} cores.")  # fmt: skip
+
+
 def reproduce(
     figure: str = "all",
     budget: str = "quick",
@@ -94,9 +134,10 @@ def reproduce(
     trials = specs.plan(figs, budget, seeds, preset)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+    started, t0 = time.time(), time.perf_counter()
     res = runner.execute(trials, out, backend, workers, address, retries)
     elapsed = time.perf_counter() - t0
+    record_invocation(out, started, elapsed, len(trials) - res.skipped, len(trials), workers)
     results_csv, curves_csv = table.write(res.rows, out)
     results, curves = table.results_frame(res.rows), table.curves_frame(res.rows)
     named = {f.id: {t.trial_id: v for v, t in f.variant_trials(budget, seeds, preset)}
@@ -113,6 +154,7 @@ def reproduce(
         f"({res.skipped} done before), {elapsed:.0f} s. Table: `{results_csv.name}`, "
         f"curves: `{curves_csv.name}`."
     )
+    header += (" " + cost_summary(out, res.rows)).rstrip()
     if res.failed:
         header += f" **{len(res.failed)} trial(s) failed:** " + ", ".join(sorted(res.failed))
     path = report.write_report(figs, results, curves, images, out, header, frames, trajs)
