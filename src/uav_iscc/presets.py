@@ -86,6 +86,22 @@ def train_overrides(preset: str, algo: str) -> dict[str, Any]:
     return dict(TUNED_MADDPG if registry.uses_replay(algo) else TUNED_MAPPO)
 
 
+# The schedules of `tuned` measured in env steps, which a training of another length scales
+# with it: the kickstart weight falls to 0 over the whole run, the MAPPO anneal covers its
+# last third.
+_SCHEDULES = ("bc_steps", "anneal_steps")
+
+
+def length_overrides(preset: str, algo: str, steps: int) -> dict[str, Any]:
+    """The trainer overrides that train `algo` under `preset` for `steps` env steps:
+    `total_steps`, and the preset's schedules scaled in proportion (under `tuned` at 24k:
+    `bc_steps` 24k, MAPPO's `anneal_steps` 8k, as 48k and 16k in the preset)."""
+    own = train_overrides(preset, algo)
+    total = own.get("total_steps")
+    scaled = {k: round(own[k] * steps / total) for k in _SCHEDULES if k in own and total}
+    return {"total_steps": steps, **scaled}
+
+
 def _check(preset: str) -> None:
     if preset not in NAMES:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(NAMES)}")

@@ -745,9 +745,9 @@ STUDIES: dict[str, Figure] = {
 
 
 def _length(steps: int) -> Variant:
-    """The tuned preset at `steps` env steps, its schedules scaled with it: the kickstart
-    weight falls to 0 over the run, the MAPPO rates and entropy anneal over its last third."""
-    fields = {"total_steps": steps, "bc_steps": steps, "anneal_steps": steps // 3}
+    """The tuned preset at `steps` env steps, its schedules scaled with it
+    (`presets.length_overrides`; MADDPG takes the fields it has)."""
+    fields = presets.length_overrides("tuned", "atb-mappo", steps)
     return Variant(f"{steps // 1000}k env steps", {}, fields)
 
 
