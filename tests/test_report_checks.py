@@ -2,6 +2,7 @@
 results and curves frames built by hand: each shows the kind passing, failing and (where
 it applies) tying, with the expected numbers worked out in the docstring."""
 
+import dataclasses
 import json
 import math
 
@@ -131,21 +132,27 @@ def _length_rows(values: dict[str, dict[str, list[float]]]) -> pd.DataFrame:
 
 
 def test_level_compares_the_target_variant_with_the_longest():
-    """a: 48k (2.0, 2.2) against 96k (2.1, 2.1): difference 0.0, its bootstrap interval
-    [-0.1, +0.1] holds 0: level (yes), +0.0 %. b: 48k (3, 3) against 96k (2, 2): +1 beyond
-    the seeds (interval [1, 1]) and +50 %: no. b with 48k below 96k (1, 1): holds. The
-    24k variant plays no part."""
+    """a: 48k (2.0, 2.2) against 96k (2.1, 2.1): d = 0 <= 0, yes, +0.0 %. b: 48k (3, 3)
+    against 96k (2, 2): d = +1 with the interval [1, 1], +50 %: no at tolerance 0; at 0.5
+    the allowance is 1 and d <= 1: yes. b at 48k (2.1, 2.9), 96k (2, 2): d = +0.5 (+25 %);
+    at tolerance 0.1 (allowance 0.2) the interval [+0.1, +0.9] reaches below 0.2: tie. b
+    at 48k (1, 1): below the longest, yes. The 24k variant plays no part."""
     fig = _lengths_fig()
+    trend = fig.trends[0]
     df = _length_rows({"a": {"24k": [9.0, 9.0], "48k": [2.0, 2.2], "96k": [2.1, 2.1]},
                        "b": {"48k": [3.0, 3.0], "96k": [2.0, 2.0]}})  # fmt: skip
-    holds, ev = checks.check(fig.trends[0], fig, df, NONE)
+    holds, ev = checks.check(trend, fig, df, NONE)
     assert holds is False
     assert ev == ("a: 48k − 96k +0 [-0.1, +0.1] (+0.0 %); "
                   "b: 48k − 96k +1 [+1, +1] (+50.0 %)")  # fmt: skip
+    assert checks.check(dataclasses.replace(trend, tolerance=0.5), fig, df, NONE)[0] is True
+    df = _length_rows({"b": {"48k": [2.1, 2.9], "96k": [2.0, 2.0]}})
+    tie = checks.check(dataclasses.replace(trend, tolerance=0.1), fig, df, NONE)
+    assert tie == (checks.TIE, "b: 48k − 96k +0.5 [+0.1, +0.9] (+25.0 %)")
     df = _length_rows({"a": {"48k": [2.0, 2.2], "96k": [2.1, 2.1]},
                        "b": {"48k": [1.0, 1.0], "96k": [2.0, 2.0]}})  # fmt: skip
-    assert checks.check(fig.trends[0], fig, df, NONE)[0] is True
-    assert checks.check(fig.trends[0], fig, _length_rows({"a": {"48k": [1.0]}}), NONE) == (
+    assert checks.check(trend, fig, df, NONE)[0] is True
+    assert checks.check(trend, fig, _length_rows({"a": {"48k": [1.0]}}), NONE) == (
         None, "no data"
     )  # fmt: skip
 

@@ -381,20 +381,23 @@ def _gap(c: _Claim) -> tuple:
 
 def _level(c: _Claim) -> tuple:
     """Kind "level": for each method, its variant named `trend.target` against the last
-    variant (a study's longest training): the difference of means (target - last) and its
-    95 % interval. The metric is a cost: an interval above 0 (the last variant lower beyond
-    the seeds' spread) is a fail; one that holds 0, or lies below it, holds."""
+    variant (a study's longest training), on a cost: the difference of means d (target -
+    last), its 95 % interval [lo, hi] and the allowance a = `trend.tolerance` x |mean of
+    the last|. Yes if d <= a; a tie if d > a but lo <= a (beyond the allowance in the
+    means, not beyond the seeds); no if lo > a."""
     data = sweep_data(c.results, c.fig)
+    last = c.fig.variants[-1].name
     rows = []
     for m in c.methods:
         pts = {label: v for label, _, v in _points(data, c.fig, c.trend.metric, m)}
-        last = c.fig.variants[-1].name
         if c.trend.target not in pts or last not in pts:
             continue
         d, lo, hi = stats.difference_interval(pts[c.trend.target], pts[last])
-        rel = 100 * d / abs(float(np.mean(pts[last])))
-        rows.append((not lo > 0, f"{m}: {c.trend.target} − {last} {fmt_interval(d, lo, hi)} "
-                                 f"({rel:+.1f} %)"))  # fmt: skip
+        ref = abs(float(np.mean(pts[last])))
+        allowed = c.trend.tolerance * ref
+        holds = True if d <= allowed else TIE if lo <= allowed else False
+        rows.append((holds, f"{m}: {c.trend.target} − {last} {fmt_interval(d, lo, hi)} "
+                            f"({100 * d / ref:+.1f} %)"))  # fmt: skip
     return _combine(rows)
 
 

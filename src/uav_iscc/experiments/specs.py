@@ -229,9 +229,10 @@ class Trend:
       larger x).
     - "gap_widens" / "gap_narrows": the gap |mean of m - mean of the first method| grows /
       shrinks at every step between adjacent points, for each other method m.
-    - "level": a study's variant named `target` against its last one (each of `methods`):
-      the 95 % interval of the difference of means holds 0 or lies below it (the budget
-      study: the preset's length level with twice as long).
+    - "level": a study's variant named `target` against its last one (each of `methods`),
+      on a cost: its mean at most `tolerance` (a fraction of the last one's mean) above,
+      a tie where only the 95 % interval of the difference reaches that far (the budget
+      study: the preset's length against twice as long).
     - "hovers": in each scenario of the figure, the UAVs end near the MUs they are
       nearest to (`report.hover_distance` within `report.hover_threshold`; Fig. 11).
     """
@@ -242,6 +243,7 @@ class Trend:
     methods: tuple[str, ...] = ()
     target: str = ""  # "x_times_M": x times the number of UAVs (Fig. 8); "level": a variant
     significant: bool = False  # "increases" / "decreases": each step beyond the seeds
+    tolerance: float = 0.0  # "level": the allowed excess, a fraction of the reference
 
 
 # The kinds of docs/learning.md's studies (`STUDIES`): a table of their rows (variants, or
