@@ -207,34 +207,3 @@ def test_every_help_page_prints(capsys):
             parser.parse_args(argv)
         assert exit_.value.code == 0, argv
         assert "usage:" in capsys.readouterr().out, argv
-
-
-class _Stop(BaseException):
-    """Raised by a stand-in trainer: the demo's configuration is built, nothing trains."""
-
-
-def test_demo_scales_the_presets_schedules_to_its_length(tmp_path, monkeypatch):
-    """`demo --steps 24000` under `tuned`: the kickstart weight falls to 0 over the 24k
-    steps and the anneal covers the last 8k (the preset's 48k and 16k, halved); MADDPG
-    takes the kickstart schedule only; a --train.X of the user's wins."""
-    from uav_iscc import training
-
-    got = []
-
-    def stand_in(cfg, *_a, **_k):
-        got.append(cfg)
-        raise _Stop
-
-    monkeypatch.setattr(training, "train_run", stand_in)
-    for algo, extra in (
-        ("atb-mappo", []),
-        ("maddpg", []),
-        ("atb-mappo", ["--train.bc_steps", "7"]),
-    ):
-        argv = ["demo", "--algo", algo, "--steps", "24000", "--out", str(tmp_path / f"d{len(got)}")]
-        with pytest.raises(_Stop):
-            cli.main([*argv, "--quiet", *extra])
-    (a, m, user) = got
-    assert (a.total_steps, a.bc_steps, a.anneal_steps) == (24_000, 24_000, 8_000)
-    assert (m.total_steps, m.bc_steps) == (24_000, 24_000)
-    assert (user.bc_steps, user.anneal_steps) == (7, 8_000)

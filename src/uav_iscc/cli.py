@@ -393,12 +393,14 @@ def _demo(args: argparse.Namespace, extra: list[str]) -> int:
     _in_range("--seed", args.seed, 0, SEED_MAX)
     if "total_steps" in parse_overrides(extra)["train"]:
         raise UsageError("demo: --train.total_steps is set by --steps; give --steps instead")
-    # The preset's schedules scaled to --steps (the kickstart weight falls to 0 over the
-    # run, the anneal covers its last third); the user's --train.X come later and win.
-    length = presets.length_overrides(args.preset, args.algo, args.steps)
+    # No tail anneal by default: a demo this short would anneal from its first update
+    # (an --train.anneal_steps of the user's comes later and wins).
     fields = {f.name for f in dataclasses.fields(algos.config_class(args.algo))}
-    scaled = [a for k, v in length.items() if k in fields for a in (f"--train.{k}", str(v))]
-    cfg, params = build_config(args.algo, args.scenario, args.preset, [*scaled, *extra])
+    anneal = ["--train.anneal_steps", "0"] if "anneal_steps" in fields else []
+    cfg, params = build_config(
+        args.algo, args.scenario, args.preset,
+        [*anneal, *extra, "--train.total_steps", str(args.steps)],
+    )  # fmt: skip
     run_dir = out_folder("--out", args.out, "run")
     _fits(params, cfg, args.episodes)
     print(
