@@ -755,13 +755,18 @@ def _length(steps: int) -> Variant:
 
 # The training lengths of the budget study; the middle one is the preset's.
 LENGTHS = (24_000, presets.TUNED_MAPPO["total_steps"], 96_000)
+# A length has converged when each scheme's held-out cost is within this fraction of its
+# cost at the longest: the issue's and Fig. 3's notion of convergence, "90 % of the final
+# value" (docs/reproduction.md, "Budgets and sweep points").
+CONVERGED = 0.10
 
 
 def _level(method: str) -> Trend:
-    """`method` at the preset's length level with the longest (kind "level")."""
+    """`method` at the preset's length within `CONVERGED` of the longest (kind "level")."""
     mid, last = _length(LENGTHS[1]).name, _length(LENGTHS[-1]).name
-    return Trend(f"{method}: {mid} level with {last}", "level", "weighted_energy_per_slot",
-                 (method,), target=mid)  # fmt: skip
+    text = f"{method}: {mid} within {100 * CONVERGED:.0f} % of {last}"
+    return Trend(text, "level", "weighted_energy_per_slot", (method,), target=mid,
+                 tolerance=CONVERGED)  # fmt: skip
 
 
 STUDIES["budget"] = Figure(
@@ -770,9 +775,9 @@ STUDIES["budget"] = Figure(
     "budget",
     LEARNED,
     ("weighted_energy_per_slot", "latency_violation_pct", "radar_violation_pct"),
-    "The reproduction's budget, the preset's 48k env steps, has converged: training each "
-    "learned scheme twice as long leaves its held-out weighted energy level, within the "
-    'seeds\' 95 % interval (docs/reproduction.md, "Budget").',
+    "The reproduction's budget, the preset's 48k env steps, has converged: each learned "
+    "scheme's held-out weighted energy is within 10 % of its value at twice the length "
+    '(docs/reproduction.md, "Budgets and sweep points").',
     tuple(_level(m) for m in LEARNED),
     variants=tuple(_length(n) for n in LENGTHS),
     preset="tuned",
