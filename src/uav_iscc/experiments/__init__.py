@@ -148,8 +148,10 @@ def reproduce(
     if not results.empty:
         for f in figs:
             images[f.id] = figures.draw(f, *frames[f.id], out, trajs.get(f.id, {}))
+    # A study that sets its own preset (the ranking, the budget study) runs under it.
+    shown = sorted({f.preset or preset for f in figs})
     header = (
-        f"Preset `{preset}`, budget `{budget}`, {seeds} seed(s), backend `{backend}`: "
+        f"Preset `{'`, `'.join(shown)}`, budget `{budget}`, {seeds} seed(s), backend `{backend}`: "
         f"{len(trials)} trials "
         f"({res.skipped} done before), {elapsed:.0f} s. Table: `{results_csv.name}`, "
         f"curves: `{curves_csv.name}`."
