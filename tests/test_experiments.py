@@ -143,6 +143,13 @@ def test_plan_shares_trials_between_figures():
     assert len(f5) == 3 * (2 + 1)  # quick sweeps atb-mappo (2 seeds) and energy-min (1)
 
 
+def test_headings_name_figures_and_table_as_the_paper_does():
+    f = {**specs.FIGURES, **specs.STUDIES}
+    assert f["9"].heading.startswith("Fig. 9: ATB-MAPPO convergence across training seeds")
+    assert f["table1"].heading.startswith("Table I: Measured cost")
+    assert f["budget"].heading == f["budget"].title
+
+
 def test_seeds_per_point():
     """A heuristic runs once per point (its result does not depend on the seed); a learned
     method runs --seeds, and at least the paper budget's 5 at the default point of a Sec.

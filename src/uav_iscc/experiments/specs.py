@@ -295,8 +295,11 @@ class Figure:
 
     @property
     def heading(self) -> str:
-        """How the figure and the report name it: "Fig. <id>: <title>", a study its title."""
-        return self.title if self.kind in STUDY_KINDS else f"Fig. {self.id}: {self.title}"
+        """How the figure and the report name it: "Fig. <id>: <title>", Table I (kind
+        "cost") "Table I: <title>", a study its title."""
+        if self.kind in STUDY_KINDS:
+            return self.title
+        return f"Table I: {self.title}" if self.kind == "cost" else f"Fig. {self.id}: {self.title}"
 
     def methods_for(self, budget: str) -> tuple[str, ...]:
         """The methods run under `budget` (a budget may run a subset to save compiles)."""
