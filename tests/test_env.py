@@ -596,6 +596,20 @@ def test_uav_observation_holds_rho_eta_of_paired_mus_only():
     np.testing.assert_array_equal(np.delete(o2[1], rho1), np.delete(o[1], rho1))
 
 
+def test_uav_observation_lists_the_other_uavs_in_index_order():
+    """Eq. (42)'s q_-m: UAV m sees every other UAV's scaled position, j < m then j > m, for
+    M = 4 (and none at M = 1)."""
+    p4 = scenarios.get("tiny", num_uavs=4)
+    state = env.reset(jax.random.PRNGKey(3), p4)[1]
+    others = np.asarray(observations.uav_own_observation(state, p4).others)
+    pos = np.asarray(state.uav_pos) / p4.area_side_m
+    for m in range(4):
+        np.testing.assert_allclose(others[m], pos[[j for j in range(4) if j != m]], rtol=1e-6)
+    p1 = scenarios.get("tiny", num_uavs=1)
+    one = observations.uav_own_observation(env.reset(jax.random.PRNGKey(3), p1)[1], p1)
+    assert one.others.shape == (1, 0, 2)
+
+
 def test_mu_observation_eq38_sees_own_position_and_all_uavs():
     obs = to_np(_OBSERVE(GEN_STATE, P))
     feats = np.asarray(_FEATURES(GEN_STATE.task, P))

@@ -210,7 +210,10 @@ def _uplink_share(state: EnvState, params: EnvSpec) -> Array:
 def uav_own_observation(state: EnvState, params: EnvSpec) -> UAVOwn:
     """The MU-independent parts of eq. (42): index, position, velocity, target, others."""
     M, X = params.num_uavs, params.area_side_m
-    others = jnp.array([[j for j in range(M) if j != m] for m in range(M)], dtype=jnp.int32)
+    # Row m: every UAV index but m, ascending (j < m as is, j >= m shifted up by one);
+    # built in numpy, not from a Python list of M (M - 1) ints.
+    j = np.arange(max(M - 1, 0), dtype=np.int32)[None, :]
+    others = j + (j >= np.arange(M, dtype=np.int32)[:, None])
     other_pos = state.uav_pos[others] / X if M > 1 else jnp.zeros((M, 0, 2))
     return UAVOwn(
         index=_agent_index(M)[:, None],
