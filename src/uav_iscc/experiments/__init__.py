@@ -14,12 +14,15 @@ trials (local or Ray) -> tidy table -> plots -> report.
 
 from __future__ import annotations
 
+import datetime
 import importlib
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
 
+from uav_iscc import runlog
 from uav_iscc.experiments import runner, specs
 
 # The plotting half (pandas, matplotlib: about 0.8 s to import) loads on first use, so
@@ -72,37 +75,30 @@ def _frames(
 
 
 INVOCATIONS = "invocations.csv"  # one line per `reproduce` call on an output folder
+_CALL_FIELDS = ["started_utc", "elapsed_s", "trials_run", "trials_planned", "workers", "cores"]
 
 
 def record_invocation(out: Path, started: float, elapsed: float, ran: int, total: int,
                       workers: int) -> None:  # fmt: skip
-    """Append this call's wall time to `out/invocations.csv`: a run that stops and resumes
-    (another session, another machine) keeps the wall time of every part."""
-    import csv
-    import datetime
-    import os
-
+    """Append this call's wall time to `out/invocations.csv` (`runlog`'s CSV writer): a run
+    that stops and resumes (another session, another machine) keeps the wall time of every
+    part."""
     path = Path(out) / INVOCATIONS
-    new = not path.exists()
-    with path.open("a", newline="") as f:
-        w = csv.writer(f)
-        if new:
-            w.writerow(["started_utc", "elapsed_s", "trials_run", "trials_planned", "workers",
-                        "cores"])  # fmt: skip
-        when = datetime.datetime.fromtimestamp(started, datetime.UTC).isoformat(timespec="seconds")
-        w.writerow([when, f"{elapsed:.1f}", ran, total, workers, os.cpu_count()])
+    if not path.exists():
+        runlog.start(path, _CALL_FIELDS)
+    when = datetime.datetime.fromtimestamp(started, datetime.UTC).isoformat(timespec="seconds")
+    row = [when, f"{elapsed:.1f}", ran, total, workers, os.cpu_count()]
+    runlog.append(path, _CALL_FIELDS, dict(zip(_CALL_FIELDS, row, strict=True)))
 
 
 def cost_summary(out: Path, rows: list[dict[str, Any]]) -> str:
     """The whole run's cost from `out/invocations.csv` and the trials' records: its wall
     time over every call, and the pool's utilisation, the trials' CPU time over wall time x
     cores ("" without a record)."""
-    import csv
-
     path = Path(out) / INVOCATIONS
     if not path.exists():
         return ""
-    calls = list(csv.DictReader(path.open()))
+    calls = runlog.read(path)
     wall = sum(float(c["elapsed_s"]) for c in calls)
     cores = max(int(c["cores"]) for c in calls)
     cpu = sum(float(r.get("cpu_s", 0.0)) for r in rows)
