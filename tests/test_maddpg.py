@@ -623,3 +623,42 @@ def test_policy_delay_2_moves_the_actors_and_targets_every_second_critic_step(td
     want = maddpg.soft_update(r2.weights, r1.target, float(TD3.tau))
     for got, w in zip(*map(jax.tree_util.tree_leaves, (r2.target, want)), strict=True):
         np.testing.assert_allclose(got, w, rtol=1e-6, atol=1e-7)
+
+
+def test_after_motion_is_the_env_next_position_seen_from_target_and_mus():
+    """`critic_after_motion`: the offsets after_motion gives are those from the position the
+    env's own step (eq. (31)) puts the UAV in; a velocity command straight at the target
+    shortens the offset; without the option the feature is empty."""
+    cfg = dataclasses.replace(CFG, uav_motion="velocity", critic_after_motion=True)
+
+    @jax.jit
+    def compute(seeds):
+        _, state = env.reset(jax.random.PRNGKey(seeds[0]), PARAMS)
+        acts = mdp.random_actions(jax.random.PRNGKey(seeds[1]), PARAMS)
+        obs = observations.uav_observation(state, acts.mu, PARAMS)
+        y = jax.random.uniform(jax.random.PRNGKey(seeds[2]), (M, 2 + K))
+        feat = maddpg.after_motion(cfg, y, obs, PARAMS)
+        step = env.Actions(acts.mu, actions.uav_action(cfg, y, obs, PARAMS))
+        _, nxt, _, _, _ = env.step_env(jax.random.PRNGKey(seeds[3]), state, step, PARAMS)
+        # Velocity command v* = v_max * (p - q)/|p - q| ([0, 1] units 0.5 + 0.5 v*/v_max).
+        d = state.target_pos - state.uav_pos
+        toward = 0.5 + 0.5 * d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+        y_to = y.at[:, :2].set(toward)
+        feat_to = maddpg.after_motion(cfg, y_to, obs, PARAMS)
+        off = maddpg.after_motion(CFG, y, obs, PARAMS)
+        return feat, nxt.uav_pos, state, obs, feat_to, off
+
+    feat, q_next, state, obs, feat_to, off = jax.device_get(compute(np.array([3, 4, 5, 6])))
+    X = PARAMS.area_side_m
+    assert feat.shape == (M, 3 + 3 * K) and off.shape == (M, 0)
+    np.testing.assert_allclose(feat[:, :2], (state.target_pos - q_next) / X, atol=1e-6)
+    np.testing.assert_allclose(feat[:, 2], np.linalg.norm(feat[:, :2], axis=-1), atol=1e-6)
+    served = np.asarray(obs.mus.served)  # [M, K]
+    want_mus = served[..., None] * (np.asarray(obs.mus.position) - q_next[:, None, :] / X)
+    np.testing.assert_allclose(feat[:, 3 : 3 + 2 * K], want_mus.reshape(M, 2 * K), atol=1e-6)
+    np.testing.assert_allclose(
+        feat[:, 3 + 2 * K :], served * np.linalg.norm(want_mus, axis=-1), atol=1e-6
+    )
+    # Flying at the target: the offset after the slot is shorter than before it.
+    before = np.linalg.norm(state.target_pos - state.uav_pos, axis=-1) / X
+    assert np.all(feat_to[:, 2] < before)

@@ -62,6 +62,7 @@ from uav_iscc.algos.common import (
 )
 from uav_iscc.algos.policy import Policy
 from uav_iscc.design import EnvSpec
+from uav_iscc.physics import kinematics
 
 ALGOS = ("maddpg",)
 # Fields that only enter as numbers (traced in `RunnerState.hyper`, not compiled in).
@@ -125,6 +126,11 @@ class MADDPGConfig:
     target_noise: float = 0.0  # target policy smoothing std, [0, 1] action units; 0 = off
     target_noise_clip: float = 0.5  # the smoothing noise is clipped to [-clip, clip]
     policy_delay: int = 1  # critic steps per update of the actors and the targets
+    # The UAV critics also see where the motion action takes the UAV (`after_motion`): the
+    # offsets from that position to the UAV's target and to its MUs. Off: the motion enters
+    # the critic as the action vector only, and its gradient there is nearly the same in
+    # every state (docs/learning.md, "MADDPG").
+    critic_after_motion: bool = False
     # The MU actor's eta is a continuous sigmoid output (the teacher's eta is kept as it is).
     compress_head: ClassVar[str] = "beta"
 
@@ -133,6 +139,7 @@ class MADDPGConfig:
         check_choice(self, "uav_motion", ("acceleration", "velocity"))
         check_bool(self, "compress")
         check_bool(self, "twin_critics")
+        check_bool(self, "critic_after_motion")
         for name in (
             "num_envs", "rollout_steps", "total_steps", "buffer_size", "batch_size", "train_every",
             "policy_delay",
@@ -287,6 +294,47 @@ def uav_obs_after(
     )
 
 
+def after_motion(
+    cfg: MADDPGConfig, y: Array, obs: observations.UAVObservation, params: EnvSpec
+) -> Array:
+    """What the UAV critic sees of the motion in y ([.., M, 2 + K], [0, 1] units) with
+    `critic_after_motion`: the position q' the UAV reaches by the end of the slot
+    (`actions.uav_action`, then eq. (31) by `kinematics.fly`), as offsets from q' to its
+    target (p_m - q')/X [2] and to each of its MUs alpha_km (w_k - q')/X [K, 2], and their
+    lengths, flat [.., M, 3 + 3K]. The critic's own kinematics: a velocity towards a target
+    is a smaller offset after the slot, a state feature an MLP reads in every state alike.
+    Without the option an empty [.., M, 0]."""
+    if not cfg.critic_after_motion:
+        return jnp.zeros((*y.shape[:-1], 0))
+    X = params.area_side_m
+    accel = uav_action(cfg, y, obs, params).accel
+    flight = kinematics.fly(
+        obs.own.position * X, obs.own.velocity * params.v_max_mps, accel, params
+    )
+    q = flight.pos / X  # [.., M, 2]
+    to_target = obs.own.target - q
+    served = obs.mus.served[..., None]
+    to_mus = served * (obs.mus.position - q[..., None, :])  # [.., M, K, 2]
+    norm = lambda d: jnp.sqrt(jnp.sum(d**2, axis=-1) + 1e-12)  # noqa: E731
+    return jnp.concatenate(
+        [
+            to_target,
+            norm(to_target)[..., None],
+            to_mus.reshape(*to_mus.shape[:-2], -1),
+            obs.mus.served * norm(to_mus),
+        ],
+        axis=-1,
+    )
+
+
+def uav_critic_own(
+    cfg: MADDPGConfig, y: Array, obs: observations.UAVObservation, params: EnvSpec
+) -> Array:
+    """The UAV critic's per-agent input: the flat observation, with `critic_after_motion`
+    followed by `after_motion` of the UAV action y."""
+    return jnp.concatenate([observations.flat(obs), after_motion(cfg, y, obs, params)], axis=-1)
+
+
 # ----------------------------------------------------------------------------- replay buffer
 
 
@@ -425,10 +473,12 @@ def critic_targets(
     nxt_uav_in = observations.flat(nxt_uav_obs)
     t_y = nets.actor_uav.apply(target["actor_uav"], nxt_uav_in)["x"]
     t_a_mu = mu_action_vec(jax.nn.one_hot(t_assoc, M + 1), acting_x(cfg, t_x))
-    t_a_uav = uav_action_vec(smoothed(cfg, hyper, k_uav, t_y), nxt_uav_obs.mus.served)
     ts_mu, ts_uav = critic_inputs(b.next_mu_obs, nxt_lag, nxt_uav_obs, t_a_mu)
     q_mu = q_values(cfg, nets.critic_mu, target["critic_mu"], ts_mu, t_a_mu, nxt_mu_in)
-    q_uav = q_values(cfg, nets.critic_uav, target["critic_uav"], ts_uav, t_a_uav, nxt_uav_in)
+    t_y_on = smoothed(cfg, hyper, k_uav, t_y)
+    t_a_uav = uav_action_vec(t_y_on, nxt_uav_obs.mus.served)
+    t_own = uav_critic_own(cfg, t_y_on, nxt_uav_obs, params)
+    q_uav = q_values(cfg, nets.critic_uav, target["critic_uav"], ts_uav, t_a_uav, t_own)
     return (
         td_target(cfg, b.reward_mu, hyper["gamma_mu"], q_mu),
         td_target(cfg, b.reward_uav, hyper["gamma"], q_uav),
@@ -470,7 +520,14 @@ def losses(
     mu_in, uav_in = observations.flat(b.mu_obs), observations.flat(uav_obs)
     s_mu, s_uav = critic_inputs(b.mu_obs, uav_lag, uav_obs, a_mu)
     q_mu = q_values(cfg, nets.critic_mu, w["critic_mu"], s_mu, a_mu, mu_in)
-    q_uav = q_values(cfg, nets.critic_uav, w["critic_uav"], s_uav, a_uav, uav_in)
+    q_uav = q_values(
+        cfg,
+        nets.critic_uav,
+        w["critic_uav"],
+        s_uav,
+        a_uav,
+        uav_critic_own(cfg, b.uav, uav_obs, params),
+    )
     l_q_mu, l_q_uav = q_loss(q_mu, y_mu), q_loss(q_uav, y_uav)
 
     # Actors: each agent's own action replaced by its policy's, the others' kept.
@@ -484,7 +541,8 @@ def losses(
     l_pi_mu = l_pi_mu + hyper["logit_reg"] * jnp.mean(out_mu["logits"] ** 2)
     y_pi = nets.actor_uav.apply(w["actor_uav"], uav_in)["x"]
     pi_uav = uav_action_vec(y_pi, served)
-    l_pi_uav = -jnp.mean(nets.critic_uav.apply(frozen["uav"], s_uav, a_uav, uav_in, pi_uav))
+    own_pi = uav_critic_own(cfg, y_pi, uav_obs, params)
+    l_pi_uav = -jnp.mean(nets.critic_uav.apply(frozen["uav"], s_uav, a_uav, own_pi, pi_uav))
     total = l_q_mu + l_q_uav + l_pi_mu + l_pi_uav
     aux = {
         "losses/q_mu": l_q_mu,
@@ -599,7 +657,14 @@ def make_trainer(cfg: MADDPGConfig, params: EnvSpec) -> Trainer:
             "actor_mu": nets.actor_mu.init(k_a1, mu0),
             "actor_uav": nets.actor_uav.init(k_a2, uav0),
             "critic_mu": init_critic(cfg, nets.critic_mu, k_c1, s_mu0, a_mu0, mu0),
-            "critic_uav": init_critic(cfg, nets.critic_uav, k_c2, s_uav0, a_uav0, uav0),
+            "critic_uav": init_critic(
+                cfg,
+                nets.critic_uav,
+                k_c2,
+                s_uav0,
+                a_uav0,
+                uav_critic_own(cfg, jnp.zeros((*uav0.shape[:-1], 2 + K)), obs0.uav, params),
+            ),
         }
         idle = mdp.idle_mu_action(params)  # a reset state's last MU action
         example = Transition(
