@@ -34,6 +34,7 @@ One `update` plays `rollout_steps` slots of all `num_envs` environments, one gra
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, ClassVar, NamedTuple
 
 import jax
@@ -628,198 +629,227 @@ class RunnerState(NamedTuple):
     update: Array
 
 
-def make_trainer(cfg: MADDPGConfig, params: EnvSpec) -> Trainer:
-    """MADDPG as `common.Trainer`: `init(key, hyper)` and one `update(runner)`.
+def init_runner(
+    cfg: MADDPGConfig, params: EnvSpec, nets: Nets, key: Array, hyper: dict | None = None
+) -> RunnerState:
+    """A fresh runner: the four networks (targets as copies), the optimiser, an empty
+    replay buffer shaped like one transition (with the teacher's label fields when
+    kickstarted), and `num_envs` reset environments."""
+    hyper = cfg.hyper() if hyper is None else hyper
+    N, K, M = cfg.num_envs, params.num_mus, params.num_uavs
+    (k_a1, k_a2, k_c1, k_c2, key), env_state, obs0 = init_envs(key, params, N)
+    mu0, uav0 = observations.flat(obs0.mu), observations.flat(obs0.uav)
+    a_mu0 = jnp.zeros((K, M + 3))
+    a_uav0 = jnp.zeros((M, 2 + K))
+    s_mu0, s_uav0 = critic_inputs(obs0.mu, obs0.uav, obs0.uav, a_mu0)
+    own0 = uav_critic_own(cfg, a_uav0, obs0.uav, params)
+    w = {
+        "actor_mu": nets.actor_mu.init(k_a1, mu0),
+        "actor_uav": nets.actor_uav.init(k_a2, uav0),
+        "critic_mu": init_critic(cfg, nets.critic_mu, k_c1, s_mu0, a_mu0, mu0),
+        "critic_uav": init_critic(cfg, nets.critic_uav, k_c2, s_uav0, a_uav0, own0),
+    }
+    idle = mdp.idle_mu_action(params)  # a reset state's last MU action
+    example = Transition(
+        obs0.mu, obs0.uav.own, idle, idle, a_uav0, jnp.zeros((K,)), jnp.zeros((M,)),
+        obs0.mu, obs0.uav.own, jnp.zeros(()),
+    )  # fmt: skip
+    if cfg.teacher:
+        labels = ((jnp.zeros((K,), jnp.int32), jnp.zeros((K, 2))), jnp.zeros((M, 2)))
+        example = example._replace(teach_mu=labels[0], teach_uav=labels[1], labelled=jnp.zeros(()))
+    return RunnerState(
+        w,
+        jax.tree_util.tree_map(jnp.copy, w),
+        optimizer(hyper).init(w),
+        Buffer.init(example, cfg.buffer_size),
+        env_state,
+        EpisodeStats.init(N),
+        hyper,
+        key,
+        jnp.zeros((), jnp.int32),
+    )
 
-    update = `rollout_steps` slots of the `num_envs` environments, each slot:
-    the MUs act (Gumbel-max association, noisy (rho, eta)), the UAVs observe and act
-    (noisy motion and shares), the slot's N transitions go to the replay buffer;
-    after every `train_every` of them, once the buffer holds `warmup_steps` transitions,
-    one gradient step on a sampled minibatch (`losses`), then the Polyak update of all four
-    target networks (with `policy_delay` > 1 the critics step every time, the actors and
-    the targets on every policy_delay-th step only, TD3's delayed policy updates).
+
+def exploration_std(hyper: dict, steps: Array) -> Array:
+    """The Gaussian exploration std after `steps` env steps: noise_std falling linearly to
+    noise_std_final over noise_decay_steps."""
+    frac = jnp.clip(steps / hyper["noise_decay_steps"], 0.0, 1.0)
+    return hyper["noise_std"] + (hyper["noise_std_final"] - hyper["noise_std"]) * frac
+
+
+def explore(on: Array, k_noise: Array, k_uniform: Array, out: Array, std: Array) -> Array:
+    """A [0, 1]-unit action sample: the actor's output plus N(0, std^2) noise, clipped to
+    [0, 1]; before `explore_after` (`on` False) uniform on [0, 1] (the warm-up)."""
+    noisy = out + std * jax.random.normal(k_noise, out.shape)
+    return jnp.clip(jnp.where(on, noisy, jax.random.uniform(k_uniform, out.shape)), 0.0, 1.0)
+
+
+def rollout_step(
+    cfg: MADDPGConfig, params: EnvSpec, nets: Nets, teach: Any, carry: tuple, key: Array
+) -> tuple[tuple, dict]:
+    """One slot of every env: the MUs act (Gumbel-max association, noisy (rho, eta)), the
+    UAVs observe their MUs and act (noisy motion and shares), the N transitions go to the
+    replay buffer (labelled by the teacher on its slots when kickstarted)."""
+    w, h, env_state, buffer, stats, steps = carry
+    N, K, M = cfg.num_envs, params.num_mus, params.num_uavs
+    k_gum, k_x, k_y, k_r, k_env = jax.random.split(key, 5)
+    on = steps >= h["explore_after"]
+    std = exploration_std(h, steps)
+    k_assoc, k_ux, k_uy = jax.random.split(k_r, 3)  # the warm-up's uniform draws
+    # Phase 1: MUs observe and act.
+    mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))(env_state, params)
+    out_mu = nets.actor_mu.apply(w["actor_mu"], observations.flat(mu_obs))
+    g = jax.random.gumbel(k_gum, out_mu["logits"].shape)
+    assoc = jnp.where(
+        on,
+        jnp.argmax(out_mu["logits"] + g, axis=-1),
+        jax.random.randint(k_assoc, (N, K), 0, M + 1),
+    )
+    mu_act = mu_action(cfg, (assoc, explore(on, k_x, k_ux, out_mu["x"], std)))
+    # Phase 2: UAVs observe their MUs' rho and eta, then act.
+    uav_obs = jax.vmap(observations.uav_observation, in_axes=(0, 0, None))(
+        env_state, mu_act, params
+    )
+    y_out = nets.actor_uav.apply(w["actor_uav"], observations.flat(uav_obs))["x"]
+    y = explore(on, k_y, k_uy, y_out, std)
+    actions = env.Actions(mu_act, uav_action(cfg, y, uav_obs, params))
+    final, env_next, rew, done, info = env.batch_step_states(k_env, env_state, actions, params)
+    tr = Transition(
+        mu_obs,
+        uav_obs.own,
+        env_state.last_mu_action,
+        mu_act,
+        y,
+        rew.mu,
+        rew.uav,
+        jax.vmap(observations.mu_observation, in_axes=(0, None))(final, params),
+        jax.vmap(observations.uav_own_observation, in_axes=(0, None))(final, params),
+        done.astype(jnp.float32),
+    )
+    if cfg.teacher:  # the states the learner visits, labelled as MAPPO's (DAgger)
+        slot = (steps // N) % cfg.rollout_steps
+        labelling = kickstart.labelling(cfg, h["bc_coef"] > 0, slot)
+        teach_mu, teach_uav = teach(env_state, mu_act, jax.random.fold_in(key, 1), labelling)
+        labelled = jnp.broadcast_to(labelling.astype(jnp.float32), (N,))
+        tr = tr._replace(teach_mu=teach_mu, teach_uav=teach_uav, labelled=labelled)
+    metrics = slot_log(info)
+    metrics["reward_mu"] = jnp.mean(rew.mu)
+    metrics["reward_uav"] = jnp.mean(rew.uav)
+    metrics["noise_std"] = jnp.where(on, std, 1.0)
+    stats = stats.add(rew.mu, rew.uav, done)
+    return (w, h, env_next, buffer.add(tr), stats, steps + N), metrics
+
+
+def grad_step(
+    cfg: MADDPGConfig,
+    params: EnvSpec,
+    nets: Nets,
+    carry: tuple,
+    batch: Transition,
+    key: Array,
+    steps: Array,
+) -> tuple[tuple, dict]:
+    """One step on `batch`, skipped (weights and optimiser kept) where the loss or a
+    gradient is not finite: one NaN transition in the buffer would otherwise make every
+    weight NaN for good, and NaN actors decode to local-only and hovering UAVs
+    (`slot.sanitize_actions`). `charts/nonfinite_share` logs the skipped share. With
+    `policy_delay`, the actors and the targets move on `policy_step`s only."""
+    w0, target, opt0, h = carry
+    (loss, aux), grads = jax.value_and_grad(losses, argnums=3, has_aux=True)(
+        nets, cfg, params, w0, target, h, batch, key
+    )
+    ok = jnp.isfinite(loss) & jnp.all(
+        jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)])
+    )
+    upd, opt_new = optimizer(h).update(grads, opt0, w0)
+    w_new = optax.apply_updates(w0, upd)
+    w, opt = _where(ok, w_new, w0), _where(ok, opt_new, opt0)
+    aux["charts/nonfinite_share"] = 1.0 - ok.astype(jnp.float32)
+    new_target = soft_update(w, target, h["tau"])
+    if cfg.policy_delay > 1:  # TD3's delayed policy updates
+        on = policy_step(cfg, h, steps)
+        w, opt = keep_actors(on, (w, opt), (w0, opt0))
+        new_target = _where(on, new_target, target)
+    return (w, new_target, opt, h), aux
+
+
+def chunk(
+    cfg: MADDPGConfig, params: EnvSpec, nets: Nets, teach: Any, carry: tuple, key: Array
+) -> tuple[tuple, tuple]:
+    """`train_every` slots of all envs, then one gradient step once warmed up."""
+    w, target, opt, h, buffer, env_state, stats, steps = carry
+    k_roll, k_grad = jax.random.split(key)
+    (_, _, env_state, buffer, stats, steps), info = jax.lax.scan(
+        functools.partial(rollout_step, cfg, params, nets, teach),
+        (w, h, env_state, buffer, stats, steps),
+        jax.random.split(k_roll, cfg.train_every),
+    )
+    ready = buffer.size >= h["warmup_steps"]
+    # The minibatch is gathered outside the cond, so the buffer is no operand of it.
+    k_s, k_g = jax.random.split(k_grad)
+    batch = buffer.sample(k_s, cfg.batch_size)
+    zeros = {k: jnp.zeros(()) for k in loss_keys(cfg)}
+    (w, target, opt, h), aux = jax.lax.cond(
+        ready,
+        lambda c: grad_step(cfg, params, nets, c, batch, k_g, steps),
+        lambda c: (c, zeros),
+        (w, target, opt, h),
+    )
+    return (w, target, opt, h, buffer, env_state, stats, steps), (info, aux, ready)
+
+
+def update(
+    cfg: MADDPGConfig, params: EnvSpec, nets: Nets, teach: Any, runner: RunnerState
+) -> tuple[RunnerState, dict]:
+    """One update: `gradient_steps` chunks (`chunk`), then its log: the slots' env
+    metrics, the losses averaged over the gradient steps taken, and the charts."""
+    key, k_upd = jax.random.split(runner.key)
+    steps = runner.update * (cfg.num_envs * cfg.rollout_steps)
+    h = kickstart.weight(cfg, runner.hyper, runner.update)  # this update's bc_coef
+    carry = (runner.weights, runner.target, runner.opt_state, h, runner.buffer)
+    (w, target, opt, _, buffer, env_state, stats, _), (info, aux, ready) = jax.lax.scan(
+        functools.partial(chunk, cfg, params, nets, teach),
+        (*carry, runner.env_state, runner.stats, steps),
+        jax.random.split(k_upd, cfg.gradient_steps),
+    )
+    n_ready = jnp.maximum(jnp.sum(ready), 1)
+    stats, episode_log = stats.flush()
+    metrics = {f"env/{k}": jnp.mean(v) for k, v in info.items() if k not in _CHART_KEYS}
+    metrics.update({k: jnp.sum(v) / n_ready for k, v in aux.items()})
+    metrics.update(episode_log)
+    metrics["charts/reward_mu"] = jnp.mean(info["reward_mu"])
+    metrics["charts/reward_uav"] = jnp.mean(info["reward_uav"])
+    metrics["charts/noise_std"] = jnp.mean(info["noise_std"])
+    metrics["charts/gradient_steps"] = jnp.sum(ready).astype(jnp.float32)
+    metrics["charts/buffer_size"] = buffer.size.astype(jnp.float32)
+    if cfg.teacher:
+        metrics["charts/bc_coef"] = h["bc_coef"]
+    new = RunnerState(
+        w, target, opt, buffer, env_state, stats, runner.hyper, key, runner.update + 1
+    )
+    return new, metrics
+
+
+def make_trainer(cfg: MADDPGConfig, params: EnvSpec) -> Trainer:
+    """MADDPG as `common.Trainer`: `init(key, hyper)` (`init_runner`) and one
+    `update(runner)` (`update`), with the config's nets and teacher.
+
+    update = `rollout_steps` slots of the `num_envs` environments (`rollout_step`); after
+    every `train_every` of them, once the buffer holds `warmup_steps` transitions, one
+    gradient step on a sampled minibatch (`grad_step`, `losses`), then the Polyak update
+    of all four target networks (with `policy_delay` > 1 the critics step every time, the
+    actors and the targets on every policy_delay-th step only, TD3's delayed policy
+    updates).
     """
     nets = make_nets(cfg, params)
     teach = kickstart.teacher(cfg, params)
-    N, K, M = cfg.num_envs, params.num_mus, params.num_uavs
-    v_mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))
-    v_uav_obs = jax.vmap(observations.uav_observation, in_axes=(0, 0, None))
-    v_own = jax.vmap(observations.uav_own_observation, in_axes=(0, None))
-
-    def init(key: Array, hyper: dict | None = None) -> RunnerState:
-        hyper = cfg.hyper() if hyper is None else hyper
-        (k_a1, k_a2, k_c1, k_c2, key), env_state, obs0 = init_envs(key, params, N)
-        mu0, uav0 = observations.flat(obs0.mu), observations.flat(obs0.uav)
-        a_mu0 = jnp.zeros((K, M + 3))
-        a_uav0 = jnp.zeros((M, 2 + K))
-        s_mu0, s_uav0 = critic_inputs(obs0.mu, obs0.uav, obs0.uav, a_mu0)
-        w = {
-            "actor_mu": nets.actor_mu.init(k_a1, mu0),
-            "actor_uav": nets.actor_uav.init(k_a2, uav0),
-            "critic_mu": init_critic(cfg, nets.critic_mu, k_c1, s_mu0, a_mu0, mu0),
-            "critic_uav": init_critic(
-                cfg,
-                nets.critic_uav,
-                k_c2,
-                s_uav0,
-                a_uav0,
-                uav_critic_own(cfg, jnp.zeros((*uav0.shape[:-1], 2 + K)), obs0.uav, params),
-            ),
-        }
-        idle = mdp.idle_mu_action(params)  # a reset state's last MU action
-        example = Transition(
-            obs0.mu, obs0.uav.own, idle, idle, a_uav0, jnp.zeros((K,)), jnp.zeros((M,)),
-            obs0.mu, obs0.uav.own, jnp.zeros(()),
-        )  # fmt: skip
-        if cfg.teacher:
-            labels = ((jnp.zeros((K,), jnp.int32), jnp.zeros((K, 2))), jnp.zeros((M, 2)))
-            example = example._replace(
-                teach_mu=labels[0], teach_uav=labels[1], labelled=jnp.zeros(())
-            )
-        return RunnerState(
-            w,
-            jax.tree_util.tree_map(jnp.copy, w),
-            optimizer(hyper).init(w),
-            Buffer.init(example, cfg.buffer_size),
-            env_state,
-            EpisodeStats.init(N),
-            hyper,
-            key,
-            jnp.zeros((), jnp.int32),
-        )
-
-    def rollout_step(carry: tuple, key: Array) -> tuple[tuple, tuple]:
-        w, h, env_state, buffer, stats, steps = carry
-        k_gum, k_x, k_y, k_r, k_env = jax.random.split(key, 5)
-        explore = steps >= h["explore_after"]
-        frac = jnp.clip(steps / h["noise_decay_steps"], 0.0, 1.0)
-        std = h["noise_std"] + (h["noise_std_final"] - h["noise_std"]) * frac
-        kr = jax.random.split(k_r, 3)
-        # Phase 1: MUs observe and act.
-        mu_obs = v_mu_obs(env_state, params)
-        out_mu = nets.actor_mu.apply(w["actor_mu"], observations.flat(mu_obs))
-        g = jax.random.gumbel(k_gum, out_mu["logits"].shape)
-        assoc = jnp.where(
-            explore,
-            jnp.argmax(out_mu["logits"] + g, axis=-1),
-            jax.random.randint(kr[0], (N, K), 0, M + 1),
-        )
-        x = jnp.where(
-            explore,
-            out_mu["x"] + std * jax.random.normal(k_x, out_mu["x"].shape),
-            jax.random.uniform(kr[1], out_mu["x"].shape),
-        )
-        mu_act = mu_action(cfg, (assoc, jnp.clip(x, 0.0, 1.0)))
-        # Phase 2: UAVs observe their MUs' rho and eta, then act.
-        uav_obs = v_uav_obs(env_state, mu_act, params)
-        y_out = nets.actor_uav.apply(w["actor_uav"], observations.flat(uav_obs))["x"]
-        y = jnp.where(
-            explore,
-            y_out + std * jax.random.normal(k_y, y_out.shape),
-            jax.random.uniform(kr[2], y_out.shape),
-        )
-        y = jnp.clip(y, 0.0, 1.0)
-        actions = env.Actions(mu_act, uav_action(cfg, y, uav_obs, params))
-        final, env_next, rew, done, info = env.batch_step_states(k_env, env_state, actions, params)
-        tr = Transition(
-            mu_obs,
-            uav_obs.own,
-            env_state.last_mu_action,
-            mu_act,
-            y,
-            rew.mu,
-            rew.uav,
-            v_mu_obs(final, params),
-            v_own(final, params),
-            done.astype(jnp.float32),
-        )
-        if cfg.teacher:  # the states the learner visits, labelled as MAPPO's (DAgger)
-            slot = (steps // N) % cfg.rollout_steps
-            on = kickstart.labelling(cfg, h["bc_coef"] > 0, slot)
-            teach_mu, teach_uav = teach(env_state, mu_act, jax.random.fold_in(key, 1), on)
-            labelled = jnp.broadcast_to(on.astype(jnp.float32), (N,))
-            tr = tr._replace(teach_mu=teach_mu, teach_uav=teach_uav, labelled=labelled)
-        metrics = slot_log(info)
-        metrics["reward_mu"] = jnp.mean(rew.mu)
-        metrics["reward_uav"] = jnp.mean(rew.uav)
-        metrics["noise_std"] = jnp.where(explore, std, 1.0)
-        stats = stats.add(rew.mu, rew.uav, done)
-        return (w, h, env_next, buffer.add(tr), stats, steps + N), metrics
-
-    def grad_step(carry: tuple, batch: Transition, key: Array, steps: Array) -> tuple[tuple, dict]:
-        """One step on `batch`, skipped (weights and optimiser kept) where the loss or a
-        gradient is not finite: one NaN transition in the buffer would otherwise make every
-        weight NaN for good, and NaN actors decode to local-only and hovering UAVs
-        (`slot.sanitize_actions`). `charts/nonfinite_share` logs the skipped share. With
-        `policy_delay`, the actors and the targets move on `policy_step`s only."""
-        w0, target, opt0, h = carry
-        (loss, aux), grads = jax.value_and_grad(losses, argnums=3, has_aux=True)(
-            nets, cfg, params, w0, target, h, batch, key
-        )
-        ok = jnp.isfinite(loss) & jnp.all(
-            jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)])
-        )
-        upd, opt_new = optimizer(h).update(grads, opt0, w0)
-        w_new = optax.apply_updates(w0, upd)
-        w, opt = _where(ok, w_new, w0), _where(ok, opt_new, opt0)
-        aux["charts/nonfinite_share"] = 1.0 - ok.astype(jnp.float32)
-        new_target = soft_update(w, target, h["tau"])
-        if cfg.policy_delay > 1:  # TD3's delayed policy updates
-            on = policy_step(cfg, h, steps)
-            w, opt = keep_actors(on, (w, opt), (w0, opt0))
-            new_target = _where(on, new_target, target)
-        return (w, new_target, opt, h), aux
-
-    def chunk(carry: tuple, key: Array) -> tuple[tuple, tuple]:
-        """`train_every` slots of all envs, then one gradient step once warmed up."""
-        w, target, opt, h, buffer, env_state, stats, steps = carry
-        k_roll, k_grad = jax.random.split(key)
-        (_, _, env_state, buffer, stats, steps), info = jax.lax.scan(
-            rollout_step,
-            (w, h, env_state, buffer, stats, steps),
-            jax.random.split(k_roll, cfg.train_every),
-        )
-        ready = buffer.size >= h["warmup_steps"]
-        # The minibatch is gathered outside the cond, so the buffer is no operand of it.
-        k_s, k_g = jax.random.split(k_grad)
-        batch = buffer.sample(k_s, cfg.batch_size)
-        zeros = {k: jnp.zeros(()) for k in loss_keys(cfg)}
-        (w, target, opt, h), aux = jax.lax.cond(
-            ready,
-            lambda c: grad_step(c, batch, k_g, steps),
-            lambda c: (c, zeros),
-            (w, target, opt, h),
-        )
-        return (w, target, opt, h, buffer, env_state, stats, steps), (info, aux, ready)
-
-    def update(runner: RunnerState) -> tuple[RunnerState, dict]:
-        key, k_upd = jax.random.split(runner.key)
-        steps = runner.update * (N * cfg.rollout_steps)
-        h = kickstart.weight(cfg, runner.hyper, runner.update)  # this update's bc_coef
-        carry = (runner.weights, runner.target, runner.opt_state, h, runner.buffer)
-        (w, target, opt, _, buffer, env_state, stats, _), (info, aux, ready) = jax.lax.scan(
-            chunk,
-            (*carry, runner.env_state, runner.stats, steps),
-            jax.random.split(k_upd, cfg.gradient_steps),
-        )
-        n_ready = jnp.maximum(jnp.sum(ready), 1)
-        stats, episode_log = stats.flush()
-        metrics = {f"env/{k}": jnp.mean(v) for k, v in info.items() if k not in _CHART_KEYS}
-        metrics.update({k: jnp.sum(v) / n_ready for k, v in aux.items()})
-        metrics.update(episode_log)
-        metrics["charts/reward_mu"] = jnp.mean(info["reward_mu"])
-        metrics["charts/reward_uav"] = jnp.mean(info["reward_uav"])
-        metrics["charts/noise_std"] = jnp.mean(info["noise_std"])
-        metrics["charts/gradient_steps"] = jnp.sum(ready).astype(jnp.float32)
-        metrics["charts/buffer_size"] = buffer.size.astype(jnp.float32)
-        if cfg.teacher:
-            metrics["charts/bc_coef"] = h["bc_coef"]
-        new = RunnerState(
-            w, target, opt, buffer, env_state, stats, runner.hyper, key, runner.update + 1
-        )
-        return new, metrics
-
-    return Trainer(cfg, params, nets, init, update)
+    return Trainer(
+        cfg,
+        params,
+        nets,
+        functools.partial(init_runner, cfg, params, nets),
+        functools.partial(update, cfg, params, nets, teach),
+    )
 
 
 _CHART_KEYS = ("reward_mu", "reward_uav", "noise_std")
