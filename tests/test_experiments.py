@@ -169,14 +169,16 @@ def test_seeds_per_point():
 
 
 def test_budget_study_scales_the_schedules_with_the_length():
-    """Each length L: total_steps = bc_steps = L; MAPPO anneals over L / 3 (the preset's
-    16k of 48k); MADDPG, which has no anneal field, gets the rest; the middle length is the
+    """Each length L: total_steps = L; MAPPO's kickstart weight falls to 0 over bc_steps =
+    L and it anneals over L / 3 (the preset's 16k of 48k); MADDPG, which has no anneal
+    field and holds its weight (bc_steps 0), keeps the rest; the middle length is the
     preset's own configuration."""
     for name, t in specs.STUDIES["budget"].variant_trials("paper", 1):
         c = t.train_config()
         steps = int(name.split("k")[0]) * 1000
-        assert (c.total_steps, c.bc_steps) == (steps, steps)
-        if not registry.uses_replay(t.method):
+        replay = registry.uses_replay(t.method)
+        assert (c.total_steps, c.bc_steps) == (steps, 0 if replay else steps)
+        if not replay:
             assert c.anneal_steps == steps // 3
         if steps == presets.TUNED_MAPPO["total_steps"]:
             preset = algos.make_config(t.method, **presets.train_overrides("tuned", t.method))

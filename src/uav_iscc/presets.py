@@ -69,6 +69,9 @@ _SHARED_WITH_MADDPG = ("uav_motion", "gamma_mu", *KICKSTART, "total_steps")
 TUNED_MADDPG: dict[str, Any] = {
     **{k: TUNED_MAPPO[k] for k in _SHARED_WITH_MADDPG if k in TUNED_MAPPO},
     "train_every": 4,  # a gradient step per 4 vectorised slots: about MAPPO's cost per env step
+    # The kickstart weight held (TD3+BC's behaviour term): falling below about 0.2, the
+    # deterministic gradient takes the UAVs to the edge of the area (docs/learning.md)
+    "bc_steps": 0,
 }
 
 
@@ -95,7 +98,8 @@ _SCHEDULES = ("bc_steps", "anneal_steps")
 def length_overrides(preset: str, algo: str, steps: int) -> dict[str, Any]:
     """The trainer overrides that train `algo` under `preset` for `steps` env steps:
     `total_steps`, and the preset's schedules scaled in proportion (under `tuned` at 24k:
-    `bc_steps` 24k, MAPPO's `anneal_steps` 8k, as 48k and 16k in the preset)."""
+    MAPPO's `bc_steps` 24k and `anneal_steps` 8k, as 48k and 16k in the preset; MADDPG's
+    held weight, `bc_steps` 0, stays 0)."""
     own = train_overrides(preset, algo)
     total = own.get("total_steps")
     scaled = {k: round(own[k] * steps / total) for k in _SCHEDULES if k in own and total}

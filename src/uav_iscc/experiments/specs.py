@@ -349,9 +349,12 @@ class Figure:
         if not registry.is_learned(method):
             return ()
         own = BUDGETS[budget].own(method, preset)
-        # A variant's fields that `method`'s trainer has (a length sets MAPPO's anneal too).
+        train = dict(v.train)
+        if "total_steps" in train:  # a length: `method`'s own schedules scale with it
+            train = {**presets.length_overrides(preset, method, train["total_steps"]), **train}
+        # A variant's fields that `method`'s trainer has.
         mine = {f.name for f in dataclasses.fields(registry.config_class(method))}
-        fields = {k: val for k, val in v.train.items() if k not in own and k in mine}
+        fields = {k: val for k, val in train.items() if k not in own and k in mine}
         return tuple(sorted({**fields, **self.train.get(budget, {})}.items()))
 
 
@@ -750,10 +753,9 @@ STUDIES: dict[str, Figure] = {
 
 
 def _length(steps: int) -> Variant:
-    """The tuned preset at `steps` env steps, its schedules scaled with it
-    (`presets.length_overrides`; MADDPG takes the fields it has)."""
-    fields = presets.length_overrides("tuned", "atb-mappo", steps)
-    return Variant(f"{steps // 1000}k env steps", {}, fields)
+    """The tuned preset at `steps` env steps, each trainer's schedules scaled with it
+    (`presets.length_overrides`, applied per method by `Figure._train`)."""
+    return Variant(f"{steps // 1000}k env steps", {}, {"total_steps": steps})
 
 
 # The training lengths of the budget study; the middle one is the preset's.
