@@ -556,14 +556,17 @@ def test_reproduce_writes_table_figures_and_report(local_run, monkeypatch, capsy
 
 def test_cost_summary_sums_every_call_by_hand(tmp_path):
     """Two calls of 1,800 s and 1,800 s on 2 cores (7,200 core-seconds) whose trials spent
-    3,600 + 1,800 s of CPU: 1.00 h of wall time, 1.50 h of CPU, 75 % utilisation."""
+    3,600 + 1,800 s of CPU: 1.00 h of wall time, 1.50 h of CPU, 75 % utilisation. The
+    first call also left rows after its first two trials (600 s, 1,200 s), as `reproduce`
+    does after each trial: only a call's last row counts."""
     from uav_iscc import experiments
 
     assert experiments.cost_summary(tmp_path, []) == ""
-    for ran in (3, 1):
-        experiments.record_invocation(tmp_path, 0.0, 1800.0, ran, 4, 2)
+    for started, elapsed, ran in ((0.0, 600.0, 1), (0.0, 1200.0, 2), (0.0, 1800.0, 3),
+                                  (7200.0, 1800.0, 1)):  # fmt: skip
+        experiments.record_invocation(tmp_path, started, elapsed, ran, 4, 2)
     calls = pd.read_csv(tmp_path / experiments.INVOCATIONS)
-    assert list(calls["trials_run"]) == [3, 1] and list(calls["workers"]) == [2, 2]
+    assert list(calls["trials_run"]) == [1, 2, 3, 1] and set(calls["workers"]) == {2}
     calls.assign(cores=2).to_csv(tmp_path / experiments.INVOCATIONS, index=False)  # 2 cores
     rows = [{"cpu_s": 3600.0}, {"cpu_s": 1800.0}]
     assert experiments.cost_summary(tmp_path, rows) == (

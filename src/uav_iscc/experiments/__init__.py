@@ -80,9 +80,10 @@ _CALL_FIELDS = ["started_utc", "elapsed_s", "trials_run", "trials_planned", "wor
 
 def record_invocation(out: Path, started: float, elapsed: float, ran: int, total: int,
                       workers: int) -> None:  # fmt: skip
-    """Append this call's wall time to `out/invocations.csv` (`runlog`'s CSV writer): a run
-    that stops and resumes (another session, another machine) keeps the wall time of every
-    part."""
+    """Append this call's wall time so far to `out/invocations.csv` (`runlog`'s CSV writer):
+    a run that stops and resumes (another session, another machine) keeps the wall time of
+    every part. `reproduce` appends a row after each finished trial, so a call that is
+    killed keeps the time up to its last trial; `cost_summary` counts each call's last."""
     path = Path(out) / INVOCATIONS
     if not path.exists():
         runlog.start(path, _CALL_FIELDS)
@@ -98,7 +99,8 @@ def cost_summary(out: Path, rows: list[dict[str, Any]]) -> str:
     path = Path(out) / INVOCATIONS
     if not path.exists():
         return ""
-    calls = runlog.read(path)
+    # Each call's last row (the rows of one call share its start time).
+    calls = list({c["started_utc"]: c for c in runlog.read(path)}.values())
     wall = sum(float(c["elapsed_s"]) for c in calls)
     cores = max(int(c["cores"]) for c in calls)
     cpu = sum(float(r.get("cpu_s", 0.0)) for r in rows)
@@ -131,7 +133,11 @@ def reproduce(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     started, t0 = time.time(), time.perf_counter()
-    res = runner.execute(trials, out, backend, workers, address, retries)
+
+    def beat(n: int) -> None:  # the wall time so far, kept if the call is killed
+        record_invocation(out, started, time.perf_counter() - t0, n, len(trials), workers)
+
+    res = runner.execute(trials, out, backend, workers, address, retries, on_trial=beat)
     elapsed = time.perf_counter() - t0
     record_invocation(out, started, elapsed, len(trials) - res.skipped, len(trials), workers)
     results_csv, curves_csv = table.write(res.rows, out)

@@ -340,8 +340,10 @@ def execute(
     address: str = "",
     retries: int = 1,
     log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+    on_trial: Callable[[int], None] | None = None,
 ) -> Outcome:
-    """Run every trial not yet done; return all rows (done before and now) and failures."""
+    """Run every trial not yet done; return all rows (done before and now) and failures.
+    `on_trial(n)` is called after each of them, n the number finished in this call."""
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
     if workers < 1:
@@ -358,6 +360,8 @@ def execute(
         what = f"{row['wall_s']:.1f} s" if row else "FAILED: " + err.strip().splitlines()[-1]
         el = time.perf_counter() - t_start
         log(f"[{n_done[0]}/{len(todo)} {el:.0f} s] {tid}: {what}")
+        if on_trial is not None:
+            on_trial(n_done[0])
 
     if backend == "ray":
         res = _ray(todo, out, address, workers, retries, report)
