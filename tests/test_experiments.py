@@ -695,3 +695,17 @@ def test_killed_worker_then_rerun_completes(local_run, tmp_path):
     assert res.skipped == len(done_before)
     after = _mtimes(out)
     assert {k: after[k] for k in done_before} == done_before  # no finished trial redone
+
+
+def test_written_reports_each_record_once(tmp_path):
+    """The pool's look at a running chunk: a trial is reported when its record appears,
+    once; one without a record, or one reported before, is not."""
+    a, b, c = (Trial("local-only", "tiny", (), s, "smoke") for s in (0, 1, 2))
+    runner.trial_path(tmp_path, a).parent.mkdir(parents=True)
+    for t in (a, b):
+        runner.trial_path(tmp_path, t).write_text(json.dumps({"trial_id": t.trial_id}))
+    reported = {b.trial_id}
+    got = runner.written([a, b, c], tmp_path, reported)
+    assert got == [(a.trial_id, {"trial_id": a.trial_id})]
+    assert reported == {a.trial_id, b.trial_id}
+    assert runner.written([a, b, c], tmp_path, reported) == []

@@ -196,6 +196,21 @@ def _trial_of(chunk: list[Trial], tid: str) -> Trial:
     return next(t for t in chunk if t.trial_id == tid)
 
 
+# Seconds between the pool's looks for trial records that workers have written.
+POLL_S = 10.0
+
+
+def written(trials: list[Trial], out: Path, reported: set[str]) -> list[tuple[str, dict]]:
+    """(trial id, row) of each of `trials` whose record is on disk and not in `reported`,
+    which it joins: how the pool reports a trial of a running chunk when it finishes."""
+    new = []
+    for t in trials:
+        if t.trial_id not in reported and trial_path(out, t).exists():
+            reported.add(t.trial_id)
+            new.append((t.trial_id, json.loads(trial_path(out, t).read_text())))
+    return new
+
+
 def _run_chunk(trials: list[Trial], out: str, retries: int) -> list[tuple[str, dict | None, str]]:
     return [(t.trial_id, *_attempt(t, out, retries)) for t in trials]
 
@@ -239,7 +254,7 @@ def _local(
         return results
     import contextlib
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     # A pool of `workers` processes per set of XLA flags (a process reads them once, when
     # JAX starts), all submitted at once: with two sets the processes share the cores.
@@ -258,18 +273,28 @@ def _local(
                 # Python spawns a pool's processes as tasks are submitted, so they start
                 # with the XLA_FLAGS set above.
                 futs |= {pool.submit(_run_chunk, c, str(out), retries): c for c in _chunks(group)}
-            for f in as_completed(futs):
-                try:
-                    done = f.result()
-                except Exception as e:  # a worker died (e.g. killed): its chunk failed
-                    err = f"{type(e).__name__}: {e}"
-                    done = [(t.trial_id, None, err) for t in futs[f]]
-                for tid, row, err in done:
-                    if row is None and trial_path(out, _trial_of(futs[f], tid)).exists():
-                        row = json.loads(trial_path(out, _trial_of(futs[f], tid)).read_text())
-                        err = ""  # it finished before its worker died
-                    results[tid] = (row, err)
-                    report(tid, row, err)
+            reported: set[str] = set()
+            pending = set(futs)
+            while pending:
+                finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                for f in finished:
+                    try:
+                        done = f.result()
+                    except Exception as e:  # a worker died (e.g. killed): its chunk failed
+                        err = f"{type(e).__name__}: {e}"
+                        done = [(t.trial_id, None, err) for t in futs[f]]
+                    for tid, row, err in done:
+                        if row is None and trial_path(out, _trial_of(futs[f], tid)).exists():
+                            row = json.loads(trial_path(out, _trial_of(futs[f], tid)).read_text())
+                            err = ""  # it finished before its worker died
+                        if tid not in reported:
+                            reported.add(tid)
+                            results[tid] = (row, err)
+                            report(tid, row, err)
+                # A chunk's trials as their records appear, before the whole chunk ends.
+                for tid, row in written([t for f in pending for t in futs[f]], out, reported):
+                    results[tid] = (row, "")
+                    report(tid, row, "")
     finally:
         if saved is None:
             os.environ.pop("XLA_FLAGS", None)
