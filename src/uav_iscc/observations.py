@@ -275,6 +275,13 @@ def observe(state: EnvState, params: EnvSpec) -> Observations:
     )
 
 
+# The per-env observations over a leading env axis (states [N, ...], params shared): the
+# trainers' batched forms.
+batch_mu_observation = jax.vmap(mu_observation, in_axes=(0, None))
+batch_uav_observation = jax.vmap(uav_observation, in_axes=(0, 0, None))
+batch_uav_own_observation = jax.vmap(uav_own_observation, in_axes=(0, None))
+
+
 def _rows(x: Array, lead: int) -> Array:
     """Merge every axis after the first `lead` into one."""
     return x.reshape(*x.shape[:lead], -1)

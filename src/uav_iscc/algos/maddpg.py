@@ -697,7 +697,7 @@ def rollout_step(
     std = exploration_std(h, steps)
     k_assoc, k_ux, k_uy = jax.random.split(k_r, 3)  # the warm-up's uniform draws
     # Phase 1: MUs observe and act.
-    mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))(env_state, params)
+    mu_obs = observations.batch_mu_observation(env_state, params)
     out_mu = nets.actor_mu.apply(w["actor_mu"], observations.flat(mu_obs))
     g = jax.random.gumbel(k_gum, out_mu["logits"].shape)
     assoc = jnp.where(
@@ -707,9 +707,7 @@ def rollout_step(
     )
     mu_act = mu_action(cfg, (assoc, explore(on, k_x, k_ux, out_mu["x"], std)))
     # Phase 2: UAVs observe their MUs' rho and eta, then act.
-    uav_obs = jax.vmap(observations.uav_observation, in_axes=(0, 0, None))(
-        env_state, mu_act, params
-    )
+    uav_obs = observations.batch_uav_observation(env_state, mu_act, params)
     y_out = nets.actor_uav.apply(w["actor_uav"], observations.flat(uav_obs))["x"]
     y = explore(on, k_y, k_uy, y_out, std)
     actions = env.Actions(mu_act, uav_action(cfg, y, uav_obs, params))
@@ -722,8 +720,8 @@ def rollout_step(
         y,
         rew.mu,
         rew.uav,
-        jax.vmap(observations.mu_observation, in_axes=(0, None))(final, params),
-        jax.vmap(observations.uav_own_observation, in_axes=(0, None))(final, params),
+        observations.batch_mu_observation(final, params),
+        observations.batch_uav_own_observation(final, params),
         done.astype(jnp.float32),
     )
     if cfg.teacher:  # the states the learner visits, labelled as MAPPO's (DAgger)

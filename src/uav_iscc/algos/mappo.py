@@ -319,14 +319,12 @@ def init_runner(
 def act(cfg: MAPPOConfig, params: EnvSpec, nets: Nets, w: dict, state: env.EnvState, key: Array):
     """Both phases of a slot for a batch of states: (MU obs, lagged UAV obs, MU sample,
     UAV obs, UAV sample, env actions)."""
-    v_mu_obs = jax.vmap(observations.mu_observation, in_axes=(0, None))
-    v_uav_obs = jax.vmap(observations.uav_observation, in_axes=(0, 0, None))
     k_mu, k_uav = jax.random.split(key)
-    mu_obs = v_mu_obs(state, params)
-    uav_lag = v_uav_obs(state, state.last_mu_action, params)
+    mu_obs = observations.batch_mu_observation(state, params)
+    uav_lag = observations.batch_uav_observation(state, state.last_mu_action, params)
     mu = mu_sample(cfg, nets, w["actor_mu"], mu_obs, params, k_mu)
     mu_act = mu_action(cfg, mu.raw)
-    uav_obs = v_uav_obs(state, mu_act, params)
+    uav_obs = observations.batch_uav_observation(state, mu_act, params)
     out = nets.actor_uav.apply(w["actor_uav"], *uav_inputs(cfg, uav_obs))
     uav = uav_policy(cfg, out, uav_obs.mus.served, k_uav)
     actions = env.Actions(mu_act, uav_action(cfg, uav.raw, uav_obs, params))

@@ -284,13 +284,14 @@ def _local(
                         err = f"{type(e).__name__}: {e}"
                         done = [(t.trial_id, None, err) for t in futs[f]]
                     for tid, row, err in done:
+                        if tid in reported:  # polled while its chunk ran
+                            continue
                         if row is None and trial_path(out, _trial_of(futs[f], tid)).exists():
                             row = json.loads(trial_path(out, _trial_of(futs[f], tid)).read_text())
                             err = ""  # it finished before its worker died
-                        if tid not in reported:
-                            reported.add(tid)
-                            results[tid] = (row, err)
-                            report(tid, row, err)
+                        reported.add(tid)
+                        results[tid] = (row, err)
+                        report(tid, row, err)
                 # A chunk's trials as their records appear, before the whole chunk ends.
                 for tid, row in written([t for f in pending for t in futs[f]], out, reported):
                     results[tid] = (row, "")
