@@ -562,15 +562,38 @@ def test_cost_summary_sums_every_call_by_hand(tmp_path):
     from uav_iscc import experiments
 
     assert experiments.cost_summary(tmp_path, []) == ""
-    for started, elapsed, ran in ((0.0, 600.0, 1), (0.0, 1200.0, 2), (0.0, 1800.0, 3),
-                                  (7200.0, 1800.0, 1)):  # fmt: skip
-        experiments.record_invocation(tmp_path, started, elapsed, ran, 4, 2)
+    calls = ((0.0, 600.0, 1, 1200.0), (0.0, 1200.0, 2, 2400.0), (0.0, 1800.0, 3, 3600.0),
+             (7200.0, 1800.0, 1, 1800.0))  # fmt: skip
+    for started, elapsed, ran, cpu in calls:
+        experiments.record_invocation(tmp_path, started, elapsed, ran, 4, 2, cpu)
     calls = pd.read_csv(tmp_path / experiments.INVOCATIONS)
     assert list(calls["trials_run"]) == [1, 2, 3, 1] and set(calls["workers"]) == {2}
     calls.assign(cores=2).to_csv(tmp_path / experiments.INVOCATIONS, index=False)  # 2 cores
     rows = [{"cpu_s": 3600.0}, {"cpu_s": 1800.0}]
     assert experiments.cost_summary(tmp_path, rows) == (
         "Wall time 1.00 h over 2 call(s); trials' CPU 1.50 h; utilisation 75 % of 2 cores."
+    )
+
+
+def test_cost_summary_leaves_out_calls_recorded_without_their_trials_cpu(tmp_path):
+    """A file from before the `trials_cpu_s` column (a 3,600 s call whose trials' CPU is
+    unknown) gains the column on the next record, and the utilisation covers only the call
+    that records it: 900 s of trial CPU over 900 s x 2 cores is 50 %. The wall time still
+    sums both calls (1.25 h), and the trials' CPU sums every record (1.25 h)."""
+    from uav_iscc import experiments
+
+    old = "started_utc,elapsed_s,trials_run,trials_planned,workers,cores\n"
+    old += "2026-01-01T00:00:00+00:00,3600.0,4,8,2,2\n"
+    (tmp_path / experiments.INVOCATIONS).write_text(old)
+    experiments.record_invocation(tmp_path, 7200.0, 900.0, 1, 8, 2, 900.0)
+    calls = pd.read_csv(tmp_path / experiments.INVOCATIONS)
+    assert list(calls.columns) == experiments._CALL_FIELDS and len(calls) == 2
+    assert calls["trials_cpu_s"].isna().tolist() == [True, False]
+    calls.assign(cores=2).to_csv(tmp_path / experiments.INVOCATIONS, index=False)
+    rows = [{"cpu_s": 3600.0}, {"cpu_s": 900.0}]
+    assert experiments.cost_summary(tmp_path, rows) == (
+        "Wall time 1.25 h over 2 call(s); trials' CPU 1.25 h; utilisation 50 % of 2 cores "
+        "(over the 1 call(s) that record their trials' CPU)."
     )
 
 

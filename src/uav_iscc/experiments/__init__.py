@@ -14,6 +14,7 @@ trials (local or Ray) -> tidy table -> plots -> report.
 
 from __future__ import annotations
 
+import csv
 import datetime
 import importlib
 import json
@@ -75,27 +76,37 @@ def _frames(
 
 
 INVOCATIONS = "invocations.csv"  # one line per `reproduce` call on an output folder
-_CALL_FIELDS = ["started_utc", "elapsed_s", "trials_run", "trials_planned", "workers", "cores"]
+_CALL_FIELDS = ["started_utc", "elapsed_s", "trials_run", "trials_planned", "workers", "cores",
+                "trials_cpu_s"]  # fmt: skip
 
 
 def record_invocation(out: Path, started: float, elapsed: float, ran: int, total: int,
-                      workers: int) -> None:  # fmt: skip
-    """Append this call's wall time so far to `out/invocations.csv` (`runlog`'s CSV writer):
-    a run that stops and resumes (another session, another machine) keeps the wall time of
-    every part. `reproduce` appends a row after each finished trial, so a call that is
-    killed keeps the time up to its last trial; `cost_summary` counts each call's last."""
+                      workers: int, cpu_s: float = 0.0) -> None:  # fmt: skip
+    """Append this call's wall time so far, and the CPU time of the trials it has finished
+    (`cpu_s`), to `out/invocations.csv` (`runlog`'s CSV writer): a run that stops and
+    resumes (another session, another machine) keeps the cost of every part. `reproduce`
+    appends a row after each finished trial, so a call that is killed keeps its cost up to
+    its last trial; `cost_summary` counts each call's last row. A file from before the
+    `trials_cpu_s` column is rewritten with it (empty for its old rows)."""
     path = Path(out) / INVOCATIONS
     if not path.exists():
         runlog.start(path, _CALL_FIELDS)
+    else:
+        with open(path, newline="") as fh:
+            header = next(csv.reader(fh), [])
+        if header != _CALL_FIELDS:
+            runlog.start(path, _CALL_FIELDS, runlog.read(path))
     when = datetime.datetime.fromtimestamp(started, datetime.UTC).isoformat(timespec="seconds")
-    row = [when, f"{elapsed:.1f}", ran, total, workers, os.cpu_count()]
+    row = [when, f"{elapsed:.1f}", ran, total, workers, os.cpu_count(), f"{cpu_s:.1f}"]
     runlog.append(path, _CALL_FIELDS, dict(zip(_CALL_FIELDS, row, strict=True)))
 
 
 def cost_summary(out: Path, rows: list[dict[str, Any]]) -> str:
     """The whole run's cost from `out/invocations.csv` and the trials' records: its wall
-    time over every call, and the pool's utilisation, the trials' CPU time over wall time x
-    cores ("" without a record)."""
+    time over every call, the trials' CPU time, and the pool's utilisation, the CPU of
+    the trials each call finished over its wall time x cores ("" without a record). Calls
+    recorded before the `trials_cpu_s` column are left out of the utilisation, which
+    then names the calls it covers."""
     path = Path(out) / INVOCATIONS
     if not path.exists():
         return ""
@@ -104,9 +115,16 @@ def cost_summary(out: Path, rows: list[dict[str, Any]]) -> str:
     wall = sum(float(c["elapsed_s"]) for c in calls)
     cores = max(int(c["cores"]) for c in calls)
     cpu = sum(float(r.get("cpu_s", 0.0)) for r in rows)
-    use = f"{100 * cpu / (wall * cores):.0f} %" if wall > 0 else "n/a"
+    known = [c for c in calls if c.get("trials_cpu_s")]
+    known_wall = sum(float(c["elapsed_s"]) for c in known)
+    use = "n/a"
+    if known_wall > 0:
+        share = sum(float(c["trials_cpu_s"]) for c in known) / (known_wall * cores)
+        use = f"{100 * share:.0f} % of {cores} cores"
+        if len(known) < len(calls):
+            use += f" (over the {len(known)} call(s) that record their trials' CPU)"
     return (f"Wall time {wall / 3600:.2f} h over {len(calls)} call(s); trials' CPU "
-            f"{cpu / 3600:.2f} h; utilisation {use} of {cores} cores.")  # fmt: skip
+            f"{cpu / 3600:.2f} h; utilisation {use}.")  # fmt: skip
 
 
 def reproduce(
@@ -134,12 +152,16 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     started, t0 = time.time(), time.perf_counter()
 
-    def beat(n: int) -> None:  # the wall time so far, kept if the call is killed
-        record_invocation(out, started, time.perf_counter() - t0, n, len(trials), workers)
+    cpu = [0.0]  # the CPU time of the trials this call has finished
+
+    def beat(n: int, row: dict | None) -> None:  # the cost so far, kept if the call is killed
+        cpu[0] += float(row.get("cpu_s", 0.0)) if row else 0.0
+        record_invocation(out, started, time.perf_counter() - t0, n, len(trials), workers, cpu[0])
 
     res = runner.execute(trials, out, backend, workers, address, retries, on_trial=beat)
     elapsed = time.perf_counter() - t0
-    record_invocation(out, started, elapsed, len(trials) - res.skipped, len(trials), workers)
+    ran = len(trials) - res.skipped
+    record_invocation(out, started, elapsed, ran, len(trials), workers, cpu[0])
     results_csv, curves_csv = table.write(res.rows, out)
     results, curves = table.results_frame(res.rows), table.curves_frame(res.rows)
     named = {f.id: {t.trial_id: v for v, t in f.variant_trials(budget, seeds, preset)}

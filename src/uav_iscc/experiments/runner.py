@@ -366,10 +366,11 @@ def execute(
     address: str = "",
     retries: int = 1,
     log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
-    on_trial: Callable[[int], None] | None = None,
+    on_trial: Callable[[int, dict | None], None] | None = None,
 ) -> Outcome:
     """Run every trial not yet done; return all rows (done before and now) and failures.
-    `on_trial(n)` is called after each of them, n the number finished in this call."""
+    `on_trial(n, row)` is called after each of them: n the number finished in this call,
+    row its record (None if it failed)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
     if workers < 1:
@@ -387,7 +388,7 @@ def execute(
         el = time.perf_counter() - t_start
         log(f"[{n_done[0]}/{len(todo)} {el:.0f} s] {tid}: {what}")
         if on_trial is not None:
-            on_trial(n_done[0])
+            on_trial(n_done[0], row)
 
     if backend == "ray":
         res = _ray(todo, out, address, workers, retries, report)
