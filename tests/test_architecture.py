@@ -1,4 +1,4 @@
-"""The package's structure (issue "one owner per idea"): no import cycles, every layer
+"""The package's structure, one owner per idea: no import cycles, every layer
 imports only layers below it, and the observation layout has one owner
 (observations.py), so adding observation parts leaves every consumer working.
 """

@@ -117,7 +117,7 @@ class MAPPOConfig:
     deterministic: str = "mean"
     # The constraints (deadlines, R_rad >= R_min; docs/learning.md, "Constraints by
     # Lagrange multipliers"): "penalty", the env's hand-set prices c_T, c_R in the reward
-    # (the paper, `tuned`); "lagrangian", a multiplier per constraint that a PID step
+    # (the paper's); "lagrangian" (`tuned`), a multiplier per constraint that a PID step
     # moves after every rollout, critics with a value per cost, and the training env's
     # c_T = c_R = 0 (`algos.lagrangian`). The fields below act under "lagrangian" only.
     constraints: str = "penalty"

@@ -206,7 +206,7 @@ def _digest(doc: dict[str, Any]) -> str:
 @dataclasses.dataclass(frozen=True)
 class Trend:
     """One claim of the paper, checked on our aggregate numbers by the report
-    (`report.check`; its verdict is "yes", "**no**", "tie" or "n/a" for no data).
+    (`checks.check`; its verdict is "yes", "**no**", "tie" or "n/a" for no data).
 
     kind, for each of `methods` (default: the figure's) unless said otherwise; "the
     points" are a sweep's x values ascending, or a study's variants as declared; a 95 %
@@ -224,7 +224,7 @@ class Trend:
     - "equals": the mean within 10 % of `target(x)` at every point.
     - "faster": the first method's mean curve reaches 90 % of the way from its first value
       to its final value (the mean of its last fifth) in fewer env steps than each other
-      method's (`report.convergence_step`); as many steps is a tie.
+      method's (`checks.convergence_step`); as many steps is a tie.
     - "convex": the slopes between adjacent points grow at every step (growth faster at
       larger x).
     - "gap_widens" / "gap_narrows": the gap |mean of m - mean of the first method| grows /
@@ -234,7 +234,7 @@ class Trend:
       a tie where only the 95 % interval of the difference reaches that far (the budget
       study: the preset's length against twice as long).
     - "hovers": in each scenario of the figure, the UAVs end near the MUs they are
-      nearest to (`report.hover_distance` within `report.hover_threshold`; Fig. 11).
+      nearest to (`checks.hover_distance` within `checks.hover_threshold`; Fig. 11).
     """
 
     text: str
@@ -761,7 +761,7 @@ def _length(steps: int) -> Variant:
 # The training lengths of the budget study; the middle one is the preset's.
 LENGTHS = (24_000, presets.TUNED_MAPPO["total_steps"], 96_000)
 # A length has converged when each scheme's held-out cost is within this fraction of its
-# cost at the longest: the issue's and Fig. 3's notion of convergence, "90 % of the final
+# cost at the longest: Fig. 3's notion of convergence, "90 % of the final
 # value" (docs/reproduction.md, "Budgets and sweep points").
 CONVERGED = 0.10
 
