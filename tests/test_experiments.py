@@ -246,21 +246,23 @@ def test_chunks_run_longest_first_with_one_compile_each():
 
 
 def test_pool_workers_exit_without_teardown_after_later_exit_handlers(tmp_path):
-    """`runner._worker_init` ends a worker at exit without Python's (and JAX's) teardown:
-    exit handlers registered before it are skipped, those registered after it (a
-    TensorBoard writer's flush) still run, and buffered output is flushed."""
+    """`runner._worker_init` sets the worker's XLA flags and ends it at exit without
+    Python's (and JAX's) teardown: exit handlers registered before it are skipped, those
+    registered after it (a TensorBoard writer's flush) still run, and buffered output is
+    flushed."""
     early, late = tmp_path / "early", tmp_path / "late"
     script = (
         "import atexit, pathlib\n"
         "from uav_iscc.experiments import runner\n"
         f"atexit.register(pathlib.Path({str(early)!r}).write_text, 'ran')\n"
-        "runner._worker_init()\n"
+        "runner._worker_init('--xla_cpu_multi_thread_eigen=false')\n"
         f"atexit.register(pathlib.Path({str(late)!r}).write_text, 'ran')\n"
-        "print('buffered', end='')\n"
+        "import os\n"
+        "print(os.environ['XLA_FLAGS'], 'buffered', end='')\n"
     )
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
     assert proc.returncode == 0, proc.stderr.decode()[-2000:]
-    assert proc.stdout == b"buffered"
+    assert proc.stdout == b"--xla_cpu_multi_thread_eigen=false buffered"
     assert late.read_text() == "ran" and not early.exists()
 
 
@@ -517,6 +519,34 @@ def test_rerun_skips_finished_trials_and_resumes_interrupted_ones(local_run):
     assert {k: v for k, v in after.items() if k != path.name} == {
         k: v for k, v in before.items() if k != path.name
     }
+
+
+def _die_once_chunk(trials, out, retries):
+    """A chunk runner whose first call ends its worker abruptly (`os._exit`, as the
+    kernel's OOM killer would) and whose later calls return a row per trial."""
+    marker = Path(out) / "died"
+    if not marker.exists():
+        marker.write_text("1")
+        os._exit(1)
+    return [(t.trial_id, {"trial_id": t.trial_id, "wall_s": 0.0}, "") for t in trials]
+
+
+@pytest.mark.parametrize("retries", [1, 0])
+def test_a_dead_worker_s_chunks_run_again_in_a_new_pool(tmp_path, retries):
+    """A worker that dies breaks its pool (`BrokenProcessPool`) and every chunk in it.
+    With a retry left, the chunks without records run again in a new pool and succeed;
+    without one, each of their trials is reported failed with the pool's error."""
+    trials = [t for t in specs.plan([TINY], "smoke", 1) if not t.learned]
+    seen = []
+    # Two workers: one would run the trials in this process (`_local`'s in-process path).
+    res = runner._local(trials, tmp_path, 2, retries, lambda *a: seen.append(a), _die_once_chunk)
+    assert sorted(res) == sorted(t.trial_id for t in trials) and len(seen) == len(trials)
+    if retries:
+        assert all(row == {"trial_id": tid, "wall_s": 0.0} for tid, (row, _) in res.items())
+    else:
+        assert all(
+            row is None and err.startswith("BrokenProcessPool") for row, err in res.values()
+        ), res
 
 
 def test_ray_backend_gives_the_same_table(local_run, tmp_path):

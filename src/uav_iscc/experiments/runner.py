@@ -222,15 +222,21 @@ def _exit_at_once() -> None:
     os._exit(0)
 
 
-def _worker_init() -> None:
-    """A pool worker skips JAX's teardown when it exits. That teardown frees every program
-    the worker compiled, one by one: about 2.3 s after three trainers (BENCHMARKS.md,
-    "Reproduction, quick budget"), while the main process waits. Everything a worker does
-    is on disk (trials, checkpoints and stored programs are written atomically; compiled
-    programs synchronously) or sent back before then. Registered last, the handler runs
-    first; handlers registered later (a TensorBoard writer's flush) run before it."""
+def _worker_init(xla_flags: str) -> None:
+    """A pool worker runs under `xla_flags` and skips JAX's teardown when it exits.
+
+    The flags are set here, before the worker's first computation, because a worker is
+    spawned whenever the pool replaces one (each runs one chunk, `_local`), when the
+    parent's environment may hold another group's flags. The teardown frees every
+    program the worker compiled, one by one: about 2.3 s after three trainers
+    (BENCHMARKS.md, "Reproduction, quick budget"), while the main process waits.
+    Everything a worker does is on disk (trials, checkpoints and stored programs are
+    written atomically; compiled programs synchronously) or sent back before then.
+    Registered last, the handler runs first; handlers registered later (a TensorBoard
+    writer's flush) run before it."""
     import atexit
 
+    os.environ["XLA_FLAGS"] = xla_flags
     atexit.register(_exit_at_once)
 
 
@@ -243,7 +249,12 @@ def _flag_groups(trials: list[Trial]) -> dict[tuple[str, ...], list[Trial]]:
 
 
 def _local(
-    trials: list[Trial], out: Path, workers: int, retries: int, report: Callable
+    trials: list[Trial],
+    out: Path,
+    workers: int,
+    retries: int,
+    report: Callable,
+    run_chunk: Callable = _run_chunk,
 ) -> dict[str, tuple[dict | None, str]]:
     results: dict[str, tuple[dict | None, str]] = {}
     groups = _flag_groups(trials)
@@ -252,56 +263,84 @@ def _local(
             results[t.trial_id] = _attempt(t, str(out), retries)
             report(t.trial_id, *results[t.trial_id])
         return results
+    # A worker that dies (killed, out of memory) breaks its pool and every chunk in it:
+    # the chunks without their records run again in a new pool, up to `retries` times.
+    todo = trials
+    for attempt in range(retries + 1):
+        last = attempt == retries
+        todo = _pool_pass(todo, out, workers, retries, report, results, last, run_chunk)
+        if not todo:
+            break
+    return results
+
+
+def _pool_pass(
+    trials: list[Trial],
+    out: Path,
+    workers: int,
+    retries: int,
+    report: Callable,
+    results: dict[str, tuple[dict | None, str]],
+    last: bool,
+    run_chunk: Callable = _run_chunk,
+) -> list[Trial]:
+    """One pass of the process pools over `trials`, each chunk run by `run_chunk` (a
+    module-level function, as the pool pickles it); reports each finished trial into
+    `results` and returns the trials of chunks whose worker died without their record
+    (reported as failed instead when this is the `last` pass)."""
     import contextlib
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
-    # A pool of `workers` processes per set of XLA flags (a process reads them once, when
-    # JAX starts), all submitted at once: with two sets the processes share the cores.
-    saved = os.environ.get("XLA_FLAGS")
+    # A pool of `workers` processes per set of XLA flags, all submitted at once: with two
+    # sets the processes share the cores. Each process runs one chunk and exits
+    # (`max_tasks_per_child`): a long-lived worker keeps every program it compiled, and
+    # over a long run those filled the memory of the machine.
     ctx = multiprocessing.get_context("spawn")
-    futs = {}
-    try:
-        with contextlib.ExitStack() as stack:
-            for flags, group in groups.items():
-                os.environ["XLA_FLAGS"] = runtime.xla_flags_with(
-                    (*runtime.WORKER_FLAGS, *flags), saved or ""
+    futs, rerun = {}, []
+    with contextlib.ExitStack() as stack:
+        for flags, group in _flag_groups(trials).items():
+            env_flags = runtime.xla_flags_with(
+                (*runtime.WORKER_FLAGS, *flags), os.environ.get("XLA_FLAGS", "")
+            )
+            pool = stack.enter_context(
+                ProcessPoolExecutor(
+                    workers, mp_context=ctx, initializer=_worker_init, initargs=(env_flags,),
+                    max_tasks_per_child=1,
                 )
-                pool = stack.enter_context(
-                    ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init)
-                )
-                # Python spawns a pool's processes as tasks are submitted, so they start
-                # with the XLA_FLAGS set above.
-                futs |= {pool.submit(_run_chunk, c, str(out), retries): c for c in _chunks(group)}
-            reported: set[str] = set()
-            pending = set(futs)
-            while pending:
-                finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
-                for f in finished:
-                    try:
-                        done = f.result()
-                    except Exception as e:  # a worker died (e.g. killed): its chunk failed
-                        err = f"{type(e).__name__}: {e}"
-                        done = [(t.trial_id, None, err) for t in futs[f]]
-                    for tid, row, err in done:
-                        if tid in reported:  # polled while its chunk ran
-                            continue
-                        if row is None and trial_path(out, _trial_of(futs[f], tid)).exists():
-                            row = json.loads(trial_path(out, _trial_of(futs[f], tid)).read_text())
-                            err = ""  # it finished before its worker died
-                        reported.add(tid)
-                        results[tid] = (row, err)
-                        report(tid, row, err)
-                # A chunk's trials as their records appear, before the whole chunk ends.
-                for tid, row in written([t for f in pending for t in futs[f]], out, reported):
-                    results[tid] = (row, "")
-                    report(tid, row, "")
-    finally:
-        if saved is None:
-            os.environ.pop("XLA_FLAGS", None)
-        else:
-            os.environ["XLA_FLAGS"] = saved
-    return results
+            )  # fmt: skip
+            futs |= {pool.submit(run_chunk, c, str(out), retries): c for c in _chunks(group)}
+        reported = set(results)
+        pending = set(futs)
+        while pending:
+            finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+            for f in finished:
+                died = False
+                try:
+                    done = f.result()
+                except Exception as e:  # a worker died (e.g. killed): its chunk failed
+                    died = isinstance(e, BrokenProcessPool)
+                    err = f"{type(e).__name__}: {e}"
+                    done = [(t.trial_id, None, err) for t in futs[f]]
+                for tid, row, err in done:
+                    if tid in reported:  # polled while its chunk ran
+                        continue
+                    trial = _trial_of(futs[f], tid)
+                    if row is None and trial_path(out, trial).exists():
+                        row = json.loads(trial_path(out, trial).read_text())
+                        err = ""  # it finished before its worker died
+                    if row is None and died and not last:
+                        rerun.append(trial)
+                        continue
+                    reported.add(tid)
+                    results[tid] = (row, err)
+                    report(tid, row, err)
+            # A chunk's trials as their records appear, before the whole chunk ends.
+            for tid, row in written([t for f in pending for t in futs[f]], out, reported):
+                results[tid] = (row, "")
+                report(tid, row, "")
+    return rerun
 
 
 def _run_groups(trials: list[Trial]) -> list[list[Trial]]:
