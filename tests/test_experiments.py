@@ -713,9 +713,9 @@ def test_trials_run_in_workers_under_their_budgets_xla_flags(tmp_path):
 
 def test_killed_worker_then_rerun_completes(local_run, tmp_path):
     """The process pool with 2 workers in a real process; once a trial is written, every
-    worker is killed with SIGKILL mid-run. The pool breaks, the unfinished trials are
-    reported as failed and the finished ones kept; a rerun completes the rest and
-    rewrites no finished trial."""
+    worker is killed with SIGKILL mid-run. The pool breaks and the finished trials are
+    kept; the unfinished ones run again in a new pool (`retries` 1) or, killed there too,
+    are reported as failed; a rerun completes the rest and rewrites no finished trial."""
     _, trials, _ = local_run
     out = tmp_path / "out"
     script = (
